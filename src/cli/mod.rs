@@ -1,0 +1,66 @@
+//! Command-line definitions and dispatch. Each command lives in its own module.
+
+mod build;
+mod cast;
+mod doctor;
+mod info;
+
+use clap::{Args, Parser, Subcommand};
+use std::path::PathBuf;
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "esvo",
+    version,
+    about = "Sparse voxel octrees in the exact ESVO format, ray cast on Vulkan"
+)]
+pub struct Cli {
+    #[command(flatten)]
+    pub global: Global,
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// Options every GPU command shares.
+#[derive(Args, Debug, Clone, Default)]
+pub struct Global {
+    /// Vulkan device: a name substring or an index (see `esvo doctor`).
+    #[arg(long, global = true, env = "ESVO_DEVICE")]
+    pub device: Option<String>,
+    /// Compile the GLSL kernels from this folder at start-up instead of the embedded SPIR-V.
+    #[arg(long, global = true, env = "ESVO_SHADER_DIR")]
+    pub shader_dir: Option<PathBuf>,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// Build an .esvo file from a built-in scene (or, later, a mesh).
+    Build(build::BuildArgs),
+    /// Describe an .esvo file.
+    Info(info::InfoArgs),
+    /// Cast one ray through an .esvo file.
+    Cast(cast::CastArgs),
+    /// Show the Vulkan loader and device and run a first-light dispatch.
+    Doctor(doctor::DoctorArgs),
+}
+
+pub fn run(cli: Cli) -> anyhow::Result<()> {
+    match &cli.command {
+        Command::Build(a) => build::run(a),
+        Command::Info(a) => info::run(a),
+        Command::Cast(a) => cast::run(a, &cli.global),
+        Command::Doctor(a) => doctor::run(a, &cli.global),
+    }
+}
+
+/// An error and its causes on one line.
+pub fn one_line(err: &anyhow::Error) -> String {
+    let mut parts: Vec<String> = Vec::new();
+    for cause in err.chain() {
+        let s = cause.to_string().replace('\n', " ");
+        if !parts.iter().any(|p| p.contains(&s)) {
+            parts.push(s);
+        }
+    }
+    parts.join(": ")
+}

@@ -1,0 +1,74 @@
+//! Constants shared by Rust and GLSL: the one source of truth.
+//!
+//! `build.rs` includes this file verbatim and turns [`SHARED_CONSTANTS`] into
+//! `#define`s for every shader; the run-time shader compiler (`ESVO_SHADER_DIR`) does the
+//! same through [`glsl_defines`]. A test dispatches a kernel that writes the values it
+//! was compiled with and compares them with this table.
+//! This file must stay free of `use crate::...` so that `build.rs` can `include!` it.
+
+/// Scale of the root cube (`s_max`, spec §1.3): voxel edge at scale s is 2^(s-23).
+pub const S_MAX: u32 = 23;
+/// Entries of the traversal stack (spec §7.4): indices 0..=23.
+pub const CAST_STACK_SIZE: u32 = 24;
+/// Iteration cap of every ray cast (spec §7.4, §9 rule 5).
+pub const MAX_RAYCAST_ITERATIONS: u32 = 10_000;
+/// Page size in dwords (8 KiB, spec §4.1).
+pub const PAGE_DWORDS: u32 = 2048;
+/// Page size in bytes.
+pub const PAGE_BYTES: u32 = 8192;
+/// BlockInfo record size in dwords.
+pub const BLOCK_INFO_DWORDS: u32 = 4;
+/// AttachInfo record size in dwords.
+pub const ATTACH_INFO_DWORDS: u32 = 2;
+/// Attachment slots written by the builder (spec §4.3).
+pub const NUM_ATTACH_SLOTS: u32 = 3;
+/// Attachment slot of contours.
+pub const ATTACH_SLOT_CONTOUR: u32 = 0;
+/// Attachment slot of colour + normal.
+pub const ATTACH_SLOT_ATTRIB: u32 = 1;
+/// Attachment slot of ambient occlusion.
+pub const ATTACH_SLOT_AO: u32 = 2;
+/// Attachment type: empty slot.
+pub const ATTACH_TYPE_VOID: u32 = 0;
+/// Attachment type: colour + normal palette.
+pub const ATTACH_TYPE_PALETTE: u32 = 3;
+/// Attachment type: contours.
+pub const ATTACH_TYPE_CONTOUR: u32 = 6;
+/// Bit position of the 15-bit child pointer in descriptor word x.
+pub const DESC_CHILD_PTR_SHIFT: u32 = 17;
+/// Far bit of descriptor word x.
+pub const DESC_FAR_BIT: u32 = 0x1_0000;
+/// Bit position of the valid mask in descriptor word x.
+pub const DESC_VALID_SHIFT: u32 = 8;
+/// Bit position of the contour pointer in descriptor word y.
+pub const DESC_CONTOUR_PTR_SHIFT: u32 = 8;
+/// Size of one compact leaf record in bytes (YCoCg 8:8:8, octahedral normal 2x8, material).
+pub const COMPACT_RECORD_BYTES: u32 = 5;
+
+/// Every constant above, by the name the shaders see (`#define NAME VALUEu`).
+pub const SHARED_CONSTANTS: &[(&str, u32)] = &[
+    ("S_MAX", S_MAX),
+    ("CAST_STACK_SIZE", CAST_STACK_SIZE),
+    ("MAX_RAYCAST_ITERATIONS", MAX_RAYCAST_ITERATIONS),
+    ("PAGE_DWORDS", PAGE_DWORDS),
+    ("PAGE_BYTES", PAGE_BYTES),
+    ("BLOCK_INFO_DWORDS", BLOCK_INFO_DWORDS),
+    ("ATTACH_INFO_DWORDS", ATTACH_INFO_DWORDS),
+    ("NUM_ATTACH_SLOTS", NUM_ATTACH_SLOTS),
+    ("ATTACH_SLOT_CONTOUR", ATTACH_SLOT_CONTOUR),
+    ("ATTACH_SLOT_ATTRIB", ATTACH_SLOT_ATTRIB),
+    ("ATTACH_SLOT_AO", ATTACH_SLOT_AO),
+    ("ATTACH_TYPE_VOID", ATTACH_TYPE_VOID),
+    ("ATTACH_TYPE_PALETTE", ATTACH_TYPE_PALETTE),
+    ("ATTACH_TYPE_CONTOUR", ATTACH_TYPE_CONTOUR),
+    ("DESC_CHILD_PTR_SHIFT", DESC_CHILD_PTR_SHIFT),
+    ("DESC_FAR_BIT", DESC_FAR_BIT),
+    ("DESC_VALID_SHIFT", DESC_VALID_SHIFT),
+    ("DESC_CONTOUR_PTR_SHIFT", DESC_CONTOUR_PTR_SHIFT),
+    ("COMPACT_RECORD_BYTES", COMPACT_RECORD_BYTES),
+];
+
+/// `(name, value)` pairs as GLSL macro definitions (`value` carries the `u` suffix).
+pub fn glsl_defines() -> Vec<(String, String)> {
+    SHARED_CONSTANTS.iter().map(|(name, value)| (name.to_string(), format!("{value}u"))).collect()
+}

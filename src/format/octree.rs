@@ -1,0 +1,76 @@
+//! The built octree: runtime blocks exactly as the GPU maps them, plus what describes them.
+
+use super::{AttributeMode, Cube};
+use serde::{Deserialize, Serialize};
+
+/// One relocatable block inside [`Octree::words`] (spec §4.2).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct BlockRange {
+    /// First dword of the block; a multiple of `PAGE_DWORDS` (8 KiB aligned, spec §4.8).
+    pub start: u32,
+    /// Length in dwords (node area, BlockInfo, AttachInfos and attachment data).
+    pub len: u32,
+}
+
+/// The compact attribute mode's parallel arrays (never interleaved with nodes).
+///
+/// The record of child `c` of the descriptor at dword `n` is
+/// `records[base[n / 2] + popc(validMask & ((1 << c) - 1))]`.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct CompactAttributes {
+    /// One entry per qword slot of [`Octree::words`]: the index of the first record of the
+    /// descriptor in that slot, or `u32::MAX` for slots that hold no descriptor.
+    pub base: Vec<u32>,
+    /// Packed 5-byte records: YCoCg 8:8:8 colour, octahedral normal 2x8, material.
+    pub records: Vec<[u8; 5]>,
+}
+
+/// Counts that `esvo info` reports and benchmarks divide by.
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct OctreeStats {
+    /// Child descriptors (internal voxels, root included).
+    pub nodes: u64,
+    /// Leaf voxels.
+    pub leaves: u64,
+    /// Far-pointer slots in use.
+    pub far_pointers: u64,
+    /// Far-pointer slots reserved but unused (stay zero).
+    pub far_slots_unused: u64,
+    /// 8 KiB pages of node area (headers included).
+    pub pages: u64,
+    /// Dwords of page padding (spec §4.4).
+    pub padding_dwords: u64,
+    /// Contour words.
+    pub contours: u64,
+    /// Bytes of node area (descriptors, far slots, page headers, padding): the topology.
+    pub topology_bytes: u64,
+    /// Bytes of attribute data (palette nodes and values, or compact base + records).
+    pub attribute_bytes: u64,
+    /// Bytes of contour data.
+    pub contour_bytes: u64,
+}
+
+/// A complete octree in the exact ESVO runtime format.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Octree {
+    /// The runtime buffer: every block verbatim, each at an 8 KiB-aligned dword offset.
+    pub words: Vec<u32>,
+    /// The blocks inside `words`; block 0 holds the root.
+    pub blocks: Vec<BlockRange>,
+    /// Dword index of the root descriptor.
+    pub root: u32,
+    /// Levels below the root (leaves are at scale `23 - depth`).
+    pub depth: u32,
+    /// World cube mapped onto [1,2)^3.
+    pub cube: Cube,
+    pub attributes: AttributeMode,
+    /// Present exactly when `attributes == Compact`.
+    pub compact: Option<CompactAttributes>,
+    /// Whether any descriptor carries contours (y words in use).
+    pub has_contours: bool,
+    pub stats: OctreeStats,
+    /// Where the voxels came from (scene name or input file).
+    pub source: String,
+    /// Build options as JSON, for provenance.
+    pub build_options: String,
+}

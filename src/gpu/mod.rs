@@ -1,0 +1,1 @@
+//! Thin ownership layer over ash (in progress).

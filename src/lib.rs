@@ -1,0 +1,13 @@
+//! esvo: a Vulkan-native sparse voxel octree renderer in the exact ESVO format of
+//! Laine & Karras (2010).
+//!
+//! - [`format`]: the format on the CPU (builder, `.esvo` file, reference ray cast);
+//! - [`scene`]: built-in procedural scenes;
+//! - [`gpu`]: a thin ownership layer over `ash` (owned or borrowed devices);
+//! - [`shaders`]: the GLSL kernels, compiled at build time or from disk.
+
+pub mod constants;
+pub mod format;
+pub mod gpu;
+pub mod scene;
+pub mod shaders;

@@ -1,0 +1,1 @@
+//! GLSL kernels as SPIR-V (in progress).
