@@ -9,5 +9,6 @@
 pub mod constants;
 pub mod format;
 pub mod gpu;
+pub mod render;
 pub mod scene;
 pub mod shaders;
