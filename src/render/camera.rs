@@ -96,7 +96,7 @@ impl Camera {
             return Err(err("missing eye or target".into()));
         };
         let cam = Camera { eye, target, up, fov_deg: fov };
-        cam.check().map_err(|m| err(m))?;
+        cam.check().map_err(err)?;
         Ok(cam)
     }
 

@@ -1,5 +1,8 @@
-//! Rendering: cameras and ray generation, and (on the GPU) the passes that order a frame.
+//! Rendering: cameras and ray generation, the shading model, and (on the GPU) the passes
+//! that order a frame.
 
 pub mod camera;
+pub mod shade;
 
 pub use camera::{pixel_of_ray, tiled_ray_count, Camera, RayGen};
+pub use shade::{Lighting, ShadingMode};
