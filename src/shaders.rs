@@ -1,1 +1,0 @@
-//! GLSL kernels as SPIR-V (in progress).

@@ -1,0 +1,126 @@
+//! The GLSL kernels as SPIR-V: embedded at build time, or compiled at start-up from a
+//! folder (`ESVO_SHADER_DIR` / `--shader-dir`) so a kernel can be edited without
+//! rebuilding Rust.
+//!
+//! Kernels are named after their file stem (`glsl/first_light.comp` → `first_light`);
+//! a variant declared in the file's `// variants: NAME=DEFINES` header is named
+//! `STEM.NAME` (`constants_probe.marked`). See [`compile`] for the full conventions.
+
+pub mod compile;
+mod embedded;
+
+use std::borrow::Cow;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+pub use compile::CompileError;
+
+/// Errors of loading or looking up kernels.
+#[derive(Debug, thiserror::Error)]
+pub enum ShaderError {
+    /// A GLSL file failed to compile; displays as `FILE:LINE: error: ...`.
+    #[error("{0}")]
+    Compile(#[from] CompileError),
+    /// The shader folder could not be read.
+    #[error("shader folder {path}: {reason}")]
+    Folder { path: PathBuf, reason: String },
+    /// No kernel of that name.
+    #[error("no shader named `{name}` (available: {available})")]
+    NotFound { name: String, available: String },
+    /// Embedded SPIR-V is not a whole number of aligned words (a build problem).
+    #[error("embedded shader `{0}` is not valid SPIR-V words")]
+    BadEmbedded(String),
+}
+
+/// Where a library's kernels came from.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum ShaderOrigin {
+    Embedded,
+    Folder(PathBuf),
+}
+
+#[derive(Debug, Clone)]
+struct ShaderEntry {
+    file: String,
+    words: Cow<'static, [u32]>,
+}
+
+/// A set of compiled kernels by name.
+#[derive(Debug, Clone)]
+pub struct ShaderLibrary {
+    origin: ShaderOrigin,
+    shaders: BTreeMap<String, ShaderEntry>,
+}
+
+/// The defines the shared constants table gives every kernel.
+pub fn shared_defines() -> Vec<compile::Define> {
+    let names: Vec<&str> = crate::constants::SHARED_CONSTANTS.iter().map(|(n, _)| *n).collect();
+    compile::shared_constant_defines(&crate::constants::glsl_defines(), &names)
+}
+
+impl ShaderLibrary {
+    /// The SPIR-V compiled by `build.rs`.
+    pub fn embedded() -> Result<Self, ShaderError> {
+        let mut shaders = BTreeMap::new();
+        for shader in embedded::EMBEDDED {
+            let words: &'static [u32] = bytemuck::try_cast_slice(&shader.spirv.0)
+                .map_err(|_| ShaderError::BadEmbedded(shader.name.to_string()))?;
+            shaders.insert(
+                shader.name.to_string(),
+                ShaderEntry { file: shader.file.to_string(), words: Cow::Borrowed(words) },
+            );
+        }
+        Ok(ShaderLibrary { origin: ShaderOrigin::Embedded, shaders })
+    }
+
+    /// Compiles every `*.comp` in `dir` (includes from `dir/include`), all at once, so a
+    /// broken kernel is reported at start-up with its file and line.
+    pub fn from_dir(dir: impl AsRef<Path>) -> Result<Self, ShaderError> {
+        let dir = dir.as_ref();
+        if !dir.is_dir() {
+            return Err(ShaderError::Folder { path: dir.to_path_buf(), reason: "not a folder".into() });
+        }
+        let compiler = compile::GlslCompiler::new(shared_defines())?;
+        let mut shaders = BTreeMap::new();
+        for kernel in compile::list_kernels(dir)? {
+            for compiled in compiler.compile_kernel(&kernel, &dir.join("include"))? {
+                shaders.insert(
+                    compiled.name,
+                    ShaderEntry { file: compiled.file, words: Cow::Owned(compiled.words) },
+                );
+            }
+        }
+        Ok(ShaderLibrary { origin: ShaderOrigin::Folder(dir.to_path_buf()), shaders })
+    }
+
+    /// `from_dir(dir)` when a folder is given (`--shader-dir` / `ESVO_SHADER_DIR`), else
+    /// the embedded kernels.
+    pub fn load(dir: Option<&Path>) -> Result<Self, ShaderError> {
+        match dir {
+            Some(dir) => Self::from_dir(dir),
+            None => Self::embedded(),
+        }
+    }
+
+    /// The SPIR-V words of a kernel or variant.
+    pub fn get(&self, name: &str) -> Result<&[u32], ShaderError> {
+        self.shaders.get(name).map(|s| s.words.as_ref()).ok_or_else(|| ShaderError::NotFound {
+            name: name.to_string(),
+            available: self.names().collect::<Vec<_>>().join(", "),
+        })
+    }
+
+    /// The source file a kernel was compiled from.
+    pub fn source_file(&self, name: &str) -> Option<&str> {
+        self.shaders.get(name).map(|s| s.file.as_str())
+    }
+
+    /// Every kernel and variant name, sorted.
+    pub fn names(&self) -> impl Iterator<Item = &str> {
+        self.shaders.keys().map(String::as_str)
+    }
+
+    pub fn origin(&self) -> &ShaderOrigin {
+        &self.origin
+    }
+}
