@@ -1,9 +1,116 @@
-//! `esvo doctor` (in progress).
+//! `esvo doctor`: the Vulkan loader, every device, the selected device and the features
+//! esvo uses, then a first-light dispatch checked pixel by pixel and written as a PNG.
+
+use anyhow::{bail, Context as _};
+use std::path::{Path, PathBuf};
+
+use esvo::gpu::{self, ContextOptions, GpuContext};
+use esvo::shaders::{ShaderLibrary, ShaderOrigin};
 
 #[derive(clap::Args, Debug)]
-pub struct DoctorArgs {}
+pub struct DoctorArgs {
+    /// Where to write the first-light image (PNG).
+    #[arg(long, default_value = "out/first-light.png")]
+    pub out: PathBuf,
+    /// Size of the first-light image, WIDTHxHEIGHT.
+    #[arg(long, default_value = "256x256", value_parser = parse_size)]
+    pub size: (u32, u32),
+}
 
-#[allow(unused)]
-pub fn run(_args: &DoctorArgs, _global: &super::Global) -> anyhow::Result<()> {
-    anyhow::bail!("`esvo doctor` is not available yet")
+fn parse_size(s: &str) -> Result<(u32, u32), String> {
+    let bad = || format!("`{s}` is not WIDTHxHEIGHT (e.g. 256x256)");
+    let (w, h) = s.split_once(['x', 'X']).ok_or_else(bad)?;
+    let w: u32 = w.trim().parse().map_err(|_| bad())?;
+    let h: u32 = h.trim().parse().map_err(|_| bad())?;
+    if w == 0 || h == 0 {
+        return Err(bad());
+    }
+    Ok((w, h))
+}
+
+fn yes_no(b: bool) -> &'static str {
+    if b {
+        "yes"
+    } else {
+        "no"
+    }
+}
+
+pub fn run(args: &DoctorArgs, global: &super::Global) -> anyhow::Result<()> {
+    let shaders = ShaderLibrary::load(global.shader_dir.as_deref())?;
+    let options = ContextOptions { device: global.device.clone(), shaders: Some(shaders), ..Default::default() };
+    let ctx = GpuContext::new(&options)?;
+
+    let loader = ctx.loader();
+    println!("Vulkan loader: API {} ({})", gpu::version_string(loader.api_version), loader.library_display());
+    println!("Devices:");
+    for a in ctx.adapters() {
+        println!("  {}: {} ({}, Vulkan {})", a.index, a.name, a.device_type, gpu::version_string(a.api_version));
+    }
+    let info = ctx.info();
+    println!("Selected device: {}", info.name);
+    println!("  type: {}", info.device_type);
+    println!("  driver: {} ({})", info.driver_name, info.driver_info);
+    println!("  API version: {}", gpu::version_string(info.api_version));
+    println!("  vendor id: {:#06x}, device id: {:#06x}", info.vendor_id, info.device_id);
+    println!("  subgroup size: {}", info.subgroup_size);
+    println!(
+        "  maxStorageBufferRange: {} bytes ({} MiB)",
+        info.max_storage_buffer_range,
+        info.max_storage_buffer_range >> 20
+    );
+    let [gx, gy, gz] = info.max_compute_work_group_size;
+    println!("  maxComputeWorkGroupSize: {gx}x{gy}x{gz} ({} invocations)", info.max_compute_work_group_invocations);
+    println!("  timestampPeriod: {} ns", info.timestamp_period);
+    println!("  validation: {}", if ctx.validation_enabled() { "on (with synchronization validation)" } else { "off" });
+    match ctx.shaders().origin() {
+        ShaderOrigin::Embedded => println!("  shaders: embedded"),
+        ShaderOrigin::Folder(p) => println!("  shaders: compiled from {}", p.display()),
+    }
+    println!("Features esvo uses:");
+    for (name, present) in &info.features {
+        println!("  {name}: {}", yes_no(*present));
+    }
+
+    let (width, height) = args.size;
+    let result = gpu::first_light(&ctx, width, height).context("first-light dispatch")?;
+    if result.mismatches > 0 {
+        bail!(
+            "first light: {} of {} pixels differ from the CPU reference",
+            result.mismatches,
+            width as u64 * height as u64
+        );
+    }
+    println!("First light: {width}x{height}, every pixel matches the CPU reference");
+    let messages = ctx.take_validation_messages();
+    if let Some(first) = messages.first() {
+        bail!("{} validation message(s), the first: {first}", messages.len());
+    }
+    write_png(&args.out, width, height, result.pixels)?;
+    println!("Wrote {}", args.out.display());
+    Ok(())
+}
+
+/// Writes through a temporary file in the same folder and renames it, so no half-written
+/// PNG is left behind.
+fn write_png(path: &Path, width: u32, height: u32, pixels: Vec<u8>) -> anyhow::Result<()> {
+    let dir = match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    let file_name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "image.png".into());
+    let tmp = dir.join(format!(".{file_name}.tmp-{}", std::process::id()));
+    let Some(image) = image::RgbaImage::from_raw(width, height, pixels) else {
+        bail!("first-light pixels do not fill a {width}x{height} image");
+    };
+    let written = image
+        .save_with_format(&tmp, image::ImageFormat::Png)
+        .map_err(anyhow::Error::from)
+        .and_then(|()| std::fs::rename(&tmp, path).map_err(anyhow::Error::from));
+    if let Err(e) = written {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(e.context(format!("writing {}", path.display())));
+    }
+    Ok(())
 }

@@ -1,0 +1,145 @@
+//! Compute pipelines from SPIR-V words, with their pipeline layout and push constants.
+
+use ash::vk;
+
+use super::context::GpuContext;
+use super::descriptor::{BindingKind, DescriptorPool, DescriptorSet, DescriptorSetLayout, Resource};
+use super::error::{GpuError, GpuResult};
+
+/// A compute pipeline and its layout. Entry point `main`.
+pub struct ComputePipeline {
+    ctx: GpuContext,
+    layout: vk::PipelineLayout,
+    raw: vk::Pipeline,
+    push_constant_size: u32,
+    name: String,
+}
+
+impl GpuContext {
+    /// Builds a pipeline from SPIR-V with `set_layouts` as sets 0.. and `push_constant_size`
+    /// bytes of push constants (a multiple of 4, 0 for none).
+    pub fn create_compute_pipeline(
+        &self,
+        name: &str,
+        spirv: &[u32],
+        set_layouts: &[&DescriptorSetLayout],
+        push_constant_size: u32,
+    ) -> GpuResult<ComputePipeline> {
+        if spirv.first() != Some(&0x0723_0203) {
+            return Err(GpuError::InvalidArgument(format!("pipeline `{name}`: not SPIR-V (bad magic)")));
+        }
+        let max = self.info().max_push_constants_size;
+        if push_constant_size % 4 != 0 || push_constant_size > max {
+            return Err(GpuError::InvalidArgument(format!(
+                "pipeline `{name}`: {push_constant_size} push-constant bytes (multiple of 4, at most {max})"
+            )));
+        }
+        let device = self.device();
+        let module_info = vk::ShaderModuleCreateInfo::default().code(spirv);
+        // SAFETY: the words start with the SPIR-V magic; the driver validates the rest.
+        let module = unsafe { device.create_shader_module(&module_info, None) }
+            .map_err(|r| self.vk_err("vkCreateShaderModule", r))?;
+        self.name_object(module, &format!("{name} module"));
+        let result = self.build_pipeline(name, module, set_layouts, push_constant_size);
+        // SAFETY: a module may be destroyed once pipelines using it exist (or failed).
+        unsafe { device.destroy_shader_module(module, None) };
+        result
+    }
+
+    fn build_pipeline(
+        &self,
+        name: &str,
+        module: vk::ShaderModule,
+        set_layouts: &[&DescriptorSetLayout],
+        push_constant_size: u32,
+    ) -> GpuResult<ComputePipeline> {
+        let device = self.device();
+        let raw_layouts: Vec<vk::DescriptorSetLayout> = set_layouts.iter().map(|l| l.raw()).collect();
+        let ranges = [vk::PushConstantRange::default()
+            .stage_flags(vk::ShaderStageFlags::COMPUTE)
+            .offset(0)
+            .size(push_constant_size)];
+        let mut layout_info = vk::PipelineLayoutCreateInfo::default().set_layouts(&raw_layouts);
+        if push_constant_size > 0 {
+            layout_info = layout_info.push_constant_ranges(&ranges);
+        }
+        // SAFETY: live set layouts of this device; a valid push-constant range.
+        let layout = unsafe { device.create_pipeline_layout(&layout_info, None) }
+            .map_err(|r| self.vk_err("vkCreatePipelineLayout", r))?;
+        self.name_object(layout, &format!("{name} layout"));
+        let mut pipeline =
+            ComputePipeline { ctx: self.clone(), layout, raw: vk::Pipeline::null(), push_constant_size, name: name.into() };
+        let stage = vk::PipelineShaderStageCreateInfo::default()
+            .stage(vk::ShaderStageFlags::COMPUTE)
+            .module(module)
+            .name(c"main");
+        let info = [vk::ComputePipelineCreateInfo::default().stage(stage).layout(layout)];
+        // SAFETY: module and layout are live; one create info, no pipeline cache.
+        let created = unsafe { device.create_compute_pipelines(vk::PipelineCache::null(), &info, None) };
+        pipeline.raw = match created {
+            Ok(p) => p.first().copied().unwrap_or_default(),
+            Err((_, r)) => return Err(self.vk_err("vkCreateComputePipelines", r)),
+        };
+        self.name_object(pipeline.raw, name);
+        Ok(pipeline)
+    }
+
+    /// A kernel from this context's shader library by name (see [`crate::shaders`]).
+    pub fn create_kernel(
+        &self,
+        shader: &str,
+        bindings: &[BindingKind],
+        push_constant_size: u32,
+    ) -> GpuResult<ComputeKernel> {
+        let words = self.shaders().get(shader)?;
+        let set_layout = self.create_descriptor_set_layout(&format!("{shader} set 0"), bindings)?;
+        let pipeline = self.create_compute_pipeline(shader, words, &[&set_layout], push_constant_size)?;
+        Ok(ComputeKernel { pipeline, set_layout })
+    }
+}
+
+impl ComputePipeline {
+    pub fn raw(&self) -> vk::Pipeline {
+        self.raw
+    }
+    pub fn layout(&self) -> vk::PipelineLayout {
+        self.layout
+    }
+    pub fn push_constant_size(&self) -> u32 {
+        self.push_constant_size
+    }
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+    pub(crate) fn context(&self) -> &GpuContext {
+        &self.ctx
+    }
+}
+
+impl Drop for ComputePipeline {
+    fn drop(&mut self) {
+        // SAFETY: esvo created both; by the ownership contract the GPU no longer uses them.
+        unsafe {
+            if self.raw != vk::Pipeline::null() {
+                self.ctx.device().destroy_pipeline(self.raw, None);
+            }
+            self.ctx.device().destroy_pipeline_layout(self.layout, None);
+        }
+    }
+}
+
+/// The common case: one pipeline with one descriptor set (set 0) of `bindings`.
+pub struct ComputeKernel {
+    pub pipeline: ComputePipeline,
+    pub set_layout: DescriptorSetLayout,
+}
+
+impl ComputeKernel {
+    /// A set for this kernel with `resources[i]` in binding `i` (from its own small pool).
+    pub fn descriptor_set(&self, resources: &[Resource<'_>]) -> GpuResult<DescriptorSet> {
+        let ctx = self.pipeline.context();
+        let name = format!("{} set", self.pipeline.name());
+        let pool: DescriptorPool = ctx.create_descriptor_pool(&format!("{name} pool"), &self.set_layout, 1)?;
+        pool.allocate(&name, &self.set_layout, resources)
+    }
+}
