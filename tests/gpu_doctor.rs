@@ -1,0 +1,121 @@
+//! `esvo doctor` end to end, and one-line errors for bad devices and a missing loader.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn esvo(args: &[&str], env: &[(&str, &str)]) -> Output {
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_esvo"));
+    cmd.args(args).env_remove("ESVO_DEVICE").env_remove("ESVO_SHADER_DIR").env_remove("ESVO_VULKAN_LIBRARY");
+    cmd.env("ESVO_VALIDATION", "1");
+    for (k, v) in env {
+        cmd.env(k, v);
+    }
+    cmd.output().expect("run esvo")
+}
+
+fn text(bytes: &[u8]) -> String {
+    String::from_utf8_lossy(bytes).into_owned()
+}
+
+/// Exactly one stderr line, starting `esvo:`, a failure status and no panic.
+fn assert_one_line_error(out: &Output) -> String {
+    let stderr = text(&out.stderr);
+    assert!(!out.status.success(), "expected failure; stdout:\n{}", text(&out.stdout));
+    assert!(!stderr.contains("panicked"), "panic: {stderr}");
+    let lines: Vec<&str> = stderr.lines().collect();
+    assert_eq!(lines.len(), 1, "stderr must be one line: {stderr:?}");
+    assert!(lines[0].starts_with("esvo: "), "{stderr:?}");
+    lines[0].to_string()
+}
+
+fn assert_doctor_ok(out: &Output, png: &Path) -> String {
+    let stdout = text(&out.stdout);
+    assert!(out.status.success(), "doctor failed:\nstdout:\n{stdout}\nstderr:\n{}", text(&out.stderr));
+    assert!(stdout.contains("llvmpipe"), "{stdout}");
+    assert!(stdout.contains("subgroup size: 8"), "{stdout}");
+    assert!(stdout.contains("maxStorageBufferRange: 134217728"), "{stdout}");
+    assert!(stdout.contains("every pixel matches"), "{stdout}");
+    assert!(stdout.contains(&png.display().to_string()), "{stdout}");
+    let image = image::open(png).expect("readable PNG").to_rgba8();
+    assert_eq!(image.dimensions(), (64, 32));
+    assert_eq!(image.get_pixel(5, 3).0, esvo::gpu::first_light_pixel(5, 3));
+    assert_eq!(image.get_pixel(63, 31).0, esvo::gpu::first_light_pixel(63, 31));
+    stdout
+}
+
+#[test]
+fn doctor_names_llvmpipe_and_writes_the_png() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let png = dir.path().join("nested/first-light.png");
+    let out = esvo(&["doctor", "--size", "64x32", "--out", png.to_str().expect("utf-8 path")], &[]);
+    let stdout = assert_doctor_ok(&out, &png);
+    assert!(stdout.contains("validation: on"), "{stdout}");
+    assert!(stdout.contains("shaders: embedded"), "{stdout}");
+    assert!(stdout.contains("VK_KHR_shader_clock: yes"), "{stdout}");
+    assert!(stdout.contains("subgroup ballot: yes"), "{stdout}");
+    // Only the PNG: no temporary file left behind.
+    let names: Vec<_> = std::fs::read_dir(png.parent().expect("parent")).expect("list").collect();
+    assert_eq!(names.len(), 1);
+}
+
+#[test]
+fn doctor_selects_by_index_and_name() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let png = dir.path().join("a.png");
+    let png_s = png.to_str().expect("utf-8 path");
+    assert_doctor_ok(&esvo(&["doctor", "--device", "0", "--size", "64x32", "--out", png_s], &[]), &png);
+    assert_doctor_ok(&esvo(&["doctor", "--size", "64x32", "--out", png_s], &[("ESVO_DEVICE", "LLVMpipe")]), &png);
+}
+
+#[test]
+fn doctor_with_shader_dir_compiles_glsl() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let png = dir.path().join("b.png");
+    let out = esvo(
+        &["doctor", "--size", "64x32", "--out", png.to_str().expect("utf-8 path")],
+        &[("ESVO_SHADER_DIR", "glsl")],
+    );
+    let stdout = assert_doctor_ok(&out, &png);
+    assert!(stdout.contains("shaders: compiled from glsl"), "{stdout}");
+}
+
+#[test]
+fn broken_shader_dir_names_file_and_line() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    std::fs::write(dir.path().join("first_light.comp"), "#version 460\nlayout(local_size_x = 1) in;\nvoid main() {\n    undefined_thing = 1;\n}\n")
+        .expect("write kernel");
+    let shader_dir = dir.path().to_str().expect("utf-8 path");
+    let out = esvo(&["doctor", "--shader-dir", shader_dir, "--out", "/nonexistent/never.png"], &[]);
+    let line = assert_one_line_error(&out);
+    assert!(line.contains("first_light.comp:4: error"), "{line}");
+    assert!(line.contains("undefined_thing"), "{line}");
+}
+
+#[test]
+fn bad_device_index_is_one_line() {
+    let line = assert_one_line_error(&esvo(&["doctor", "--device", "99"], &[]));
+    assert!(line.contains("`99`") && line.contains("llvmpipe"), "{line}");
+}
+
+#[test]
+fn bad_device_name_is_one_line() {
+    let line = assert_one_line_error(&esvo(&["--device", "no-such-gpu", "doctor"], &[]));
+    assert!(line.contains("no-such-gpu") && line.contains("0: llvmpipe"), "{line}");
+    let line = assert_one_line_error(&esvo(&["doctor"], &[("ESVO_DEVICE", "no-such-gpu")]));
+    assert!(line.contains("no-such-gpu"), "{line}");
+}
+
+#[test]
+fn missing_loader_is_one_line() {
+    let out = esvo(&["doctor"], &[("ESVO_VULKAN_LIBRARY", "/nonexistent/libvulkan.so.1")]);
+    let line = assert_one_line_error(&out);
+    assert!(line.contains("/nonexistent/libvulkan.so.1"), "{line}");
+    assert!(line.contains("Vulkan loader"), "{line}");
+}
+
+#[test]
+fn bad_size_is_rejected() {
+    let out = esvo(&["doctor", "--size", "0x4"], &[]);
+    assert!(!out.status.success());
+    assert!(!text(&out.stderr).contains("panicked"));
+}
