@@ -4,7 +4,7 @@ use ash::vk;
 use gpu_allocator::vulkan::{Allocation, AllocationCreateDesc, AllocationScheme};
 use gpu_allocator::MemoryLocation;
 
-use super::context::GpuContext;
+use super::context::{GpuContext, Retired};
 use super::debug::lock;
 use super::error::{GpuError, GpuResult};
 
@@ -198,12 +198,7 @@ impl Buffer {
 
 impl Drop for Buffer {
     fn drop(&mut self) {
-        // SAFETY: esvo created `raw`; by the ownership contract the GPU no longer uses it.
-        unsafe { self.ctx.device().destroy_buffer(self.raw, None) };
-        if let Some(allocation) = self.allocation.take() {
-            if let Err(e) = lock(&self.ctx.shared.allocator).free(allocation) {
-                log::warn!("freeing buffer `{}`: {e}", self.name);
-            }
-        }
+        let memory = self.allocation.take().map(Retired::Memory);
+        self.ctx.shared.release(std::iter::once(Retired::Buffer(self.raw)).chain(memory));
     }
 }

@@ -87,6 +87,8 @@ pub(crate) struct Shared {
     /// Fences and pools of submissions that timed out: still in use by the device, so
     /// they are destroyed only after the device is idle.
     pub(crate) abandoned: Mutex<Vec<(vk::Fence, vk::CommandPool)>>,
+    /// Objects dropped while abandoned work may still use them: destroyed once it is done.
+    deferred: Mutex<Vec<Retired>>,
     messenger: Option<DebugMessenger>,
     owned: bool,
     validation: bool,
@@ -357,6 +359,7 @@ impl GpuContext {
             debug,
             submit_timeout: p.submit_timeout,
             abandoned: Mutex::new(Vec::new()),
+            deferred: Mutex::new(Vec::new()),
             messenger: p.messenger,
             owned: p.owned,
             validation: p.validation,
@@ -454,6 +457,79 @@ impl GpuContext {
     }
 }
 
+/// A Vulkan object (or memory) esvo created and no longer needs.
+pub(crate) enum Retired {
+    Buffer(vk::Buffer),
+    Image(vk::Image),
+    ImageView(vk::ImageView),
+    Pipeline(vk::Pipeline),
+    PipelineLayout(vk::PipelineLayout),
+    DescriptorPool(vk::DescriptorPool),
+    DescriptorSetLayout(vk::DescriptorSetLayout),
+    QueryPool(vk::QueryPool),
+    Memory(gpu_allocator::vulkan::Allocation),
+}
+
+impl Shared {
+    /// Destroys `items` now, or later if a timed-out submission may still use them.
+    pub(crate) fn release(&self, items: impl IntoIterator<Item = Retired>) {
+        if self.abandoned_work_running() {
+            lock(&self.deferred).extend(items);
+            return;
+        }
+        let earlier = std::mem::take(&mut *lock(&self.deferred));
+        for item in earlier.into_iter().chain(items) {
+            // SAFETY: no submission esvo made is still running (checked above), and by the
+            // ownership contract neither is host work using these objects.
+            unsafe { self.destroy(item) };
+        }
+    }
+
+    /// Polls timed-out submissions, cleaning up those that finished since.
+    fn abandoned_work_running(&self) -> bool {
+        let mut list = lock(&self.abandoned);
+        list.retain(|&(fence, pool)| {
+            // SAFETY: the fence is live (destroyed only here or at drop).
+            match unsafe { self.device.get_fence_status(fence) } {
+                Ok(true) => {
+                    // SAFETY: the work finished, so its fence and pool are unused.
+                    unsafe {
+                        self.device.destroy_fence(fence, None);
+                        self.device.destroy_command_pool(pool, None);
+                    }
+                    false
+                }
+                _ => true,
+            }
+        });
+        !list.is_empty()
+    }
+
+    /// # Safety
+    /// The GPU must no longer use `item`.
+    unsafe fn destroy(&self, item: Retired) {
+        let d = &self.device;
+        // SAFETY: the caller guarantees the object is unused; esvo created it on `d`.
+        unsafe {
+            match item {
+                Retired::Buffer(b) => d.destroy_buffer(b, None),
+                Retired::Image(i) => d.destroy_image(i, None),
+                Retired::ImageView(v) => d.destroy_image_view(v, None),
+                Retired::Pipeline(p) => d.destroy_pipeline(p, None),
+                Retired::PipelineLayout(l) => d.destroy_pipeline_layout(l, None),
+                Retired::DescriptorPool(p) => d.destroy_descriptor_pool(p, None),
+                Retired::DescriptorSetLayout(l) => d.destroy_descriptor_set_layout(l, None),
+                Retired::QueryPool(q) => d.destroy_query_pool(q, None),
+                Retired::Memory(a) => {
+                    if let Err(e) = lock(&self.allocator).free(a) {
+                        log::warn!("freeing GPU memory: {e}");
+                    }
+                }
+            }
+        }
+    }
+}
+
 /// Everything a finished context is made of.
 struct Parts {
     entry: ash::Entry,
@@ -532,6 +608,9 @@ impl Drop for Shared {
                     self.device.destroy_fence(fence, None);
                     self.device.destroy_command_pool(pool, None);
                 }
+            }
+            for item in std::mem::take(&mut *lock(&self.deferred)) {
+                self.destroy(item);
             }
             // The allocator frees its memory blocks on drop; it must go before the device.
             ManuallyDrop::drop(&mut self.allocator);

@@ -4,7 +4,7 @@ use ash::vk;
 use std::sync::Arc;
 
 use super::buffer::Buffer;
-use super::context::GpuContext;
+use super::context::{GpuContext, Retired};
 use super::error::{GpuError, GpuResult};
 use super::image::StorageImage;
 
@@ -103,9 +103,9 @@ impl DescriptorSetLayout {
 
 impl Drop for DescriptorSetLayout {
     fn drop(&mut self) {
-        // SAFETY: esvo created it. Pipeline layouts and sets made from it stay valid after
-        // it is destroyed; sets are only written at allocation, which borrows the layout.
-        unsafe { self.ctx.device().destroy_descriptor_set_layout(self.raw, None) };
+        // Pipeline layouts and sets made from it stay valid after it is destroyed; sets are
+        // only written at allocation, which borrows the layout.
+        self.ctx.shared.release([Retired::DescriptorSetLayout(self.raw)]);
     }
 }
 
@@ -116,9 +116,8 @@ struct PoolInner {
 
 impl Drop for PoolInner {
     fn drop(&mut self) {
-        // SAFETY: esvo created the pool; its sets die with it and every DescriptorSet holds
-        // this Arc, so none is alive.
-        unsafe { self.ctx.device().destroy_descriptor_pool(self.raw, None) };
+        // Its sets die with it; every DescriptorSet holds this Arc, so none is alive.
+        self.ctx.shared.release([Retired::DescriptorPool(self.raw)]);
     }
 }
 

@@ -5,7 +5,7 @@ use gpu_allocator::vulkan::{Allocation, AllocationCreateDesc, AllocationScheme};
 use gpu_allocator::MemoryLocation;
 
 use super::buffer::MemoryKind;
-use super::context::GpuContext;
+use super::context::{GpuContext, Retired};
 use super::debug::lock;
 use super::error::{GpuError, GpuResult};
 
@@ -166,17 +166,8 @@ impl StorageImage {
 
 impl Drop for StorageImage {
     fn drop(&mut self) {
-        // SAFETY: esvo created both; by the ownership contract the GPU no longer uses them.
-        unsafe {
-            if self.view != vk::ImageView::null() {
-                self.ctx.device().destroy_image_view(self.view, None);
-            }
-            self.ctx.device().destroy_image(self.raw, None);
-        }
-        if let Some(allocation) = self.allocation.take() {
-            if let Err(e) = lock(&self.ctx.shared.allocator).free(allocation) {
-                log::warn!("freeing image `{}`: {e}", self.name);
-            }
-        }
+        let view = (self.view != vk::ImageView::null()).then_some(Retired::ImageView(self.view));
+        let memory = self.allocation.take().map(Retired::Memory);
+        self.ctx.shared.release(view.into_iter().chain([Retired::Image(self.raw)]).chain(memory));
     }
 }

@@ -2,7 +2,7 @@
 
 use ash::vk;
 
-use super::context::GpuContext;
+use super::context::{GpuContext, Retired};
 use super::descriptor::{BindingKind, DescriptorPool, DescriptorSet, DescriptorSetLayout, Resource};
 use super::error::{GpuError, GpuResult};
 
@@ -118,13 +118,8 @@ impl ComputePipeline {
 
 impl Drop for ComputePipeline {
     fn drop(&mut self) {
-        // SAFETY: esvo created both; by the ownership contract the GPU no longer uses them.
-        unsafe {
-            if self.raw != vk::Pipeline::null() {
-                self.ctx.device().destroy_pipeline(self.raw, None);
-            }
-            self.ctx.device().destroy_pipeline_layout(self.layout, None);
-        }
+        let pipeline = (self.raw != vk::Pipeline::null()).then_some(Retired::Pipeline(self.raw));
+        self.ctx.shared.release(pipeline.into_iter().chain([Retired::PipelineLayout(self.layout)]));
     }
 }
 

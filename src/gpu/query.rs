@@ -3,7 +3,7 @@
 
 use ash::vk;
 
-use super::context::GpuContext;
+use super::context::{GpuContext, Retired};
 use super::error::{GpuError, GpuResult};
 
 /// Which query pool kind.
@@ -103,7 +103,6 @@ impl QueryPool {
 
 impl Drop for QueryPool {
     fn drop(&mut self) {
-        // SAFETY: esvo created it; by the ownership contract the GPU no longer uses it.
-        unsafe { self.ctx.device().destroy_query_pool(self.raw, None) };
+        self.ctx.shared.release([Retired::QueryPool(self.raw)]);
     }
 }

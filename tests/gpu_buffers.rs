@@ -1,0 +1,131 @@
+//! Buffers (upload, device-local, readback), push constants, timestamps, pipeline
+//! statistics and the submission timeout.
+
+mod gpu_common;
+
+use esvo::gpu::{ash::vk, BindingKind, ContextOptions, GpuContext, GpuError, MemoryKind, QueryKind, Resource};
+use gpu_common::{assert_clean, context, context_with};
+use std::time::Duration;
+
+fn lcg(mut v: u32, iterations: u32) -> u32 {
+    for _ in 0..iterations {
+        v = v.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+    }
+    v
+}
+
+fn push(iterations: u32, count: u32) -> Vec<u8> {
+    [iterations, count].iter().flat_map(|v| v.to_ne_bytes()).collect()
+}
+
+fn spin(ctx: &GpuContext) -> esvo::gpu::ComputeKernel {
+    ctx.create_kernel("spin", &[BindingKind::StorageBuffer], 8).expect("spin kernel")
+}
+
+#[test]
+fn upload_dispatch_read_back() {
+    let ctx = context();
+    let input: Vec<u32> = (0..300u32).map(|i| i.wrapping_mul(2_654_435_761)).collect();
+    let data = ctx.upload_buffer("spin data", &input, vk::BufferUsageFlags::STORAGE_BUFFER).expect("upload");
+    assert_eq!(data.kind(), MemoryKind::DeviceLocal);
+    assert_eq!(ctx.read_buffer::<u32>(&data).expect("read back"), input, "upload round trip");
+    let kernel = spin(&ctx);
+    let set = kernel.descriptor_set(&[Resource::Buffer(&data)]).expect("set");
+    ctx.one_shot("spin", |rec| {
+        rec.dispatch_pass("spin", &kernel.pipeline, &[&set], &push(5, 300), [5, 1, 1])?;
+        rec.compute_to_transfer_barrier();
+        Ok(())
+    })
+    .expect("dispatch");
+    let out: Vec<u32> = ctx.read_buffer(&data).expect("read back");
+    let expected: Vec<u32> = input.iter().map(|&v| lcg(v, 5)).collect();
+    assert_eq!(out, expected);
+    assert_clean(&ctx);
+}
+
+#[test]
+fn host_visible_buffers_write_and_read() {
+    let ctx = context();
+    let mut up = ctx.create_buffer("up", 64, vk::BufferUsageFlags::STORAGE_BUFFER, MemoryKind::Upload).expect("up");
+    up.write(8, &[1u32, 2, 3]).expect("write");
+    assert_eq!(&up.read::<u32>().expect("read")[2..5], &[1, 2, 3]);
+    assert!(matches!(up.write(60, &[1u32, 2]), Err(GpuError::InvalidArgument(_))), "overrun refused");
+    let down = ctx.create_buffer("down", 64, vk::BufferUsageFlags::empty(), MemoryKind::Readback).expect("down");
+    ctx.one_shot("copy", |rec| {
+        rec.host_to_transfer_barrier();
+        rec.copy_buffer(&up, &down, 64)?;
+        rec.to_host_barrier();
+        Ok(())
+    })
+    .expect("copy");
+    assert_eq!(&down.read::<u32>().expect("read")[2..5], &[1, 2, 3]);
+    let err = ctx.create_buffer("empty", 0, vk::BufferUsageFlags::STORAGE_BUFFER, MemoryKind::DeviceLocal);
+    assert!(matches!(err, Err(GpuError::InvalidArgument(_))), "size 0 refused before Vulkan sees it");
+    let local =
+        ctx.create_buffer("local", 16, vk::BufferUsageFlags::STORAGE_BUFFER, MemoryKind::DeviceLocal).expect("local");
+    let wrong = esvo::gpu::ComputeKernel::descriptor_set(&spin(&ctx), &[Resource::Buffer(&down)]);
+    assert!(matches!(wrong, Err(GpuError::InvalidArgument(_))), "buffer without STORAGE usage refused");
+    if ctx.info().enabled.buffer_device_address {
+        let bda = ctx
+            .create_buffer(
+                "bda",
+                16,
+                vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::SHADER_DEVICE_ADDRESS,
+                MemoryKind::DeviceLocal,
+            )
+            .expect("bda");
+        assert!(bda.device_address().is_some_and(|a| a != 0));
+    }
+    assert_eq!(local.device_address(), None);
+    assert_clean(&ctx);
+}
+
+#[test]
+fn timestamps_and_invocation_counts() {
+    let ctx = context();
+    assert!(ctx.info().timestamp_period > 0.0);
+    let data = ctx.create_buffer("data", 256 * 4, vk::BufferUsageFlags::STORAGE_BUFFER, MemoryKind::DeviceLocal).expect("data");
+    let kernel = spin(&ctx);
+    let set = kernel.descriptor_set(&[Resource::Buffer(&data)]).expect("set");
+    let times = ctx.create_query_pool("times", QueryKind::Timestamp, 2).expect("timestamps");
+    let stats = ctx.create_query_pool("stats", QueryKind::ComputeInvocations, 1).expect("statistics");
+    ctx.one_shot("timed", |rec| {
+        rec.reset_queries(&times)?;
+        rec.reset_queries(&stats)?;
+        rec.fill_buffer(&data, 1)?;
+        rec.transfer_to_compute_barrier();
+        rec.write_timestamp(&times, 0)?;
+        rec.begin_statistics(&stats, 0)?;
+        rec.dispatch_pass("spin", &kernel.pipeline, &[&set], &push(20_000, 256), [4, 1, 1])?;
+        rec.end_statistics(&stats, 0)?;
+        rec.write_timestamp(&times, 1)?;
+        Ok(())
+    })
+    .expect("dispatch");
+    let ns = times.read_timestamps_ns().expect("read timestamps");
+    assert!(ns[1] > ns[0], "the dispatch took no time: {ns:?}");
+    assert_eq!(stats.read_raw().expect("read statistics"), vec![256], "4 groups of 64 invocations");
+    assert!(matches!(stats.read_timestamps_ns(), Err(GpuError::InvalidArgument(_))));
+    assert_clean(&ctx);
+}
+
+#[test]
+fn a_long_dispatch_times_out_with_its_label() {
+    let ctx = context_with(ContextOptions { submit_timeout: Duration::from_millis(1), ..Default::default() });
+    let data = ctx.create_buffer("data", 64 * 4, vk::BufferUsageFlags::STORAGE_BUFFER, MemoryKind::DeviceLocal).expect("data");
+    let kernel = spin(&ctx);
+    let set = kernel.descriptor_set(&[Resource::Buffer(&data)]).expect("set");
+    // About 0.1-1 s of work on one lane of lavapipe: far beyond the 1 ms limit.
+    let result = ctx.one_shot("long work", |rec| rec.dispatch_pass("spin forever", &kernel.pipeline, &[&set], &push(200_000_000, 1), [1, 1, 1]));
+    match result {
+        Err(GpuError::Timeout { last_label, .. }) => assert_eq!(last_label.as_deref(), Some("spin forever")),
+        other => panic!("expected a timeout, got {other:?}"),
+    }
+    let message = GpuError::Timeout { seconds: 0.001, last_label: Some("spin forever".into()) }.to_string();
+    assert!(message.contains("spin forever"));
+    // Dropping waits for the abandoned work before destroying anything.
+    let log = ctx.validation_log();
+    drop((set, kernel, data, ctx));
+    let messages = log.take();
+    assert!(messages.is_empty(), "{messages:#?}");
+}
