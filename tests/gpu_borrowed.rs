@@ -48,8 +48,12 @@ fn host_lends_its_device_to_esvo() {
     let instance = unsafe { entry.create_instance(&info, None) }.expect("host instance");
     let debug = ash::ext::debug_utils::Instance::new(&entry, &instance);
     let messenger_info = vk::DebugUtilsMessengerCreateInfoEXT::default()
-        .message_severity(vk::DebugUtilsMessageSeverityFlagsEXT::WARNING | vk::DebugUtilsMessageSeverityFlagsEXT::ERROR)
-        .message_type(vk::DebugUtilsMessageTypeFlagsEXT::VALIDATION | vk::DebugUtilsMessageTypeFlagsEXT::PERFORMANCE)
+        .message_severity(
+            vk::DebugUtilsMessageSeverityFlagsEXT::WARNING | vk::DebugUtilsMessageSeverityFlagsEXT::ERROR,
+        )
+        .message_type(
+            vk::DebugUtilsMessageTypeFlagsEXT::VALIDATION | vk::DebugUtilsMessageTypeFlagsEXT::PERFORMANCE,
+        )
         .pfn_user_callback(Some(host_callback));
     // SAFETY: the instance has VK_EXT_debug_utils; the callback uses only a static.
     let messenger = unsafe { debug.create_debug_utils_messenger(&messenger_info, None) }.expect("messenger");
@@ -58,9 +62,12 @@ fn host_lends_its_device_to_esvo() {
     let physical = unsafe { instance.enumerate_physical_devices() }.expect("devices")[0];
     // SAFETY: `physical` belongs to the instance.
     let families = unsafe { instance.get_physical_device_queue_family_properties(physical) };
-    let family = families.iter().position(|f| f.queue_flags.contains(vk::QueueFlags::COMPUTE)).expect("compute") as u32;
+    let family =
+        families.iter().position(|f| f.queue_flags.contains(vk::QueueFlags::COMPUTE)).expect("compute")
+            as u32;
     let priorities = [1.0f32];
-    let queues = [vk::DeviceQueueCreateInfo::default().queue_family_index(family).queue_priorities(&priorities)];
+    let queues =
+        [vk::DeviceQueueCreateInfo::default().queue_family_index(family).queue_priorities(&priorities)];
     let base = vk::PhysicalDeviceFeatures::default().shader_int64(true);
     let device_info = vk::DeviceCreateInfo::default().queue_create_infos(&queues).enabled_features(&base);
     // SAFETY: lavapipe supports shaderInt64; valid create info.

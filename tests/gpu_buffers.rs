@@ -3,7 +3,9 @@
 
 mod gpu_common;
 
-use esvo::gpu::{ash::vk, BindingKind, ContextOptions, GpuContext, GpuError, MemoryKind, QueryKind, Resource};
+use esvo::gpu::{
+    ash::vk, BindingKind, ContextOptions, GpuContext, GpuError, MemoryKind, QueryKind, Resource,
+};
 use gpu_common::{assert_clean, context, context_with};
 use std::time::Duration;
 
@@ -46,11 +48,13 @@ fn upload_dispatch_read_back() {
 #[test]
 fn host_visible_buffers_write_and_read() {
     let ctx = context();
-    let mut up = ctx.create_buffer("up", 64, vk::BufferUsageFlags::STORAGE_BUFFER, MemoryKind::Upload).expect("up");
+    let mut up =
+        ctx.create_buffer("up", 64, vk::BufferUsageFlags::STORAGE_BUFFER, MemoryKind::Upload).expect("up");
     up.write(8, &[1u32, 2, 3]).expect("write");
     assert_eq!(&up.read::<u32>().expect("read")[2..5], &[1, 2, 3]);
     assert!(matches!(up.write(60, &[1u32, 2]), Err(GpuError::InvalidArgument(_))), "overrun refused");
-    let down = ctx.create_buffer("down", 64, vk::BufferUsageFlags::empty(), MemoryKind::Readback).expect("down");
+    let down =
+        ctx.create_buffer("down", 64, vk::BufferUsageFlags::empty(), MemoryKind::Readback).expect("down");
     ctx.one_shot("copy", |rec| {
         rec.host_to_transfer_barrier();
         rec.copy_buffer(&up, &down, 64)?;
@@ -61,8 +65,9 @@ fn host_visible_buffers_write_and_read() {
     assert_eq!(&down.read::<u32>().expect("read")[2..5], &[1, 2, 3]);
     let err = ctx.create_buffer("empty", 0, vk::BufferUsageFlags::STORAGE_BUFFER, MemoryKind::DeviceLocal);
     assert!(matches!(err, Err(GpuError::InvalidArgument(_))), "size 0 refused before Vulkan sees it");
-    let local =
-        ctx.create_buffer("local", 16, vk::BufferUsageFlags::STORAGE_BUFFER, MemoryKind::DeviceLocal).expect("local");
+    let local = ctx
+        .create_buffer("local", 16, vk::BufferUsageFlags::STORAGE_BUFFER, MemoryKind::DeviceLocal)
+        .expect("local");
     let wrong = esvo::gpu::ComputeKernel::descriptor_set(&spin(&ctx), &[Resource::Buffer(&down)]);
     assert!(matches!(wrong, Err(GpuError::InvalidArgument(_))), "buffer without STORAGE usage refused");
     if ctx.info().enabled.buffer_device_address {
@@ -84,7 +89,9 @@ fn host_visible_buffers_write_and_read() {
 fn timestamps_and_invocation_counts() {
     let ctx = context();
     assert!(ctx.info().timestamp_period > 0.0);
-    let data = ctx.create_buffer("data", 256 * 4, vk::BufferUsageFlags::STORAGE_BUFFER, MemoryKind::DeviceLocal).expect("data");
+    let data = ctx
+        .create_buffer("data", 256 * 4, vk::BufferUsageFlags::STORAGE_BUFFER, MemoryKind::DeviceLocal)
+        .expect("data");
     let kernel = spin(&ctx);
     let set = kernel.descriptor_set(&[Resource::Buffer(&data)]).expect("set");
     let times = ctx.create_query_pool("times", QueryKind::Timestamp, 2).expect("timestamps");
@@ -112,11 +119,15 @@ fn timestamps_and_invocation_counts() {
 #[test]
 fn a_long_dispatch_times_out_with_its_label() {
     let ctx = context_with(ContextOptions { submit_timeout: Duration::from_millis(1), ..Default::default() });
-    let data = ctx.create_buffer("data", 64 * 4, vk::BufferUsageFlags::STORAGE_BUFFER, MemoryKind::DeviceLocal).expect("data");
+    let data = ctx
+        .create_buffer("data", 64 * 4, vk::BufferUsageFlags::STORAGE_BUFFER, MemoryKind::DeviceLocal)
+        .expect("data");
     let kernel = spin(&ctx);
     let set = kernel.descriptor_set(&[Resource::Buffer(&data)]).expect("set");
     // About 0.1-1 s of work on one lane of lavapipe: far beyond the 1 ms limit.
-    let result = ctx.one_shot("long work", |rec| rec.dispatch_pass("spin forever", &kernel.pipeline, &[&set], &push(200_000_000, 1), [1, 1, 1]));
+    let result = ctx.one_shot("long work", |rec| {
+        rec.dispatch_pass("spin forever", &kernel.pipeline, &[&set], &push(200_000_000, 1), [1, 1, 1])
+    });
     match result {
         Err(GpuError::Timeout { last_label, .. }) => assert_eq!(last_label.as_deref(), Some("spin forever")),
         other => panic!("expected a timeout, got {other:?}"),

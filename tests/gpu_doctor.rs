@@ -64,7 +64,10 @@ fn doctor_selects_by_index_and_name() {
     let png = dir.path().join("a.png");
     let png_s = png.to_str().expect("utf-8 path");
     assert_doctor_ok(&esvo(&["doctor", "--device", "0", "--size", "64x32", "--out", png_s], &[]), &png);
-    assert_doctor_ok(&esvo(&["doctor", "--size", "64x32", "--out", png_s], &[("ESVO_DEVICE", "LLVMpipe")]), &png);
+    assert_doctor_ok(
+        &esvo(&["doctor", "--size", "64x32", "--out", png_s], &[("ESVO_DEVICE", "LLVMpipe")]),
+        &png,
+    );
 }
 
 #[test]
@@ -82,8 +85,11 @@ fn doctor_with_shader_dir_compiles_glsl() {
 #[test]
 fn broken_shader_dir_names_file_and_line() {
     let dir = tempfile::tempdir().expect("tempdir");
-    std::fs::write(dir.path().join("first_light.comp"), "#version 460\nlayout(local_size_x = 1) in;\nvoid main() {\n    undefined_thing = 1;\n}\n")
-        .expect("write kernel");
+    std::fs::write(
+        dir.path().join("first_light.comp"),
+        "#version 460\nlayout(local_size_x = 1) in;\nvoid main() {\n    undefined_thing = 1;\n}\n",
+    )
+    .expect("write kernel");
     let shader_dir = dir.path().to_str().expect("utf-8 path");
     let out = esvo(&["doctor", "--shader-dir", shader_dir, "--out", "/nonexistent/never.png"], &[]);
     let line = assert_one_line_error(&out);

@@ -56,7 +56,11 @@ fn unknown_name_lists_the_available_ones() {
 fn broken_kernel_names_file_and_line() {
     let dir = tempfile::tempdir().expect("tempdir");
     write(dir.path(), "good.comp", "#version 460\nlayout(local_size_x = 1) in;\nvoid main() {}\n");
-    write(dir.path(), "bad.comp", "#version 460\nlayout(local_size_x = 1) in;\n\nvoid main() {\n    int x = ;\n}\n");
+    write(
+        dir.path(),
+        "bad.comp",
+        "#version 460\nlayout(local_size_x = 1) in;\n\nvoid main() {\n    int x = ;\n}\n",
+    );
     let err = ShaderLibrary::from_dir(dir.path()).expect_err("must fail");
     let ShaderError::Compile(located) = &err else { panic!("not a compile error: {err}") };
     assert!(located.file.ends_with("bad.comp"), "{located:?}");
@@ -68,7 +72,11 @@ fn broken_kernel_names_file_and_line() {
 fn error_inside_an_include_names_the_include() {
     let dir = tempfile::tempdir().expect("tempdir");
     write(dir.path(), "include/helpers.glsl", "// helpers\nfloat broken( {\n");
-    write(dir.path(), "k.comp", "#version 460\n#include <helpers.glsl>\nlayout(local_size_x = 1) in;\nvoid main() {}\n");
+    write(
+        dir.path(),
+        "k.comp",
+        "#version 460\n#include <helpers.glsl>\nlayout(local_size_x = 1) in;\nvoid main() {}\n",
+    );
     let err = ShaderLibrary::from_dir(dir.path()).expect_err("must fail").to_string();
     assert!(err.contains("helpers.glsl:2: error"), "{err}");
 }
@@ -76,7 +84,11 @@ fn error_inside_an_include_names_the_include() {
 #[test]
 fn missing_include_is_reported() {
     let dir = tempfile::tempdir().expect("tempdir");
-    write(dir.path(), "k.comp", "#version 460\n#include \"nowhere.glsl\"\nlayout(local_size_x = 1) in;\nvoid main() {}\n");
+    write(
+        dir.path(),
+        "k.comp",
+        "#version 460\n#include \"nowhere.glsl\"\nlayout(local_size_x = 1) in;\nvoid main() {}\n",
+    );
     let err = ShaderLibrary::from_dir(dir.path()).expect_err("must fail").to_string();
     assert!(err.contains("k.comp:2") && err.contains("nowhere.glsl"), "{err}");
 }
@@ -103,7 +115,11 @@ fn variants_and_includes_from_a_folder() {
 #[test]
 fn malformed_variant_header_names_its_line() {
     let dir = tempfile::tempdir().expect("tempdir");
-    write(dir.path(), "v.comp", "#version 460\n\n// variants: no_equals_sign\nlayout(local_size_x = 1) in;\nvoid main() {}\n");
+    write(
+        dir.path(),
+        "v.comp",
+        "#version 460\n\n// variants: no_equals_sign\nlayout(local_size_x = 1) in;\nvoid main() {}\n",
+    );
     let err = ShaderLibrary::from_dir(dir.path()).expect_err("must fail").to_string();
     assert!(err.contains("v.comp:3:") && err.contains("no_equals_sign"), "{err}");
 }

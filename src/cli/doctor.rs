@@ -38,14 +38,21 @@ fn yes_no(b: bool) -> &'static str {
 
 pub fn run(args: &DoctorArgs, global: &super::Global) -> anyhow::Result<()> {
     let shaders = ShaderLibrary::load(global.shader_dir.as_deref())?;
-    let options = ContextOptions { device: global.device.clone(), shaders: Some(shaders), ..Default::default() };
+    let options =
+        ContextOptions { device: global.device.clone(), shaders: Some(shaders), ..Default::default() };
     let ctx = GpuContext::new(&options)?;
 
     let loader = ctx.loader();
     println!("Vulkan loader: API {} ({})", gpu::version_string(loader.api_version), loader.library_display());
     println!("Devices:");
     for a in ctx.adapters() {
-        println!("  {}: {} ({}, Vulkan {})", a.index, a.name, a.device_type, gpu::version_string(a.api_version));
+        println!(
+            "  {}: {} ({}, Vulkan {})",
+            a.index,
+            a.name,
+            a.device_type,
+            gpu::version_string(a.api_version)
+        );
     }
     let info = ctx.info();
     println!("Selected device: {}", info.name);
@@ -60,9 +67,15 @@ pub fn run(args: &DoctorArgs, global: &super::Global) -> anyhow::Result<()> {
         info.max_storage_buffer_range >> 20
     );
     let [gx, gy, gz] = info.max_compute_work_group_size;
-    println!("  maxComputeWorkGroupSize: {gx}x{gy}x{gz} ({} invocations)", info.max_compute_work_group_invocations);
+    println!(
+        "  maxComputeWorkGroupSize: {gx}x{gy}x{gz} ({} invocations)",
+        info.max_compute_work_group_invocations
+    );
     println!("  timestampPeriod: {} ns", info.timestamp_period);
-    println!("  validation: {}", if ctx.validation_enabled() { "on (with synchronization validation)" } else { "off" });
+    println!(
+        "  validation: {}",
+        if ctx.validation_enabled() { "on (with synchronization validation)" } else { "off" }
+    );
     match ctx.shaders().origin() {
         ShaderOrigin::Embedded => println!("  shaders: embedded"),
         ShaderOrigin::Folder(p) => println!("  shaders: compiled from {}", p.display()),
@@ -99,7 +112,8 @@ fn write_png(path: &Path, width: u32, height: u32, pixels: Vec<u8>) -> anyhow::R
         _ => PathBuf::from("."),
     };
     std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
-    let file_name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "image.png".into());
+    let file_name =
+        path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "image.png".into());
     let tmp = dir.join(format!(".{file_name}.tmp-{}", std::process::id()));
     let Some(image) = image::RgbaImage::from_raw(width, height, pixels) else {
         bail!("first-light pixels do not fill a {width}x{height} image");

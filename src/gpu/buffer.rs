@@ -42,7 +42,11 @@ pub struct Buffer {
 
 impl std::fmt::Debug for Buffer {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Buffer").field("name", &self.name).field("size", &self.size).field("kind", &self.kind).finish()
+        f.debug_struct("Buffer")
+            .field("name", &self.name)
+            .field("size", &self.size)
+            .field("kind", &self.kind)
+            .finish()
     }
 }
 
@@ -63,12 +67,15 @@ impl GpuContext {
         if !self.info().enabled.buffer_device_address {
             usage &= !vk::BufferUsageFlags::SHADER_DEVICE_ADDRESS;
         }
-        let info = vk::BufferCreateInfo::default().size(size).usage(usage).sharing_mode(vk::SharingMode::EXCLUSIVE);
+        let info =
+            vk::BufferCreateInfo::default().size(size).usage(usage).sharing_mode(vk::SharingMode::EXCLUSIVE);
         let device = self.device();
         // SAFETY: valid create info (size > 0, usage non-empty) on a live device.
-        let raw = unsafe { device.create_buffer(&info, None) }.map_err(|r| self.vk_err("vkCreateBuffer", r))?;
+        let raw =
+            unsafe { device.create_buffer(&info, None) }.map_err(|r| self.vk_err("vkCreateBuffer", r))?;
         // From here on `buffer` owns `raw` and cleans up on early return.
-        let mut buffer = Buffer { ctx: self.clone(), raw, allocation: None, size, usage, kind, name: name.to_string() };
+        let mut buffer =
+            Buffer { ctx: self.clone(), raw, allocation: None, size, usage, kind, name: name.to_string() };
         // SAFETY: `raw` is a live buffer of this device.
         let requirements = unsafe { device.get_buffer_memory_requirements(raw) };
         let allocation = lock(&self.shared.allocator)
@@ -97,8 +104,12 @@ impl GpuContext {
     ) -> GpuResult<Buffer> {
         let bytes: &[u8] = bytemuck::cast_slice(data);
         let buffer = self.create_buffer(name, bytes.len() as u64, usage, MemoryKind::DeviceLocal)?;
-        let mut staging =
-            self.create_buffer(&format!("{name} (staging)"), bytes.len() as u64, vk::BufferUsageFlags::empty(), MemoryKind::Upload)?;
+        let mut staging = self.create_buffer(
+            &format!("{name} (staging)"),
+            bytes.len() as u64,
+            vk::BufferUsageFlags::empty(),
+            MemoryKind::Upload,
+        )?;
         staging.write(0, bytes)?;
         self.one_shot(&format!("upload {name}"), |rec| {
             rec.host_to_transfer_barrier();
@@ -167,9 +178,10 @@ impl Buffer {
     }
 
     fn mapped(&self) -> GpuResult<&[u8]> {
-        self.allocation.as_ref().and_then(|a| a.mapped_slice()).ok_or_else(|| {
-            GpuError::InvalidArgument(format!("buffer `{}` is not host-visible", self.name))
-        })
+        self.allocation
+            .as_ref()
+            .and_then(|a| a.mapped_slice())
+            .ok_or_else(|| GpuError::InvalidArgument(format!("buffer `{}` is not host-visible", self.name)))
     }
 
     /// Writes `data` at `offset` bytes into a host-visible buffer (upload or readback kind).
@@ -177,12 +189,17 @@ impl Buffer {
     pub fn write<T: bytemuck::Pod>(&mut self, offset: u64, data: &[T]) -> GpuResult<()> {
         let bytes: &[u8] = bytemuck::cast_slice(data);
         let name = self.name.clone();
-        let slice = self.allocation.as_mut().and_then(|a| a.mapped_slice_mut()).ok_or_else(|| {
-            GpuError::InvalidArgument(format!("buffer `{name}` is not host-visible"))
-        })?;
+        let slice = self
+            .allocation
+            .as_mut()
+            .and_then(|a| a.mapped_slice_mut())
+            .ok_or_else(|| GpuError::InvalidArgument(format!("buffer `{name}` is not host-visible")))?;
         let start = usize::try_from(offset).unwrap_or(usize::MAX);
         let end = start.checked_add(bytes.len()).filter(|&e| e as u64 <= self.size).ok_or_else(|| {
-            GpuError::InvalidArgument(format!("write of {} bytes at {offset} overruns buffer `{name}`", bytes.len()))
+            GpuError::InvalidArgument(format!(
+                "write of {} bytes at {offset} overruns buffer `{name}`",
+                bytes.len()
+            ))
         })?;
         slice[start..end].copy_from_slice(bytes);
         Ok(())

@@ -107,7 +107,10 @@ pub struct GpuContext {
 
 impl std::fmt::Debug for GpuContext {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("GpuContext").field("device", &self.shared.info.name).field("owned", &self.shared.owned).finish()
+        f.debug_struct("GpuContext")
+            .field("device", &self.shared.info.name)
+            .field("owned", &self.shared.owned)
+            .finish()
     }
 }
 
@@ -133,8 +136,10 @@ impl GpuContext {
         let api_version = loader_info.api_version.min(vk::API_VERSION_1_3);
 
         // SAFETY: global queries on a loaded entry.
-        let instance_exts = c_strings(&unsafe { entry.enumerate_instance_extension_properties(None) }
-            .map_err(|r| GpuError::vk("vkEnumerateInstanceExtensionProperties", r, None))?);
+        let instance_exts = c_strings(
+            &unsafe { entry.enumerate_instance_extension_properties(None) }
+                .map_err(|r| GpuError::vk("vkEnumerateInstanceExtensionProperties", r, None))?,
+        );
         let has_instance_ext = |n: &CStr| instance_exts.iter().any(|e| e.as_c_str() == n);
         // SAFETY: as above.
         let layers = unsafe { entry.enumerate_instance_layer_properties() }
@@ -177,7 +182,8 @@ impl GpuContext {
             .api_version(api_version);
         let log = ValidationLog::default();
         let enables = [vk::ValidationFeatureEnableEXT::SYNCHRONIZATION_VALIDATION];
-        let mut validation_features = vk::ValidationFeaturesEXT::default().enabled_validation_features(&enables);
+        let mut validation_features =
+            vk::ValidationFeaturesEXT::default().enabled_validation_features(&enables);
         let mut messenger_info = DebugMessenger::create_info(&log);
         let mut create = vk::InstanceCreateInfo::default()
             .application_info(&app)
@@ -225,7 +231,8 @@ impl GpuContext {
             .scalar_block_layout(enabled.scalar_block_layout)
             .buffer_device_address(enabled.buffer_device_address);
         let api13 = adapter.api_version >= vk::API_VERSION_1_3;
-        let mut v13 = vk::PhysicalDeviceVulkan13Features::default().subgroup_size_control(enabled.subgroup_size_control);
+        let mut v13 = vk::PhysicalDeviceVulkan13Features::default()
+            .subgroup_size_control(enabled.subgroup_size_control);
         let mut clock = vk::PhysicalDeviceShaderClockFeaturesKHR::default()
             .shader_subgroup_clock(true)
             .shader_device_clock(true);
@@ -304,8 +311,12 @@ impl GpuContext {
         let adapters = device_select::enumerate(&borrowed.instance)?.into_iter().map(|(_, a)| a).collect();
         let supported = OptionalFeatures::supported(&borrowed.instance, borrowed.physical_device)?;
         let enabled = borrowed.enabled_features.intersect(&supported);
-        let info =
-            DeviceInfo::query(&borrowed.instance, borrowed.physical_device, borrowed.queue_family_index, enabled)?;
+        let info = DeviceInfo::query(
+            &borrowed.instance,
+            borrowed.physical_device,
+            borrowed.queue_family_index,
+            enabled,
+        )?;
         let log = ValidationLog::default();
         let messenger = if borrowed.debug_utils {
             Some(DebugMessenger::new(&borrowed.entry, &borrowed.instance, &log)?)

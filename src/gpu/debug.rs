@@ -32,7 +32,8 @@ unsafe extern "system" fn on_message(
     data: *const vk::DebugUtilsMessengerCallbackDataEXT<'_>,
     user: *mut c_void,
 ) -> vk::Bool32 {
-    let level = if severity.contains(vk::DebugUtilsMessageSeverityFlagsEXT::ERROR) { "error" } else { "warning" };
+    let level =
+        if severity.contains(vk::DebugUtilsMessageSeverityFlagsEXT::ERROR) { "error" } else { "warning" };
     // SAFETY: Vulkan passes a valid callback-data pointer (or null) whose strings live for
     // the duration of the call; we copy them before returning.
     let text = unsafe {
@@ -102,7 +103,12 @@ pub(crate) struct DeviceDebug {
 }
 
 impl DeviceDebug {
-    pub(crate) fn new(instance: &ash::Instance, device: &ash::Device, enabled: bool, log: ValidationLog) -> Self {
+    pub(crate) fn new(
+        instance: &ash::Instance,
+        device: &ash::Device,
+        enabled: bool,
+        log: ValidationLog,
+    ) -> Self {
         let fns = enabled.then(|| ash::ext::debug_utils::Device::new(instance, device));
         DeviceDebug { fns, last_label: Mutex::new(None), log }
     }

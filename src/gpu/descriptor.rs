@@ -32,7 +32,11 @@ pub enum Resource<'a> {
     /// The whole buffer.
     Buffer(&'a Buffer),
     /// `size` bytes from `offset`.
-    BufferRange { buffer: &'a Buffer, offset: u64, size: u64 },
+    BufferRange {
+        buffer: &'a Buffer,
+        offset: u64,
+        size: u64,
+    },
     Image(&'a StorageImage),
 }
 
@@ -44,7 +48,11 @@ pub struct DescriptorSetLayout {
 }
 
 impl GpuContext {
-    pub fn create_descriptor_set_layout(&self, name: &str, bindings: &[BindingKind]) -> GpuResult<DescriptorSetLayout> {
+    pub fn create_descriptor_set_layout(
+        &self,
+        name: &str,
+        bindings: &[BindingKind],
+    ) -> GpuResult<DescriptorSetLayout> {
         let vk_bindings: Vec<vk::DescriptorSetLayoutBinding> = bindings
             .iter()
             .enumerate()
@@ -179,7 +187,9 @@ impl DescriptorPool {
                         Resource::BufferRange { offset, size, .. } => (offset, size),
                         _ => (0, vk::WHOLE_SIZE),
                     };
-                    if size != vk::WHOLE_SIZE && (size == 0 || !matches!(offset.checked_add(size), Some(e) if e <= b.size())) {
+                    if size != vk::WHOLE_SIZE
+                        && (size == 0 || !matches!(offset.checked_add(size), Some(e) if e <= b.size()))
+                    {
                         return Err(bad("range outside the buffer"));
                     }
                     buffer_infos.push((i, vk::DescriptorBufferInfo { buffer: b.raw(), offset, range: size }));
@@ -201,7 +211,8 @@ impl DescriptorPool {
             }
         }
         let layouts = [layout.raw];
-        let alloc = vk::DescriptorSetAllocateInfo::default().descriptor_pool(self.inner.raw).set_layouts(&layouts);
+        let alloc =
+            vk::DescriptorSetAllocateInfo::default().descriptor_pool(self.inner.raw).set_layouts(&layouts);
         // SAFETY: pool and layout are live objects of this device; the pool is only used
         // through `&self` of its single owner here, and sets are never freed individually.
         let raw = unsafe { ctx.device().allocate_descriptor_sets(&alloc) }

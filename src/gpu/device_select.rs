@@ -107,7 +107,11 @@ pub(crate) fn enumerate(instance: &ash::Instance) -> GpuResult<Vec<(vk::Physical
 
 /// `0: name (type), 1: ...` on one line.
 pub fn describe_adapters(adapters: &[AdapterSummary]) -> String {
-    adapters.iter().map(|a| format!("{}: {} ({})", a.index, a.name, a.device_type)).collect::<Vec<_>>().join(", ")
+    adapters
+        .iter()
+        .map(|a| format!("{}: {} ({})", a.index, a.name, a.device_type))
+        .collect::<Vec<_>>()
+        .join(", ")
 }
 
 /// Picks an adapter: a number is an index, anything else a case-insensitive substring of
@@ -125,11 +129,18 @@ pub(crate) fn select(adapters: &[AdapterSummary], selector: Option<&str>) -> Gpu
             Ok(index) => adapters.iter().position(|a| a.index == index).ok_or_else(|| not_found(s))?,
             Err(_) => {
                 let needle = s.to_lowercase();
-                adapters.iter().position(|a| a.name.to_lowercase().contains(&needle)).ok_or_else(|| not_found(s))?
+                adapters
+                    .iter()
+                    .position(|a| a.name.to_lowercase().contains(&needle))
+                    .ok_or_else(|| not_found(s))?
             }
         },
         None => {
-            let best = adapters.iter().enumerate().filter(|(_, a)| a.usable()).min_by_key(|(i, a)| (a.device_type.rank(), *i));
+            let best = adapters
+                .iter()
+                .enumerate()
+                .filter(|(_, a)| a.usable())
+                .min_by_key(|(i, a)| (a.device_type.rank(), *i));
             match best {
                 Some((i, _)) => i,
                 None => 0, // reported as a missing feature below
@@ -144,7 +155,10 @@ pub(crate) fn select(adapters: &[AdapterSummary], selector: Option<&str>) -> Gpu
         });
     }
     if adapter.compute_queue_family.is_none() {
-        return Err(GpuError::MissingFeature { device: adapter.name.clone(), what: "a compute queue".into() });
+        return Err(GpuError::MissingFeature {
+            device: adapter.name.clone(),
+            what: "a compute queue".into(),
+        });
     }
     Ok(chosen)
 }
@@ -177,7 +191,10 @@ mod tests {
 
     #[test]
     fn selects_by_index_or_name() {
-        let list = vec![adapter(0, "llvmpipe (LLVM 15)", DeviceType::Cpu), adapter(1, "GeForce", DeviceType::Discrete)];
+        let list = vec![
+            adapter(0, "llvmpipe (LLVM 15)", DeviceType::Cpu),
+            adapter(1, "GeForce", DeviceType::Discrete),
+        ];
         assert_eq!(select(&list, Some("0")).ok(), Some(0));
         assert_eq!(select(&list, Some("LLVMPIPE")).ok(), Some(0));
         assert_eq!(select(&list, Some("force")).ok(), Some(1));

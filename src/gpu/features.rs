@@ -195,8 +195,14 @@ impl DeviceInfo {
         let l = &props.limits;
         Ok(DeviceInfo {
             name,
-            driver_name: v12.driver_name_as_c_str().map(|c| c.to_string_lossy().into_owned()).unwrap_or_default(),
-            driver_info: v12.driver_info_as_c_str().map(|c| c.to_string_lossy().into_owned()).unwrap_or_default(),
+            driver_name: v12
+                .driver_name_as_c_str()
+                .map(|c| c.to_string_lossy().into_owned())
+                .unwrap_or_default(),
+            driver_info: v12
+                .driver_info_as_c_str()
+                .map(|c| c.to_string_lossy().into_owned())
+                .unwrap_or_default(),
             api_version: props.api_version,
             driver_version: props.driver_version,
             vendor_id: props.vendor_id,

@@ -69,7 +69,11 @@ impl GpuContext {
             .array_layers(1)
             .samples(vk::SampleCountFlags::TYPE_1)
             .tiling(vk::ImageTiling::OPTIMAL)
-            .usage(vk::ImageUsageFlags::STORAGE | vk::ImageUsageFlags::TRANSFER_SRC | vk::ImageUsageFlags::TRANSFER_DST)
+            .usage(
+                vk::ImageUsageFlags::STORAGE
+                    | vk::ImageUsageFlags::TRANSFER_SRC
+                    | vk::ImageUsageFlags::TRANSFER_DST,
+            )
             .sharing_mode(vk::SharingMode::EXCLUSIVE)
             .initial_layout(vk::ImageLayout::UNDEFINED);
         let device = self.device();
@@ -107,8 +111,8 @@ impl GpuContext {
             .format(format.vk())
             .subresource_range(StorageImage::range());
         // SAFETY: the image is bound to memory and the view matches its format and range.
-        image.view =
-            unsafe { device.create_image_view(&view_info, None) }.map_err(|r| self.vk_err("vkCreateImageView", r))?;
+        image.view = unsafe { device.create_image_view(&view_info, None) }
+            .map_err(|r| self.vk_err("vkCreateImageView", r))?;
         self.name_object(image.view, &format!("{name} view"));
         Ok(image)
     }
@@ -135,7 +139,10 @@ impl GpuContext {
 
 impl StorageImage {
     pub(crate) fn range() -> vk::ImageSubresourceRange {
-        vk::ImageSubresourceRange::default().aspect_mask(vk::ImageAspectFlags::COLOR).level_count(1).layer_count(1)
+        vk::ImageSubresourceRange::default()
+            .aspect_mask(vk::ImageAspectFlags::COLOR)
+            .level_count(1)
+            .layer_count(1)
     }
     pub fn raw(&self) -> vk::Image {
         self.raw

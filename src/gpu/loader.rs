@@ -36,7 +36,12 @@ impl LoaderInfo {
 
 /// `major.minor.patch` of a packed Vulkan version.
 pub fn version_string(v: u32) -> String {
-    format!("{}.{}.{}", ash::vk::api_version_major(v), ash::vk::api_version_minor(v), ash::vk::api_version_patch(v))
+    format!(
+        "{}.{}.{}",
+        ash::vk::api_version_major(v),
+        ash::vk::api_version_minor(v),
+        ash::vk::api_version_patch(v)
+    )
 }
 
 /// Opens the loader named by `ESVO_VULKAN_LIBRARY`, or the system one.

@@ -67,8 +67,13 @@ impl GpuContext {
         let layout = unsafe { device.create_pipeline_layout(&layout_info, None) }
             .map_err(|r| self.vk_err("vkCreatePipelineLayout", r))?;
         self.name_object(layout, &format!("{name} layout"));
-        let mut pipeline =
-            ComputePipeline { ctx: self.clone(), layout, raw: vk::Pipeline::null(), push_constant_size, name: name.into() };
+        let mut pipeline = ComputePipeline {
+            ctx: self.clone(),
+            layout,
+            raw: vk::Pipeline::null(),
+            push_constant_size,
+            name: name.into(),
+        };
         let stage = vk::PipelineShaderStageCreateInfo::default()
             .stage(vk::ShaderStageFlags::COMPUTE)
             .module(module)
@@ -134,7 +139,8 @@ impl ComputeKernel {
     pub fn descriptor_set(&self, resources: &[Resource<'_>]) -> GpuResult<DescriptorSet> {
         let ctx = self.pipeline.context();
         let name = format!("{} set", self.pipeline.name());
-        let pool: DescriptorPool = ctx.create_descriptor_pool(&format!("{name} pool"), &self.set_layout, 1)?;
+        let pool: DescriptorPool =
+            ctx.create_descriptor_pool(&format!("{name} pool"), &self.set_layout, 1)?;
         pool.allocate(&name, &self.set_layout, resources)
     }
 }

@@ -79,13 +79,15 @@ impl QueryPool {
         let mut values = vec![0u64; self.count as usize];
         // SAFETY: `values` has one u64 per query (TYPE_64, one value per query for both
         // kinds); without WAIT an unwritten slot yields NOT_READY instead of blocking.
-        unsafe { self.ctx.device().get_query_pool_results(self.raw, 0, &mut values, vk::QueryResultFlags::TYPE_64) }
-            .map_err(|r| match r {
-                vk::Result::NOT_READY => {
-                    GpuError::InvalidArgument("query results read before the GPU wrote them".into())
-                }
-                r => self.ctx.vk_err("vkGetQueryPoolResults", r),
-            })?;
+        unsafe {
+            self.ctx.device().get_query_pool_results(self.raw, 0, &mut values, vk::QueryResultFlags::TYPE_64)
+        }
+        .map_err(|r| match r {
+            vk::Result::NOT_READY => {
+                GpuError::InvalidArgument("query results read before the GPU wrote them".into())
+            }
+            r => self.ctx.vk_err("vkGetQueryPoolResults", r),
+        })?;
         Ok(values)
     }
 

@@ -68,7 +68,9 @@ impl<'a> Recorder<'a> {
     pub fn bind_pipeline(&mut self, pipeline: &ComputePipeline) -> GpuResult<()> {
         self.ctx.same_device(pipeline.context())?;
         // SAFETY: recording; the pipeline is a live compute pipeline of this device.
-        unsafe { self.ctx.device().cmd_bind_pipeline(self.cmd, vk::PipelineBindPoint::COMPUTE, pipeline.raw()) };
+        unsafe {
+            self.ctx.device().cmd_bind_pipeline(self.cmd, vk::PipelineBindPoint::COMPUTE, pipeline.raw())
+        };
         Ok(())
     }
 
@@ -110,7 +112,13 @@ impl<'a> Recorder<'a> {
         }
         // SAFETY: recording; the range lies inside the layout's compute push-constant range.
         unsafe {
-            self.ctx.device().cmd_push_constants(self.cmd, pipeline.layout(), vk::ShaderStageFlags::COMPUTE, 0, bytes)
+            self.ctx.device().cmd_push_constants(
+                self.cmd,
+                pipeline.layout(),
+                vk::ShaderStageFlags::COMPUTE,
+                0,
+                bytes,
+            )
         };
         Ok(())
     }
@@ -224,8 +232,14 @@ impl<'a> Recorder<'a> {
         self.image_barrier(
             image,
             (vk::ImageLayout::UNDEFINED, vk::ImageLayout::GENERAL),
-            (vk::PipelineStageFlags::COMPUTE_SHADER | vk::PipelineStageFlags::TRANSFER, vk::AccessFlags::empty()),
-            (vk::PipelineStageFlags::COMPUTE_SHADER, vk::AccessFlags::SHADER_READ | vk::AccessFlags::SHADER_WRITE),
+            (
+                vk::PipelineStageFlags::COMPUTE_SHADER | vk::PipelineStageFlags::TRANSFER,
+                vk::AccessFlags::empty(),
+            ),
+            (
+                vk::PipelineStageFlags::COMPUTE_SHADER,
+                vk::AccessFlags::SHADER_READ | vk::AccessFlags::SHADER_WRITE,
+            ),
         );
         Ok(())
     }
@@ -368,7 +382,9 @@ impl<'a> Recorder<'a> {
     pub fn begin_statistics(&mut self, pool: &QueryPool, index: u32) -> GpuResult<()> {
         self.check_query(pool, QueryKind::ComputeInvocations, index)?;
         // SAFETY: recording; a statistics pool, index in range.
-        unsafe { self.ctx.device().cmd_begin_query(self.cmd, pool.raw(), index, vk::QueryControlFlags::empty()) };
+        unsafe {
+            self.ctx.device().cmd_begin_query(self.cmd, pool.raw(), index, vk::QueryControlFlags::empty())
+        };
         Ok(())
     }
 
@@ -421,7 +437,11 @@ impl GpuContext {
     /// Records with `record` into a fresh command buffer, submits it with a fence and waits
     /// up to [`GpuContext::submit_timeout`]. A hang becomes [`GpuError::Timeout`] and a
     /// lost device [`GpuError::DeviceLost`], both naming the last pass label.
-    pub fn one_shot<R>(&self, label: &str, record: impl FnOnce(&mut Recorder<'_>) -> GpuResult<R>) -> GpuResult<R> {
+    pub fn one_shot<R>(
+        &self,
+        label: &str,
+        record: impl FnOnce(&mut Recorder<'_>) -> GpuResult<R>,
+    ) -> GpuResult<R> {
         self.one_shot_with_timeout(label, self.submit_timeout(), record)
     }
 

@@ -134,7 +134,11 @@ pub fn parse_variants(stem: &str, label: &str, source: &str) -> Result<Vec<Varia
                     None => (def, None),
                 };
                 if !valid_name(key) {
-                    return Err(CompileError::at(label, line_no, format!("bad define `{key}` in variant `{name}`")));
+                    return Err(CompileError::at(
+                        label,
+                        line_no,
+                        format!("bad define `{key}` in variant `{name}`"),
+                    ));
                 }
                 defines.push((key.to_string(), value));
             }
@@ -165,7 +169,8 @@ pub struct GlslCompiler {
 
 impl GlslCompiler {
     pub fn new(base_defines: Vec<Define>) -> Result<Self, CompileError> {
-        let compiler = shaderc::Compiler::new().map_err(|e| CompileError::at("shaderc", None, e.to_string()))?;
+        let compiler =
+            shaderc::Compiler::new().map_err(|e| CompileError::at("shaderc", None, e.to_string()))?;
         Ok(GlslCompiler { compiler, base_defines })
     }
 
