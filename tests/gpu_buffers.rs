@@ -9,9 +9,9 @@ use esvo::gpu::{
 use gpu_common::{assert_clean, context, context_with};
 use std::time::Duration;
 
-fn lcg(mut v: u32, iterations: u32) -> u32 {
+fn mix(mut v: u32, iterations: u32) -> u32 {
     for _ in 0..iterations {
-        v = v.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+        v = (v ^ (v >> 13)).wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
     }
     v
 }
@@ -40,7 +40,7 @@ fn upload_dispatch_read_back() {
     })
     .expect("dispatch");
     let out: Vec<u32> = ctx.read_buffer(&data).expect("read back");
-    let expected: Vec<u32> = input.iter().map(|&v| lcg(v, 5)).collect();
+    let expected: Vec<u32> = input.iter().map(|&v| mix(v, 5)).collect();
     assert_eq!(out, expected);
     assert_clean(&ctx);
 }
@@ -119,14 +119,22 @@ fn timestamps_and_invocation_counts() {
 #[test]
 fn a_long_dispatch_times_out_with_its_label() {
     let ctx = context_with(ContextOptions { submit_timeout: Duration::from_millis(1), ..Default::default() });
-    let data = ctx
-        .create_buffer("data", 64 * 4, vk::BufferUsageFlags::STORAGE_BUFFER, MemoryKind::DeviceLocal)
-        .expect("data");
     let kernel = spin(&ctx);
+    // 300 groups x 64 lanes x 60 000 steps: about a second on lavapipe, far beyond 1 ms.
+    // (lavapipe ends any single loop after 65 534 iterations, so the work is spread
+    // over many invocations rather than one long loop.)
+    let count = 300 * 64;
+    let data = ctx
+        .create_buffer(
+            "data",
+            count as u64 * 4,
+            vk::BufferUsageFlags::STORAGE_BUFFER,
+            MemoryKind::DeviceLocal,
+        )
+        .expect("data");
     let set = kernel.descriptor_set(&[Resource::Buffer(&data)]).expect("set");
-    // About 0.1-1 s of work on one lane of lavapipe: far beyond the 1 ms limit.
     let result = ctx.one_shot("long work", |rec| {
-        rec.dispatch_pass("spin forever", &kernel.pipeline, &[&set], &push(200_000_000, 1), [1, 1, 1])
+        rec.dispatch_pass("spin forever", &kernel.pipeline, &[&set], &push(60_000, count), [300, 1, 1])
     });
     match result {
         Err(GpuError::Timeout { last_label, .. }) => assert_eq!(last_label.as_deref(), Some("spin forever")),
