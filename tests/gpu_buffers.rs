@@ -148,3 +148,33 @@ fn a_long_dispatch_times_out_with_its_label() {
     let messages = log.take();
     assert!(messages.is_empty(), "{messages:#?}");
 }
+
+#[test]
+fn require_names_the_missing_feature() {
+    let ctx = context();
+    assert!(ctx.require("VK_KHR_shader_clock").is_ok());
+    assert!(ctx.require("subgroup ballot").is_ok());
+    let err = ctx.require("VK_NV_imaginary").expect_err("must fail").to_string();
+    assert!(err.contains("VK_NV_imaginary") && err.contains("llvmpipe"), "{err}");
+    assert_eq!(ctx.info().subgroup_size, 8);
+    assert_eq!(ctx.info().max_storage_buffer_range, 128 << 20);
+    assert_clean(&ctx);
+}
+
+#[test]
+fn gpu_objects_can_cross_threads() {
+    fn send_sync<T: Send + Sync>() {}
+    send_sync::<GpuContext>();
+    send_sync::<esvo::gpu::Buffer>();
+    send_sync::<esvo::gpu::StorageImage>();
+    send_sync::<esvo::gpu::ComputeKernel>();
+    send_sync::<esvo::gpu::QueryPool>();
+    send_sync::<esvo::shaders::ShaderLibrary>();
+    let ctx = context();
+    let worker = ctx.clone();
+    let light = std::thread::spawn(move || esvo::gpu::first_light(&worker, 8, 8).map(|l| l.mismatches))
+        .join()
+        .expect("thread");
+    assert_eq!(light.expect("first light"), 0);
+    assert_clean(&ctx);
+}

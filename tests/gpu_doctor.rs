@@ -125,3 +125,15 @@ fn bad_size_is_rejected() {
     assert!(!out.status.success());
     assert!(!text(&out.stderr).contains("panicked"));
 }
+
+#[test]
+fn validation_can_be_switched_off() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let png = dir.path().join("c.png");
+    let out = esvo(
+        &["doctor", "--size", "64x32", "--out", png.to_str().expect("utf-8 path")],
+        &[("ESVO_VALIDATION", "0")],
+    );
+    let stdout = assert_doctor_ok(&out, &png);
+    assert!(stdout.contains("validation: off"), "{stdout}");
+}

@@ -129,3 +129,10 @@ fn missing_folder_is_an_error() {
     let err = ShaderLibrary::from_dir("/nonexistent/shaders").expect_err("must fail").to_string();
     assert!(err.contains("/nonexistent/shaders"), "{err}");
 }
+
+#[test]
+fn debug_output_lists_names_not_words() {
+    let library = ShaderLibrary::embedded().expect("embedded");
+    let text = format!("{library:?}");
+    assert!(text.contains("first_light") && text.len() < 1000, "{text}");
+}

@@ -50,6 +50,16 @@ impl Default for ContextOptions {
     }
 }
 
+impl ContextOptions {
+    /// Defaults plus the environment: `ESVO_DEVICE` selects the device and
+    /// `ESVO_SHADER_DIR` compiles the kernels from a folder (the CLI reads the same
+    /// variables through its options).
+    pub fn from_env() -> GpuResult<Self> {
+        let device = std::env::var(super::device_select::DEVICE_ENV).ok().filter(|d| !d.trim().is_empty());
+        Ok(ContextOptions { device, shaders: Some(ShaderLibrary::from_env()?), ..Default::default() })
+    }
+}
+
 /// Whether validation is wanted when the caller did not say.
 pub fn validation_default() -> bool {
     match std::env::var(VALIDATION_ENV).ok().as_deref().map(str::trim) {
@@ -440,6 +450,15 @@ impl GpuContext {
     /// messages from object and device destruction).
     pub fn validation_log(&self) -> ValidationLog {
         self.shared.debug.log.clone()
+    }
+    /// `Ok` when `feature` (as named in [`DeviceInfo::features`]) is present, else
+    /// [`GpuError::MissingFeature`] naming it.
+    pub fn require(&self, feature: &str) -> GpuResult<()> {
+        if self.shared.info.has(feature) {
+            Ok(())
+        } else {
+            Err(GpuError::MissingFeature { device: self.shared.info.name.clone(), what: feature.to_string() })
+        }
     }
     /// The label of the last pass recorded through esvo's helpers.
     pub fn last_label(&self) -> Option<String> {

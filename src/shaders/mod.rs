@@ -46,11 +46,24 @@ struct ShaderEntry {
 }
 
 /// A set of compiled kernels by name.
-#[derive(Debug, Clone)]
+#[derive(Clone)]
 pub struct ShaderLibrary {
     origin: ShaderOrigin,
     shaders: BTreeMap<String, ShaderEntry>,
 }
+
+impl std::fmt::Debug for ShaderLibrary {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        // Names only: the SPIR-V words would flood any log.
+        f.debug_struct("ShaderLibrary")
+            .field("origin", &self.origin)
+            .field("shaders", &self.names().collect::<Vec<_>>())
+            .finish()
+    }
+}
+
+/// Environment variable naming a folder of GLSL kernels to compile at start-up.
+pub const SHADER_DIR_ENV: &str = "ESVO_SHADER_DIR";
 
 /// The defines the shared constants table gives every kernel.
 pub fn shared_defines() -> Vec<compile::Define> {
@@ -100,6 +113,12 @@ impl ShaderLibrary {
             Some(dir) => Self::from_dir(dir),
             None => Self::embedded(),
         }
+    }
+
+    /// `from_dir` of `ESVO_SHADER_DIR` when it is set, else the embedded kernels.
+    pub fn from_env() -> Result<Self, ShaderError> {
+        let dir = std::env::var_os(SHADER_DIR_ENV).filter(|d| !d.is_empty()).map(PathBuf::from);
+        Self::load(dir.as_deref())
     }
 
     /// The SPIR-V words of a kernel or variant.
