@@ -178,3 +178,22 @@ fn gpu_objects_can_cross_threads() {
     assert_eq!(light.expect("first light"), 0);
     assert_clean(&ctx);
 }
+
+#[test]
+fn float_image_clear_and_read_back() {
+    use esvo::gpu::ImageFormat;
+    let ctx = context();
+    let image = ctx.create_storage_image("depth", 13, 7, ImageFormat::R32F).expect("image");
+    ctx.one_shot("clear", |rec| {
+        rec.image_to_general(&image)?;
+        rec.clear_image(&image, 1.5)
+    })
+    .expect("clear");
+    let bytes = ctx.read_image(&image).expect("read back");
+    let values: Vec<f32> = bytemuck::pod_collect_to_vec(&bytes);
+    assert_eq!(values.len(), 13 * 7);
+    assert!(values.iter().all(|&v| v == 1.5), "{values:?}");
+    let bad = ctx.create_storage_image("huge", 0, 7, ImageFormat::Rgba8);
+    assert!(matches!(bad, Err(GpuError::InvalidArgument(_))));
+    assert_clean(&ctx);
+}

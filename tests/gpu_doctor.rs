@@ -137,3 +137,19 @@ fn validation_can_be_switched_off() {
     let stdout = assert_doctor_ok(&out, &png);
     assert!(stdout.contains("validation: off"), "{stdout}");
 }
+
+#[test]
+fn explicit_loader_path_is_reported() {
+    let lib = "/usr/lib/x86_64-linux-gnu/libvulkan.so.1";
+    if !Path::new(lib).exists() {
+        return; // other layouts: covered by the default-loader tests
+    }
+    let dir = tempfile::tempdir().expect("tempdir");
+    let png = dir.path().join("d.png");
+    let out = esvo(
+        &["doctor", "--size", "64x32", "--out", png.to_str().expect("utf-8 path")],
+        &[("ESVO_VULKAN_LIBRARY", lib)],
+    );
+    let stdout = assert_doctor_ok(&out, &png);
+    assert!(stdout.contains(&format!("({lib})")), "{stdout}");
+}

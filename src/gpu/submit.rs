@@ -9,7 +9,7 @@ use super::context::GpuContext;
 use super::debug::lock;
 use super::descriptor::DescriptorSet;
 use super::error::{GpuError, GpuResult};
-use super::image::StorageImage;
+use super::image::{ImageFormat, StorageImage};
 use super::pipeline::ComputePipeline;
 use super::query::{QueryKind, QueryPool};
 
@@ -225,7 +225,8 @@ impl<'a> Recorder<'a> {
         );
     }
 
-    /// Moves an image to `GENERAL` for compute use, discarding its contents.
+    /// Moves an image to `GENERAL` for compute or transfer (clear) use, discarding its
+    /// contents.
     pub fn image_to_general(&mut self, image: &StorageImage) -> GpuResult<()> {
         self.ctx.same_device(image.context())?;
         // Earlier work on the image (compute or transfer) is in the first scope.
@@ -237,8 +238,10 @@ impl<'a> Recorder<'a> {
                 vk::AccessFlags::empty(),
             ),
             (
-                vk::PipelineStageFlags::COMPUTE_SHADER,
-                vk::AccessFlags::SHADER_READ | vk::AccessFlags::SHADER_WRITE,
+                vk::PipelineStageFlags::COMPUTE_SHADER | vk::PipelineStageFlags::TRANSFER,
+                vk::AccessFlags::SHADER_READ
+                    | vk::AccessFlags::SHADER_WRITE
+                    | vk::AccessFlags::TRANSFER_WRITE,
             ),
         );
         Ok(())
@@ -273,6 +276,28 @@ impl<'a> Recorder<'a> {
                 &barrier,
             )
         };
+    }
+
+    /// Clears an image in `GENERAL` layout to `value` (each channel; for `R32Uint` the
+    /// value's bit pattern), a transfer write.
+    pub fn clear_image(&mut self, image: &StorageImage, value: f32) -> GpuResult<()> {
+        self.ctx.same_device(image.context())?;
+        let color = match image.format() {
+            ImageFormat::R32Uint => vk::ClearColorValue { uint32: [value.to_bits(); 4] },
+            ImageFormat::Rgba8 | ImageFormat::R32F => vk::ClearColorValue { float32: [value; 4] },
+        };
+        let ranges = [StorageImage::range()];
+        // SAFETY: recording; a live image in GENERAL with TRANSFER_DST usage.
+        unsafe {
+            self.ctx.device().cmd_clear_color_image(
+                self.cmd,
+                image.raw(),
+                vk::ImageLayout::GENERAL,
+                &color,
+                &ranges,
+            )
+        };
+        Ok(())
     }
 
     /// Copies `size` bytes from the start of `src` to the start of `dst`.
