@@ -1,1 +1,744 @@
-//! (in progress)
+//! The `.esvo` file: a versioned, checksummed container around the runtime blocks.
+//!
+//! Layout (all little-endian; `docs/FORMAT.md` is the normative description):
+//!
+//! ```text
+//! 0      header (64 bytes): magic, version, header size, section count, file size, CRCs
+//! 64     section table: 32 bytes per section (tag, flags, offset, length, CRC-32)
+//! ...    sections, each 8-byte aligned; the `BLKS` section (Octree::words verbatim) starts
+//!        at a multiple of 8 KiB so that a mapping of the file can be bound as it is.
+//! ```
+//!
+//! The reader never panics on hostile input and allocates no more than the file holds
+//! (every length is checked against the file size before anything is allocated).
+
+use super::BlockRange;
+use super::{AttributeMode, CompactAttributes, Cube, Octree, OctreeStats};
+use crate::constants::{COMPACT_RECORD_BYTES, PAGE_BYTES, PAGE_DWORDS, S_MAX};
+use serde::{Deserialize, Serialize};
+use std::fmt;
+use std::io::{Read, Seek, SeekFrom, Write};
+use std::path::{Path, PathBuf};
+
+/// The 8 magic bytes: a NUL catches C-string handling, CR LF catches line-ending
+/// conversion, 0x1A (DOS end-of-file) catches text-mode reads.
+pub const MAGIC: [u8; 8] = *b"ESVO\0\r\n\x1a";
+/// The only format version this build reads and writes.
+pub const FORMAT_VERSION: u32 = 1;
+/// Size of the fixed header in bytes.
+pub const HEADER_BYTES: u32 = 64;
+/// Size of one section-table entry in bytes.
+pub const SECTION_ENTRY_BYTES: u32 = 32;
+/// Section flag: a reader that does not know the section must reject the file.
+pub const SECTION_REQUIRED: u32 = 1;
+/// Alignment of every section's offset.
+pub const SECTION_ALIGN: u64 = 8;
+/// Alignment of the `BLKS` section (one ESVO page, spec §4.8).
+pub const BLOCKS_ALIGN: u64 = PAGE_BYTES as u64;
+/// More sections than this is corruption (a v1 file has at most 5).
+const MAX_SECTIONS: u32 = 4096;
+
+/// Section tags of format version 1.
+pub mod tag {
+    /// JSON metadata (depth, cube, stats, ...).
+    pub const METADATA: [u8; 4] = *b"META";
+    /// `Octree::words`, verbatim.
+    pub const BLOCKS: [u8; 4] = *b"BLKS";
+    /// Block table: `(start, len)` u32 pairs in dwords.
+    pub const BLOCK_TABLE: [u8; 4] = *b"BTAB";
+    /// Compact attributes: base array, one u32 per qword slot of the words.
+    pub const COMPACT_BASE: [u8; 4] = *b"CBAS";
+    /// Compact attributes: 5-byte records.
+    pub const COMPACT_RECORDS: [u8; 4] = *b"CREC";
+}
+
+/// A readable name of a section tag for messages.
+pub fn section_name(t: [u8; 4]) -> String {
+    match t {
+        tag::METADATA => "metadata".into(),
+        tag::BLOCKS => "blocks".into(),
+        tag::BLOCK_TABLE => "block table".into(),
+        tag::COMPACT_BASE => "compact base".into(),
+        tag::COMPACT_RECORDS => "compact records".into(),
+        other => {
+            if other.iter().all(|b| b.is_ascii_graphic()) {
+                String::from_utf8_lossy(&other).into_owned()
+            } else {
+                format!("{:02x}{:02x}{:02x}{:02x}", other[0], other[1], other[2], other[3])
+            }
+        }
+    }
+}
+
+/// What went wrong, without the file name (see [`FileError`]).
+#[derive(Debug, thiserror::Error)]
+pub enum FileErrorKind {
+    #[error("{op}: {source}")]
+    Io {
+        op: &'static str,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("empty file")]
+    Empty,
+    #[error("not an .esvo file (the first 8 bytes are not the ESVO magic)")]
+    NotEsvo,
+    #[error("not a valid .esvo file: the magic bytes look altered by a text-mode transfer (line endings or end-of-file marker)")]
+    Mangled,
+    #[error("unsupported format version {found} (this build reads {supported})")]
+    UnsupportedVersion { found: u32, supported: u32 },
+    #[error("truncated: {what} ends at byte {end}, file has {len}")]
+    Truncated { what: String, end: u64, len: u64 },
+    #[error("checksum mismatch in {what} (stored {stored:#010x}, computed {computed:#010x})")]
+    Checksum { what: String, stored: u32, computed: u32 },
+    #[error("missing required section '{0}'")]
+    MissingSection(String),
+    #[error("requires section '{0}', which this build does not know")]
+    UnknownRequired(String),
+    #[error("corrupt: {0}")]
+    Corrupt(String),
+    #[error("bad metadata: {0}")]
+    Metadata(String),
+    #[error("cannot write an inconsistent octree: {0}")]
+    Invalid(String),
+}
+
+/// An error of reading or writing an `.esvo` file: the file and the problem, on one line.
+#[derive(Debug)]
+pub struct FileError {
+    /// The file, or `None` for [`read_from_bytes`].
+    pub path: Option<PathBuf>,
+    pub kind: FileErrorKind,
+}
+
+impl fmt::Display for FileError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match &self.path {
+            Some(p) => write!(f, "{}: {}", p.display(), self.kind),
+            None => write!(f, "<memory>: {}", self.kind),
+        }
+    }
+}
+
+impl std::error::Error for FileError {
+    fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+        match &self.kind {
+            FileErrorKind::Io { source, .. } => Some(source),
+            _ => None,
+        }
+    }
+}
+
+impl FileError {
+    fn at(path: Option<&Path>, kind: FileErrorKind) -> Self {
+        Self { path: path.map(Path::to_path_buf), kind }
+    }
+}
+
+/// One entry of the section table, as read.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize)]
+pub struct SectionInfo {
+    /// Four ASCII bytes, e.g. `BLKS`.
+    #[serde(serialize_with = "ser_tag")]
+    pub tag: [u8; 4],
+    /// Readable name (`blocks`, `metadata`, ...).
+    pub name: String,
+    pub flags: u32,
+    pub offset: u64,
+    pub length: u64,
+    pub crc32: u32,
+}
+
+fn ser_tag<S: serde::Serializer>(t: &[u8; 4], s: S) -> Result<S::Ok, S::Error> {
+    s.serialize_str(&String::from_utf8_lossy(t))
+}
+
+/// The container around an octree: what `esvo info` reports besides the octree.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize)]
+pub struct FileLayout {
+    pub version: u32,
+    pub file_size: u64,
+    pub sections: Vec<SectionInfo>,
+}
+
+/// The metadata section (JSON). Field names are part of the format.
+#[derive(Serialize, Deserialize)]
+struct Metadata {
+    format: String,
+    depth: u32,
+    cube: Cube,
+    root: u32,
+    word_count: u64,
+    block_count: u64,
+    attributes: AttributeMode,
+    has_contours: bool,
+    stats: OctreeStats,
+    source: String,
+    /// The build options as the builder wrote them (a JSON text, kept verbatim).
+    build_options: String,
+    /// Compact records, present in compact mode.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    compact_records: Option<u64>,
+    /// Program that wrote the file (informative).
+    #[serde(default)]
+    writer: String,
+}
+
+// ---------------------------------------------------------------------------------------
+// Writing
+
+/// Write `octree` to `path` atomically: the bytes go to a temporary file in the same
+/// folder, which is synced and renamed over `path`. On any failure nothing is left behind.
+pub fn write(octree: &Octree, path: &Path) -> Result<(), FileError> {
+    let err = |kind| FileError::at(Some(path), kind);
+    validate(octree).map_err(|m| err(FileErrorKind::Invalid(m)))?;
+    let dir = match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "esvo".into());
+    let io = |op| move |source| err(FileErrorKind::Io { op, source });
+    let mut tmp = tempfile::Builder::new()
+        .prefix(&format!(".{name}."))
+        .suffix(".tmp")
+        .tempfile_in(&dir)
+        .map_err(io("cannot create a temporary file in the output folder"))?;
+    {
+        let mut w = std::io::BufWriter::with_capacity(1 << 20, tmp.as_file_mut());
+        write_to(octree, &mut w).map_err(io("write failed"))?;
+        w.flush().map_err(io("write failed"))?;
+    }
+    tmp.as_file().sync_all().map_err(io("sync failed"))?;
+    // On failure `PersistError` drops the temporary file, which deletes it.
+    tmp.persist(path)
+        .map_err(|e| err(FileErrorKind::Io { op: "cannot rename into place", source: e.error }))?;
+    Ok(())
+}
+
+/// Serialise `octree` into a byte vector (the exact bytes [`write`] puts in a file).
+pub fn to_bytes(octree: &Octree) -> Result<Vec<u8>, FileError> {
+    validate(octree).map_err(|m| FileError::at(None, FileErrorKind::Invalid(m)))?;
+    let mut out = Vec::new();
+    write_to(octree, &mut out)
+        .map_err(|source| FileError::at(None, FileErrorKind::Io { op: "write", source }))?;
+    Ok(out)
+}
+
+struct Planned<'a> {
+    tag: [u8; 4],
+    flags: u32,
+    align: u64,
+    data: Vec<u8>,
+    // Big sections are streamed from the octree instead of copied into `data`.
+    words: Option<&'a [u32]>,
+    records: Option<&'a [[u8; 5]]>,
+}
+
+impl Planned<'_> {
+    fn len(&self) -> u64 {
+        if let Some(w) = self.words {
+            w.len() as u64 * 4
+        } else if let Some(r) = self.records {
+            r.len() as u64 * COMPACT_RECORD_BYTES as u64
+        } else {
+            self.data.len() as u64
+        }
+    }
+    fn crc(&self) -> u32 {
+        let mut h = crc32fast::Hasher::new();
+        if let Some(w) = self.words {
+            for_le_chunks(w, |b| h.update(b));
+        } else if let Some(r) = self.records {
+            h.update(r.as_flattened());
+        } else {
+            h.update(&self.data);
+        }
+        h.finalize()
+    }
+    fn emit(&self, w: &mut dyn Write) -> std::io::Result<()> {
+        if let Some(words) = self.words {
+            let mut res = Ok(());
+            for_le_chunks(words, |b| {
+                if res.is_ok() {
+                    res = w.write_all(b);
+                }
+            });
+            res
+        } else if let Some(r) = self.records {
+            w.write_all(r.as_flattened())
+        } else {
+            w.write_all(&self.data)
+        }
+    }
+}
+
+/// Hand `words` to `f` as little-endian bytes, in chunks (no copy on little-endian hosts).
+fn for_le_chunks(words: &[u32], mut f: impl FnMut(&[u8])) {
+    if cfg!(target_endian = "little") {
+        f(bytemuck::cast_slice(words));
+    } else {
+        let mut buf = Vec::with_capacity(64 * 1024);
+        for chunk in words.chunks(16 * 1024) {
+            buf.clear();
+            chunk.iter().for_each(|w| buf.extend_from_slice(&w.to_le_bytes()));
+            f(&buf);
+        }
+    }
+}
+
+fn align_up(v: u64, a: u64) -> u64 {
+    v.div_ceil(a) * a
+}
+
+fn write_to(octree: &Octree, w: &mut dyn Write) -> std::io::Result<()> {
+    let meta = Metadata {
+        format: "esvo".into(),
+        depth: octree.depth,
+        cube: octree.cube,
+        root: octree.root,
+        word_count: octree.words.len() as u64,
+        block_count: octree.blocks.len() as u64,
+        attributes: octree.attributes,
+        has_contours: octree.has_contours,
+        stats: octree.stats.clone(),
+        source: octree.source.clone(),
+        build_options: octree.build_options.clone(),
+        compact_records: octree.compact.as_ref().map(|c| c.records.len() as u64),
+        writer: format!("esvo {}", env!("CARGO_PKG_VERSION")),
+    };
+    let meta_json = serde_json::to_vec_pretty(&meta).map_err(std::io::Error::other)?;
+    let mut btab = Vec::with_capacity(octree.blocks.len() * 8);
+    for b in &octree.blocks {
+        btab.extend_from_slice(&b.start.to_le_bytes());
+        btab.extend_from_slice(&b.len.to_le_bytes());
+    }
+    let plain = |tag, data| Planned {
+        tag,
+        flags: SECTION_REQUIRED,
+        align: SECTION_ALIGN,
+        data,
+        words: None,
+        records: None,
+    };
+    let mut sections = vec![
+        plain(tag::METADATA, meta_json),
+        plain(tag::BLOCK_TABLE, btab),
+        Planned { align: BLOCKS_ALIGN, words: Some(&octree.words), ..plain(tag::BLOCKS, Vec::new()) },
+    ];
+    if let Some(c) = &octree.compact {
+        sections.push(Planned { words: Some(&c.base), ..plain(tag::COMPACT_BASE, Vec::new()) });
+        sections.push(Planned { records: Some(&c.records), ..plain(tag::COMPACT_RECORDS, Vec::new()) });
+    }
+
+    // Offsets: header, table, then each section at its alignment; gaps are zero bytes.
+    let table_end = HEADER_BYTES as u64 + SECTION_ENTRY_BYTES as u64 * sections.len() as u64;
+    let mut offsets = Vec::with_capacity(sections.len());
+    let mut pos = table_end;
+    for s in &sections {
+        pos = align_up(pos, s.align);
+        offsets.push(pos);
+        pos += s.len();
+    }
+    let file_size = pos;
+
+    let mut table = Vec::with_capacity(table_end as usize - HEADER_BYTES as usize);
+    for (s, &off) in sections.iter().zip(&offsets) {
+        table.extend_from_slice(&s.tag);
+        table.extend_from_slice(&s.flags.to_le_bytes());
+        table.extend_from_slice(&off.to_le_bytes());
+        table.extend_from_slice(&s.len().to_le_bytes());
+        table.extend_from_slice(&s.crc().to_le_bytes());
+        table.extend_from_slice(&0u32.to_le_bytes());
+    }
+    let mut header = Vec::with_capacity(HEADER_BYTES as usize);
+    header.extend_from_slice(&MAGIC);
+    header.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
+    header.extend_from_slice(&HEADER_BYTES.to_le_bytes());
+    header.extend_from_slice(&(sections.len() as u32).to_le_bytes());
+    header.extend_from_slice(&0u32.to_le_bytes()); // flags, reserved
+    header.extend_from_slice(&file_size.to_le_bytes());
+    header.extend_from_slice(&(HEADER_BYTES as u64).to_le_bytes()); // section table offset
+    header.resize(56, 0); // reserved
+    header.extend_from_slice(&crc32fast::hash(&table).to_le_bytes());
+    let hcrc = crc32fast::hash(&header);
+    header.extend_from_slice(&hcrc.to_le_bytes());
+    debug_assert_eq!(header.len(), HEADER_BYTES as usize);
+
+    w.write_all(&header)?;
+    w.write_all(&table)?;
+    let mut pos = table_end;
+    for (s, &off) in sections.iter().zip(&offsets) {
+        write_zeros(w, off - pos)?;
+        s.emit(w)?;
+        pos = off + s.len();
+    }
+    Ok(())
+}
+
+fn write_zeros(w: &mut dyn Write, n: u64) -> std::io::Result<()> {
+    const Z: [u8; 4096] = [0; 4096];
+    let mut left = n;
+    while left > 0 {
+        let k = left.min(Z.len() as u64) as usize;
+        w.write_all(&Z[..k])?;
+        left -= k as u64;
+    }
+    Ok(())
+}
+
+/// Structural consistency of an octree; the reader applies the same rules to what it
+/// decodes, so a file the writer accepts always reads back.
+fn validate(o: &Octree) -> Result<(), String> {
+    let nwords = o.words.len() as u64;
+    if o.depth == 0 || o.depth > S_MAX {
+        return Err(format!("depth {} is out of range (1..={S_MAX})", o.depth));
+    }
+    if !(o.cube.size.is_finite() && o.cube.size > 0.0 && o.cube.origin.iter().all(|v| v.is_finite())) {
+        return Err(format!("world cube {:?} is not finite with a positive size", o.cube));
+    }
+    if o.blocks.is_empty() {
+        return Err("no blocks".into());
+    }
+    let mut prev_end = 0u64;
+    for (i, b) in o.blocks.iter().enumerate() {
+        let (start, end) = (b.start as u64, b.start as u64 + b.len as u64);
+        if b.start % PAGE_DWORDS != 0 {
+            return Err(format!("block {i} starts at dword {} (not a multiple of {PAGE_DWORDS})", b.start));
+        }
+        if b.len == 0 || end > nwords {
+            return Err(format!("block {i} (dwords {start}..{end}) lies outside the {nwords} words"));
+        }
+        if start < prev_end {
+            return Err(format!("block {i} starts at dword {start}, inside the previous block"));
+        }
+        prev_end = end;
+    }
+    let b0 = o.blocks[0];
+    let root = o.root as u64;
+    if root % 2 != 0 || root < b0.start as u64 || root + 2 > b0.start as u64 + b0.len as u64 {
+        return Err(format!("root dword {root} is not an even dword inside block 0"));
+    }
+    match (o.attributes, &o.compact) {
+        (AttributeMode::Palette, None) => {}
+        (AttributeMode::Compact, Some(c)) => {
+            let slots = nwords.div_ceil(2);
+            if c.base.len() as u64 != slots {
+                return Err(format!(
+                    "compact base has {} entries, the words have {slots} qword slots",
+                    c.base.len()
+                ));
+            }
+            let nrec = c.records.len() as u64;
+            if let Some((i, &b)) = c.base.iter().enumerate().find(|(_, &b)| b != u32::MAX && b as u64 >= nrec)
+            {
+                return Err(format!("compact base[{i}] = {b} points past the {nrec} records"));
+            }
+        }
+        (AttributeMode::Palette, Some(_)) => return Err("palette mode with compact attributes".into()),
+        (AttributeMode::Compact, None) => return Err("compact mode without compact attributes".into()),
+    }
+    Ok(())
+}
+
+// ---------------------------------------------------------------------------------------
+// Reading
+
+/// Random access to the bytes being read: a slice, or a file read piece by piece so
+/// that the file is never held twice in memory.
+trait ByteSource {
+    fn len(&self) -> u64;
+    /// Fill `buf` from `offset`; the caller has checked the range against `len`.
+    fn read_at(&mut self, offset: u64, buf: &mut [u8]) -> std::io::Result<()>;
+}
+
+impl ByteSource for &[u8] {
+    fn len(&self) -> u64 {
+        <[u8]>::len(self) as u64
+    }
+    fn read_at(&mut self, offset: u64, buf: &mut [u8]) -> std::io::Result<()> {
+        let start = usize::try_from(offset).map_err(std::io::Error::other)?;
+        let src = self
+            .get(start..start.saturating_add(buf.len()))
+            .ok_or_else(|| std::io::Error::from(std::io::ErrorKind::UnexpectedEof))?;
+        buf.copy_from_slice(src);
+        Ok(())
+    }
+}
+
+struct FileSource {
+    file: std::fs::File,
+    len: u64,
+}
+
+impl ByteSource for FileSource {
+    fn len(&self) -> u64 {
+        self.len
+    }
+    fn read_at(&mut self, offset: u64, buf: &mut [u8]) -> std::io::Result<()> {
+        self.file.seek(SeekFrom::Start(offset))?;
+        self.file.read_exact(buf)
+    }
+}
+
+/// Read an `.esvo` file.
+pub fn read(path: &Path) -> Result<Octree, FileError> {
+    read_with_layout(path).map(|(o, _)| o)
+}
+
+/// Read an `.esvo` file and describe its sections.
+pub fn read_with_layout(path: &Path) -> Result<(Octree, FileLayout), FileError> {
+    let io = |op| move |source| FileError::at(Some(path), FileErrorKind::Io { op, source });
+    let file = std::fs::File::open(path).map_err(io("cannot open"))?;
+    let len = file.metadata().map_err(io("cannot stat"))?.len();
+    let mut src = FileSource { file, len };
+    decode(&mut src).map_err(|kind| FileError::at(Some(path), kind))
+}
+
+/// Decode an `.esvo` file held in memory.
+pub fn read_from_bytes(bytes: &[u8]) -> Result<Octree, FileError> {
+    read_layout_from_bytes(bytes).map(|(o, _)| o)
+}
+
+/// Decode an `.esvo` file held in memory and describe its sections.
+pub fn read_layout_from_bytes(bytes: &[u8]) -> Result<(Octree, FileLayout), FileError> {
+    let mut src = bytes;
+    decode(&mut src).map_err(|kind| FileError::at(None, kind))
+}
+
+fn le32(b: &[u8], at: usize) -> u32 {
+    u32::from_le_bytes([b[at], b[at + 1], b[at + 2], b[at + 3]])
+}
+
+fn le64(b: &[u8], at: usize) -> u64 {
+    u64::from_le_bytes(std::array::from_fn(|i| b[at + i]))
+}
+
+type R<T> = Result<T, FileErrorKind>;
+
+fn read_exact_at(src: &mut dyn ByteSource, offset: u64, buf: &mut [u8], what: &str) -> R<()> {
+    let end = offset.saturating_add(buf.len() as u64);
+    if end > src.len() {
+        return Err(FileErrorKind::Truncated { what: what.into(), end, len: src.len() });
+    }
+    src.read_at(offset, buf).map_err(|source| FileErrorKind::Io { op: "read failed", source })
+}
+
+fn corrupt<T>(msg: impl Into<String>) -> R<T> {
+    Err(FileErrorKind::Corrupt(msg.into()))
+}
+
+fn decode(src: &mut dyn ByteSource) -> R<(Octree, FileLayout)> {
+    let len = src.len();
+    if len == 0 {
+        return Err(FileErrorKind::Empty);
+    }
+    // Magic first: a file too short for it is truncated only if it starts like one.
+    let mut head = vec![0u8; len.min(HEADER_BYTES as u64) as usize];
+    read_exact_at(src, 0, &mut head, "header")?;
+    let n = head.len().min(8);
+    if head[..n] != MAGIC[..n] {
+        return Err(if looks_mangled(&head) { FileErrorKind::Mangled } else { FileErrorKind::NotEsvo });
+    }
+    if head.len() < 12 {
+        return Err(FileErrorKind::Truncated { what: "header".into(), end: HEADER_BYTES as u64, len });
+    }
+    // The version sits at offset 8 in every version; check it before the header layout.
+    let version = le32(&head, 8);
+    if version != FORMAT_VERSION {
+        return Err(FileErrorKind::UnsupportedVersion { found: version, supported: FORMAT_VERSION });
+    }
+    if head.len() < HEADER_BYTES as usize {
+        return Err(FileErrorKind::Truncated { what: "header".into(), end: HEADER_BYTES as u64, len });
+    }
+    let stored = le32(&head, 60);
+    let computed = crc32fast::hash(&head[..60]);
+    if stored != computed {
+        return Err(FileErrorKind::Checksum { what: "header".into(), stored, computed });
+    }
+    let header_size = le32(&head, 12);
+    let count = le32(&head, 16);
+    let declared_size = le64(&head, 24);
+    let table_off = le64(&head, 32);
+    let table_crc = le32(&head, 56);
+    if header_size != HEADER_BYTES {
+        return corrupt(format!("header size {header_size} (version 1 has {HEADER_BYTES})"));
+    }
+    if count > MAX_SECTIONS {
+        return corrupt(format!("{count} sections (at most {MAX_SECTIONS})"));
+    }
+    if table_off < HEADER_BYTES as u64 || table_off % SECTION_ALIGN != 0 {
+        return corrupt(format!("section table at byte {table_off}"));
+    }
+    let table_len = count as u64 * SECTION_ENTRY_BYTES as u64;
+    let table_end = table_off.saturating_add(table_len);
+    if table_end > len {
+        return Err(FileErrorKind::Truncated { what: "section table".into(), end: table_end, len });
+    }
+    let mut table = vec![0u8; table_len as usize];
+    read_exact_at(src, table_off, &mut table, "section table")?;
+    let computed = crc32fast::hash(&table);
+    if computed != table_crc {
+        return Err(FileErrorKind::Checksum { what: "section table".into(), stored: table_crc, computed });
+    }
+
+    let mut sections = Vec::with_capacity(count as usize);
+    for e in table.chunks_exact(SECTION_ENTRY_BYTES as usize) {
+        let t: [u8; 4] = [e[0], e[1], e[2], e[3]];
+        sections.push(SectionInfo {
+            tag: t,
+            name: section_name(t),
+            flags: le32(e, 4),
+            offset: le64(e, 8),
+            length: le64(e, 16),
+            crc32: le32(e, 24),
+        });
+    }
+    // Bounds, alignment, overlaps and duplicates, before anything is allocated.
+    for s in &sections {
+        let end = s.offset.checked_add(s.length).unwrap_or(u64::MAX);
+        if end > len {
+            return Err(FileErrorKind::Truncated { what: format!("section '{}'", s.name), end, len });
+        }
+        if s.offset < table_end {
+            return corrupt(format!(
+                "section '{}' at byte {} overlaps the header or table",
+                s.name, s.offset
+            ));
+        }
+        let align = if s.tag == tag::BLOCKS { BLOCKS_ALIGN } else { SECTION_ALIGN };
+        if s.offset % align != 0 {
+            return corrupt(format!("section '{}' at byte {} is not {align}-byte aligned", s.name, s.offset));
+        }
+    }
+    if declared_size != len {
+        return corrupt(format!("header says the file has {declared_size} bytes, it has {len}"));
+    }
+    let mut order: Vec<&SectionInfo> = sections.iter().collect();
+    order.sort_by_key(|s| (s.offset, s.length));
+    for w in order.windows(2) {
+        if w[0].offset + w[0].length > w[1].offset {
+            return corrupt(format!("sections '{}' and '{}' overlap", w[0].name, w[1].name));
+        }
+    }
+    for (i, s) in sections.iter().enumerate() {
+        if sections[..i].iter().any(|p| p.tag == s.tag) {
+            return corrupt(format!("section '{}' appears twice", s.name));
+        }
+        let known = [tag::METADATA, tag::BLOCKS, tag::BLOCK_TABLE, tag::COMPACT_BASE, tag::COMPACT_RECORDS];
+        if !known.contains(&s.tag) && s.flags & SECTION_REQUIRED != 0 {
+            return Err(FileErrorKind::UnknownRequired(s.name.clone()));
+        }
+    }
+    let find = |t: [u8; 4]| sections.iter().find(|s| s.tag == t);
+    let need = |t: [u8; 4]| find(t).ok_or_else(|| FileErrorKind::MissingSection(section_name(t)));
+
+    // Each section is read once into its destination and checked there.
+    let meta_bytes = read_section(src, need(tag::METADATA)?)?;
+    let meta: Metadata =
+        serde_json::from_slice(&meta_bytes).map_err(|e| FileErrorKind::Metadata(e.to_string()))?;
+    drop(meta_bytes);
+    if meta.format != "esvo" {
+        return Err(FileErrorKind::Metadata(format!("format is {:?}, expected \"esvo\"", meta.format)));
+    }
+    let btab = read_section(src, need(tag::BLOCK_TABLE)?)?;
+    if btab.len() % 8 != 0 {
+        return corrupt(format!("block table has {} bytes, not a multiple of 8", btab.len()));
+    }
+    let blocks: Vec<BlockRange> =
+        btab.chunks_exact(8).map(|c| BlockRange { start: le32(c, 0), len: le32(c, 4) }).collect();
+    drop(btab);
+    if blocks.len() as u64 != meta.block_count {
+        return corrupt(format!(
+            "block table has {} blocks, metadata says {}",
+            blocks.len(),
+            meta.block_count
+        ));
+    }
+    let words = read_words(src, need(tag::BLOCKS)?)?;
+    if words.len() as u64 != meta.word_count {
+        return corrupt(format!(
+            "blocks section has {} words, metadata says {}",
+            words.len(),
+            meta.word_count
+        ));
+    }
+    let compact = match meta.attributes {
+        AttributeMode::Palette => None,
+        AttributeMode::Compact => {
+            let base = read_words(src, need(tag::COMPACT_BASE)?)?;
+            let rec_sec = need(tag::COMPACT_RECORDS)?;
+            if rec_sec.length % COMPACT_RECORD_BYTES as u64 != 0 {
+                return corrupt(format!(
+                    "compact records section has {} bytes, not a multiple of 5",
+                    rec_sec.length
+                ));
+            }
+            let mut records = vec![[0u8; 5]; (rec_sec.length / COMPACT_RECORD_BYTES as u64) as usize];
+            read_exact_at(src, rec_sec.offset, records.as_flattened_mut(), "section 'compact records'")?;
+            check_crc(rec_sec, records.as_flattened())?;
+            if meta.compact_records != Some(records.len() as u64) {
+                return corrupt(format!(
+                    "compact records section has {} records, metadata says {:?}",
+                    records.len(),
+                    meta.compact_records
+                ));
+            }
+            Some(CompactAttributes { base, records })
+        }
+    };
+    let octree = Octree {
+        words,
+        blocks,
+        root: meta.root,
+        depth: meta.depth,
+        cube: meta.cube,
+        attributes: meta.attributes,
+        compact,
+        has_contours: meta.has_contours,
+        stats: meta.stats,
+        source: meta.source,
+        build_options: meta.build_options,
+    };
+    validate(&octree).map_err(FileErrorKind::Corrupt)?;
+    Ok((octree, FileLayout { version, file_size: len, sections }))
+}
+
+fn check_crc(s: &SectionInfo, bytes: &[u8]) -> R<()> {
+    let computed = crc32fast::hash(bytes);
+    if computed != s.crc32 {
+        return Err(FileErrorKind::Checksum {
+            what: format!("section '{}'", s.name),
+            stored: s.crc32,
+            computed,
+        });
+    }
+    Ok(())
+}
+
+fn read_section(src: &mut dyn ByteSource, s: &SectionInfo) -> R<Vec<u8>> {
+    // `length` was checked against the file size, so this allocation is bounded by it.
+    let mut buf = vec![0u8; s.length as usize];
+    read_exact_at(src, s.offset, &mut buf, &format!("section '{}'", s.name))?;
+    check_crc(s, &buf)?;
+    Ok(buf)
+}
+
+fn read_words(src: &mut dyn ByteSource, s: &SectionInfo) -> R<Vec<u32>> {
+    if s.length % 4 != 0 {
+        return corrupt(format!("section '{}' has {} bytes, not a multiple of 4", s.name, s.length));
+    }
+    let mut words = vec![0u32; (s.length / 4) as usize];
+    read_exact_at(src, s.offset, bytemuck::cast_slice_mut(&mut words), &format!("section '{}'", s.name))?;
+    check_crc(s, bytemuck::cast_slice(&words))?;
+    if cfg!(target_endian = "big") {
+        words.iter_mut().for_each(|w| *w = u32::from_le(*w));
+    }
+    Ok(words)
+}
+
+/// Does `head` look like the magic after a text-mode transfer (CR LF → LF, LF → CR LF,
+/// a stripped NUL or end-of-file byte)?
+fn looks_mangled(head: &[u8]) -> bool {
+    let variants: [&[u8]; 4] = [b"ESVO\0\n\x1a", b"ESVO\0\r\r\n", b"ESVO\r\n\x1a", b"ESVO\0\r\n"];
+    head.starts_with(b"ESVO") && variants.iter().any(|v| head.starts_with(v))
+}

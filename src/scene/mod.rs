@@ -1,1 +1,156 @@
-//! Built-in procedural scenes (in progress).
+//! Built-in procedural scenes: voxel sources at any depth, in strictly increasing Morton
+//! order, with a world cube and a suggested camera.
+//!
+//! Surface scenes are unions of shapes ([`shape`]) voxelised by a pruned descent
+//! ([`descent`]): a voxel is occupied when its half-open box meets the inside of a shape
+//! and its closed box meets the outside, i.e. when the surface passes through it. That
+//! gives a closed shell one voxel thick, and a one-voxel-thick shape stays exactly one
+//! voxel thick.
+
+pub mod descent;
+pub mod scenes;
+pub mod shape;
+
+use crate::format::{Cube, VoxelSource, MAX_DEPTH};
+
+pub use scenes::{DefaultScene, ThinFeatures};
+
+/// A pinhole camera a scene suggests (architecture.md §5 camera `SPEC`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Camera {
+    pub eye: [f32; 3],
+    pub target: [f32; 3],
+    pub up: [f32; 3],
+    /// Vertical field of view in degrees.
+    pub fov_deg: f32,
+}
+
+impl Camera {
+    /// The camera as a command-line `SPEC` (`eye=X,Y,Z,target=X,Y,Z,up=X,Y,Z,fov=DEG`).
+    pub fn to_spec(&self) -> String {
+        let v = |a: [f32; 3]| format!("{},{},{}", a[0], a[1], a[2]);
+        format!("eye={},target={},up={},fov={}", v(self.eye), v(self.target), v(self.up), self.fov_deg)
+    }
+
+    /// A camera looking at the centre of `cube` from a raised diagonal, 60° field of view.
+    pub fn overview(cube: Cube) -> Self {
+        let c = cube.origin.map(|o| o + cube.size * 0.5);
+        let s = cube.size;
+        Camera {
+            eye: [c[0] + 1.1 * s, c[1] + 0.8 * s, c[2] + 1.3 * s],
+            target: c,
+            up: [0.0, 1.0, 0.0],
+            fov_deg: 60.0,
+        }
+    }
+}
+
+/// A built-in scene: a voxel source that also knows its place in the world.
+pub trait Scene: VoxelSource + Send + Sync {
+    /// Registry name (`default`, `sphere`, ...).
+    fn name(&self) -> &str;
+    /// The world cube that the voxel grid fills.
+    fn cube(&self) -> Cube;
+    /// A camera from which the scene looks as intended.
+    fn camera(&self) -> Camera {
+        Camera::overview(self.cube())
+    }
+}
+
+/// Errors of the scene registry.
+#[derive(Debug, thiserror::Error)]
+pub enum SceneError {
+    #[error("unknown scene '{name}' (built-in scenes: {})", names().join(", "))]
+    Unknown { name: String },
+    #[error("depth {depth} is out of range for scene '{name}' (1..={max})")]
+    BadDepth { name: String, depth: u32, max: u32 },
+}
+
+/// One registry entry.
+#[derive(Clone, Copy, Debug)]
+pub struct SceneEntry {
+    pub name: &'static str,
+    pub description: &'static str,
+    /// Depth `esvo build` uses when `--depth` is not given.
+    pub default_depth: u32,
+    /// Deepest depth accepted (dense test scenes grow as 8^depth).
+    pub max_depth: u32,
+    make: fn(u32) -> Box<dyn Scene>,
+}
+
+const ENTRIES: &[SceneEntry] = &[
+    SceneEntry {
+        name: "default",
+        description: "terrain plateau and hills, spheres, a stepped pyramid, one-voxel walls and poles",
+        default_depth: 10,
+        max_depth: 16,
+        make: |d| Box::new(scenes::DefaultScene::new(d)),
+    },
+    SceneEntry {
+        name: "one-voxel",
+        description: "a single voxel at the centre of the grid",
+        default_depth: 3,
+        max_depth: MAX_DEPTH,
+        make: |d| Box::new(scenes::OneVoxel::new(d)),
+    },
+    SceneEntry {
+        name: "full-cube",
+        description: "every voxel of the grid (8^depth voxels)",
+        default_depth: 4,
+        max_depth: 8,
+        make: |d| Box::new(scenes::full_cube(d)),
+    },
+    SceneEntry {
+        name: "checkerboard",
+        description: "3-D checkerboard: voxels with an even x+y+z (8^depth/2 voxels)",
+        default_depth: 4,
+        max_depth: 8,
+        make: |d| Box::new(scenes::checkerboard(d)),
+    },
+    SceneEntry {
+        name: "wall",
+        description: "a one-voxel-thick wall x = 2^depth/2 over the middle half of y and z",
+        default_depth: 6,
+        max_depth: MAX_DEPTH,
+        make: |d| Box::new(scenes::wall(d)),
+    },
+    SceneEntry {
+        name: "sphere",
+        description: "the shell of a sphere of radius 0.4 at the centre",
+        default_depth: 8,
+        max_depth: MAX_DEPTH,
+        make: |d| Box::new(scenes::sphere(d)),
+    },
+    SceneEntry {
+        name: "far-pointers",
+        description:
+            "a dense 64^3 block in the lowest corner and a distant cluster: needs far pointers at depth >= 7",
+        default_depth: 8,
+        max_depth: MAX_DEPTH,
+        make: |d| Box::new(scenes::far_pointers(d)),
+    },
+];
+
+/// Every registry entry, in a fixed order.
+pub fn entries() -> &'static [SceneEntry] {
+    ENTRIES
+}
+
+/// Names of the built-in scenes.
+pub fn names() -> Vec<&'static str> {
+    ENTRIES.iter().map(|e| e.name).collect()
+}
+
+/// The registry entry called `name`.
+pub fn entry(name: &str) -> Result<&'static SceneEntry, SceneError> {
+    ENTRIES.iter().find(|e| e.name == name).ok_or_else(|| SceneError::Unknown { name: name.to_string() })
+}
+
+/// The built-in scene `name` at `depth` levels below the root.
+pub fn by_name(name: &str, depth: u32) -> Result<Box<dyn Scene>, SceneError> {
+    let e = entry(name)?;
+    if depth == 0 || depth > e.max_depth {
+        return Err(SceneError::BadDepth { name: name.to_string(), depth, max: e.max_depth });
+    }
+    Ok((e.make)(depth))
+}
