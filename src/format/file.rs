@@ -52,6 +52,10 @@ pub mod tag {
     pub const COMPACT_RECORDS: [u8; 4] = *b"CREC";
 }
 
+/// Every tag this build understands.
+const KNOWN: [[u8; 4]; 5] =
+    [tag::METADATA, tag::BLOCKS, tag::BLOCK_TABLE, tag::COMPACT_BASE, tag::COMPACT_RECORDS];
+
 /// A readable name of a section tag for messages.
 pub fn section_name(t: [u8; 4]) -> String {
     match t {
@@ -205,7 +209,7 @@ pub fn write(octree: &Octree, path: &Path) -> Result<(), FileError> {
         .map_err(io("cannot create a temporary file in the output folder"))?;
     {
         let mut w = std::io::BufWriter::with_capacity(1 << 20, tmp.as_file_mut());
-        write_to(octree, &mut w).map_err(io("write failed"))?;
+        write_to(octree, &[], &mut w).map_err(io("write failed"))?;
         w.flush().map_err(io("write failed"))?;
     }
     tmp.as_file().sync_all().map_err(io("sync failed"))?;
@@ -217,9 +221,28 @@ pub fn write(octree: &Octree, path: &Path) -> Result<(), FileError> {
 
 /// Serialise `octree` into a byte vector (the exact bytes [`write`] puts in a file).
 pub fn to_bytes(octree: &Octree) -> Result<Vec<u8>, FileError> {
-    validate(octree).map_err(|m| FileError::at(None, FileErrorKind::Invalid(m)))?;
+    to_bytes_with_extra(octree, &[])
+}
+
+/// A section other than those of version 1, for tools that attach their own data and for
+/// testing forward compatibility. Tags must differ from the version-1 tags.
+#[derive(Clone, Debug)]
+pub struct ExtraSection {
+    pub tag: [u8; 4],
+    /// `true`: readers that do not know the tag must reject the file.
+    pub required: bool,
+    pub data: Vec<u8>,
+}
+
+/// [`to_bytes`] with extra sections appended after the version-1 sections.
+pub fn to_bytes_with_extra(octree: &Octree, extra: &[ExtraSection]) -> Result<Vec<u8>, FileError> {
+    let invalid = |m| FileError::at(None, FileErrorKind::Invalid(m));
+    validate(octree).map_err(invalid)?;
+    if let Some(e) = extra.iter().find(|e| KNOWN.contains(&e.tag)) {
+        return Err(invalid(format!("extra section tag '{}' is a version-1 tag", section_name(e.tag))));
+    }
     let mut out = Vec::new();
-    write_to(octree, &mut out)
+    write_to(octree, extra, &mut out)
         .map_err(|source| FileError::at(None, FileErrorKind::Io { op: "write", source }))?;
     Ok(out)
 }
@@ -290,7 +313,7 @@ fn align_up(v: u64, a: u64) -> u64 {
     v.div_ceil(a) * a
 }
 
-fn write_to(octree: &Octree, w: &mut dyn Write) -> std::io::Result<()> {
+fn write_to(octree: &Octree, extra: &[ExtraSection], w: &mut dyn Write) -> std::io::Result<()> {
     let meta = Metadata {
         format: "esvo".into(),
         depth: octree.depth,
@@ -328,6 +351,10 @@ fn write_to(octree: &Octree, w: &mut dyn Write) -> std::io::Result<()> {
     if let Some(c) = &octree.compact {
         sections.push(Planned { words: Some(&c.base), ..plain(tag::COMPACT_BASE, Vec::new()) });
         sections.push(Planned { records: Some(&c.records), ..plain(tag::COMPACT_RECORDS, Vec::new()) });
+    }
+    for e in extra {
+        let flags = if e.required { SECTION_REQUIRED } else { 0 };
+        sections.push(Planned { flags, ..plain(e.tag, e.data.clone()) });
     }
 
     // Offsets: header, table, then each section at its alignment; gaps are zero bytes.
@@ -620,12 +647,18 @@ fn decode(src: &mut dyn ByteSource) -> R<(Octree, FileLayout)> {
             return corrupt(format!("sections '{}' and '{}' overlap", w[0].name, w[1].name));
         }
     }
+    // Bytes outside every section are padding and must be zero, so that no flipped bit
+    // anywhere in the file goes unnoticed.
+    let mut cursor = table_end;
+    for s in order.iter().map(|s| (s.offset, s.offset + s.length)).chain([(len, len)]) {
+        check_zero(src, cursor, s.0)?;
+        cursor = cursor.max(s.1);
+    }
     for (i, s) in sections.iter().enumerate() {
         if sections[..i].iter().any(|p| p.tag == s.tag) {
             return corrupt(format!("section '{}' appears twice", s.name));
         }
-        let known = [tag::METADATA, tag::BLOCKS, tag::BLOCK_TABLE, tag::COMPACT_BASE, tag::COMPACT_RECORDS];
-        if !known.contains(&s.tag) && s.flags & SECTION_REQUIRED != 0 {
+        if !KNOWN.contains(&s.tag) && s.flags & SECTION_REQUIRED != 0 {
             return Err(FileErrorKind::UnknownRequired(s.name.clone()));
         }
     }
@@ -701,6 +734,20 @@ fn decode(src: &mut dyn ByteSource) -> R<(Octree, FileLayout)> {
     };
     validate(&octree).map_err(FileErrorKind::Corrupt)?;
     Ok((octree, FileLayout { version, file_size: len, sections }))
+}
+
+fn check_zero(src: &mut dyn ByteSource, from: u64, to: u64) -> R<()> {
+    let mut buf = [0u8; 4096];
+    let mut at = from;
+    while at < to {
+        let k = (to - at).min(buf.len() as u64) as usize;
+        read_exact_at(src, at, &mut buf[..k], "padding")?;
+        if let Some(i) = buf[..k].iter().position(|&b| b != 0) {
+            return corrupt(format!("non-zero padding byte at {}", at + i as u64));
+        }
+        at += k as u64;
+    }
+    Ok(())
 }
 
 fn check_crc(s: &SectionInfo, bytes: &[u8]) -> R<()> {
