@@ -1,9 +1,147 @@
-//! `esvo build` (in progress).
+//! `esvo build`: a built-in scene (later: a mesh) to an `.esvo` file.
+
+use anyhow::{bail, Context};
+use esvo::format::{self, AttributeMode, BuildError, BuildOptions, LeafVoxel, VoxelSource};
+use esvo::scene::{self, Scene};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
 
 #[derive(clap::Args, Debug)]
-pub struct BuildArgs {}
+pub struct BuildArgs {
+    /// A built-in scene (default, one-voxel, full-cube, checkerboard, wall, sphere,
+    /// far-pointers) or, in a later release, a .gltf/.glb/.vox mesh.
+    pub input: String,
+    /// Output file; written atomically (nothing is left behind on failure).
+    #[arg(short = 'o', long = "output", value_name = "OUT.esvo")]
+    pub output: PathBuf,
+    /// Levels below the root (default: the scene's own default).
+    #[arg(long)]
+    pub depth: Option<u32>,
+    /// Attribute storage.
+    #[arg(long, value_enum, default_value_t = AttributeMode::Palette)]
+    pub attributes: AttributeMode,
+    /// Build contours (not available yet).
+    #[arg(long)]
+    pub contours: bool,
+    /// Deduplicate identical subtrees into a DAG (not available yet).
+    #[arg(long)]
+    pub dag: bool,
+    /// Target node-area size of a block in dwords (the builder's default otherwise).
+    #[arg(long, value_name = "N")]
+    pub block_dwords: Option<u32>,
+}
 
-#[allow(unused)]
-pub fn run(_args: &BuildArgs) -> anyhow::Result<()> {
-    anyhow::bail!("`esvo build` is not available yet")
+/// Counts voxels as the builder pulls them, for the progress display.
+struct Counting<'a> {
+    inner: &'a dyn Scene,
+    bar: &'a indicatif::ProgressBar,
+}
+
+impl VoxelSource for Counting<'_> {
+    fn depth(&self) -> u32 {
+        self.inner.depth()
+    }
+    fn visit(&self, sink: &mut dyn FnMut(LeafVoxel) -> Result<(), BuildError>) -> Result<(), BuildError> {
+        let mut n = 0u64;
+        let res = self.inner.visit(&mut |v| {
+            n += 1;
+            if n % 65536 == 0 {
+                self.bar.set_position(n);
+            }
+            sink(v)
+        });
+        self.bar.set_position(n);
+        res
+    }
+}
+
+fn is_mesh_path(input: &str) -> bool {
+    let ext = Path::new(input).extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase);
+    matches!(ext.as_deref(), Some("gltf" | "glb" | "vox")) || Path::new(input).is_file()
+}
+
+pub fn run(args: &BuildArgs) -> anyhow::Result<()> {
+    if args.contours {
+        bail!("--contours is not available yet (contour construction comes with mesh input)");
+    }
+    if args.dag {
+        bail!("--dag is not available yet (DAG deduplication is a later part)");
+    }
+    if is_mesh_path(&args.input) {
+        bail!("{}: mesh input is not available yet (built-in scenes: {})", args.input, scene::names().join(", "));
+    }
+    let entry = scene::entry(&args.input)?;
+    let depth = args.depth.unwrap_or(entry.default_depth);
+    let scene = scene::by_name(&args.input, depth)?;
+    check_output(&args.output)?;
+
+    let options = build_options(args, scene.as_ref())?;
+    let bar = indicatif::ProgressBar::new_spinner();
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{spinner} {msg} {human_pos} voxels ({per_sec}, {elapsed})")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_spinner()),
+    );
+    bar.set_message(format!("building '{}' at depth {depth}", args.input));
+    bar.enable_steady_tick(std::time::Duration::from_millis(120));
+
+    let t0 = Instant::now();
+    let built = format::build(&Counting { inner: scene.as_ref(), bar: &bar }, &options);
+    let t_build = t0.elapsed();
+    let octree = match built {
+        Ok(o) => o,
+        Err(e) => {
+            bar.finish_and_clear();
+            return Err(e).with_context(|| format!("{}: build failed", args.input));
+        }
+    };
+    bar.set_message(format!("writing {}", args.output.display()));
+    let t1 = Instant::now();
+    let written = format::file::write(&octree, &args.output);
+    bar.finish_and_clear();
+    written?;
+    let t_write = t1.elapsed();
+    let bytes = std::fs::metadata(&args.output).map(|m| m.len()).unwrap_or(0);
+    let s = &octree.stats;
+    println!(
+        "wrote {}: scene '{}', depth {depth}, {} leaves, {} nodes, {} far pointers, {} pages, {} blocks, {} bytes ({:?} attributes) in {:.2} s (build {:.2} s, write {:.2} s)",
+        args.output.display(),
+        args.input,
+        s.leaves,
+        s.nodes,
+        s.far_pointers,
+        s.pages,
+        octree.blocks.len(),
+        bytes,
+        octree.attributes,
+        t0.elapsed().as_secs_f64(),
+        t_build.as_secs_f64(),
+        t_write.as_secs_f64(),
+    );
+    Ok(())
+}
+
+fn build_options(args: &BuildArgs, scene: &dyn Scene) -> anyhow::Result<BuildOptions> {
+    let options = BuildOptions {
+        attributes: args.attributes,
+        cube: scene.cube(),
+        source_name: scene.name().to_string(),
+        ..Default::default()
+    };
+    if args.block_dwords.is_some() {
+        bail!("--block-dwords is not supported by this builder");
+    }
+    Ok(options)
+}
+
+/// Fail before building when the output cannot be written at all.
+fn check_output(out: &Path) -> anyhow::Result<()> {
+    if out.is_dir() {
+        bail!("{}: is a folder, not a file name", out.display());
+    }
+    if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        if !dir.is_dir() {
+            bail!("{}: folder '{}' does not exist", out.display(), dir.display());
+        }
+    }
+    Ok(())
 }

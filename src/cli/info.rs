@@ -1,9 +1,119 @@
-//! `esvo info` (in progress).
+//! `esvo info`: what an `.esvo` file holds.
+
+use esvo::format::file::{self, FileLayout, SECTION_REQUIRED};
+use esvo::format::Octree;
+use serde_json::{json, Value};
+use std::path::PathBuf;
 
 #[derive(clap::Args, Debug)]
-pub struct InfoArgs {}
+pub struct InfoArgs {
+    /// The .esvo file.
+    pub file: PathBuf,
+    /// Print one JSON object instead of text.
+    #[arg(long)]
+    pub json: bool,
+}
 
-#[allow(unused)]
-pub fn run(_args: &InfoArgs) -> anyhow::Result<()> {
-    anyhow::bail!("`esvo info` is not available yet")
+pub fn run(args: &InfoArgs) -> anyhow::Result<()> {
+    let (octree, layout) = file::read_with_layout(&args.file)?;
+    let report = report(&args.file, &octree, &layout);
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        print_text(&report);
+    }
+    Ok(())
+}
+
+/// The suggested camera, when the file came from a built-in scene.
+fn camera(o: &Octree) -> Option<String> {
+    use esvo::scene;
+    let s = scene::by_name(&o.source, o.depth).ok()?;
+    (s.cube() == o.cube).then(|| s.camera().to_spec())
+}
+
+fn report(path: &std::path::Path, o: &Octree, layout: &FileLayout) -> Value {
+    let s = &o.stats;
+    let sections: Vec<Value> = layout
+        .sections
+        .iter()
+        .map(|x| {
+            json!({
+                "tag": String::from_utf8_lossy(&x.tag),
+                "name": x.name,
+                "offset": x.offset,
+                "bytes": x.length,
+                "crc32": format!("{:08x}", x.crc32),
+                "required": x.flags & SECTION_REQUIRED != 0,
+            })
+        })
+        .collect();
+    let section_bytes: serde_json::Map<String, Value> =
+        layout.sections.iter().map(|x| (x.name.replace(' ', "_"), json!(x.length))).collect();
+    let build_options = serde_json::from_str::<Value>(&o.build_options).unwrap_or(json!(o.build_options));
+    json!({
+        "file": path.display().to_string(),
+        "format_version": layout.version,
+        "file_bytes": layout.file_size,
+        "source": o.source,
+        "depth": o.depth,
+        "cube": { "origin": o.cube.origin, "size": o.cube.size },
+        "attributes": o.attributes,
+        "has_contours": o.has_contours,
+        "root": o.root,
+        "words": o.words.len(),
+        "blocks": o.blocks.len(),
+        "nodes": s.nodes,
+        "leaves": s.leaves,
+        "far_pointers": s.far_pointers,
+        "far_slots_unused": s.far_slots_unused,
+        "pages": s.pages,
+        "padding_dwords": s.padding_dwords,
+        "contours": s.contours,
+        "compact_records": o.compact.as_ref().map(|c| c.records.len()),
+        "bytes": {
+            "file": layout.file_size,
+            "topology": s.topology_bytes,
+            "attributes": s.attribute_bytes,
+            "contours": s.contour_bytes,
+            "sections": section_bytes,
+        },
+        "sections": sections,
+        "camera": camera(o),
+        "build_options": build_options,
+    })
+}
+
+fn print_text(r: &Value) {
+    let g = |k: &str| r[k].to_string();
+    println!("file          {}", r["file"].as_str().unwrap_or(""));
+    println!("format        version {}, {} bytes", g("format_version"), g("file_bytes"));
+    println!("source        {}", r["source"].as_str().unwrap_or(""));
+    println!("depth         {}", g("depth"));
+    println!("cube          origin {}, size {}", r["cube"]["origin"], r["cube"]["size"]);
+    println!("attributes    {}", r["attributes"].as_str().unwrap_or(""));
+    println!("nodes         {}", g("nodes"));
+    println!("leaves        {}", g("leaves"));
+    println!("far pointers  {} (+{} unused slots)", g("far_pointers"), g("far_slots_unused"));
+    println!("pages         {} ({} padding dwords)", g("pages"), g("padding_dwords"));
+    println!("blocks        {} ({} words, root at dword {})", g("blocks"), g("words"), g("root"));
+    println!("contours      {}", g("contours"));
+    let b = &r["bytes"];
+    println!("bytes         topology {}, attributes {}, contours {}", b["topology"], b["attributes"], b["contours"]);
+    if let Some(secs) = r["sections"].as_array() {
+        println!("sections");
+        for s in secs {
+            println!(
+                "  {} {:<16} offset {:>12}  {:>12} bytes  crc {}",
+                s["tag"].as_str().unwrap_or(""),
+                s["name"].as_str().unwrap_or(""),
+                s["offset"],
+                s["bytes"],
+                s["crc32"].as_str().unwrap_or("")
+            );
+        }
+    }
+    if let Some(c) = r["camera"].as_str() {
+        println!("camera        {c}");
+    }
 }
