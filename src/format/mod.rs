@@ -76,6 +76,8 @@ pub mod file;
 pub mod octree;
 pub mod query;
 pub mod raycast;
+pub mod walk;
 
 pub use builder::{build, BuildOptions};
 pub use octree::{BlockRange, CompactAttributes, Octree, OctreeStats};
+pub use walk::{StoredAttr, ValidateError, VoxelRef, WalkError};

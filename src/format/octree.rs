@@ -48,6 +48,9 @@ pub struct OctreeStats {
     pub attribute_bytes: u64,
     /// Bytes of contour data.
     pub contour_bytes: u64,
+    /// Blocks (relocatable units, spec §4.2).
+    #[serde(default)]
+    pub blocks: u64,
 }
 
 /// A complete octree in the exact ESVO runtime format.

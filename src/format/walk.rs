@@ -1,0 +1,375 @@
+//! Reading an octree back the way a reader does: descriptors through the shifted masks,
+//! near and far pointers, and attributes through the §4.6 chain (palette) or the compact
+//! arrays. [`Octree::validate`] checks the invariants of §2.2 and the page rules of §4.
+
+use super::block::{chain, lookup_palette, LookupError, ATTACH_DATA_OFS, NODE_ALIGN};
+use super::descriptor::{child_base, shifted, AddressError};
+use super::{AttributeMode, Octree};
+use crate::constants::{
+    ATTACH_SLOT_ATTRIB, ATTACH_TYPE_CONTOUR, ATTACH_TYPE_PALETTE, ATTACH_TYPE_VOID, DESC_FAR_BIT,
+    NUM_ATTACH_SLOTS, PAGE_DWORDS, S_MAX,
+};
+
+/// AO attachment type (spec §5.1); allowed in slot 2 by validation.
+const ATTACH_TYPE_AO: u32 = 10;
+
+/// The attributes of one voxel exactly as stored.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum StoredAttr {
+    /// Palette value: ABGR colour and raw normal words.
+    Palette { colour: u32, normal: u32 },
+    /// Compact 5-byte record.
+    Compact([u8; 5]),
+}
+
+/// One occupied voxel met during a walk (internal or leaf).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct VoxelRef {
+    /// Morton code of the voxel's integer coordinate at its level.
+    pub morton: u64,
+    /// Level below the root (1 = a child of the root); scale is `23 − level`.
+    pub level: u32,
+    /// Dword index of the parent descriptor (where the attributes are looked up).
+    pub node: u32,
+    /// Child index within the parent.
+    pub child: u32,
+    /// Whether the voxel is a leaf (no descriptor of its own).
+    pub leaf: bool,
+    /// Its attributes, `None` when the parent stores no value for it.
+    pub attr: Option<StoredAttr>,
+}
+
+/// Errors of reading the words.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum WalkError {
+    #[error(transparent)]
+    Address(#[from] AddressError),
+    #[error(transparent)]
+    Lookup(#[from] LookupError),
+    #[error("descriptor at dword {0} lies outside the buffer")]
+    OutOfBounds(u32),
+    #[error("the tree is deeper than {0} levels at dword {1}")]
+    TooDeep(u32, u32),
+    #[error("compact attributes missing or too short for the descriptor at dword {0}")]
+    Compact(u32),
+}
+
+/// A broken invariant found by [`Octree::validate`].
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum ValidateError {
+    #[error(transparent)]
+    Walk(#[from] WalkError),
+    #[error("the octree has no blocks")]
+    NoBlocks,
+    #[error("block {0} starts at dword {1}, not a multiple of 2048, or overlaps its neighbour")]
+    BlockPlacement(usize, u32),
+    #[error("block {0}: {1}")]
+    BlockInfo(usize, String),
+    #[error("page header at dword {0} reads {1}, expected {2}")]
+    PageHeader(u32, u32, u32),
+    #[error("root is at dword {0}, expected {1}")]
+    Root(u32, u32),
+    #[error("descriptor at dword {0} is misplaced: {1}")]
+    Placement(u32, &'static str),
+    #[error("descriptor at dword {0} breaks §2.2: {1}")]
+    Invariant(u32, &'static str),
+    #[error("sibling group at dword {0} ({1} descriptors) straddles a page")]
+    GroupStraddles(u32, u32),
+    #[error("far slot of the descriptor at dword {0}: {1}")]
+    FarSlot(u32, &'static str),
+    #[error("dword {0} is used twice (descriptor or far slot)")]
+    Overlap(u32),
+    #[error("dword {0} of a node area is neither descriptor, far slot nor header but not zero")]
+    Garbage(u32),
+    #[error("attribute of child {1} of the descriptor at dword {0}: {2}")]
+    Attribute(u32, u32, &'static str),
+}
+
+struct BlockGeom {
+    start: u32,
+    bio: u32,
+}
+
+impl Octree {
+    /// Attributes of child `c` of the descriptor at dword `n`, as stored.
+    pub fn stored_attr(&self, n: u32, c: u32) -> Result<Option<StoredAttr>, WalkError> {
+        match self.attributes {
+            AttributeMode::Palette => Ok(lookup_palette(&self.words, n, c)?
+                .map(|(colour, normal)| StoredAttr::Palette { colour, normal })),
+            AttributeMode::Compact => {
+                let ca = self.compact.as_ref().ok_or(WalkError::Compact(n))?;
+                let x = *self.words.get(n as usize).ok_or(WalkError::OutOfBounds(n))?;
+                let s = shifted(x, c);
+                if !s.valid {
+                    return Ok(None);
+                }
+                let base = *ca.base.get(n as usize / 2).ok_or(WalkError::Compact(n))?;
+                if base == u32::MAX {
+                    return Err(WalkError::Compact(n));
+                }
+                let valid = (x >> 8) & 0xFF;
+                let i = base as u64 + (valid & ((1 << (c & 7)) - 1)).count_ones() as u64;
+                Ok(Some(StoredAttr::Compact(*ca.records.get(i as usize).ok_or(WalkError::Compact(n))?)))
+            }
+        }
+    }
+
+    /// Visit every occupied voxel (internal voxels and leaves) in depth-first child order,
+    /// reading the words as the ray cast does.
+    pub fn for_each_voxel(&self, mut f: impl FnMut(&VoxelRef)) -> Result<(), WalkError> {
+        self.walk_from(self.root, 0, 0, &mut |v| {
+            f(v);
+            Ok(())
+        })
+    }
+
+    /// Visit every leaf voxel in Morton order.
+    pub fn for_each_leaf(&self, mut f: impl FnMut(&VoxelRef)) -> Result<(), WalkError> {
+        self.for_each_voxel(|v| {
+            if v.leaf {
+                f(v)
+            }
+        })
+    }
+
+    /// All leaves as `(morton, attributes as stored)`, in Morton order.
+    pub fn leaves(&self) -> Result<Vec<(u64, Option<StoredAttr>)>, WalkError> {
+        let mut out = Vec::new();
+        self.for_each_leaf(|v| out.push((v.morton, v.attr)))?;
+        Ok(out)
+    }
+
+    fn walk_from(
+        &self,
+        n: u32,
+        level: u32,
+        code: u64,
+        f: &mut dyn FnMut(&VoxelRef) -> Result<(), WalkError>,
+    ) -> Result<(), WalkError> {
+        if level >= S_MAX {
+            return Err(WalkError::TooDeep(S_MAX, n));
+        }
+        let x = *self.words.get(n as usize).ok_or(WalkError::OutOfBounds(n))?;
+        let needs_base = x & 0xFF != 0;
+        let base = if needs_base { child_base(&self.words, n)? } else { 0 };
+        for c in 0..8u32 {
+            let s = shifted(x, c);
+            if !s.valid {
+                continue;
+            }
+            let v = VoxelRef {
+                morton: code << 3 | c as u64,
+                level: level + 1,
+                node: n,
+                child: c,
+                leaf: !s.non_leaf,
+                attr: self.stored_attr(n, c)?,
+            };
+            f(&v)?;
+            if s.non_leaf {
+                let child = base as u64 + 2 * s.rank as u64;
+                let child = u32::try_from(child).map_err(|_| WalkError::OutOfBounds(u32::MAX))?;
+                self.walk_from(child, level + 1, v.morton, f)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Check every invariant of §2.2, the page rules of §4.4 and the block records of
+    /// §4.2, and that every descriptor's attributes can be read. Also checks that every
+    /// other dword of a node area (padding, unused far slots) is zero.
+    pub fn validate(&self) -> Result<(), ValidateError> {
+        let words = &self.words;
+        if self.blocks.is_empty() {
+            return Err(ValidateError::NoBlocks);
+        }
+        let mut geoms = Vec::with_capacity(self.blocks.len());
+        let mut prev_end = 0u64;
+        for (i, b) in self.blocks.iter().enumerate() {
+            let end = b.start as u64 + b.len as u64;
+            if b.start % PAGE_DWORDS != 0 || (b.start as u64) < prev_end || end > words.len() as u64 {
+                return Err(ValidateError::BlockPlacement(i, b.start));
+            }
+            prev_end = end;
+            geoms.push(self.check_block(i, b.start, b.len)?);
+        }
+        let expect_root = self.blocks[0].start + NODE_ALIGN;
+        if self.root != expect_root {
+            return Err(ValidateError::Root(self.root, expect_root));
+        }
+        // One mark per dword of the buffer: descriptors and far slots.
+        let mut used = vec![false; words.len()];
+        let mut stack: Vec<(u32, u32)> = vec![(self.root, 0)];
+        while let Some((n, level)) = stack.pop() {
+            self.check_descriptor(n, level, &geoms, &mut used, &mut stack)?;
+        }
+        // Everything else in the node areas must be zero.
+        for g in &geoms {
+            for i in g.start..g.start + g.bio {
+                let local = i - g.start;
+                if local % PAGE_DWORDS < NODE_ALIGN || used[i as usize] {
+                    continue;
+                }
+                if words[i as usize] != 0 {
+                    return Err(ValidateError::Garbage(i));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn check_block(&self, i: usize, start: u32, len: u32) -> Result<BlockGeom, ValidateError> {
+        let words = &self.words;
+        let bad = |s: String| ValidateError::BlockInfo(i, s);
+        if len < ATTACH_DATA_OFS + NODE_ALIGN {
+            return Err(bad(format!("length {len} is too short")));
+        }
+        let bio = words[start as usize];
+        if bio % NODE_ALIGN != 0 || bio < NODE_ALIGN || bio as u64 + ATTACH_DATA_OFS as u64 > len as u64 {
+            return Err(bad(format!("BlockInfo offset {bio} does not fit the block")));
+        }
+        let mut page = 0;
+        while page < bio {
+            let h = words[(start + page) as usize];
+            if h != bio - page {
+                return Err(ValidateError::PageHeader(start + page, h, bio - page));
+            }
+            if words[(start + page + 1) as usize] != 0 {
+                return Err(ValidateError::PageHeader(
+                    start + page + 1,
+                    words[(start + page + 1) as usize],
+                    0,
+                ));
+            }
+            page += PAGE_DWORDS;
+        }
+        let bi = (start + bio) as usize;
+        if words[bi + 2] as i32 != -(bio as i32) {
+            return Err(bad(format!("blockPtr {} is not -{bio}", words[bi + 2] as i32)));
+        }
+        if words[bi + 3] != NUM_ATTACH_SLOTS {
+            return Err(bad(format!("numAttach {} is not {NUM_ATTACH_SLOTS}", words[bi + 3])));
+        }
+        let allowed: [&[u32]; 3] = [
+            &[ATTACH_TYPE_VOID, ATTACH_TYPE_CONTOUR],
+            match self.attributes {
+                AttributeMode::Palette => &[ATTACH_TYPE_PALETTE],
+                AttributeMode::Compact => &[ATTACH_TYPE_VOID],
+            },
+            &[ATTACH_TYPE_VOID, ATTACH_TYPE_AO],
+        ];
+        for (s, kinds) in allowed.iter().enumerate() {
+            let kind = words[bi + 4 + 2 * s];
+            let ptr = words[bi + 5 + 2 * s] as i32;
+            if !kinds.contains(&kind) {
+                return Err(bad(format!("slot {s} has type {kind}")));
+            }
+            if ptr < ATTACH_DATA_OFS as i32 || ptr % 2 != 0 || bio as i64 + ptr as i64 > len as i64 {
+                return Err(bad(format!("slot {s} data pointer {ptr} is outside the block or odd")));
+            }
+        }
+        Ok(BlockGeom { start, bio })
+    }
+
+    fn check_descriptor(
+        &self,
+        n: u32,
+        level: u32,
+        geoms: &[BlockGeom],
+        used: &mut [bool],
+        stack: &mut Vec<(u32, u32)>,
+    ) -> Result<(), ValidateError> {
+        let words = &self.words;
+        let place = |why| ValidateError::Placement(n, why);
+        let inv = |why| ValidateError::Invariant(n, why);
+        if level >= self.depth.min(S_MAX) {
+            return Err(WalkError::TooDeep(self.depth, n).into());
+        }
+        if n % 2 != 0 {
+            return Err(place("odd dword"));
+        }
+        if n % PAGE_DWORDS < NODE_ALIGN {
+            return Err(place("on a page header"));
+        }
+        // The page header must lead to the block that holds n.
+        let ch = chain(words, n, ATTACH_SLOT_ATTRIB).map_err(WalkError::from)?;
+        let g =
+            geoms.binary_search_by_key(&ch.block_start, |g| g.start).map_err(|_| place("no block here"))?;
+        let g = &geoms[g];
+        if n + 2 > g.start + g.bio {
+            return Err(place("outside the node area"));
+        }
+        for k in [n, n + 1] {
+            if std::mem::replace(&mut used[k as usize], true) {
+                return Err(ValidateError::Overlap(k));
+            }
+        }
+        let (x, y) = (words[n as usize], words[n as usize + 1]);
+        let valid = (x >> 8) as u8;
+        let non_leaf = x as u8;
+        if valid == 0 {
+            return Err(inv("validMask is 0"));
+        }
+        if non_leaf & !valid != 0 {
+            return Err(inv("nonLeafMask is not a subset of validMask"));
+        }
+        if (y as u8) & !valid != 0 {
+            return Err(inv("contourMask is not a subset of validMask"));
+        }
+        if !self.has_contours && y != 0 {
+            return Err(inv("y is not 0 without contours"));
+        }
+        if non_leaf == 0 {
+            if x >> 16 != 0 {
+                return Err(inv("a node without internal children has a child pointer"));
+            }
+        } else {
+            let base = child_base(words, n).map_err(WalkError::from)?;
+            let num = non_leaf.count_ones();
+            if x & DESC_FAR_BIT != 0 {
+                let f = n + 2 * (x >> 17);
+                if f / PAGE_DWORDS != n / PAGE_DWORDS || f + 2 > g.start + g.bio {
+                    return Err(ValidateError::FarSlot(n, "not in the descriptor's page"));
+                }
+                for k in [f, f + 1] {
+                    if std::mem::replace(&mut used[k as usize], true) {
+                        return Err(ValidateError::Overlap(k));
+                    }
+                }
+                if words[f as usize + 1] != 0 {
+                    return Err(ValidateError::FarSlot(n, "dummy dword is not 0"));
+                }
+                let same_block = base >= g.start && base < g.start + g.bio;
+                if same_block && base > n && base - n <= 0xFFFE {
+                    return Err(ValidateError::FarSlot(n, "far pointer where a near one fits"));
+                }
+            } else if base <= n {
+                return Err(inv("near pointer does not point forward"));
+            }
+            if base / PAGE_DWORDS != (base + 2 * num - 1) / PAGE_DWORDS {
+                return Err(ValidateError::GroupStraddles(base, num));
+            }
+            for r in (0..num).rev() {
+                stack.push((base + 2 * r, level + 1));
+            }
+        }
+        // Attributes: every valid child must be readable; the builder stores all of them.
+        for c in 0..8 {
+            if (valid >> c) & 1 == 0 {
+                continue;
+            }
+            match self.stored_attr(n, c) {
+                Ok(Some(_)) => {}
+                Ok(None) => return Err(ValidateError::Attribute(n, c, "no value")),
+                Err(_) => return Err(ValidateError::Attribute(n, c, "lookup failed")),
+            }
+        }
+        if self.attributes == AttributeMode::Palette {
+            let pn = words[(ch.data + ch.q) as usize];
+            if (pn as u8) & !valid != 0 {
+                return Err(ValidateError::Attribute(n, 0, "attribMask is not a subset of validMask"));
+            }
+        }
+        Ok(())
+    }
+}
