@@ -248,3 +248,26 @@ fn failed_writes_leave_nothing_behind() {
     assert!(file::write(&bad, &good).is_err());
     assert_eq!(file::read(&good).expect("still good"), o);
 }
+
+#[test]
+fn built_scenes_round_trip_and_stay_valid() {
+    use esvo::format::{build, BuildOptions};
+    for name in esvo::scene::names() {
+        for mode in [AttributeMode::Palette, AttributeMode::Compact] {
+            let s = esvo::scene::by_name(name, 5).expect("scene");
+            let opts = BuildOptions {
+                attributes: mode,
+                cube: s.cube(),
+                source_name: name.into(),
+                block_dwords: 256,
+                ..Default::default()
+            };
+            let o = build(s.as_ref(), &opts).expect("build");
+            let b = file::to_bytes(&o).expect("serialise");
+            let back = file::read_from_bytes(&b).expect("read");
+            assert_eq!(back, o, "{name} {mode:?}");
+            back.validate().expect("the read octree passes the format's own validation");
+            assert_eq!(back.source, name);
+        }
+    }
+}

@@ -222,3 +222,21 @@ fn default_camera_looks_at_the_scene() {
     assert!(cam.fov_deg > 10.0 && cam.fov_deg < 120.0);
     assert!(cam.to_spec().starts_with("eye="));
 }
+
+#[test]
+fn far_pointer_scene_really_needs_far_pointers() {
+    use esvo::format::{build, BuildOptions};
+    for depth in [7, 8, 10] {
+        let s = scene::by_name("far-pointers", depth).expect("scene");
+        // One block, so every far pointer comes from the 15-bit near reach (spec §3.3).
+        let opts = BuildOptions {
+            cube: s.cube(),
+            block_dwords: esvo::format::builder::MAX_BLOCK_DWORDS,
+            ..Default::default()
+        };
+        let o = build(s.as_ref(), &opts).expect("build");
+        assert_eq!(o.blocks.len(), 1, "depth {depth}");
+        assert!(o.stats.far_pointers > 0, "depth {depth}: no far pointers");
+        o.validate().expect("valid");
+    }
+}

@@ -68,7 +68,11 @@ pub fn run(args: &BuildArgs) -> anyhow::Result<()> {
         bail!("--dag is not available yet (DAG deduplication is a later part)");
     }
     if is_mesh_path(&args.input) {
-        bail!("{}: mesh input is not available yet (built-in scenes: {})", args.input, scene::names().join(", "));
+        bail!(
+            "{}: mesh input is not available yet (built-in scenes: {})",
+            args.input,
+            scene::names().join(", ")
+        );
     }
     let entry = scene::entry(&args.input)?;
     let depth = args.depth.unwrap_or(entry.default_depth);
@@ -103,7 +107,7 @@ pub fn run(args: &BuildArgs) -> anyhow::Result<()> {
     let bytes = std::fs::metadata(&args.output).map(|m| m.len()).unwrap_or(0);
     let s = &octree.stats;
     println!(
-        "wrote {}: scene '{}', depth {depth}, {} leaves, {} nodes, {} far pointers, {} pages, {} blocks, {} bytes ({:?} attributes) in {:.2} s (build {:.2} s, write {:.2} s)",
+        "wrote {}: scene '{}', depth {depth}, {} leaves, {} nodes, {} far pointers, {} pages, {} blocks, {} bytes ({} attributes) in {:.2} s (build {:.2} s, write {:.2} s)",
         args.output.display(),
         args.input,
         s.leaves,
@@ -112,7 +116,10 @@ pub fn run(args: &BuildArgs) -> anyhow::Result<()> {
         s.pages,
         octree.blocks.len(),
         bytes,
-        octree.attributes,
+        match octree.attributes {
+            AttributeMode::Palette => "palette",
+            AttributeMode::Compact => "compact",
+        },
         t0.elapsed().as_secs_f64(),
         t_build.as_secs_f64(),
         t_write.as_secs_f64(),
@@ -121,14 +128,18 @@ pub fn run(args: &BuildArgs) -> anyhow::Result<()> {
 }
 
 fn build_options(args: &BuildArgs, scene: &dyn Scene) -> anyhow::Result<BuildOptions> {
-    let options = BuildOptions {
+    let mut options = BuildOptions {
         attributes: args.attributes,
         cube: scene.cube(),
         source_name: scene.name().to_string(),
         ..Default::default()
     };
-    if args.block_dwords.is_some() {
-        bail!("--block-dwords is not supported by this builder");
+    if let Some(n) = args.block_dwords {
+        let range = format::builder::MIN_BLOCK_DWORDS..=format::builder::MAX_BLOCK_DWORDS;
+        if !range.contains(&n) {
+            bail!("--block-dwords {n} is out of range ({}..={})", range.start(), range.end());
+        }
+        options.block_dwords = n;
     }
     Ok(options)
 }

@@ -99,7 +99,10 @@ fn print_text(r: &Value) {
     println!("blocks        {} ({} words, root at dword {})", g("blocks"), g("words"), g("root"));
     println!("contours      {}", g("contours"));
     let b = &r["bytes"];
-    println!("bytes         topology {}, attributes {}, contours {}", b["topology"], b["attributes"], b["contours"]);
+    println!(
+        "bytes         topology {}, attributes {}, contours {}",
+        b["topology"], b["attributes"], b["contours"]
+    );
     if let Some(secs) = r["sections"].as_array() {
         println!("sections");
         for s in secs {

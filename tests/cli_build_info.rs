@@ -1,0 +1,125 @@
+//! `esvo build` and `esvo info` as users run them: outputs, JSON contract, one-line errors.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn esvo(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_esvo")).args(args).output().expect("run esvo")
+}
+
+/// Non-zero exit, exactly one stderr line starting with `esvo:`, no panic.
+fn assert_one_line_error(out: &Output, needle: &str) -> String {
+    let err = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert!(!out.status.success(), "expected failure, stderr: {err}");
+    assert!(!err.contains("panicked"), "panic: {err}");
+    let lines: Vec<&str> = err.lines().collect();
+    assert_eq!(lines.len(), 1, "expected one stderr line, got: {err:?}");
+    assert!(lines[0].starts_with("esvo: "), "{err}");
+    assert!(lines[0].contains(needle), "{:?} does not mention {needle:?}", lines[0]);
+    err
+}
+
+fn files_in(dir: &Path) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(dir)
+        .expect("ls")
+        .map(|e| e.expect("entry").file_name().to_string_lossy().into())
+        .collect();
+    v.sort();
+    v
+}
+
+#[test]
+fn build_then_info_json() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path().join("x.esvo");
+    let o = out.to_str().expect("utf-8 path");
+    let b = esvo(&["build", "one-voxel", "-o", o, "--depth", "3"]);
+    assert!(b.status.success(), "build failed: {}", String::from_utf8_lossy(&b.stderr));
+    assert!(String::from_utf8_lossy(&b.stdout).contains("1 leaves"));
+    assert!(out.is_file());
+
+    let i = esvo(&["info", o, "--json"]);
+    assert!(i.status.success(), "info failed: {}", String::from_utf8_lossy(&i.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&i.stdout).expect("info --json is JSON");
+    assert_eq!(v["depth"], 3);
+    assert_eq!(v["cube"]["origin"], serde_json::json!([0.0, 0.0, 0.0]));
+    assert_eq!(v["cube"]["size"], 1.0);
+    assert_eq!(v["leaves"], 1);
+    assert_eq!(v["nodes"], 3);
+    assert_eq!(v["far_pointers"], 0);
+    assert_eq!(v["pages"], 1);
+    assert_eq!(v["attributes"], "palette");
+    assert!(v["bytes"]["sections"]["blocks"].as_u64().expect("blocks bytes") > 0);
+    assert_eq!(v["file_bytes"].as_u64(), Some(std::fs::metadata(&out).expect("stat").len()));
+
+    let t = esvo(&["info", o]);
+    assert!(t.status.success());
+    assert!(String::from_utf8_lossy(&t.stdout).contains("leaves        1"));
+    assert_eq!(files_in(dir.path()), vec!["x.esvo"]);
+}
+
+#[test]
+fn build_compact_default_scene() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path().join("d.esvo");
+    let o = out.to_str().expect("utf-8 path");
+    let b = esvo(&[
+        "build",
+        "default",
+        "-o",
+        o,
+        "--depth",
+        "6",
+        "--attributes",
+        "compact",
+        "--block-dwords",
+        "4096",
+    ]);
+    assert!(b.status.success(), "build failed: {}", String::from_utf8_lossy(&b.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&esvo(&["info", "--json", o]).stdout).expect("json");
+    assert_eq!(v["attributes"], "compact");
+    assert_eq!(v["cube"]["size"], 20.0);
+    assert!(v["compact_records"].as_u64().expect("records") > 0);
+    assert!(v["camera"].as_str().expect("camera").starts_with("eye=9,5,12"));
+}
+
+#[test]
+fn bad_inputs_give_one_line_errors_and_no_output() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path().join("out.esvo");
+    let o = out.to_str().expect("utf-8 path");
+
+    assert_one_line_error(&esvo(&["build", "no-such-scene", "-o", o]), "unknown scene 'no-such-scene'");
+    assert_one_line_error(&esvo(&["build", "one-voxel", "-o", o, "--depth", "0"]), "depth 0 is out of range");
+    assert_one_line_error(
+        &esvo(&["build", "one-voxel", "-o", o, "--depth", "99"]),
+        "depth 99 is out of range",
+    );
+    assert_one_line_error(&esvo(&["build", "model.glb", "-o", o]), "mesh input is not available yet");
+    assert_one_line_error(
+        &esvo(&["build", "sphere", "-o", o, "--contours"]),
+        "--contours is not available yet",
+    );
+    assert_one_line_error(&esvo(&["build", "sphere", "-o", o, "--dag"]), "--dag is not available yet");
+    assert_one_line_error(&esvo(&["build", "sphere", "-o", o, "--block-dwords", "1"]), "--block-dwords 1");
+    let nowhere = dir.path().join("missing/dir/out.esvo");
+    assert_one_line_error(&esvo(&["build", "sphere", "-o", nowhere.to_str().unwrap()]), "does not exist");
+    assert!(files_in(dir.path()).is_empty(), "left behind: {:?}", files_in(dir.path()));
+
+    let missing = dir.path().join("missing.esvo");
+    assert_one_line_error(&esvo(&["info", missing.to_str().unwrap()]), "missing.esvo: cannot open");
+
+    // A corrupt file: a good one with a flipped bit in the blocks.
+    let good = dir.path().join("good.esvo");
+    assert!(esvo(&["build", "sphere", "--depth", "4", "-o", good.to_str().unwrap()]).status.success());
+    let mut bytes = std::fs::read(&good).expect("read");
+    let n = bytes.len();
+    bytes[n - 5] ^= 0x10;
+    let bad = dir.path().join("bad.esvo");
+    std::fs::write(&bad, &bytes).expect("write");
+    assert_one_line_error(&esvo(&["info", bad.to_str().unwrap()]), "bad.esvo: checksum mismatch in section");
+    std::fs::write(&bad, &bytes[..n / 2]).expect("write");
+    assert_one_line_error(&esvo(&["info", bad.to_str().unwrap()]), "truncated");
+    std::fs::write(&bad, b"").expect("write");
+    assert_one_line_error(&esvo(&["info", bad.to_str().unwrap()]), "empty file");
+}
