@@ -179,7 +179,7 @@ fn reseal_header_only(b: &mut [u8]) {
 fn unknown_sections_optional_skipped_required_rejected() {
     let o = sample(AttributeMode::Compact, 3);
     let opt = ExtraSection { tag: *b"XTRA", required: false, data: vec![1, 2, 3, 4, 5] };
-    let b = file::to_bytes_with_extra(&o, &[opt.clone()]).expect("serialise");
+    let b = file::to_bytes_with_extra(&o, std::slice::from_ref(&opt)).expect("serialise");
     assert_eq!(file::read_from_bytes(&b).expect("optional section is skipped"), o);
     let req = ExtraSection { required: true, ..opt };
     let b = file::to_bytes_with_extra(&o, &[req]).expect("serialise");
@@ -260,7 +260,6 @@ fn built_scenes_round_trip_and_stay_valid() {
                 cube: s.cube(),
                 source_name: name.into(),
                 block_dwords: 256,
-                ..Default::default()
             };
             let o = build(s.as_ref(), &opts).expect("build");
             let b = file::to_bytes(&o).expect("serialise");

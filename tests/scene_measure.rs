@@ -1,6 +1,5 @@
 //! Leaf counts and generation speed of the default scene (run with `--ignored --nocapture`).
 
-use esvo::format::VoxelSource;
 use esvo::scene;
 use std::time::Instant;
 

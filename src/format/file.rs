@@ -622,7 +622,7 @@ fn decode(src: &mut dyn ByteSource) -> R<(Octree, FileLayout)> {
     }
     // Bounds, alignment, overlaps and duplicates, before anything is allocated.
     for s in &sections {
-        let end = s.offset.checked_add(s.length).unwrap_or(u64::MAX);
+        let end = s.offset.saturating_add(s.length);
         if end > len {
             return Err(FileErrorKind::Truncated { what: format!("section '{}'", s.name), end, len });
         }
