@@ -80,7 +80,7 @@ fn build_compact_default_scene() {
     assert_eq!(v["attributes"], "compact");
     assert_eq!(v["cube"]["size"], 20.0);
     assert!(v["compact_records"].as_u64().expect("records") > 0);
-    assert!(v["camera"].as_str().expect("camera").starts_with("eye=9,5,12"));
+    assert!(v["camera"].as_str().expect("camera").starts_with("eye=1,7,15"));
 }
 
 #[test]

@@ -230,7 +230,7 @@ impl DefaultScene {
         ));
         let cube = Cube { origin: [-10.0, -5.0, -10.0], size: 20.0 };
         let camera =
-            Camera { eye: [9.0, 5.0, 12.0], target: [-1.0, 1.0, 0.0], up: [0.0, 1.0, 0.0], fov_deg: 60.0 };
+            Camera { eye: [1.0, 7.0, 15.0], target: [-1.5, 0.5, -2.0], up: [0.0, 1.0, 0.0], fov_deg: 60.0 };
         Self {
             inner: SurfaceScene {
                 name: "default",
