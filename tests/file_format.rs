@@ -149,6 +149,8 @@ fn errors_name_the_file() {
     let msg = file::read(&missing).expect_err("missing").to_string();
     assert!(msg.contains("missing.esvo") && msg.contains("cannot open"), "{msg}");
     assert!(!msg.contains('\n'));
+    let msg = file::read(dir.path()).expect_err("a folder").to_string();
+    assert!(msg.ends_with("not a regular file"), "{msg}");
 }
 
 #[test]

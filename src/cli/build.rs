@@ -67,14 +67,16 @@ pub fn run(args: &BuildArgs) -> anyhow::Result<()> {
     if args.dag {
         bail!("--dag is not available yet (DAG deduplication is a later part)");
     }
-    if is_mesh_path(&args.input) {
-        bail!(
+    // A scene name wins over a file of the same name in the current folder.
+    let entry = match scene::entry(&args.input) {
+        Ok(e) => e,
+        Err(_) if is_mesh_path(&args.input) => bail!(
             "{}: mesh input is not available yet (built-in scenes: {})",
             args.input,
             scene::names().join(", ")
-        );
-    }
-    let entry = scene::entry(&args.input)?;
+        ),
+        Err(e) => return Err(e.into()),
+    };
     let depth = args.depth.unwrap_or(entry.default_depth);
     let scene = scene::by_name(&args.input, depth)?;
     check_output(&args.output)?;

@@ -85,6 +85,8 @@ pub enum FileErrorKind {
     },
     #[error("empty file")]
     Empty,
+    #[error("not a regular file")]
+    NotAFile,
     #[error("not an .esvo file (the first 8 bytes are not the ESVO magic)")]
     NotEsvo,
     #[error("not a valid .esvo file: the magic bytes look altered by a text-mode transfer (line endings or end-of-file marker)")]
@@ -202,11 +204,14 @@ pub fn write(octree: &Octree, path: &Path) -> Result<(), FileError> {
     };
     let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "esvo".into());
     let io = |op| move |source| err(FileErrorKind::Io { op, source });
-    let mut tmp = tempfile::Builder::new()
-        .prefix(&format!(".{name}."))
-        .suffix(".tmp")
-        .tempfile_in(&dir)
-        .map_err(io("cannot create a temporary file in the output folder"))?;
+    let prefix = format!(".{name}.");
+    let mut builder = tempfile::Builder::new();
+    builder.prefix(&prefix).suffix(".tmp");
+    // Temporary files are private (0600); the output gets the usual 0666 & ~umask.
+    #[cfg(unix)]
+    builder.permissions(std::os::unix::fs::PermissionsExt::from_mode(0o666));
+    let mut tmp =
+        builder.tempfile_in(&dir).map_err(io("cannot create a temporary file in the output folder"))?;
     {
         let mut w = std::io::BufWriter::with_capacity(1 << 20, tmp.as_file_mut());
         write_to(octree, &[], &mut w).map_err(io("write failed"))?;
@@ -516,7 +521,11 @@ pub fn read(path: &Path) -> Result<Octree, FileError> {
 pub fn read_with_layout(path: &Path) -> Result<(Octree, FileLayout), FileError> {
     let io = |op| move |source| FileError::at(Some(path), FileErrorKind::Io { op, source });
     let file = std::fs::File::open(path).map_err(io("cannot open"))?;
-    let len = file.metadata().map_err(io("cannot stat"))?.len();
+    let meta = file.metadata().map_err(io("cannot stat"))?;
+    if !meta.is_file() {
+        return Err(FileError::at(Some(path), FileErrorKind::NotAFile));
+    }
+    let len = meta.len();
     let mut src = FileSource { file, len };
     decode(&mut src).map_err(|kind| FileError::at(Some(path), kind))
 }

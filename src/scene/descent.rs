@@ -44,7 +44,8 @@ impl Union {
         if threads <= 1 || self.depth < 6 {
             return self.cell(0, [0; 3], 0, self.all(), sink);
         }
-        self.visit_parallel(threads, 3, sink)
+        // Cells small enough that one holds at most ~4^8 surface voxels: bounded buffers.
+        self.visit_parallel(threads, self.depth.saturating_sub(8).max(3), sink)
     }
 
     fn all(&self) -> Active {
