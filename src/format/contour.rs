@@ -111,7 +111,8 @@ mod tests {
     use super::*;
 
     /// (normal, lo, hi, word, decoded n, pos, thick, masked fields) of §6.5.
-    #[allow(clippy::type_complexity)]
+    /// Values are the spec's printed digits, hence more than f32 precision.
+    #[allow(clippy::type_complexity, clippy::excessive_precision)]
     const VECTORS: [([f32; 3], f32, f32, u32, [f32; 3], f32, f32, (u8, i8, i8, i8, i8)); 5] = [
         (
             [0.0, 0.0, 1.0],
