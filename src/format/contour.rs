@@ -176,8 +176,8 @@ mod tests {
             assert_eq!(w, word, "row {}: {w:#010x}", i + 1);
             let d = decode_contour(w);
             let close = |a: f32, b: f32| (a - b).abs() <= b.abs() * 1e-6 + 1e-9;
-            for k in 0..3 {
-                assert!(close(d.normal[k], dn[k]), "row {} n[{k}] {} vs {}", i + 1, d.normal[k], dn[k]);
+            for (k, (&got, &want)) in d.normal.iter().zip(dn.iter()).enumerate() {
+                assert!(close(got, want), "row {} n[{k}] {got} vs {want}", i + 1);
             }
             assert!(close(d.pos, pos), "row {} pos {} vs {pos}", i + 1, d.pos);
             assert!(close(d.thick, thick), "row {} thick {} vs {thick}", i + 1, d.thick);
