@@ -120,9 +120,11 @@ pub fn decode_raw_normal_unit(w: u32) -> [f32; 3] {
 }
 
 fn normalize(v: [f32; 3]) -> Option<[f32; 3]> {
+    // f64 so that raw-normal magnitudes (~2^31) square without loss or overflow.
     let l = (v[0] as f64 * v[0] as f64 + v[1] as f64 * v[1] as f64 + v[2] as f64 * v[2] as f64).sqrt();
     if l > 1e-30 && l.is_finite() {
-        Some([(v[0] as f64 / l) as f32, (v[1] as f64 / l) as f32, (v[2] as f64 / l) as f32])
+        let r = 1.0 / l;
+        Some([(v[0] as f64 * r) as f32, (v[1] as f64 * r) as f32, (v[2] as f64 * r) as f32])
     } else {
         None
     }
@@ -269,18 +271,37 @@ pub fn decode_compact(r: [u8; 5]) -> Attributes {
 fn srgb_to_linear_table() -> &'static [f32; 256] {
     static TABLE: std::sync::OnceLock<[f32; 256]> = std::sync::OnceLock::new();
     TABLE.get_or_init(|| {
-        std::array::from_fn(|i| {
-            let c = i as f64 / 255.0;
-            (if c <= 0.04045 { c / 12.92 } else { ((c + 0.055) / 1.055).powf(2.4) }) as f32
-        })
+        std::array::from_fn(|i| srgb_decode(i as f64 / 255.0) as f32)
     })
 }
 
-/// Linear light → sRGB-encoded byte, rounded to nearest.
+fn srgb_encode(l: f64) -> f64 {
+    if l <= 0.0031308 {
+        l * 12.92
+    } else {
+        1.055 * l.powf(1.0 / 2.4) - 0.055
+    }
+}
+
+fn srgb_decode(c: f64) -> f64 {
+    if c <= 0.04045 {
+        c / 12.92
+    } else {
+        ((c + 0.055) / 1.055).powf(2.4)
+    }
+}
+
+/// `THRESHOLDS[k]`: the linear value whose sRGB encoding is exactly `(k + 0.5)/255`.
+fn srgb_thresholds() -> &'static [f32; 255] {
+    static TABLE: std::sync::OnceLock<[f32; 255]> = std::sync::OnceLock::new();
+    TABLE.get_or_init(|| std::array::from_fn(|k| srgb_decode((k as f64 + 0.5) / 255.0) as f32))
+}
+
+/// Linear light → sRGB-encoded byte: `round(srgb(l)·255)`, ties up, evaluated as the
+/// number of rounding thresholds at or below `l` (a binary search instead of a `powf`).
 fn linear_to_srgb_byte(l: f32) -> u8 {
-    let l = l.clamp(0.0, 1.0) as f64;
-    let c = if l <= 0.0031308 { l * 12.92 } else { 1.055 * l.powf(1.0 / 2.4) - 0.055 };
-    (c * 255.0 + 0.5).floor().clamp(0.0, 255.0) as u8
+    let t = srgb_thresholds();
+    t.partition_point(|&x| x <= l) as u8
 }
 
 /// The filtered attributes of an internal voxel from those of its children (LOD):
@@ -473,6 +494,23 @@ mod tests {
             .take(3)
             .all(|(x, y)| x.abs_diff(*y) <= COMPACT_COLOUR_MAX_ERR));
         assert!(d.normal[2] < -0.999);
+    }
+
+    #[test]
+    fn srgb_byte_rounding_matches_the_curve() {
+        for k in 0..=255u8 {
+            let l = srgb_to_linear_table()[k as usize];
+            assert_eq!(linear_to_srgb_byte(l), k);
+        }
+        for i in 0..=10_000 {
+            let l = i as f64 / 10_000.0;
+            let direct = (srgb_encode(l) * 255.0 + 0.5).floor() as i32;
+            let via = linear_to_srgb_byte(l as f32) as i32;
+            assert!((direct - via).abs() <= 1 && (direct == via || (srgb_encode(l) * 255.0).fract() > 0.499));
+        }
+        assert_eq!(linear_to_srgb_byte(-1.0), 0);
+        assert_eq!(linear_to_srgb_byte(2.0), 255);
+        assert_eq!(linear_to_srgb_byte(f32::NAN), 0);
     }
 
     #[test]

@@ -226,7 +226,14 @@ struct Open<R> {
 
 struct Gatherer<R> {
     levels: Vec<Level<R>>,
-    open: Vec<Option<Open<R>>>,
+    /// One open node per level; `count == 0` means none is open.
+    open: Vec<Open<R>>,
+}
+
+impl<R: Record> Open<R> {
+    fn empty() -> Self {
+        Self { code: 0, valid: 0, count: 0, first: 0, desc: 0, recs: [R::default(); 8] }
+    }
 }
 
 impl<R: Record> Gatherer<R> {
@@ -235,20 +242,17 @@ impl<R: Record> Gatherer<R> {
     fn push_child(&mut self, level: usize, code: u64, rec: R, desc: u32, index: u32) {
         let p = level - 1;
         let pcode = code >> 3;
-        if let Some(o) = self.open[p] {
-            if o.code != pcode {
-                self.open[p] = None;
-                self.close(p, o);
-            }
+        if self.open[p].count > 0 && self.open[p].code != pcode {
+            let o = std::mem::replace(&mut self.open[p], Open::empty());
+            self.close(p, o);
         }
-        let o = self.open[p].get_or_insert(Open {
-            code: pcode,
-            valid: 0,
-            count: 0,
-            first: index,
-            desc: 0,
-            recs: [R::default(); 8],
-        });
+        let o = &mut self.open[p];
+        if o.count == 0 {
+            o.code = pcode;
+            o.first = index;
+            o.valid = 0;
+            o.desc = 0;
+        }
         o.valid |= 1 << (code & 7);
         o.recs[o.count as usize] = rec;
         o.count += 1;
@@ -272,7 +276,7 @@ impl<R: Record> Gatherer<R> {
 fn gather<R: Record>(source: &dyn VoxelSource, depth: u32) -> Result<Tree<R>, BuildError> {
     let d = depth as usize;
     let mut g: Gatherer<R> =
-        Gatherer { levels: (0..d).map(|_| Level::default()).collect(), open: vec![None; d] };
+        Gatherer { levels: (0..d).map(|_| Level::default()).collect(), open: vec![Open::empty(); d] };
     let mut leaves: Vec<R> = Vec::new();
     let limit = 1u64 << (3 * depth);
     let mut prev: Option<u64> = None;
@@ -297,7 +301,8 @@ fn gather<R: Record>(source: &dyn VoxelSource, depth: u32) -> Result<Tree<R>, Bu
         return Err(BuildError::Empty);
     }
     for p in (0..d).rev() {
-        if let Some(o) = g.open[p].take() {
+        if g.open[p].count > 0 {
+            let o = std::mem::replace(&mut g.open[p], Open::empty());
             g.close(p, o);
         }
     }
