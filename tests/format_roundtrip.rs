@@ -171,6 +171,20 @@ fn unsorted_and_bad_sources() {
     assert!(matches!(build(&Raw(2, vec![64]), &o), Err(BuildError::OutOfRange(64, 2))));
     assert!(matches!(build(&Raw(0, vec![0]), &o), Err(BuildError::BadDepth(0))));
     assert!(matches!(build(&Raw(22, vec![0]), &o), Err(BuildError::BadDepth(22))));
+    // A source that changes between the two passes is caught.
+    struct Fickle(std::cell::Cell<u32>);
+    impl VoxelSource for Fickle {
+        fn depth(&self) -> u32 {
+            4
+        }
+        fn visit(&self, sink: &mut dyn FnMut(LeafVoxel) -> Result<(), BuildError>) -> Result<(), BuildError> {
+            let pass = self.0.get();
+            self.0.set(pass + 1);
+            let codes: &[u64] = if pass == 0 { &[1, 9, 100] } else { &[1, 10, 100] };
+            codes.iter().try_for_each(|&m| sink(LeafVoxel { morton: m, attr: Attributes::default() }))
+        }
+    }
+    assert!(matches!(build(&Fickle(Default::default()), &o), Err(BuildError::Source(_))));
     let tiny = BuildOptions { block_dwords: 1, ..Default::default() };
     assert!(matches!(build(&Raw(3, vec![0]), &tiny), Err(BuildError::Limit(_))));
 }

@@ -275,6 +275,8 @@ fn srgb_to_linear_table() -> &'static [f32; 256] {
     })
 }
 
+/// sRGB encoding of a linear value (the curve the rounding thresholds invert).
+#[cfg(test)]
 fn srgb_encode(l: f64) -> f64 {
     if l <= 0.0031308 {
         l * 12.92

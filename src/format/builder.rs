@@ -1,16 +1,24 @@
 //! Bottom-up builder: Morton-ordered voxel source → ESVO blocks (spec §2–§5).
 //!
-//! # Phases
+//! # Passes
 //!
-//! 1. **Gather** (streaming, bottom-up): the sorted leaf stream is folded level by level
+//! The source is visited **twice**; it must yield the same voxels both times (checked:
+//! [`BuildError::Source`]). Buffer an expensive source in a [`super::VoxelSet`] if needed.
+//!
+//! 1. **Topology** (streaming, bottom-up): the sorted leaf stream is folded level by level
 //!    with one open node per level. Closing a node appends it to its level's arrays
 //!    (valid mask, index of its first child in the level below, number of internal
-//!    descendants, filtered attributes) and feeds it to its parent. Children of a node are
-//!    therefore contiguous in the level below, in child order.
-//! 2. **Layout + write**: sibling groups are placed with the page padding rule (§4.4) into
-//!    blocks, descriptors written, pointers patched when the child group is placed, and
-//!    attribute values appended. Each block is finalised (page headers, BlockInfo, three
-//!    AttachInfos, attachment data) and appended to the output as soon as it is full.
+//!    descendants). Children of a node are therefore contiguous in the level below.
+//! 2. **Layout**: sibling groups are placed with the page padding rule (§4.4) into the
+//!    node areas of blocks; descriptors are written and pointers patched when the child
+//!    group is placed. Every descriptor's absolute dword index is remembered per node.
+//! 3. **Assembly**: the exact output size is now known; the output is allocated once and
+//!    each block copied in (page headers, BlockInfo, three AttachInfos, PaletteNodes, and
+//!    room for the values), its node area freed right after.
+//! 4. **Attributes** (second pass over the source): the same bottom-up fold, now with
+//!    attributes and only O(depth) state. When a node closes, its children's values
+//!    (leaves from the source, internal children filtered) are written straight into the
+//!    output at the place its PaletteNode (or compact base) names.
 //!
 //! # Layout rule
 //!
@@ -26,44 +34,37 @@
 //!
 //! # Block partition rule
 //!
-//! A block is filled from a FIFO of pending groups. The members of a group taken from the
-//! FIFO each keep their whole subtree in the current block if its estimated size
-//! (`2·desc + desc/16 + 2` dwords) still fits `block_dwords`; otherwise their child group
-//! is queued (and reached through a far pointer). Subtrees kept whole are laid out
-//! without further checks. When the block's work runs out, the next pending group joins
-//! the same block if it fits, else a new block starts. `block_dwords` therefore bounds the
-//! node area of a block approximately (estimates are not strict); palette data comes on
-//! top. The 24-bit palette pointer limit is checked exactly (`BuildError::Limit`).
+//! A block is filled from a FIFO of pending groups (the root's group first). The members
+//! of a group taken from the FIFO each keep their whole subtree in the current block if
+//! its estimated size (`2·desc + desc/16 + 2` dwords) still fits `block_dwords`;
+//! otherwise their child group is queued and reached through a far pointer. Subtrees
+//! kept whole are laid out without further checks. When the block's work runs out, the
+//! next pending group joins the same block if its group fits, else a new block starts.
+//! `block_dwords` thus bounds a block's node area approximately; palette data comes on
+//! top, and the 24-bit palette pointer limit is checked exactly (`BuildError::Limit`).
 //!
 //! # Memory
 //!
-//! Peak = output + working set, where the working set is
-//! - per leaf: its attribute record (8 bytes palette, 5 bytes compact);
-//! - per internal node: 1 (valid) + 4 (first child) + 4 (descendants) + 8/5 (record)
-//!   = 17 bytes palette, 14 bytes compact;
-//! - O(depth) open nodes and a FIFO/stack of pending groups (at most a few per block and
-//!   per level);
-//! - the node area and palette data of the one block being written (≤ ~10·block_dwords
-//!   dwords).
-//!
-//! The output itself (palette mode) is ~8 bytes per leaf value plus ~20 bytes per
-//! internal node (descriptor, its value in the parent, PaletteNode). The output vector is
-//! reserved once from an estimate, so it normally does not reallocate.
+//! Peak = output + working set. Working set, per internal node: 1 (valid) + 4 (first
+//! child) + 4 (descendants) + 4 (descriptor index) = 13 bytes during layout, plus the
+//! node areas of the blocks (the topology, ~8.6 bytes per node), which are freed one by
+//! one while the output is assembled; only the 4-byte descriptor index per node stays
+//! through the attribute pass. Nothing is held per leaf. Level arrays grow by doubling,
+//! so their capacity can reach twice the figure above, but they are freed before the
+//! output is allocated. Largest sum: output + topology + 4 bytes per node (assembly).
+//! The benchmark (`benches/format.rs`) measures it.
 
 use super::attrib::{
-    decode_compact, encode_compact, encode_palette_node, filter_attributes, palette_attributes,
-    palette_value, MAX_PALETTE_PTR,
+    decode_compact, encode_compact, encode_palette_node, filter_attributes, palette_attributes, palette_value,
+    MAX_PALETTE_PTR,
 };
-use super::block::{
-    block_info_words, place_group, round_up, write_page_headers, ATTACH_DATA_OFS, NODE_ALIGN,
-};
+use super::block::{block_info_words, chain, place_group, round_up, write_page_headers, ATTACH_DATA_OFS, NODE_ALIGN};
 use super::descriptor::{encode_x, pointer_kind, PointerKind};
 use super::voxel::{Attributes, LeafVoxel};
 use super::{
-    AttributeMode, BlockRange, BuildError, CompactAttributes, Cube, Octree, OctreeStats, VoxelSource,
-    MAX_DEPTH,
+    AttributeMode, BlockRange, BuildError, CompactAttributes, Cube, Octree, OctreeStats, VoxelSource, MAX_DEPTH,
 };
-use crate::constants::{ATTACH_TYPE_PALETTE, ATTACH_TYPE_VOID, PAGE_DWORDS};
+use crate::constants::{ATTACH_SLOT_ATTRIB, ATTACH_TYPE_PALETTE, ATTACH_TYPE_VOID, PAGE_DWORDS};
 use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
 
@@ -105,7 +106,7 @@ impl Default for BuildOptions {
     }
 }
 
-/// Build an octree from a Morton-ordered voxel source.
+/// Build an octree from a Morton-ordered voxel source (visited twice, see above).
 pub fn build(source: &dyn VoxelSource, options: &BuildOptions) -> Result<Octree, BuildError> {
     let depth = source.depth();
     if !(1..=MAX_DEPTH).contains(&depth) {
@@ -117,103 +118,41 @@ pub fn build(source: &dyn VoxelSource, options: &BuildOptions) -> Result<Octree,
             options.block_dwords
         )));
     }
-    let mut octree = match options.attributes {
-        AttributeMode::Palette => {
-            let tree = gather::<PaletteRec>(source, depth)?;
-            layout(tree, options)?
-        }
-        AttributeMode::Compact => {
-            let tree = gather::<CompactRec>(source, depth)?;
-            layout(tree, options)?
-        }
-    };
-    octree.depth = depth;
-    octree.cube = options.cube;
-    octree.attributes = options.attributes;
-    octree.source = options.source_name.clone();
-    octree.build_options = serde_json::to_string(options).map_err(|e| BuildError::Limit(e.to_string()))?;
-    Ok(octree)
+    let topo = gather_topology(source, depth)?;
+    let palette = options.attributes == AttributeMode::Palette;
+    let laid = layout(topo, options.block_dwords, palette)?;
+    let mut octree = assemble(laid, options)?;
+    match options.attributes {
+        AttributeMode::Palette => fill_attributes::<PaletteRec>(source, &mut octree)?,
+        AttributeMode::Compact => fill_attributes::<CompactRec>(source, &mut octree)?,
+    }
+    octree.pos_free();
+    octree.tree.build_options =
+        serde_json::to_string(options).map_err(|e| BuildError::Limit(e.to_string()))?;
+    Ok(octree.tree)
 }
 
 // ---------------------------------------------------------------------------------------
-// Attribute records held while building
-
-/// What the builder keeps per voxel, and how it is written.
-trait Record: Copy + Default {
-    fn from_source(a: &Attributes) -> Self;
-    /// The LOD value of an internal voxel from its children's stored values.
-    fn filter(children: &[Self]) -> Self;
-    /// Append the values of one node's children to the block (palette) or the global
-    /// records (compact).
-    fn emit(children: &[Self], out: &mut AttrOut);
-}
-
-#[derive(Clone, Copy, Default)]
-struct PaletteRec {
-    colour: u32,
-    normal: u32,
-}
-
-impl Record for PaletteRec {
-    fn from_source(a: &Attributes) -> Self {
-        let (colour, normal) = palette_value(a);
-        Self { colour, normal }
-    }
-    fn filter(children: &[Self]) -> Self {
-        let mut attrs = [Attributes::default(); 8];
-        for (a, c) in attrs.iter_mut().zip(children) {
-            *a = palette_attributes(c.colour, c.normal);
-        }
-        Self::from_source(&filter_attributes(&attrs[..children.len()]))
-    }
-    fn emit(children: &[Self], out: &mut AttrOut) {
-        for c in children {
-            out.values.push(c.colour);
-            out.values.push(c.normal);
-        }
-    }
-}
-
-#[derive(Clone, Copy, Default)]
-struct CompactRec([u8; 5]);
-
-impl Record for CompactRec {
-    fn from_source(a: &Attributes) -> Self {
-        Self(encode_compact(a))
-    }
-    fn filter(children: &[Self]) -> Self {
-        let mut attrs = [Attributes::default(); 8];
-        for (a, c) in attrs.iter_mut().zip(children) {
-            *a = decode_compact(c.0);
-        }
-        Self::from_source(&filter_attributes(&attrs[..children.len()]))
-    }
-    fn emit(children: &[Self], out: &mut AttrOut) {
-        out.records.extend(children.iter().map(|c| c.0));
-    }
-}
-
-// ---------------------------------------------------------------------------------------
-// Phase 1: gather
+// Pass 1: topology
 
 /// Internal nodes of one level, in Morton order (struct of arrays to avoid padding).
 #[derive(Default)]
-struct Level<R> {
+struct Level {
     valid: Vec<u8>,
-    /// Index of the first child in the level below (or in the leaves).
+    /// Index of the first child in the level below (or among the leaves).
     first: Vec<u32>,
     /// Number of internal descendants (saturating).
     desc: Vec<u32>,
-    rec: Vec<R>,
 }
 
-struct Tree<R> {
+struct Topology {
     depth: u32,
     /// Levels 0 (root) ..= depth − 1.
-    levels: Vec<Level<R>>,
-    leaves: Vec<R>,
+    levels: Vec<Level>,
+    leaves: u64,
 }
 
+/// The bottom-up fold shared by both passes: one open node per level.
 #[derive(Clone, Copy)]
 struct Open<R> {
     code: u64,
@@ -224,27 +163,37 @@ struct Open<R> {
     recs: [R; 8],
 }
 
-struct Gatherer<R> {
-    levels: Vec<Level<R>>,
-    /// One open node per level; `count == 0` means none is open.
-    open: Vec<Open<R>>,
-}
-
-impl<R: Record> Open<R> {
+impl<R: Copy + Default> Open<R> {
     fn empty() -> Self {
         Self { code: 0, valid: 0, count: 0, first: 0, desc: 0, recs: [R::default(); 8] }
     }
 }
 
-impl<R: Record> Gatherer<R> {
+/// What happens when a node closes, per pass.
+trait Fold {
+    type Rec: Copy + Default;
+    /// Node at level `p` closes; returns the record it passes to its parent and its
+    /// index within its level.
+    fn close(&mut self, p: usize, o: &Open<Self::Rec>) -> Result<(Self::Rec, u32), BuildError>;
+}
+
+struct Folder<F: Fold> {
+    fold: F,
+    open: Vec<Open<F::Rec>>,
+}
+
+impl<F: Fold> Folder<F> {
+    fn new(fold: F, depth: usize) -> Self {
+        Self { fold, open: vec![Open::empty(); depth] }
+    }
+
     /// Add a child (at level `level`, code `code`, index `index` in its level) to its
     /// parent at `level − 1`, closing the previous parent when the code changes.
-    fn push_child(&mut self, level: usize, code: u64, rec: R, desc: u32, index: u32) {
+    fn push_child(&mut self, level: usize, code: u64, rec: F::Rec, desc: u32, index: u32) -> Result<(), BuildError> {
         let p = level - 1;
         let pcode = code >> 3;
         if self.open[p].count > 0 && self.open[p].code != pcode {
-            let o = std::mem::replace(&mut self.open[p], Open::empty());
-            self.close(p, o);
+            self.close(p)?;
         }
         let o = &mut self.open[p];
         if o.count == 0 {
@@ -257,29 +206,38 @@ impl<R: Record> Gatherer<R> {
         o.recs[o.count as usize] = rec;
         o.count += 1;
         o.desc = o.desc.saturating_add(desc);
+        Ok(())
     }
 
-    fn close(&mut self, p: usize, o: Open<R>) {
-        let rec = R::filter(&o.recs[..o.count as usize]);
-        let lvl = &mut self.levels[p];
-        let index = lvl.valid.len() as u32;
-        lvl.valid.push(o.valid);
-        lvl.first.push(o.first);
-        lvl.desc.push(o.desc);
-        lvl.rec.push(rec);
+    fn close(&mut self, p: usize) -> Result<(), BuildError> {
+        let o = std::mem::replace(&mut self.open[p], Open::empty());
+        let (rec, index) = self.fold.close(p, &o)?;
         if p > 0 {
-            self.push_child(p, o.code, rec, o.desc.saturating_add(1), index);
+            self.push_child(p, o.code, rec, o.desc.saturating_add(1), index)?;
         }
+        Ok(())
+    }
+
+    /// Close every open node, deepest first.
+    fn finish(&mut self) -> Result<(), BuildError> {
+        for p in (0..self.open.len()).rev() {
+            if self.open[p].count > 0 {
+                self.close(p)?;
+            }
+        }
+        Ok(())
     }
 }
 
-fn gather<R: Record>(source: &dyn VoxelSource, depth: u32) -> Result<Tree<R>, BuildError> {
-    let d = depth as usize;
-    let mut g: Gatherer<R> =
-        Gatherer { levels: (0..d).map(|_| Level::default()).collect(), open: vec![Open::empty(); d] };
-    let mut leaves: Vec<R> = Vec::new();
+/// Streams the source with the order and range checks of both passes.
+fn stream(
+    source: &dyn VoxelSource,
+    depth: u32,
+    f: &mut dyn FnMut(LeafVoxel, u32) -> Result<(), BuildError>,
+) -> Result<u64, BuildError> {
     let limit = 1u64 << (3 * depth);
     let mut prev: Option<u64> = None;
+    let mut count = 0u64;
     source.visit(&mut |v: LeafVoxel| {
         if let Some(p) = prev {
             if v.morton <= p {
@@ -290,27 +248,42 @@ fn gather<R: Record>(source: &dyn VoxelSource, depth: u32) -> Result<Tree<R>, Bu
             return Err(BuildError::OutOfRange(v.morton, depth));
         }
         prev = Some(v.morton);
-        let index = u32::try_from(leaves.len())
-            .map_err(|_| BuildError::Limit("more than 2^32 leaf voxels".into()))?;
-        let rec = R::from_source(&v.attr);
-        leaves.push(rec);
-        g.push_child(d, v.morton, rec, 0, index);
-        Ok(())
+        let index = u32::try_from(count).map_err(|_| BuildError::Limit("more than 2^32 leaf voxels".into()))?;
+        count += 1;
+        f(v, index)
     })?;
-    if leaves.is_empty() {
+    Ok(count)
+}
+
+struct TopoFold {
+    levels: Vec<Level>,
+}
+
+impl Fold for TopoFold {
+    type Rec = ();
+    fn close(&mut self, p: usize, o: &Open<()>) -> Result<((), u32), BuildError> {
+        let lvl = &mut self.levels[p];
+        let index = lvl.valid.len() as u32;
+        lvl.valid.push(o.valid);
+        lvl.first.push(o.first);
+        lvl.desc.push(o.desc);
+        Ok(((), index))
+    }
+}
+
+fn gather_topology(source: &dyn VoxelSource, depth: u32) -> Result<Topology, BuildError> {
+    let d = depth as usize;
+    let mut folder = Folder::new(TopoFold { levels: (0..d).map(|_| Level::default()).collect() }, d);
+    let leaves = stream(source, depth, &mut |v, index| folder.push_child(d, v.morton, (), 0, index))?;
+    if leaves == 0 {
         return Err(BuildError::Empty);
     }
-    for p in (0..d).rev() {
-        if g.open[p].count > 0 {
-            let o = std::mem::replace(&mut g.open[p], Open::empty());
-            g.close(p, o);
-        }
-    }
-    Ok(Tree { depth, levels: g.levels, leaves })
+    folder.finish()?;
+    Ok(Topology { depth, levels: folder.fold.levels, leaves })
 }
 
 // ---------------------------------------------------------------------------------------
-// Phase 2: layout and write
+// Pass 2: layout
 
 /// Where a group's parent descriptor lives, so that its pointer can be patched.
 #[derive(Clone, Copy)]
@@ -333,27 +306,53 @@ struct Item {
     whole: bool,
 }
 
-/// Attribute output: the current block's palette values, or the global compact records.
+/// The node area of one block, before assembly.
 #[derive(Default)]
-struct AttrOut {
-    values: Vec<u32>,
-    records: Vec<[u8; 5]>,
+struct Area {
+    /// Absolute dword where the block starts in the output.
+    start: u32,
+    node: Vec<u32>,
+    /// One bit per qword slot: a descriptor starts there.
+    is_desc: Vec<u64>,
+    /// Palette value dwords (2 per valid child of every descriptor).
+    values: u64,
 }
 
-struct Writer<'a, R> {
-    tree: &'a Tree<R>,
+impl Area {
+    fn mark(&mut self, q: u32) {
+        let (w, b) = (q as usize / 64, q % 64);
+        if self.is_desc.len() <= w {
+            self.is_desc.resize(w + 1, 0);
+        }
+        self.is_desc[w] |= 1 << b;
+    }
+    fn is_desc(&self, q: u32) -> bool {
+        self.is_desc.get(q as usize / 64).is_some_and(|w| (w >> (q % 64)) & 1 != 0)
+    }
+}
+
+struct Layout {
+    depth: u32,
+    areas: Vec<Area>,
+    /// Output length in dwords.
+    total: u64,
+    /// Absolute descriptor index of every node, per level.
+    pos: Vec<Vec<u32>>,
+    stats: OctreeStats,
+    palette: bool,
+}
+
+struct Writer<'a> {
+    topo: &'a Topology,
     budget: u32,
     palette: bool,
-    words: Vec<u32>,
-    blocks: Vec<BlockRange>,
-    /// Current block: node area, per-qword-slot value offset (palette) or record base
-    /// (compact), `u32::MAX` where no descriptor is.
-    node: Vec<u32>,
-    slot_attr: Vec<u32>,
+    areas: Vec<Area>,
+    cur: Area,
+    /// Next free dword of the current block's node area.
     o: u32,
-    attr: AttrOut,
-    /// Compact mode: (global qword slot, record base) of every descriptor.
-    compact_base: Vec<(u32, u32)>,
+    /// Output length so far (all finished blocks).
+    total: u64,
+    pos: Vec<Vec<u32>>,
     stats: OctreeStats,
 }
 
@@ -368,23 +367,21 @@ fn strict_bound(desc: u32) -> u64 {
     10 * desc as u64
 }
 
-impl<R: Record> Writer<'_, R> {
+fn limit(what: &str) -> BuildError {
+    BuildError::Limit(format!("{what} exceeds the 32-bit dword range"))
+}
+
+impl Writer<'_> {
     fn cur_block(&self) -> u32 {
-        self.blocks.len() as u32
+        self.areas.len() as u32
     }
 
-    /// Dword where the block being written will start in `words`.
-    fn cur_block_start(&self) -> u32 {
-        round_up(self.words.len() as u32, PAGE_DWORDS)
-    }
-
-    /// Place one sibling group; returns the child groups of its members, in member order,
-    /// with whether each stays in this block.
+    /// Place one sibling group; appends the child groups of its members, in member
+    /// order, with whether each stays in this block.
     fn place(&mut self, it: Item, out: &mut Vec<(Item, bool)>) -> Result<(), BuildError> {
-        let tree = self.tree;
-        let d = tree.depth;
-        let lvl = &tree.levels[it.level as usize];
-        let leaf_parents = it.level + 1 == d;
+        let topo = self.topo;
+        let lvl = &topo.levels[it.level as usize];
+        let leaf_parents = it.level + 1 == topo.depth;
         let num = it.num as usize;
         let first = it.first as usize;
 
@@ -414,12 +411,9 @@ impl<R: Record> Writer<'_, R> {
         let skipped = start - self.o - if header >= self.o { NODE_ALIGN } else { 0 };
         self.stats.padding_dwords += skipped as u64;
         self.o = next;
-        if self.node.len() < next as usize {
-            self.node.resize(next as usize, 0);
-            self.slot_attr.resize(next as usize / 2, u32::MAX);
+        if self.cur.node.len() < next as usize {
+            self.cur.node.resize(next as usize, 0);
         }
-
-        // Patch the parent's pointer now that the group has an address.
         if let Some(pr) = it.parent {
             self.patch_parent(pr, start)?;
         }
@@ -428,38 +422,22 @@ impl<R: Record> Writer<'_, R> {
         for k in 0..num {
             let j = first + k;
             let valid = lvl.valid[j];
-            let non_leaf = if leaf_parents { 0 } else { valid };
             let pos = start + 2 * k as u32;
-            self.node[pos as usize] = encode_x(0, valid, non_leaf);
-            self.node[pos as usize + 1] = 0;
+            self.cur.node[pos as usize] = encode_x(0, valid, if leaf_parents { 0 } else { valid });
+            self.cur.mark(pos / 2);
+            self.cur.values += 2 * valid.count_ones() as u64;
+            let abs = self.cur.start as u64 + pos as u64;
+            self.pos[it.level as usize][j] = u32::try_from(abs).map_err(|_| limit("the octree"))?;
             self.stats.nodes += 1;
-
-            // The values of this node's children, in child order.
-            let cfirst = lvl.first[j] as usize;
-            let cnum = valid.count_ones() as usize;
-            let children = if leaf_parents {
-                &tree.leaves[cfirst..cfirst + cnum]
-            } else {
-                &tree.levels[it.level as usize + 1].rec[cfirst..cfirst + cnum]
-            };
-            let at = if self.palette { self.attr.values.len() } else { self.attr.records.len() };
-            let at =
-                u32::try_from(at).map_err(|_| BuildError::Limit("attribute index exceeds 32 bits".into()))?;
-            self.slot_attr[pos as usize / 2] = at;
-            R::emit(children, &mut self.attr);
-
             if !leaf_parents {
-                let my_slot = if reserve[k] {
-                    let s = slot;
+                let my_slot = reserve[k].then(|| {
                     slot += 2;
-                    Some(s)
-                } else {
-                    None
-                };
+                    slot - 2
+                });
                 let child = Item {
                     level: it.level + 1,
                     first: lvl.first[j],
-                    num: cnum as u32,
+                    num: valid.count_ones(),
                     parent: Some(ParentRef { block: self.cur_block(), n: pos, slot: my_slot }),
                     whole: stays[k],
                 };
@@ -474,123 +452,75 @@ impl<R: Record> Writer<'_, R> {
             let dist = start as i64 - pr.n as i64;
             match pointer_kind(dist) {
                 PointerKind::Near(q) => {
-                    self.node[pr.n as usize] |= q << 17;
+                    self.cur.node[pr.n as usize] |= q << 17;
                     if pr.slot.is_some() {
                         self.stats.far_slots_unused += 1;
                     }
                 }
                 PointerKind::Far => {
                     let f = pr.slot.ok_or_else(|| {
-                        BuildError::Limit(format!(
-                            "internal: near pointer of {dist} dwords without a far slot"
-                        ))
+                        BuildError::Limit(format!("internal: near pointer of {dist} dwords without a far slot"))
                     })?;
-                    self.node[f as usize] = (dist / 2) as u32;
-                    self.node[pr.n as usize] |= ((f - pr.n) | 1) << 16;
+                    self.cur.node[f as usize] = (dist / 2) as u32;
+                    self.cur.node[pr.n as usize] |= ((f - pr.n) | 1) << 16;
                     self.stats.far_pointers += 1;
                 }
             }
         } else {
-            // The parent's block is already in `words`; this block will start at
-            // `cur_block_start`. Far values are relative to the referencing descriptor.
-            let f = pr.slot.ok_or_else(|| {
-                BuildError::Limit("internal: cross-block pointer without a far slot".into())
-            })?;
-            let pstart = self.blocks[pr.block as usize].start;
-            let n_abs = pstart as i64 + pr.n as i64;
-            let target = self.cur_block_start() as i64 + start as i64;
+            // Always far across blocks, so that blocks stay relocatable. The value is
+            // relative to the referencing descriptor (§3.3 rule 4).
+            let f = pr
+                .slot
+                .ok_or_else(|| BuildError::Limit("internal: cross-block pointer without a far slot".into()))?;
+            let parent = &mut self.areas[pr.block as usize];
+            let n_abs = parent.start as i64 + pr.n as i64;
+            let target = self.cur.start as i64 + start as i64;
             let qwords = (target - n_abs) / 2;
             let far = i32::try_from(qwords)
                 .map_err(|_| BuildError::Limit(format!("far pointer of {qwords} qwords exceeds 32 bits")))?;
-            self.words[(pstart + f) as usize] = far as u32;
-            self.words[n_abs as usize] |= ((f - pr.n) | 1) << 16;
+            parent.node[f as usize] = far as u32;
+            parent.node[pr.n as usize] |= ((f - pr.n) | 1) << 16;
             self.stats.far_pointers += 1;
         }
         Ok(())
     }
 
-    /// Close the current block: page headers, BlockInfo, AttachInfos, attachment data.
+    /// Close the current block's node area and work out the block's length.
     fn finish_block(&mut self) -> Result<(), BuildError> {
-        let start = self.cur_block_start();
         let bio = round_up(self.o, NODE_ALIGN);
-        self.node.resize(bio as usize, 0);
-        self.slot_attr.resize(bio as usize / 2, u32::MAX);
-        write_page_headers(&mut self.node, bio);
-        let q = bio / 2;
+        let mut area = std::mem::take(&mut self.cur);
+        area.node.resize(bio as usize, 0);
+        write_page_headers(&mut area.node, bio);
         self.stats.pages += bio.div_ceil(PAGE_DWORDS) as u64;
         self.stats.topology_bytes += 4 * bio as u64;
-
-        self.words.resize(start as usize, 0);
-        self.words.extend_from_slice(&self.node);
-        self.words.extend_from_slice(&block_info_words(bio));
-        let data = ATTACH_DATA_OFS as i32;
-        let attr_len = if self.palette { q + self.attr.values.len() as u32 } else { 0 };
-        let attr_kind = if self.palette { ATTACH_TYPE_PALETTE } else { ATTACH_TYPE_VOID };
-        // Slot 0 (contour) and slot 2 (AO) are void; their pointers name an empty range.
-        let slot2 = data + round_up(attr_len, 2) as i32;
-        for (kind, ptr) in [(ATTACH_TYPE_VOID, data), (attr_kind, data), (ATTACH_TYPE_VOID, slot2)] {
-            self.words.push(kind);
-            self.words.push(ptr as u32);
-        }
-        if self.palette {
-            for (i, &voff) in self.slot_attr.iter().enumerate() {
-                let pn = if voff == u32::MAX {
-                    0
-                } else {
-                    let ptr = q as u64 + voff as u64;
-                    if ptr > MAX_PALETTE_PTR as u64 {
-                        return Err(BuildError::Limit(format!(
-                            "palette pointer {ptr} exceeds 24 bits; use a smaller block_dwords"
-                        )));
-                    }
-                    let valid = (self.node[2 * i] >> 8) as u8;
-                    encode_palette_node(ptr as u32, valid)
-                };
-                self.words.push(pn);
-            }
-            self.words.extend_from_slice(&self.attr.values);
-            if attr_len % 2 == 1 {
-                self.words.push(0);
-            }
-            self.stats.attribute_bytes += 4 * attr_len as u64;
-            self.attr.values.clear();
-        } else {
-            let start_q = start / 2;
-            for (i, &base) in self.slot_attr.iter().enumerate() {
-                if base != u32::MAX {
-                    self.compact_base.push((start_q + i as u32, base));
-                }
-            }
-        }
-        let len = self.words.len() as u32 - start;
-        self.blocks.push(BlockRange { start, len });
-        self.node.clear();
-        self.slot_attr.clear();
+        let attr = if self.palette { round_up_u64(bio as u64 / 2 + area.values, 2) } else { 0 };
+        self.stats.attribute_bytes += 4 * attr;
+        let len = bio as u64 + ATTACH_DATA_OFS as u64 + attr;
+        self.total = area.start as u64 + len;
+        self.areas.push(area);
+        let next = round_up_u64(self.total, PAGE_DWORDS as u64);
+        self.cur.start = u32::try_from(next).map_err(|_| limit("the octree"))?;
         self.o = 0;
         Ok(())
     }
 }
 
-fn layout<R: Record>(tree: Tree<R>, options: &BuildOptions) -> Result<Octree, BuildError> {
-    let palette = options.attributes == AttributeMode::Palette;
-    let nodes: u64 = tree.levels.iter().map(|l| l.valid.len() as u64).sum();
-    let leaves = tree.leaves.len() as u64;
-    // Reserve the output once: node area ~2.1 dwords per node, PaletteNodes ~1.05, values
-    // 2 per voxel below the root.
-    let est =
-        2.1 * nodes as f64 + if palette { 1.05 * nodes as f64 + 2.0 * (nodes + leaves) as f64 } else { 0.0 };
+fn round_up_u64(v: u64, a: u64) -> u64 {
+    v.div_ceil(a) * a
+}
+
+fn layout(topo: Topology, budget: u32, palette: bool) -> Result<Layout, BuildError> {
+    let pos = topo.levels.iter().map(|l| vec![0u32; l.valid.len()]).collect();
     let mut w = Writer {
-        tree: &tree,
-        budget: options.block_dwords,
+        topo: &topo,
+        budget,
         palette,
-        words: Vec::with_capacity(est as usize + 4 * PAGE_DWORDS as usize),
-        blocks: Vec::new(),
-        node: Vec::new(),
-        slot_attr: Vec::new(),
+        areas: Vec::new(),
+        cur: Area::default(),
         o: 0,
-        attr: AttrOut::default(),
-        compact_base: Vec::new(),
-        stats: OctreeStats { leaves, ..Default::default() },
+        total: 0,
+        pos,
+        stats: OctreeStats { leaves: topo.leaves, ..Default::default() },
     };
     let root = Item { level: 0, first: 0, num: 1, parent: None, whole: false };
     let mut queue: VecDeque<Item> = VecDeque::from([root]);
@@ -620,29 +550,196 @@ fn layout<R: Record>(tree: Tree<R>, options: &BuildOptions) -> Result<Octree, Bu
         }
         w.finish_block()?;
     }
-    let compact = if palette {
+    w.stats.blocks = w.areas.len() as u64;
+    Ok(Layout { depth: topo.depth, areas: w.areas, total: w.total, pos: w.pos, stats: w.stats, palette })
+}
+
+// ---------------------------------------------------------------------------------------
+// Pass 3: assembly
+
+/// The octree being filled, with the per-node descriptor indices of the layout.
+struct Building {
+    tree: Octree,
+    pos: Vec<Vec<u32>>,
+}
+
+impl Building {
+    fn pos_free(&mut self) {
+        self.pos = Vec::new();
+    }
+}
+
+fn assemble(laid: Layout, options: &BuildOptions) -> Result<Building, BuildError> {
+    let total = usize::try_from(laid.total).map_err(|_| limit("the octree"))?;
+    let mut words = vec![0u32; total];
+    let mut blocks = Vec::with_capacity(laid.areas.len());
+    let mut base = if laid.palette { Vec::new() } else { vec![u32::MAX; total.div_ceil(2)] };
+    let mut records = 0u64;
+    for area in laid.areas {
+        let s = area.start as usize;
+        let bio = area.node.len();
+        words[s..s + bio].copy_from_slice(&area.node);
+        let bi = s + bio;
+        words[bi..bi + 4].copy_from_slice(&block_info_words(bio as u32));
+        let q = bio as u64 / 2;
+        let data = ATTACH_DATA_OFS;
+        let attr_len = if laid.palette { round_up_u64(q + area.values, 2) as u32 } else { 0 };
+        let attr_kind = if laid.palette { ATTACH_TYPE_PALETTE } else { ATTACH_TYPE_VOID };
+        // Slot 0 (contour) and slot 2 (AO) are void; their pointers name empty ranges.
+        let infos = [ATTACH_TYPE_VOID, data, attr_kind, data, ATTACH_TYPE_VOID, data + attr_len];
+        words[bi + 4..bi + 10].copy_from_slice(&infos);
+        let ad = bi + data as usize;
+        // Values follow the PaletteNodes in address order of their descriptors.
+        let mut voff = q;
+        for slot in 0..q as u32 {
+            if !area.is_desc(slot) {
+                continue;
+            }
+            let valid = (area.node[2 * slot as usize] >> 8) as u8;
+            if laid.palette {
+                if voff > MAX_PALETTE_PTR as u64 {
+                    return Err(BuildError::Limit(format!(
+                        "palette pointer {voff} exceeds 24 bits; use a smaller block_dwords"
+                    )));
+                }
+                words[ad + slot as usize] = encode_palette_node(voff as u32, valid);
+                voff += 2 * valid.count_ones() as u64;
+            } else {
+                base[s / 2 + slot as usize] = u32::try_from(records).map_err(|_| limit("the record index"))?;
+                records += valid.count_ones() as u64;
+            }
+        }
+        let len = (bio + data as usize + attr_len as usize) as u32;
+        blocks.push(BlockRange { start: area.start, len });
+    }
+    let mut stats = laid.stats;
+    let compact = if laid.palette {
         None
     } else {
-        let mut base = vec![u32::MAX; w.words.len().div_ceil(2)];
-        for &(q, b) in &w.compact_base {
-            base[q as usize] = b;
-        }
-        w.stats.attribute_bytes = 4 * base.len() as u64 + 5 * w.attr.records.len() as u64;
-        Some(CompactAttributes { base, records: std::mem::take(&mut w.attr.records) })
+        stats.attribute_bytes = 4 * base.len() as u64 + 5 * records;
+        Some(CompactAttributes { base, records: vec![[0u8; 5]; records as usize] })
     };
-    w.stats.blocks = w.blocks.len() as u64;
-    let root = w.blocks[0].start + NODE_ALIGN;
-    Ok(Octree {
-        words: w.words,
-        blocks: w.blocks,
+    let root = blocks[0].start + NODE_ALIGN;
+    let tree = Octree {
+        words,
+        blocks,
         root,
-        depth: tree.depth,
+        depth: laid.depth,
         cube: options.cube,
         attributes: options.attributes,
         compact,
         has_contours: false,
-        stats: w.stats,
-        source: String::new(),
+        stats,
+        source: options.source_name.clone(),
         build_options: String::new(),
-    })
+    };
+    Ok(Building { tree, pos: laid.pos })
+}
+
+// ---------------------------------------------------------------------------------------
+// Pass 4: attributes
+
+/// What the builder keeps per voxel while folding, and how it is written.
+trait Record: Copy + Default {
+    fn from_source(a: &Attributes) -> Self;
+    /// The LOD value of an internal voxel from its children's stored values.
+    fn filter(children: &[Self]) -> Self;
+    /// Write the values of the children of the descriptor at dword `n`.
+    fn write(children: &[Self], tree: &mut Octree, n: u32) -> Result<(), BuildError>;
+}
+
+#[derive(Clone, Copy, Default)]
+struct PaletteRec {
+    colour: u32,
+    normal: u32,
+}
+
+impl Record for PaletteRec {
+    fn from_source(a: &Attributes) -> Self {
+        let (colour, normal) = palette_value(a);
+        Self { colour, normal }
+    }
+    fn filter(children: &[Self]) -> Self {
+        let mut attrs = [Attributes::default(); 8];
+        for (a, c) in attrs.iter_mut().zip(children) {
+            *a = palette_attributes(c.colour, c.normal);
+        }
+        Self::from_source(&filter_attributes(&attrs[..children.len()]))
+    }
+    fn write(children: &[Self], tree: &mut Octree, n: u32) -> Result<(), BuildError> {
+        // The same chain as the GPU fetch (§4.6): page header → BlockInfo → PaletteNode.
+        let ch = chain(&tree.words, n, ATTACH_SLOT_ATTRIB).map_err(|e| BuildError::Limit(format!("internal: {e}")))?;
+        let pn = tree.words[(ch.data + ch.q) as usize];
+        let v = (ch.data + (pn >> 8)) as usize;
+        for (k, c) in children.iter().enumerate() {
+            tree.words[v + 2 * k] = c.colour;
+            tree.words[v + 2 * k + 1] = c.normal;
+        }
+        Ok(())
+    }
+}
+
+#[derive(Clone, Copy, Default)]
+struct CompactRec([u8; 5]);
+
+impl Record for CompactRec {
+    fn from_source(a: &Attributes) -> Self {
+        Self(encode_compact(a))
+    }
+    fn filter(children: &[Self]) -> Self {
+        let mut attrs = [Attributes::default(); 8];
+        for (a, c) in attrs.iter_mut().zip(children) {
+            *a = decode_compact(c.0);
+        }
+        Self::from_source(&filter_attributes(&attrs[..children.len()]))
+    }
+    fn write(children: &[Self], tree: &mut Octree, n: u32) -> Result<(), BuildError> {
+        let ca = tree.compact.as_mut().ok_or_else(|| BuildError::Limit("internal: no compact arrays".into()))?;
+        let b = ca.base[n as usize / 2] as usize;
+        for (k, c) in children.iter().enumerate() {
+            ca.records[b + k] = c.0;
+        }
+        Ok(())
+    }
+}
+
+fn changed() -> BuildError {
+    BuildError::Source("the voxel source yielded different voxels on the second pass".into())
+}
+
+struct AttrFold<'a, R> {
+    b: &'a mut Building,
+    next: Vec<u32>,
+    _rec: std::marker::PhantomData<R>,
+}
+
+impl<R: Record> Fold for AttrFold<'_, R> {
+    type Rec = R;
+    fn close(&mut self, p: usize, o: &Open<R>) -> Result<(R, u32), BuildError> {
+        let index = self.next[p];
+        self.next[p] += 1;
+        let n = *self.b.pos[p].get(index as usize).ok_or_else(changed)?;
+        if (self.b.tree.words[n as usize] >> 8) as u8 != o.valid {
+            return Err(changed());
+        }
+        let children = &o.recs[..o.count as usize];
+        R::write(children, &mut self.b.tree, n)?;
+        Ok((R::filter(children), index))
+    }
+}
+
+fn fill_attributes<R: Record>(source: &dyn VoxelSource, b: &mut Building) -> Result<(), BuildError> {
+    let depth = b.tree.depth;
+    let d = depth as usize;
+    let fold: AttrFold<R> = AttrFold { b, next: vec![0; d], _rec: std::marker::PhantomData };
+    let mut folder = Folder::new(fold, d);
+    let leaves = stream(source, depth, &mut |v, index| {
+        folder.push_child(d, v.morton, R::from_source(&v.attr), 0, index)
+    })?;
+    folder.finish()?;
+    let fold = folder.fold;
+    if leaves != fold.b.tree.stats.leaves || fold.next.iter().zip(&fold.b.pos).any(|(&n, p)| n as usize != p.len()) {
+        return Err(changed());
+    }
+    Ok(())
 }
