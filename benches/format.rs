@@ -9,14 +9,16 @@
 //! `ESVO_BENCH_MAX_VOXELS` voxels (default 40 M) so that deep levels fit the machine: a
 //! cut stream is a Morton prefix of the shell, i.e. a contiguous part of the surface.
 //!
-//! Times: `source` is the generator alone (streamed and counted, no build), `build` the
-//! whole `build()` call including the generator; builder throughput is
-//! `leaves / (build − source)`, end-to-end throughput `leaves / build`.
+//! Times: `source` is the generator alone (streamed into a `VoxelSet` in memory), `build`
+//! the `build()` call on that in-memory set (which it visits twice: topology, then
+//! attributes); builder throughput is `leaves / build`. The set is allocated before the
+//! peak counter is reset, so the peak is the builder's own (working set + output).
 //!
 //! Usage: `cargo bench --bench format [-- DEPTHS]`, e.g. `-- 10,11`.
 
 use esvo::format::{
-    build, morton_encode, AttributeMode, Attributes, BuildError, BuildOptions, LeafVoxel, VoxelSource,
+    build, morton_encode, AttributeMode, Attributes, BuildError, BuildOptions, LeafVoxel, VoxelSet,
+    VoxelSource,
 };
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::process::Command;
@@ -117,7 +119,12 @@ impl Gen<'_> {
             let p = [lo[0] + 0.5 - self.centre, lo[1] + 0.5 - self.centre, lo[2] + 0.5 - self.centre];
             let d = dmin2.sqrt();
             let n = [(p[0] / d) as f32, (p[1] / d) as f32, (p[2] / d) as f32];
-            let rgba = [(n[0] * 127.0 + 128.0) as u8, (n[1] * 127.0 + 128.0) as u8, (n[2] * 127.0 + 128.0) as u8, 255];
+            let rgba = [
+                (n[0] * 127.0 + 128.0) as u8,
+                (n[1] * 127.0 + 128.0) as u8,
+                (n[2] * 127.0 + 128.0) as u8,
+                255,
+            ];
             self.left -= 1;
             return (self.sink)(LeafVoxel {
                 morton: morton_encode(x, y, z),
@@ -157,18 +164,18 @@ fn child(depth: u32, mode: &str, max_voxels: u64) -> Result<(), String> {
     let attributes = if mode == "compact" { AttributeMode::Compact } else { AttributeMode::Palette };
     let shell = Shell { depth, max_voxels };
     let t = Instant::now();
-    let mut count = 0u64;
+    let mut voxels = Vec::new();
     shell
         .visit(&mut |v| {
-            count += 1;
-            std::hint::black_box(v);
+            voxels.push(v);
             Ok(())
         })
         .map_err(|e| e.to_string())?;
     let t_source = t.elapsed().as_secs_f64();
+    let set = VoxelSet::new(depth, voxels);
     let base = reset_peak();
     let t = Instant::now();
-    let tree = build(&shell, &BuildOptions { attributes, ..Default::default() }).map_err(|e| e.to_string())?;
+    let tree = build(&set, &BuildOptions { attributes, ..Default::default() }).map_err(|e| e.to_string())?;
     let t_build = t.elapsed().as_secs_f64();
     let peak = heap_peak() - base;
     let s = &tree.stats;
@@ -179,9 +186,9 @@ fn child(depth: u32, mode: &str, max_voxels: u64) -> Result<(), String> {
     println!(
         "{{\"depth\":{depth},\"mode\":\"{mode}\",\"leaves\":{},\"nodes\":{},\"blocks\":{},\"far_pointers\":{},\
          \"far_slots_unused\":{},\"padding_dwords\":{},\"source_s\":{t_source:.4},\"build_s\":{t_build:.4},\
-         \"builder_voxels_per_s\":{:.0},\"end_to_end_voxels_per_s\":{:.0},\"output_bytes\":{output},\
+         \"builder_voxels_per_s\":{:.0},\"with_generator_voxels_per_s\":{:.0},\"output_bytes\":{output},\
          \"topology_bytes\":{},\"attribute_bytes\":{},\"topology_bytes_per_leaf\":{:.4},\
-         \"output_bytes_per_leaf\":{:.3},\"peak_bytes\":{},\"baseline_bytes\":{},\"peak_over_output\":{:.3},\
+         \"output_bytes_per_leaf\":{:.3},\"peak_bytes\":{},\"live_before_bytes\":{},\"peak_over_output\":{:.3},\
          \"limit_bytes\":{},\"within_limit\":{}}}",
         s.leaves,
         s.nodes,
@@ -189,8 +196,8 @@ fn child(depth: u32, mode: &str, max_voxels: u64) -> Result<(), String> {
         s.far_pointers,
         s.far_slots_unused,
         s.padding_dwords,
-        leaves / (t_build - t_source).max(1e-9),
         leaves / t_build,
+        leaves / (t_build + t_source),
         s.topology_bytes,
         s.attribute_bytes,
         s.topology_bytes as f64 / leaves,
@@ -239,7 +246,7 @@ fn main() {
         "nodes",
         "blocks",
         "builder vx/s",
-        "end2end vx/s",
+        "+gen vx/s",
         "topo B/lf",
         "out B/lf",
         "peak MiB",
@@ -271,7 +278,7 @@ fn main() {
                 f("nodes"),
                 f("blocks"),
                 f("builder_voxels_per_s"),
-                f("end_to_end_voxels_per_s"),
+                f("with_generator_voxels_per_s"),
                 f("topology_bytes_per_leaf"),
                 f("output_bytes_per_leaf"),
                 f("peak_bytes") / 1048576.0,

@@ -120,11 +120,11 @@ pub fn decode_raw_normal_unit(w: u32) -> [f32; 3] {
 }
 
 fn normalize(v: [f32; 3]) -> Option<[f32; 3]> {
-    // f64 so that raw-normal magnitudes (~2^31) square without loss or overflow.
-    let l = (v[0] as f64 * v[0] as f64 + v[1] as f64 * v[1] as f64 + v[2] as f64 * v[2] as f64).sqrt();
-    if l > 1e-30 && l.is_finite() {
-        let r = 1.0 / l;
-        Some([(v[0] as f64 * r) as f32, (v[1] as f64 * r) as f32, (v[2] as f64 * r) as f32])
+    // f32 holds the squares of raw-normal magnitudes (~2^31) comfortably.
+    let d = v[0] * v[0] + v[1] * v[1] + v[2] * v[2];
+    if d > 1e-30 && d.is_finite() {
+        let r = 1.0 / d.sqrt();
+        Some([v[0] * r, v[1] * r, v[2] * r])
     } else {
         None
     }
@@ -270,9 +270,7 @@ pub fn decode_compact(r: [u8; 5]) -> Attributes {
 /// sRGB-encoded byte → linear light, by the exact piecewise sRGB curve.
 fn srgb_to_linear_table() -> &'static [f32; 256] {
     static TABLE: std::sync::OnceLock<[f32; 256]> = std::sync::OnceLock::new();
-    TABLE.get_or_init(|| {
-        std::array::from_fn(|i| srgb_decode(i as f64 / 255.0) as f32)
-    })
+    TABLE.get_or_init(|| std::array::from_fn(|i| srgb_decode(i as f64 / 255.0) as f32))
 }
 
 /// sRGB encoding of a linear value (the curve the rounding thresholds invert).
@@ -361,6 +359,44 @@ fn most_common_material(children: &[Attributes]) -> u8 {
         }
     }
     best.1
+}
+
+/// [`filter_attributes`] on palette values `(colour, raw normal)`, without the material
+/// (the palette stores none) and without building [`Attributes`]: the builder's hot path.
+/// Gives the same colour as `palette_value(&filter_attributes(..))` on the decoded
+/// children, and the same normal up to float rounding (the children's normals are
+/// normalised once here, twice there).
+pub fn filter_palette(children: &[(u32, u32)]) -> (u32, u32) {
+    let Some(&(_, first_normal)) = children.first() else {
+        return palette_value(&Attributes::default());
+    };
+    let lut = srgb_to_linear_table();
+    let (mut r, mut g, mut b, mut a) = (0f32, 0f32, 0f32, 0u32);
+    let mut nsum = [0f32; 3];
+    for &(colour, normal) in children {
+        let [cr, cg, cb, ca] = unpack_abgr(colour);
+        r += lut[cr as usize];
+        g += lut[cg as usize];
+        b += lut[cb as usize];
+        a += ca as u32;
+        if let Some(n) = normalize(decode_raw_normal(normal)) {
+            nsum[0] += n[0];
+            nsum[1] += n[1];
+            nsum[2] += n[2];
+        }
+    }
+    let k = children.len() as f32;
+    let rgba = [
+        linear_to_srgb_byte(r / k),
+        linear_to_srgb_byte(g / k),
+        linear_to_srgb_byte(b / k),
+        ((a as f32 / k) + 0.5) as u8,
+    ];
+    let normal = match normalize(nsum) {
+        Some(n) if nsum.iter().map(|c| c * c).sum::<f32>() > 1e-8 => encode_raw_normal(n),
+        _ => encode_raw_normal(decode_raw_normal_unit(first_normal)),
+    };
+    (pack_abgr(rgba), normal)
 }
 
 /// The palette value `(colour, raw normal)` of source attributes.
@@ -513,6 +549,31 @@ mod tests {
         assert_eq!(linear_to_srgb_byte(-1.0), 0);
         assert_eq!(linear_to_srgb_byte(2.0), 255);
         assert_eq!(linear_to_srgb_byte(f32::NAN), 0);
+    }
+
+    #[test]
+    fn filter_palette_matches_filter_attributes() {
+        let mut seed = 0x1234_5678_9abc_def0u64;
+        for _ in 0..2000 {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            let count = 1 + (seed >> 61) as usize;
+            let vals: Vec<(u32, u32)> = (0..count)
+                .map(|i| {
+                    let h = seed.rotate_left(9 * i as u32 + 3);
+                    let n = [
+                        (h >> 8) as u8 as f32 - 127.5,
+                        (h >> 16) as u8 as f32 - 127.5,
+                        (h >> 24) as u8 as f32 - 127.5,
+                    ];
+                    (h as u32 ^ (h >> 32) as u32, encode_raw_normal(n))
+                })
+                .collect();
+            let attrs: Vec<Attributes> = vals.iter().map(|&(c, n)| palette_attributes(c, n)).collect();
+            let (fast, slow) = (filter_palette(&vals), palette_value(&filter_attributes(&attrs)));
+            assert_eq!(fast.0, slow.0);
+            let (a, b) = (decode_raw_normal_unit(fast.1), decode_raw_normal_unit(slow.1));
+            assert!(angle_deg(a, b) < 0.01, "{a:?} {b:?}");
+        }
     }
 
     #[test]

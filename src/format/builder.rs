@@ -55,14 +55,17 @@
 //! The benchmark (`benches/format.rs`) measures it.
 
 use super::attrib::{
-    decode_compact, encode_compact, encode_palette_node, filter_attributes, palette_attributes, palette_value,
+    decode_compact, encode_compact, encode_palette_node, filter_attributes, filter_palette, palette_value,
     MAX_PALETTE_PTR,
 };
-use super::block::{block_info_words, chain, place_group, round_up, write_page_headers, ATTACH_DATA_OFS, NODE_ALIGN};
+use super::block::{
+    block_info_words, chain, place_group, round_up, write_page_headers, ATTACH_DATA_OFS, NODE_ALIGN,
+};
 use super::descriptor::{encode_x, pointer_kind, PointerKind};
 use super::voxel::{Attributes, LeafVoxel};
 use super::{
-    AttributeMode, BlockRange, BuildError, CompactAttributes, Cube, Octree, OctreeStats, VoxelSource, MAX_DEPTH,
+    AttributeMode, BlockRange, BuildError, CompactAttributes, Cube, Octree, OctreeStats, VoxelSource,
+    MAX_DEPTH,
 };
 use crate::constants::{ATTACH_SLOT_ATTRIB, ATTACH_TYPE_PALETTE, ATTACH_TYPE_VOID, PAGE_DWORDS};
 use serde::{Deserialize, Serialize};
@@ -189,7 +192,14 @@ impl<F: Fold> Folder<F> {
 
     /// Add a child (at level `level`, code `code`, index `index` in its level) to its
     /// parent at `level − 1`, closing the previous parent when the code changes.
-    fn push_child(&mut self, level: usize, code: u64, rec: F::Rec, desc: u32, index: u32) -> Result<(), BuildError> {
+    fn push_child(
+        &mut self,
+        level: usize,
+        code: u64,
+        rec: F::Rec,
+        desc: u32,
+        index: u32,
+    ) -> Result<(), BuildError> {
         let p = level - 1;
         let pcode = code >> 3;
         if self.open[p].count > 0 && self.open[p].code != pcode {
@@ -248,7 +258,8 @@ fn stream(
             return Err(BuildError::OutOfRange(v.morton, depth));
         }
         prev = Some(v.morton);
-        let index = u32::try_from(count).map_err(|_| BuildError::Limit("more than 2^32 leaf voxels".into()))?;
+        let index =
+            u32::try_from(count).map_err(|_| BuildError::Limit("more than 2^32 leaf voxels".into()))?;
         count += 1;
         f(v, index)
     })?;
@@ -459,7 +470,9 @@ impl Writer<'_> {
                 }
                 PointerKind::Far => {
                     let f = pr.slot.ok_or_else(|| {
-                        BuildError::Limit(format!("internal: near pointer of {dist} dwords without a far slot"))
+                        BuildError::Limit(format!(
+                            "internal: near pointer of {dist} dwords without a far slot"
+                        ))
                     })?;
                     self.cur.node[f as usize] = (dist / 2) as u32;
                     self.cur.node[pr.n as usize] |= ((f - pr.n) | 1) << 16;
@@ -469,9 +482,9 @@ impl Writer<'_> {
         } else {
             // Always far across blocks, so that blocks stay relocatable. The value is
             // relative to the referencing descriptor (§3.3 rule 4).
-            let f = pr
-                .slot
-                .ok_or_else(|| BuildError::Limit("internal: cross-block pointer without a far slot".into()))?;
+            let f = pr.slot.ok_or_else(|| {
+                BuildError::Limit("internal: cross-block pointer without a far slot".into())
+            })?;
             let parent = &mut self.areas[pr.block as usize];
             let n_abs = parent.start as i64 + pr.n as i64;
             let target = self.cur.start as i64 + start as i64;
@@ -605,7 +618,8 @@ fn assemble(laid: Layout, options: &BuildOptions) -> Result<Building, BuildError
                 words[ad + slot as usize] = encode_palette_node(voff as u32, valid);
                 voff += 2 * valid.count_ones() as u64;
             } else {
-                base[s / 2 + slot as usize] = u32::try_from(records).map_err(|_| limit("the record index"))?;
+                base[s / 2 + slot as usize] =
+                    u32::try_from(records).map_err(|_| limit("the record index"))?;
                 records += valid.count_ones() as u64;
             }
         }
@@ -660,15 +674,17 @@ impl Record for PaletteRec {
         Self { colour, normal }
     }
     fn filter(children: &[Self]) -> Self {
-        let mut attrs = [Attributes::default(); 8];
-        for (a, c) in attrs.iter_mut().zip(children) {
-            *a = palette_attributes(c.colour, c.normal);
+        let mut vals = [(0u32, 0u32); 8];
+        for (v, c) in vals.iter_mut().zip(children) {
+            *v = (c.colour, c.normal);
         }
-        Self::from_source(&filter_attributes(&attrs[..children.len()]))
+        let (colour, normal) = filter_palette(&vals[..children.len()]);
+        Self { colour, normal }
     }
     fn write(children: &[Self], tree: &mut Octree, n: u32) -> Result<(), BuildError> {
         // The same chain as the GPU fetch (§4.6): page header → BlockInfo → PaletteNode.
-        let ch = chain(&tree.words, n, ATTACH_SLOT_ATTRIB).map_err(|e| BuildError::Limit(format!("internal: {e}")))?;
+        let ch = chain(&tree.words, n, ATTACH_SLOT_ATTRIB)
+            .map_err(|e| BuildError::Limit(format!("internal: {e}")))?;
         let pn = tree.words[(ch.data + ch.q) as usize];
         let v = (ch.data + (pn >> 8)) as usize;
         for (k, c) in children.iter().enumerate() {
@@ -694,7 +710,8 @@ impl Record for CompactRec {
         Self::from_source(&filter_attributes(&attrs[..children.len()]))
     }
     fn write(children: &[Self], tree: &mut Octree, n: u32) -> Result<(), BuildError> {
-        let ca = tree.compact.as_mut().ok_or_else(|| BuildError::Limit("internal: no compact arrays".into()))?;
+        let ca =
+            tree.compact.as_mut().ok_or_else(|| BuildError::Limit("internal: no compact arrays".into()))?;
         let b = ca.base[n as usize / 2] as usize;
         for (k, c) in children.iter().enumerate() {
             ca.records[b + k] = c.0;
@@ -738,7 +755,9 @@ fn fill_attributes<R: Record>(source: &dyn VoxelSource, b: &mut Building) -> Res
     })?;
     folder.finish()?;
     let fold = folder.fold;
-    if leaves != fold.b.tree.stats.leaves || fold.next.iter().zip(&fold.b.pos).any(|(&n, p)| n as usize != p.len()) {
+    if leaves != fold.b.tree.stats.leaves
+        || fold.next.iter().zip(&fold.b.pos).any(|(&n, p)| n as usize != p.len())
+    {
         return Err(changed());
     }
     Ok(())
