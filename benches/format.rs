@@ -149,6 +149,16 @@ impl VoxelSource for Shell {
     }
 }
 
+/// CPU seconds (user + system) of this process, from `/proc/self/stat` (10 ms ticks);
+/// the machine is shared, so wall time alone understates the builder.
+fn cpu_seconds() -> f64 {
+    let Ok(stat) = std::fs::read_to_string("/proc/self/stat") else { return f64::NAN };
+    let Some(rest) = stat.rsplit(')').next() else { return f64::NAN };
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let tick = |i: usize| f.get(i).and_then(|v| v.parse::<f64>().ok()).unwrap_or(f64::NAN);
+    (tick(11) + tick(12)) / 100.0
+}
+
 /// Peak live heap bytes since the last reset.
 fn heap_peak() -> u64 {
     PEAK.load(Ordering::Relaxed) as u64
@@ -174,9 +184,11 @@ fn child(depth: u32, mode: &str, max_voxels: u64) -> Result<(), String> {
     let t_source = t.elapsed().as_secs_f64();
     let set = VoxelSet::new(depth, voxels);
     let base = reset_peak();
+    let cpu0 = cpu_seconds();
     let t = Instant::now();
     let tree = build(&set, &BuildOptions { attributes, ..Default::default() }).map_err(|e| e.to_string())?;
     let t_build = t.elapsed().as_secs_f64();
+    let cpu_build = cpu_seconds() - cpu0;
     let peak = heap_peak() - base;
     let s = &tree.stats;
     let compact_bytes =
@@ -185,7 +197,7 @@ fn child(depth: u32, mode: &str, max_voxels: u64) -> Result<(), String> {
     let leaves = s.leaves as f64;
     println!(
         "{{\"depth\":{depth},\"mode\":\"{mode}\",\"leaves\":{},\"nodes\":{},\"blocks\":{},\"far_pointers\":{},\
-         \"far_slots_unused\":{},\"padding_dwords\":{},\"source_s\":{t_source:.4},\"build_s\":{t_build:.4},\
+         \"far_slots_unused\":{},\"padding_dwords\":{},\"source_s\":{t_source:.4},\"build_s\":{t_build:.4},\"build_cpu_s\":{cpu_build:.2},\"builder_cpu_voxels_per_s\":{:.0},\
          \"builder_voxels_per_s\":{:.0},\"with_generator_voxels_per_s\":{:.0},\"output_bytes\":{output},\
          \"topology_bytes\":{},\"attribute_bytes\":{},\"topology_bytes_per_leaf\":{:.4},\
          \"output_bytes_per_leaf\":{:.3},\"peak_bytes\":{},\"live_before_bytes\":{},\"peak_over_output\":{:.3},\
@@ -196,6 +208,7 @@ fn child(depth: u32, mode: &str, max_voxels: u64) -> Result<(), String> {
         s.far_pointers,
         s.far_slots_unused,
         s.padding_dwords,
+        leaves / cpu_build.max(0.01),
         leaves / t_build,
         leaves / (t_build + t_source),
         s.topology_bytes,
@@ -239,13 +252,14 @@ fn main() {
     };
     println!("sphere shell (half thickness {HALF_THICKNESS} voxel), stream cut at {max_voxels} voxels");
     println!(
-        "{:>5} {:>8} {:>11} {:>10} {:>7} {:>13} {:>13} {:>10} {:>10} {:>9} {:>10} {:>6}",
+        "{:>5} {:>8} {:>11} {:>10} {:>7} {:>13} {:>13} {:>13} {:>10} {:>10} {:>9} {:>10} {:>6}",
         "depth",
         "mode",
         "leaves",
         "nodes",
         "blocks",
-        "builder vx/s",
+        "cpu vx/s",
+        "wall vx/s",
         "+gen vx/s",
         "topo B/lf",
         "out B/lf",
@@ -271,12 +285,13 @@ fn main() {
             let v: serde_json::Value = serde_json::from_str(&line).unwrap_or_default();
             let f = |k: &str| v[k].as_f64().unwrap_or(f64::NAN);
             println!(
-                "{:>5} {:>8} {:>11} {:>10} {:>7} {:>13.3e} {:>13.3e} {:>10.4} {:>10.3} {:>9.1} {:>10.3} {:>6}",
+                "{:>5} {:>8} {:>11} {:>10} {:>7} {:>13.3e} {:>13.3e} {:>13.3e} {:>10.4} {:>10.3} {:>9.1} {:>10.3} {:>6}",
                 depth,
                 mode,
                 f("leaves"),
                 f("nodes"),
                 f("blocks"),
+                f("builder_cpu_voxels_per_s"),
                 f("builder_voxels_per_s"),
                 f("with_generator_voxels_per_s"),
                 f("topology_bytes_per_leaf"),
