@@ -124,6 +124,40 @@ fn far_pointers_across_blocks_both_modes() {
     }
 }
 
+/// Blocks hold only relative pointers: moving the whole buffer by a multiple of 8 KiB
+/// keeps every pointer and lookup valid.
+#[test]
+fn blocks_relocate() {
+    let set = clusters(7, 10, &[[0, 0, 0], [90, 30, 60], [10, 100, 110]]);
+    for mode in [AttributeMode::Palette, AttributeMode::Compact] {
+        let t = round_trip(&set, mode, Some(MIN_BLOCK_DWORDS));
+        assert!(t.blocks.len() > 3);
+        let shift = 3 * 2048u32;
+        let mut moved = t.clone();
+        moved.words = vec![0u32; shift as usize];
+        moved.words.extend_from_slice(&t.words);
+        moved.root += shift;
+        for b in &mut moved.blocks {
+            b.start += shift;
+        }
+        if let Some(c) = &mut moved.compact {
+            let mut base = vec![u32::MAX; shift as usize / 2];
+            base.extend_from_slice(&c.base);
+            c.base = base;
+        }
+        moved.validate().expect("moved tree validates");
+        assert_eq!(moved.leaves().unwrap(), t.leaves().unwrap());
+        // Decoded attributes agree with the codecs.
+        let (m, a) = t.leaves().unwrap()[0];
+        let v = set.voxels().iter().find(|v| v.morton == m).unwrap();
+        let d = a.unwrap().decode();
+        match mode {
+            AttributeMode::Palette => assert_eq!(d.rgba, v.attr.rgba),
+            AttributeMode::Compact => assert_eq!(d.material, v.attr.material),
+        }
+    }
+}
+
 #[test]
 fn lod_filter_by_hand() {
     // Depth 2: two leaves in root child 0 (children 0 and 1 of it), one in root child 7.
@@ -208,6 +242,24 @@ fn validate_catches_corruption() {
     let last = t.blocks[0].start as usize + t.words[0] as usize - 1;
     bad.words[last] ^= 1; // a stray bit at the end of the node area
     assert!(bad.validate().is_err());
+
+    // Far pointers across blocks: bend one by a qword and the tree no longer validates.
+    let t = build(&set, &BuildOptions { block_dwords: MIN_BLOCK_DWORDS, ..Default::default() }).unwrap();
+    t.validate().unwrap();
+    let mut bent = 0;
+    t.for_each_voxel(|v| {
+        let x = t.words[v.node as usize];
+        if x & 0x1_0000 != 0 && bent == 0 {
+            bent = v.node + 2 * (x >> 17);
+        }
+    })
+    .unwrap();
+    assert!(bent > 0, "no far pointer found");
+    for delta in [1u32, u32::MAX, 1 << 30] {
+        let mut bad = t.clone();
+        bad.words[bent as usize] = bad.words[bent as usize].wrapping_add(delta);
+        assert!(bad.validate().is_err(), "delta {delta}");
+    }
 }
 
 fn sparse_codes(depth: u32) -> impl Strategy<Value = Vec<u64>> {
@@ -253,5 +305,25 @@ proptest! {
         // Same set with a map: no voxel lost or invented.
         let map: BTreeMap<u64, ()> = set.voxels().iter().map(|v| (v.morton, ())).collect();
         prop_assert_eq!(map.len() as u64, t.stats.leaves);
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(300))]
+
+    /// Readers never panic on corrupted words: they return errors.
+    #[test]
+    fn corrupted_words_do_not_panic(seed in any::<u64>(), hits in prop::collection::vec((any::<u32>(), any::<u32>()), 1..6), compact in any::<bool>()) {
+        let set = set_from(5, (0..200u64).map(|i| i.wrapping_mul(seed | 1) % (1 << 15)));
+        let mode = if compact { AttributeMode::Compact } else { AttributeMode::Palette };
+        let mut t = build(&set, &options(mode, Some(MIN_BLOCK_DWORDS))).unwrap();
+        for (at, value) in hits {
+            let len = t.words.len() as u32;
+            let i = (at % len) as usize;
+            // Mostly small perturbations, sometimes arbitrary words.
+            t.words[i] = if value & 1 == 0 { t.words[i] ^ (1 << (value >> 27)) } else { value };
+        }
+        let _ = t.validate();
+        let _ = t.leaves();
     }
 }

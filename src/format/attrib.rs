@@ -149,12 +149,23 @@ pub fn decode_palette_node(w: u32) -> (u32, u8) {
 // ---------------------------------------------------------------------------------------
 // Compact record
 
+/// Round half away from zero as `trunc(v ± 0.5)`: inlined, unlike `f32::round`, which
+/// is a library call on the baseline x86-64 target (this is the rounding the compact
+/// codec defines).
+fn round_i(v: f32) -> i32 {
+    if v >= 0.0 {
+        (v + 0.5) as i32
+    } else {
+        (v - 0.5) as i32
+    }
+}
+
 /// Chroma quantisation step: 31 steps each side of 0, so that greys (chroma 0) are exact.
 const CHROMA_STEP: f32 = 127.5 / 31.0;
 
 /// Quantise one chroma value in [−127.5, 127.5] to 6 bits.
 fn chroma_q(v: f32) -> u32 {
-    ((v / CHROMA_STEP).round() + 32.0).clamp(0.0, 63.0) as u32
+    (round_i(v * (1.0 / CHROMA_STEP)) + 32).clamp(0, 63) as u32
 }
 
 fn chroma_dq(q: u32) -> f32 {
@@ -170,14 +181,14 @@ pub fn ycocg_encode(rgb: [u8; 3]) -> (u8, u8, u8) {
     let yr = r - cod + cgd;
     let yg = g - cgd;
     let yb = b + cod + cgd;
-    let y = ((yr.max(yg).max(yb) + yr.min(yg).min(yb)) * 0.5).round().clamp(0.0, 255.0) as u8;
+    let y = round_i((yr.max(yg).max(yb) + yr.min(yg).min(yb)) * 0.5).clamp(0, 255) as u8;
     (y, co as u8, cg as u8)
 }
 
 /// Decode (Y 8, Co 6, Cg 6) to RGB bytes.
 pub fn ycocg_decode(y: u8, co: u8, cg: u8) -> [u8; 3] {
     let (y, cod, cgd) = (y as f32, chroma_dq(co as u32 & 63), chroma_dq(cg as u32 & 63));
-    let ch = |v: f32| v.round().clamp(0.0, 255.0) as u8;
+    let ch = |v: f32| round_i(v).clamp(0, 255) as u8;
     [ch(y + cod - cgd), ch(y + cgd), ch(y - cod - cgd)]
 }
 
@@ -217,9 +228,10 @@ pub fn oct_encode(n: [f32; 3]) -> (u8, u8) {
     let fy = ((py + 1.0) * 0.5 * 63.0).clamp(0.0, 63.0);
     let mut best = (0u8, 0u8);
     let mut best_dot = f32::NEG_INFINITY;
-    for qx in [fx.floor(), fx.ceil()] {
-        for qy in [fy.floor(), fy.ceil()] {
-            let (qx, qy) = (qx as u32, qy as u32);
+    // fx, fy ≥ 0, so `as u32` is the floor; the upper neighbour is clamped to 63.
+    let (x0, y0) = (fx as u32, fy as u32);
+    for qx in [x0, (x0 + 1).min(63)] {
+        for qy in [y0, (y0 + 1).min(63)] {
             let d = oct_decode_f([oct_dq(qx), oct_dq(qy)]);
             let dot = d[0] * n[0] + d[1] * n[1] + d[2] * n[2];
             if dot > best_dot {

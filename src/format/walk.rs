@@ -2,8 +2,10 @@
 //! near and far pointers, and attributes through the §4.6 chain (palette) or the compact
 //! arrays. [`Octree::validate`] checks the invariants of §2.2 and the page rules of §4.
 
+use super::attrib::{decode_compact, palette_attributes};
 use super::block::{chain, lookup_palette, LookupError, ATTACH_DATA_OFS, NODE_ALIGN};
 use super::descriptor::{child_base, shifted, AddressError};
+use super::voxel::Attributes;
 use super::{AttributeMode, Octree};
 use crate::constants::{
     ATTACH_SLOT_ATTRIB, ATTACH_TYPE_CONTOUR, ATTACH_TYPE_PALETTE, ATTACH_TYPE_VOID, DESC_FAR_BIT,
@@ -20,6 +22,17 @@ pub enum StoredAttr {
     Palette { colour: u32, normal: u32 },
     /// Compact 5-byte record.
     Compact([u8; 5]),
+}
+
+impl StoredAttr {
+    /// Decode to [`Attributes`]: palette colour exactly and the normal normalised
+    /// (material 0: the palette stores none); compact through its codec (alpha 255).
+    pub fn decode(&self) -> Attributes {
+        match *self {
+            StoredAttr::Palette { colour, normal } => palette_attributes(colour, normal),
+            StoredAttr::Compact(r) => decode_compact(r),
+        }
+    }
 }
 
 /// One occupied voxel met during a walk (internal or leaf).
@@ -346,7 +359,11 @@ impl Octree {
             } else if base <= n {
                 return Err(inv("near pointer does not point forward"));
             }
-            if base / PAGE_DWORDS != (base + 2 * num - 1) / PAGE_DWORDS {
+            let end = base as u64 + 2 * num as u64 - 1;
+            if end >= self.words.len() as u64 {
+                return Err(ValidateError::Placement(base, "child group outside the buffer"));
+            }
+            if base / PAGE_DWORDS != end as u32 / PAGE_DWORDS {
                 return Err(ValidateError::GroupStraddles(base, num));
             }
             for r in (0..num).rev() {
