@@ -1,18 +1,23 @@
 //! Builder benchmark: throughput (leaf voxels/s), peak memory and bytes per leaf for a
-//! synthetic sphere shell streamed in Morton order, at depths 10..=14.
+//! synthetic sphere shell generated in Morton order, at depths 10..=14, both attribute
+//! modes.
 //!
 //! Each (depth, mode) runs in a child process (this executable with `--child DEPTH MODE`).
 //! Peak memory is the high-water mark of live heap bytes counted by a global allocator
-//! wrapper (this sandbox's `/proc/self/status` has no `VmHwm`); it covers every heap
-//! allocation of the build (input stream state, working set, output), not code or stack. The shell is the set of voxels whose centre lies within `HALF_THICKNESS` voxels
-//! of a sphere of radius `0.45·2^depth` centred in the grid; the stream is cut after
-//! `ESVO_BENCH_MAX_VOXELS` voxels (default 40 M) so that deep levels fit the machine: a
-//! cut stream is a Morton prefix of the shell, i.e. a contiguous part of the surface.
+//! wrapper (this sandbox's `/proc/self/status` has no `VmHwm`): every heap allocation of
+//! the build (working set and output), not code or stack.
 //!
-//! Times: `source` is the generator alone (streamed into a `VoxelSet` in memory), `build`
-//! the `build()` call on that in-memory set (which it visits twice: topology, then
-//! attributes); builder throughput is `leaves / build`. The set is allocated before the
-//! peak counter is reset, so the peak is the builder's own (working set + output).
+//! The shell is the set of voxels whose centre lies within `ESVO_BENCH_HALF_THICKNESS`
+//! (default 0.5) voxels of a sphere of radius `0.45·2^depth` centred in the grid. The
+//! stream is cut after `ESVO_BENCH_MAX_VOXELS` voxels (default 40 M) so that deep levels
+//! fit the machine: a cut stream is a Morton prefix of the shell, a contiguous part of
+//! the surface.
+//!
+//! Times: `source` is the generator alone (collected into a `VoxelSet`), `build` the
+//! `build()` call on that in-memory set (visited twice: topology, then attributes).
+//! Builder throughput is leaves per CPU second of the build (`/proc/self/stat`; the
+//! machine is shared) and per wall second. The set exists before the peak counter is
+//! reset, so the peak is the builder's own (working set + output).
 //!
 //! Usage: `cargo bench --bench format [-- DEPTHS]`, e.g. `-- 10,11`.
 
@@ -71,11 +76,17 @@ unsafe impl GlobalAlloc for Counting {
 #[global_allocator]
 static GLOBAL: Counting = Counting;
 
+/// Default half thickness of the shell in voxels (`ESVO_BENCH_HALF_THICKNESS`).
 const HALF_THICKNESS: f64 = 0.5;
+
+fn half_thickness() -> f64 {
+    std::env::var("ESVO_BENCH_HALF_THICKNESS").ok().and_then(|v| v.parse().ok()).unwrap_or(HALF_THICKNESS)
+}
 
 struct Shell {
     depth: u32,
     max_voxels: u64,
+    half: f64,
 }
 
 /// Visitor state: the sink and the running count.
@@ -83,6 +94,7 @@ struct Gen<'a> {
     depth: u32,
     centre: f64,
     radius: f64,
+    half: f64,
     left: u64,
     sink: &'a mut dyn FnMut(LeafVoxel) -> Result<(), BuildError>,
 }
@@ -111,7 +123,7 @@ impl Gen<'_> {
             dmin2 += near * near;
             dmax2 += far * far;
         }
-        let (r0, r1) = (self.radius - HALF_THICKNESS, self.radius + HALF_THICKNESS);
+        let (r0, r1) = (self.radius - self.half, self.radius + self.half);
         if dmin2 > r1 * r1 || dmax2 < r0 * r0 {
             return Ok(());
         }
@@ -144,7 +156,14 @@ impl VoxelSource for Shell {
     }
     fn visit(&self, sink: &mut dyn FnMut(LeafVoxel) -> Result<(), BuildError>) -> Result<(), BuildError> {
         let n = (1u64 << self.depth) as f64;
-        let mut g = Gen { depth: self.depth, centre: n / 2.0, radius: 0.45 * n, left: self.max_voxels, sink };
+        let mut g = Gen {
+            depth: self.depth,
+            centre: n / 2.0,
+            radius: 0.45 * n,
+            half: self.half,
+            left: self.max_voxels,
+            sink,
+        };
         g.visit(0, 0, 0, 0)
     }
 }
@@ -172,7 +191,7 @@ fn reset_peak() -> u64 {
 
 fn child(depth: u32, mode: &str, max_voxels: u64) -> Result<(), String> {
     let attributes = if mode == "compact" { AttributeMode::Compact } else { AttributeMode::Palette };
-    let shell = Shell { depth, max_voxels };
+    let shell = Shell { depth, max_voxels, half: half_thickness() };
     let t = Instant::now();
     let mut voxels = Vec::new();
     shell
@@ -250,7 +269,7 @@ fn main() {
             std::process::exit(1);
         }
     };
-    println!("sphere shell (half thickness {HALF_THICKNESS} voxel), stream cut at {max_voxels} voxels");
+    println!("sphere shell (half thickness {} voxel), stream cut at {max_voxels} voxels", half_thickness());
     println!(
         "{:>5} {:>8} {:>11} {:>10} {:>7} {:>13} {:>13} {:>13} {:>10} {:>10} {:>9} {:>10} {:>6}",
         "depth",
