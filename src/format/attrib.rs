@@ -18,15 +18,21 @@
 //!
 //! Bytes are `record[k] = (word >> 8k) as u8`. Alpha is not stored (decodes as 255).
 //!
-//! **Colour transform** (on the 8-bit sRGB-encoded values, no linearisation):
-//! `Co = (R − B)/2`, `Cg = (2G − R − B)/4`, each in [−127.5, 127.5], quantised with the
-//! step `s = 127.5/31` as `q = clamp(round(v/s) + 32, 0, 63)` (ties away from zero) and
-//! decoded as `v' = (q − 32)·s`, so that chroma 0 (greys) is exact. Luma is chosen *after* chroma quantisation: with
-//! `Y_R = R − Co' + Cg'`, `Y_G = G − Cg'`, `Y_B = B + Co' + Cg'`, the encoder stores
-//! `Y = clamp(round((max + min)/2), 0, 255)` of the three, which minimises the largest
-//! channel error. Decode: `R = Y + Co' − Cg'`, `G = Y + Cg'`, `B = Y − Co' − Cg'`, each
-//! rounded (ties away) and clamped to 0..=255. Measured over the whole 8-bit RGB cube
-//! (test `compact_colour_error_bound`): max error per channel ≤ [`COMPACT_COLOUR_MAX_ERR`].
+//! **Colour transform** (on the 8-bit sRGB-encoded values, no linearisation), in exact
+//! integer arithmetic; `rnd(n/d)` rounds to nearest, ties away from zero:
+//! - `Co = (R − B)/2` and `Cg = (2G − R − B)/4`, each in [−127.5, 127.5], are quantised
+//!   with the step `s = 127.5/31 = 255/62` as `q_co = rnd((R − B)·31/255) + 32` and
+//!   `q_cg = rnd((2G − R − B)·31/510) + 32` (both in 1..=63), decoded as
+//!   `Co' = (q_co − 32)·s`, `Cg' = (q_cg − 32)·s`; chroma 0 (greys) is exact.
+//! - Luma is chosen *after* chroma quantisation: with `Y_R = R − Co' + Cg'`,
+//!   `Y_G = G − Cg'`, `Y_B = B + Co' + Cg'`, the encoder stores
+//!   `Y = clamp(rnd((max + min)/2), 0, 255)` of the three, which minimises the largest
+//!   channel error.
+//! - Decode: `R = Y + Co' − Cg'`, `G = Y + Cg'`, `B = Y − Co' − Cg'`, each `rnd` and
+//!   clamped to 0..=255 (all evaluated ×62 in integers).
+//!
+//! Measured over the whole 8-bit RGB cube (test `compact_colour_error_bound`): max error
+//! per channel ≤ [`COMPACT_COLOUR_MAX_ERR`]; greys round-trip exactly.
 //!
 //! **Normal**: octahedral map `p = (x, y)/(|x|+|y|+|z|)`, folded for z < 0 by
 //! `p = ((1−|p_y|)·sgn p_x, (1−|p_x|)·sgn p_y)` (sgn 0 = +1), quantised per axis as
@@ -149,50 +155,36 @@ pub fn decode_palette_node(w: u32) -> (u32, u8) {
 // ---------------------------------------------------------------------------------------
 // Compact record
 
-/// Round half away from zero as `trunc(v ± 0.5)`: inlined, unlike `f32::round`, which
-/// is a library call on the baseline x86-64 target (this is the rounding the compact
-/// codec defines).
-fn round_i(v: f32) -> i32 {
-    if v >= 0.0 {
-        (v + 0.5) as i32
+/// `n/d` (d > 0) rounded to nearest, ties away from zero, exactly.
+fn round_div(n: i32, d: i32) -> i32 {
+    if n >= 0 {
+        (2 * n + d) / (2 * d)
     } else {
-        (v - 0.5) as i32
+        -((-2 * n + d) / (2 * d))
     }
-}
-
-/// Chroma quantisation step: 31 steps each side of 0, so that greys (chroma 0) are exact.
-const CHROMA_STEP: f32 = 127.5 / 31.0;
-
-/// Quantise one chroma value in [−127.5, 127.5] to 6 bits.
-fn chroma_q(v: f32) -> u32 {
-    (round_i(v * (1.0 / CHROMA_STEP)) + 32).clamp(0, 63) as u32
-}
-
-fn chroma_dq(q: u32) -> f32 {
-    (q as f32 - 32.0) * CHROMA_STEP
 }
 
 /// Encode RGB (8-bit sRGB) as (Y 8, Co 6, Cg 6); see the module comment.
 pub fn ycocg_encode(rgb: [u8; 3]) -> (u8, u8, u8) {
-    let [r, g, b] = rgb.map(|v| v as f32);
-    let co = chroma_q((r - b) * 0.5);
-    let cg = chroma_q((2.0 * g - r - b) * 0.25);
-    let (cod, cgd) = (chroma_dq(co), chroma_dq(cg));
-    let yr = r - cod + cgd;
-    let yg = g - cgd;
-    let yb = b + cod + cgd;
-    let y = round_i((yr.max(yg).max(yb) + yr.min(yg).min(yb)) * 0.5).clamp(0, 255) as u8;
-    (y, co as u8, cg as u8)
+    let [r, g, b] = rgb.map(|v| v as i32);
+    let co = (round_div((r - b) * 31, 255) + 32).clamp(0, 63);
+    let cg = (round_div((2 * g - r - b) * 31, 510) + 32).clamp(0, 63);
+    // 62·Co' and 62·Cg'.
+    let (c, k) = (255 * (co - 32), 255 * (cg - 32));
+    let (yr, yg, yb) = (62 * r - c + k, 62 * g - k, 62 * b + c + k);
+    let y = round_div(yr.max(yg).max(yb) + yr.min(yg).min(yb), 124).clamp(0, 255);
+    (y as u8, co as u8, cg as u8)
 }
 
 /// Decode (Y 8, Co 6, Cg 6) to RGB bytes.
 pub fn ycocg_decode(y: u8, co: u8, cg: u8) -> [u8; 3] {
-    let (y, cod, cgd) = (y as f32, chroma_dq(co as u32 & 63), chroma_dq(cg as u32 & 63));
-    let ch = |v: f32| round_i(v).clamp(0, 255) as u8;
-    [ch(y + cod - cgd), ch(y + cgd), ch(y - cod - cgd)]
+    let (y, c, k) = (62 * y as i32, 255 * ((co & 63) as i32 - 32), 255 * ((cg & 63) as i32 - 32));
+    let ch = |v: i32| round_div(v, 62).clamp(0, 255) as u8;
+    [ch(y + c - k), ch(y + k), ch(y - c - k)]
 }
 
-fn oct_decode_f(p: [f32; 2]) -> [f32; 3] {
+/// The octahedral point back on the octahedron (unnormalised direction).
+fn oct_unfold(p: [f32; 2]) -> [f32; 3] {
     let [mut x, mut y] = p;
     let z = 1.0 - x.abs() - y.abs();
     if z < 0.0 {
@@ -200,7 +192,11 @@ fn oct_decode_f(p: [f32; 2]) -> [f32; 3] {
         x = (1.0 - oy.abs()) * if ox >= 0.0 { 1.0 } else { -1.0 };
         y = (1.0 - ox.abs()) * if oy >= 0.0 { 1.0 } else { -1.0 };
     }
-    normalize([x, y, z]).unwrap_or([0.0, 0.0, 1.0])
+    [x, y, z]
+}
+
+fn oct_decode_f(p: [f32; 2]) -> [f32; 3] {
+    normalize(oct_unfold(p)).unwrap_or([0.0, 0.0, 1.0])
 }
 
 fn oct_dq(q: u32) -> f32 {
@@ -226,16 +222,19 @@ pub fn oct_encode(n: [f32; 3]) -> (u8, u8) {
     }
     let fx = ((px + 1.0) * 0.5 * 63.0).clamp(0.0, 63.0);
     let fy = ((py + 1.0) * 0.5 * 63.0).clamp(0.0, 63.0);
-    let mut best = (0u8, 0u8);
-    let mut best_dot = f32::NEG_INFINITY;
     // fx, fy ≥ 0, so `as u32` is the floor; the upper neighbour is clamped to 63.
     let (x0, y0) = (fx as u32, fy as u32);
+    // Keep the candidate with the smallest angle to n: the largest dot/|d|, compared as
+    // signed dot² / |d|² by cross-multiplication (no square roots).
+    let mut best = (0u8, 0u8);
+    let (mut best_s, mut best_l) = (f32::NEG_INFINITY, 1.0f32);
     for qx in [x0, (x0 + 1).min(63)] {
         for qy in [y0, (y0 + 1).min(63)] {
-            let d = oct_decode_f([oct_dq(qx), oct_dq(qy)]);
+            let d = oct_unfold([oct_dq(qx), oct_dq(qy)]);
             let dot = d[0] * n[0] + d[1] * n[1] + d[2] * n[2];
-            if dot > best_dot {
-                best_dot = dot;
+            let (s, l) = (dot * dot.abs(), d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+            if s * best_l > best_s * l {
+                (best_s, best_l) = (s, l);
                 best = (qx as u8, qy as u8);
             }
         }
@@ -487,7 +486,7 @@ mod tests {
         let mut worst = 0u8;
         for r in 0..=255u8 {
             for g in 0..=255u8 {
-                for b in (0..=255u8).step_by(3) {
+                for b in 0..=255u8 {
                     let (y, co, cg) = ycocg_encode([r, g, b]);
                     let d = ycocg_decode(y, co, cg);
                     worst = worst.max(d[0].abs_diff(r)).max(d[1].abs_diff(g)).max(d[2].abs_diff(b));
