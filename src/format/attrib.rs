@@ -308,11 +308,33 @@ fn srgb_thresholds() -> &'static [f32; 255] {
     TABLE.get_or_init(|| std::array::from_fn(|k| srgb_decode((k as f64 + 0.5) / 255.0) as f32))
 }
 
+/// Cells of the coarse index into the thresholds.
+const SRGB_CELLS: usize = 1024;
+
+/// `START[i]`: the number of thresholds at or below `i/(SRGB_CELLS − 1)`.
+fn srgb_start() -> &'static [u8; SRGB_CELLS] {
+    static TABLE: std::sync::OnceLock<[u8; SRGB_CELLS]> = std::sync::OnceLock::new();
+    TABLE.get_or_init(|| {
+        let t = srgb_thresholds();
+        std::array::from_fn(|i| t.partition_point(|&x| x <= i as f32 / (SRGB_CELLS - 1) as f32) as u8)
+    })
+}
+
 /// Linear light → sRGB-encoded byte: `round(srgb(l)·255)`, ties up, evaluated as the
-/// number of rounding thresholds at or below `l` (a binary search instead of a `powf`).
+/// number of rounding thresholds at or below `l` (no `powf`): a coarse table gives the
+/// count at the cell's lower edge, then at most a few thresholds are stepped over (the
+/// curve's steepest slope, 12.92, spans ≤ 4 bytes per cell).
 fn linear_to_srgb_byte(l: f32) -> u8 {
+    if l.is_nan() || l <= 0.0 {
+        return 0;
+    }
     let t = srgb_thresholds();
-    t.partition_point(|&x| x <= l) as u8
+    let cell = ((l * (SRGB_CELLS - 1) as f32) as usize).min(SRGB_CELLS - 1);
+    let mut k = srgb_start()[cell] as usize;
+    while k < t.len() && t[k] <= l {
+        k += 1;
+    }
+    k as u8
 }
 
 /// The filtered attributes of an internal voxel from those of its children (LOD):
@@ -543,6 +565,20 @@ mod tests {
             .take(3)
             .all(|(x, y)| x.abs_diff(*y) <= COMPACT_COLOUR_MAX_ERR));
         assert!(d.normal[2] < -0.999);
+    }
+
+    #[test]
+    fn srgb_byte_table_equals_search() {
+        let t = srgb_thresholds();
+        for i in 0..=200_000 {
+            let l = i as f32 / 200_000.0 * 1.01;
+            assert_eq!(linear_to_srgb_byte(l) as usize, t.partition_point(|&x| x <= l), "{l}");
+        }
+        for &x in t.iter() {
+            for l in [x, f32::from_bits(x.to_bits() - 1), f32::from_bits(x.to_bits() + 1)] {
+                assert_eq!(linear_to_srgb_byte(l) as usize, t.partition_point(|&y| y <= l), "{l}");
+            }
+        }
     }
 
     #[test]
