@@ -380,18 +380,16 @@ pub fn filter_attributes(children: &[Attributes]) -> Attributes {
 }
 
 fn most_common_material(children: &[Attributes]) -> u8 {
-    let mut best = (0usize, children.first().map_or(0, |a| a.material));
-    for (i, a) in children.iter().enumerate() {
-        // Count only at the first occurrence so that ties keep the earliest material.
-        if children[..i].iter().any(|b| b.material == a.material) {
-            continue;
-        }
-        let count = children.iter().filter(|b| b.material == a.material).count();
-        if count > best.0 {
-            best = (count, a.material);
-        }
+    let mut mats = [0u8; 8];
+    for (m, a) in mats.iter_mut().zip(children) {
+        *m = a.material;
     }
-    best.1
+    if children.len() <= 8 {
+        most_common(&mats[..children.len()])
+    } else {
+        let all: Vec<u8> = children.iter().map(|a| a.material).collect();
+        most_common(&all)
+    }
 }
 
 /// [`filter_attributes`] on palette values `(colour, raw normal)`, without the material
@@ -430,6 +428,59 @@ pub fn filter_palette(children: &[(u32, u32)]) -> (u32, u32) {
         _ => encode_raw_normal(decode_raw_normal_unit(first_normal)),
     };
     (pack_abgr(rgba), normal)
+}
+
+/// [`filter_attributes`] on compact records, without building [`Attributes`]: the
+/// builder's hot path in compact mode. Same colour and material as
+/// `encode_compact(&filter_attributes(..))` on the decoded children; the normal agrees
+/// up to float rounding.
+pub fn filter_compact(children: &[[u8; 5]]) -> [u8; 5] {
+    let Some(first) = children.first() else {
+        return encode_compact(&Attributes::default());
+    };
+    let lut = srgb_to_linear_table();
+    let (mut r, mut g, mut b) = (0f32, 0f32, 0f32);
+    let mut nsum = [0f32; 3];
+    let mut mats = [0u8; 8];
+    for (i, rec) in children.iter().enumerate() {
+        let (y, co, cg, ou, ov, m) = unpack_compact(*rec);
+        let [cr, cgr, cb] = ycocg_decode(y, co, cg);
+        r += lut[cr as usize];
+        g += lut[cgr as usize];
+        b += lut[cb as usize];
+        if let Some(n) = normalize(oct_unfold([oct_dq(ou as u32), oct_dq(ov as u32)])) {
+            nsum[0] += n[0];
+            nsum[1] += n[1];
+            nsum[2] += n[2];
+        }
+        mats[i.min(7)] = m;
+    }
+    let k = children.len() as f32;
+    let rgb = [linear_to_srgb_byte(r / k), linear_to_srgb_byte(g / k), linear_to_srgb_byte(b / k)];
+    let (ou, ov) = match normalize(nsum) {
+        Some(n) if nsum.iter().map(|c| c * c).sum::<f32>() > 1e-8 => oct_encode(n),
+        _ => {
+            let (_, _, _, ou, ov, _) = unpack_compact(*first);
+            (ou, ov)
+        }
+    };
+    let (y, co, cg) = ycocg_encode(rgb);
+    pack_compact(y, co, cg, ou, ov, most_common(&mats[..children.len().min(8)]))
+}
+
+/// The most common value; ties go to the one that occurs first.
+fn most_common(values: &[u8]) -> u8 {
+    let mut best = (0usize, values.first().copied().unwrap_or(0));
+    for (i, &v) in values.iter().enumerate() {
+        if values[..i].contains(&v) {
+            continue;
+        }
+        let count = values.iter().filter(|&&w| w == v).count();
+        if count > best.0 {
+            best = (count, v);
+        }
+    }
+    best.1
 }
 
 /// The palette value `(colour, raw normal)` of source attributes.
@@ -620,6 +671,28 @@ mod tests {
             assert_eq!(fast.0, slow.0);
             let (a, b) = (decode_raw_normal_unit(fast.1), decode_raw_normal_unit(slow.1));
             assert!(angle_deg(a, b) < 0.01, "{a:?} {b:?}");
+        }
+    }
+
+    #[test]
+    fn filter_compact_matches_filter_attributes() {
+        let mut seed = 0x0fed_cba9_8765_4321u64;
+        for _ in 0..3000 {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            let count = 1 + (seed >> 61) as usize;
+            let recs: Vec<[u8; 5]> = (0..count)
+                .map(|i| {
+                    let h = seed.rotate_left(11 * i as u32 + 5).to_le_bytes();
+                    // Few materials, so that ties and majorities both occur.
+                    pack_compact(h[0], h[1] & 63, h[2] & 63, h[3] & 63, h[4] & 63, h[5] & 3)
+                })
+                .collect();
+            let attrs: Vec<Attributes> = recs.iter().map(|&r| decode_compact(r)).collect();
+            let (fast, slow) = (filter_compact(&recs), encode_compact(&filter_attributes(&attrs)));
+            let (f, s) = (unpack_compact(fast), unpack_compact(slow));
+            assert_eq!((f.0, f.1, f.2, f.5), (s.0, s.1, s.2, s.5));
+            let (a, b) = (oct_decode(f.3, f.4), oct_decode(s.3, s.4));
+            assert!(angle_deg(a, b) <= 2.0 * COMPACT_NORMAL_MAX_ERR_DEG, "{a:?} {b:?}");
         }
     }
 

@@ -55,8 +55,7 @@
 //! The benchmark (`benches/format.rs`) measures it.
 
 use super::attrib::{
-    decode_compact, encode_compact, encode_palette_node, filter_attributes, filter_palette, palette_value,
-    MAX_PALETTE_PTR,
+    encode_compact, encode_palette_node, filter_compact, filter_palette, palette_value, MAX_PALETTE_PTR,
 };
 use super::block::{
     block_info_words, chain, place_group, round_up, write_page_headers, ATTACH_DATA_OFS, NODE_ALIGN,
@@ -703,11 +702,11 @@ impl Record for CompactRec {
         Self(encode_compact(a))
     }
     fn filter(children: &[Self]) -> Self {
-        let mut attrs = [Attributes::default(); 8];
-        for (a, c) in attrs.iter_mut().zip(children) {
-            *a = decode_compact(c.0);
+        let mut recs = [[0u8; 5]; 8];
+        for (r, c) in recs.iter_mut().zip(children) {
+            *r = c.0;
         }
-        Self::from_source(&filter_attributes(&attrs[..children.len()]))
+        Self(filter_compact(&recs[..children.len()]))
     }
     fn write(children: &[Self], tree: &mut Octree, n: u32) -> Result<(), BuildError> {
         let ca =
