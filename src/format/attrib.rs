@@ -210,11 +210,14 @@ pub fn oct_decode(u: u8, v: u8) -> [f32; 3] {
 
 /// Encode a normal (any length) as 6+6-bit octahedral coordinates; zero/non-finite → +z.
 pub fn oct_encode(n: [f32; 3]) -> (u8, u8) {
-    let Some(n) = normalize(n).filter(|v| v.iter().all(|c| c.is_finite())) else {
-        return oct_encode([0.0, 0.0, 1.0]);
-    };
+    // The projection and the candidate comparison are both scale-invariant, so n need
+    // not be normalised.
     let s = n[0].abs() + n[1].abs() + n[2].abs();
-    let (mut px, mut py) = (n[0] / s, n[1] / s);
+    if !(s.is_finite() && s > 1e-30) {
+        return oct_encode([0.0, 0.0, 1.0]);
+    }
+    let r = 1.0 / s;
+    let (mut px, mut py) = (n[0] * r, n[1] * r);
     if n[2] < 0.0 {
         let (ox, oy) = (px, py);
         px = (1.0 - oy.abs()) * if ox >= 0.0 { 1.0 } else { -1.0 };
