@@ -18,15 +18,21 @@
 //!
 //! Bytes are `record[k] = (word >> 8k) as u8`. Alpha is not stored (decodes as 255).
 //!
-//! **Colour transform** (on the 8-bit sRGB-encoded values, no linearisation):
-//! `Co = (R − B)/2`, `Cg = (2G − R − B)/4`, each in [−127.5, 127.5], quantised with the
-//! step `s = 127.5/31` as `q = clamp(round(v/s) + 32, 0, 63)` (ties away from zero) and
-//! decoded as `v' = (q − 32)·s`, so that chroma 0 (greys) is exact. Luma is chosen *after* chroma quantisation: with
-//! `Y_R = R − Co' + Cg'`, `Y_G = G − Cg'`, `Y_B = B + Co' + Cg'`, the encoder stores
-//! `Y = clamp(round((max + min)/2), 0, 255)` of the three, which minimises the largest
-//! channel error. Decode: `R = Y + Co' − Cg'`, `G = Y + Cg'`, `B = Y − Co' − Cg'`, each
-//! rounded (ties away) and clamped to 0..=255. Measured over the whole 8-bit RGB cube
-//! (test `compact_colour_error_bound`): max error per channel ≤ [`COMPACT_COLOUR_MAX_ERR`].
+//! **Colour transform** (on the 8-bit sRGB-encoded values, no linearisation), in exact
+//! integer arithmetic; `rnd(n/d)` rounds to nearest, ties away from zero:
+//! - `Co = (R − B)/2` and `Cg = (2G − R − B)/4`, each in [−127.5, 127.5], are quantised
+//!   with the step `s = 127.5/31 = 255/62` as `q_co = rnd((R − B)·31/255) + 32` and
+//!   `q_cg = rnd((2G − R − B)·31/510) + 32` (both in 1..=63), decoded as
+//!   `Co' = (q_co − 32)·s`, `Cg' = (q_cg − 32)·s`; chroma 0 (greys) is exact.
+//! - Luma is chosen *after* chroma quantisation: with `Y_R = R − Co' + Cg'`,
+//!   `Y_G = G − Cg'`, `Y_B = B + Co' + Cg'`, the encoder stores
+//!   `Y = clamp(rnd((max + min)/2), 0, 255)` of the three, which minimises the largest
+//!   channel error.
+//! - Decode: `R = Y + Co' − Cg'`, `G = Y + Cg'`, `B = Y − Co' − Cg'`, each `rnd` and
+//!   clamped to 0..=255 (all evaluated ×62 in integers).
+//!
+//! Measured over the whole 8-bit RGB cube (test `compact_colour_error_bound`): max error
+//! per channel ≤ [`COMPACT_COLOUR_MAX_ERR`]; greys round-trip exactly.
 //!
 //! **Normal**: octahedral map `p = (x, y)/(|x|+|y|+|z|)`, folded for z < 0 by
 //! `p = ((1−|p_y|)·sgn p_x, (1−|p_x|)·sgn p_y)` (sgn 0 = +1), quantised per axis as
@@ -120,9 +126,11 @@ pub fn decode_raw_normal_unit(w: u32) -> [f32; 3] {
 }
 
 fn normalize(v: [f32; 3]) -> Option<[f32; 3]> {
-    let l = (v[0] as f64 * v[0] as f64 + v[1] as f64 * v[1] as f64 + v[2] as f64 * v[2] as f64).sqrt();
-    if l > 1e-30 && l.is_finite() {
-        Some([(v[0] as f64 / l) as f32, (v[1] as f64 / l) as f32, (v[2] as f64 / l) as f32])
+    // f32 holds the squares of raw-normal magnitudes (~2^31) comfortably.
+    let d = v[0] * v[0] + v[1] * v[1] + v[2] * v[2];
+    if d > 1e-30 && d.is_finite() {
+        let r = 1.0 / d.sqrt();
+        Some([v[0] * r, v[1] * r, v[2] * r])
     } else {
         None
     }
@@ -147,39 +155,36 @@ pub fn decode_palette_node(w: u32) -> (u32, u8) {
 // ---------------------------------------------------------------------------------------
 // Compact record
 
-/// Chroma quantisation step: 31 steps each side of 0, so that greys (chroma 0) are exact.
-const CHROMA_STEP: f32 = 127.5 / 31.0;
-
-/// Quantise one chroma value in [−127.5, 127.5] to 6 bits.
-fn chroma_q(v: f32) -> u32 {
-    ((v / CHROMA_STEP).round() + 32.0).clamp(0.0, 63.0) as u32
-}
-
-fn chroma_dq(q: u32) -> f32 {
-    (q as f32 - 32.0) * CHROMA_STEP
+/// `n/d` (d > 0) rounded to nearest, ties away from zero, exactly.
+fn round_div(n: i32, d: i32) -> i32 {
+    if n >= 0 {
+        (2 * n + d) / (2 * d)
+    } else {
+        -((-2 * n + d) / (2 * d))
+    }
 }
 
 /// Encode RGB (8-bit sRGB) as (Y 8, Co 6, Cg 6); see the module comment.
 pub fn ycocg_encode(rgb: [u8; 3]) -> (u8, u8, u8) {
-    let [r, g, b] = rgb.map(|v| v as f32);
-    let co = chroma_q((r - b) * 0.5);
-    let cg = chroma_q((2.0 * g - r - b) * 0.25);
-    let (cod, cgd) = (chroma_dq(co), chroma_dq(cg));
-    let yr = r - cod + cgd;
-    let yg = g - cgd;
-    let yb = b + cod + cgd;
-    let y = ((yr.max(yg).max(yb) + yr.min(yg).min(yb)) * 0.5).round().clamp(0.0, 255.0) as u8;
-    (y, co as u8, cg as u8)
+    let [r, g, b] = rgb.map(|v| v as i32);
+    let co = (round_div((r - b) * 31, 255) + 32).clamp(0, 63);
+    let cg = (round_div((2 * g - r - b) * 31, 510) + 32).clamp(0, 63);
+    // 62·Co' and 62·Cg'.
+    let (c, k) = (255 * (co - 32), 255 * (cg - 32));
+    let (yr, yg, yb) = (62 * r - c + k, 62 * g - k, 62 * b + c + k);
+    let y = round_div(yr.max(yg).max(yb) + yr.min(yg).min(yb), 124).clamp(0, 255);
+    (y as u8, co as u8, cg as u8)
 }
 
 /// Decode (Y 8, Co 6, Cg 6) to RGB bytes.
 pub fn ycocg_decode(y: u8, co: u8, cg: u8) -> [u8; 3] {
-    let (y, cod, cgd) = (y as f32, chroma_dq(co as u32 & 63), chroma_dq(cg as u32 & 63));
-    let ch = |v: f32| v.round().clamp(0.0, 255.0) as u8;
-    [ch(y + cod - cgd), ch(y + cgd), ch(y - cod - cgd)]
+    let (y, c, k) = (62 * y as i32, 255 * ((co & 63) as i32 - 32), 255 * ((cg & 63) as i32 - 32));
+    let ch = |v: i32| round_div(v, 62).clamp(0, 255) as u8;
+    [ch(y + c - k), ch(y + k), ch(y - c - k)]
 }
 
-fn oct_decode_f(p: [f32; 2]) -> [f32; 3] {
+/// The octahedral point back on the octahedron (unnormalised direction).
+fn oct_unfold(p: [f32; 2]) -> [f32; 3] {
     let [mut x, mut y] = p;
     let z = 1.0 - x.abs() - y.abs();
     if z < 0.0 {
@@ -187,7 +192,11 @@ fn oct_decode_f(p: [f32; 2]) -> [f32; 3] {
         x = (1.0 - oy.abs()) * if ox >= 0.0 { 1.0 } else { -1.0 };
         y = (1.0 - ox.abs()) * if oy >= 0.0 { 1.0 } else { -1.0 };
     }
-    normalize([x, y, z]).unwrap_or([0.0, 0.0, 1.0])
+    [x, y, z]
+}
+
+fn oct_decode_f(p: [f32; 2]) -> [f32; 3] {
+    normalize(oct_unfold(p)).unwrap_or([0.0, 0.0, 1.0])
 }
 
 fn oct_dq(q: u32) -> f32 {
@@ -201,11 +210,14 @@ pub fn oct_decode(u: u8, v: u8) -> [f32; 3] {
 
 /// Encode a normal (any length) as 6+6-bit octahedral coordinates; zero/non-finite → +z.
 pub fn oct_encode(n: [f32; 3]) -> (u8, u8) {
-    let Some(n) = normalize(n).filter(|v| v.iter().all(|c| c.is_finite())) else {
-        return oct_encode([0.0, 0.0, 1.0]);
-    };
+    // The projection and the candidate comparison are both scale-invariant, so n need
+    // not be normalised.
     let s = n[0].abs() + n[1].abs() + n[2].abs();
-    let (mut px, mut py) = (n[0] / s, n[1] / s);
+    if !(s.is_finite() && s > 1e-30) {
+        return oct_encode([0.0, 0.0, 1.0]);
+    }
+    let r = 1.0 / s;
+    let (mut px, mut py) = (n[0] * r, n[1] * r);
     if n[2] < 0.0 {
         let (ox, oy) = (px, py);
         px = (1.0 - oy.abs()) * if ox >= 0.0 { 1.0 } else { -1.0 };
@@ -213,15 +225,19 @@ pub fn oct_encode(n: [f32; 3]) -> (u8, u8) {
     }
     let fx = ((px + 1.0) * 0.5 * 63.0).clamp(0.0, 63.0);
     let fy = ((py + 1.0) * 0.5 * 63.0).clamp(0.0, 63.0);
+    // fx, fy ≥ 0, so `as u32` is the floor; the upper neighbour is clamped to 63.
+    let (x0, y0) = (fx as u32, fy as u32);
+    // Keep the candidate with the smallest angle to n: the largest dot/|d|, compared as
+    // signed dot² / |d|² by cross-multiplication (no square roots).
     let mut best = (0u8, 0u8);
-    let mut best_dot = f32::NEG_INFINITY;
-    for qx in [fx.floor(), fx.ceil()] {
-        for qy in [fy.floor(), fy.ceil()] {
-            let (qx, qy) = (qx as u32, qy as u32);
-            let d = oct_decode_f([oct_dq(qx), oct_dq(qy)]);
+    let (mut best_s, mut best_l) = (f32::NEG_INFINITY, 1.0f32);
+    for qx in [x0, (x0 + 1).min(63)] {
+        for qy in [y0, (y0 + 1).min(63)] {
+            let d = oct_unfold([oct_dq(qx), oct_dq(qy)]);
             let dot = d[0] * n[0] + d[1] * n[1] + d[2] * n[2];
-            if dot > best_dot {
-                best_dot = dot;
+            let (s, l) = (dot * dot.abs(), d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+            if s * best_l > best_s * l {
+                (best_s, best_l) = (s, l);
                 best = (qx as u8, qy as u8);
             }
         }
@@ -268,19 +284,60 @@ pub fn decode_compact(r: [u8; 5]) -> Attributes {
 /// sRGB-encoded byte → linear light, by the exact piecewise sRGB curve.
 fn srgb_to_linear_table() -> &'static [f32; 256] {
     static TABLE: std::sync::OnceLock<[f32; 256]> = std::sync::OnceLock::new();
+    TABLE.get_or_init(|| std::array::from_fn(|i| srgb_decode(i as f64 / 255.0) as f32))
+}
+
+/// sRGB encoding of a linear value (the curve the rounding thresholds invert).
+#[cfg(test)]
+fn srgb_encode(l: f64) -> f64 {
+    if l <= 0.0031308 {
+        l * 12.92
+    } else {
+        1.055 * l.powf(1.0 / 2.4) - 0.055
+    }
+}
+
+fn srgb_decode(c: f64) -> f64 {
+    if c <= 0.04045 {
+        c / 12.92
+    } else {
+        ((c + 0.055) / 1.055).powf(2.4)
+    }
+}
+
+/// `THRESHOLDS[k]`: the linear value whose sRGB encoding is exactly `(k + 0.5)/255`.
+fn srgb_thresholds() -> &'static [f32; 255] {
+    static TABLE: std::sync::OnceLock<[f32; 255]> = std::sync::OnceLock::new();
+    TABLE.get_or_init(|| std::array::from_fn(|k| srgb_decode((k as f64 + 0.5) / 255.0) as f32))
+}
+
+/// Cells of the coarse index into the thresholds.
+const SRGB_CELLS: usize = 1024;
+
+/// `START[i]`: the number of thresholds at or below `i/(SRGB_CELLS − 1)`.
+fn srgb_start() -> &'static [u8; SRGB_CELLS] {
+    static TABLE: std::sync::OnceLock<[u8; SRGB_CELLS]> = std::sync::OnceLock::new();
     TABLE.get_or_init(|| {
-        std::array::from_fn(|i| {
-            let c = i as f64 / 255.0;
-            (if c <= 0.04045 { c / 12.92 } else { ((c + 0.055) / 1.055).powf(2.4) }) as f32
-        })
+        let t = srgb_thresholds();
+        std::array::from_fn(|i| t.partition_point(|&x| x <= i as f32 / (SRGB_CELLS - 1) as f32) as u8)
     })
 }
 
-/// Linear light → sRGB-encoded byte, rounded to nearest.
+/// Linear light → sRGB-encoded byte: `round(srgb(l)·255)`, ties up, evaluated as the
+/// number of rounding thresholds at or below `l` (no `powf`): a coarse table gives the
+/// count at the cell's lower edge, then at most a few thresholds are stepped over (the
+/// curve's steepest slope, 12.92, spans ≤ 4 bytes per cell).
 fn linear_to_srgb_byte(l: f32) -> u8 {
-    let l = l.clamp(0.0, 1.0) as f64;
-    let c = if l <= 0.0031308 { l * 12.92 } else { 1.055 * l.powf(1.0 / 2.4) - 0.055 };
-    (c * 255.0 + 0.5).floor().clamp(0.0, 255.0) as u8
+    if l.is_nan() || l <= 0.0 {
+        return 0;
+    }
+    let t = srgb_thresholds();
+    let cell = ((l * (SRGB_CELLS - 1) as f32) as usize).min(SRGB_CELLS - 1);
+    let mut k = srgb_start()[cell] as usize;
+    while k < t.len() && t[k] <= l {
+        k += 1;
+    }
+    k as u8
 }
 
 /// The filtered attributes of an internal voxel from those of its children (LOD):
@@ -326,15 +383,104 @@ pub fn filter_attributes(children: &[Attributes]) -> Attributes {
 }
 
 fn most_common_material(children: &[Attributes]) -> u8 {
-    let mut best = (0usize, children.first().map_or(0, |a| a.material));
-    for (i, a) in children.iter().enumerate() {
-        // Count only at the first occurrence so that ties keep the earliest material.
-        if children[..i].iter().any(|b| b.material == a.material) {
+    let mut mats = [0u8; 8];
+    for (m, a) in mats.iter_mut().zip(children) {
+        *m = a.material;
+    }
+    if children.len() <= 8 {
+        most_common(&mats[..children.len()])
+    } else {
+        let all: Vec<u8> = children.iter().map(|a| a.material).collect();
+        most_common(&all)
+    }
+}
+
+/// [`filter_attributes`] on palette values `(colour, raw normal)`, without the material
+/// (the palette stores none) and without building [`Attributes`]: the builder's hot path.
+/// Gives the same colour as `palette_value(&filter_attributes(..))` on the decoded
+/// children, and the same normal up to float rounding (the children's normals are
+/// normalised once here, twice there).
+pub fn filter_palette(children: &[(u32, u32)]) -> (u32, u32) {
+    let Some(&(_, first_normal)) = children.first() else {
+        return palette_value(&Attributes::default());
+    };
+    let lut = srgb_to_linear_table();
+    let (mut r, mut g, mut b, mut a) = (0f32, 0f32, 0f32, 0u32);
+    let mut nsum = [0f32; 3];
+    for &(colour, normal) in children {
+        let [cr, cg, cb, ca] = unpack_abgr(colour);
+        r += lut[cr as usize];
+        g += lut[cg as usize];
+        b += lut[cb as usize];
+        a += ca as u32;
+        if let Some(n) = normalize(decode_raw_normal(normal)) {
+            nsum[0] += n[0];
+            nsum[1] += n[1];
+            nsum[2] += n[2];
+        }
+    }
+    let k = children.len() as f32;
+    let rgba = [
+        linear_to_srgb_byte(r / k),
+        linear_to_srgb_byte(g / k),
+        linear_to_srgb_byte(b / k),
+        ((a as f32 / k) + 0.5) as u8,
+    ];
+    let normal = match normalize(nsum) {
+        Some(n) if nsum.iter().map(|c| c * c).sum::<f32>() > 1e-8 => encode_raw_normal(n),
+        _ => encode_raw_normal(decode_raw_normal_unit(first_normal)),
+    };
+    (pack_abgr(rgba), normal)
+}
+
+/// [`filter_attributes`] on compact records, without building [`Attributes`]: the
+/// builder's hot path in compact mode. Same colour and material as
+/// `encode_compact(&filter_attributes(..))` on the decoded children; the normal agrees
+/// up to float rounding.
+pub fn filter_compact(children: &[[u8; 5]]) -> [u8; 5] {
+    let Some(first) = children.first() else {
+        return encode_compact(&Attributes::default());
+    };
+    let lut = srgb_to_linear_table();
+    let (mut r, mut g, mut b) = (0f32, 0f32, 0f32);
+    let mut nsum = [0f32; 3];
+    let mut mats = [0u8; 8];
+    for (i, rec) in children.iter().enumerate() {
+        let (y, co, cg, ou, ov, m) = unpack_compact(*rec);
+        let [cr, cgr, cb] = ycocg_decode(y, co, cg);
+        r += lut[cr as usize];
+        g += lut[cgr as usize];
+        b += lut[cb as usize];
+        if let Some(n) = normalize(oct_unfold([oct_dq(ou as u32), oct_dq(ov as u32)])) {
+            nsum[0] += n[0];
+            nsum[1] += n[1];
+            nsum[2] += n[2];
+        }
+        mats[i.min(7)] = m;
+    }
+    let k = children.len() as f32;
+    let rgb = [linear_to_srgb_byte(r / k), linear_to_srgb_byte(g / k), linear_to_srgb_byte(b / k)];
+    let (ou, ov) = match normalize(nsum) {
+        Some(n) if nsum.iter().map(|c| c * c).sum::<f32>() > 1e-8 => oct_encode(n),
+        _ => {
+            let (_, _, _, ou, ov, _) = unpack_compact(*first);
+            (ou, ov)
+        }
+    };
+    let (y, co, cg) = ycocg_encode(rgb);
+    pack_compact(y, co, cg, ou, ov, most_common(&mats[..children.len().min(8)]))
+}
+
+/// The most common value; ties go to the one that occurs first.
+fn most_common(values: &[u8]) -> u8 {
+    let mut best = (0usize, values.first().copied().unwrap_or(0));
+    for (i, &v) in values.iter().enumerate() {
+        if values[..i].contains(&v) {
             continue;
         }
-        let count = children.iter().filter(|b| b.material == a.material).count();
+        let count = values.iter().filter(|&&w| w == v).count();
         if count > best.0 {
-            best = (count, a.material);
+            best = (count, v);
         }
     }
     best.1
@@ -416,7 +562,7 @@ mod tests {
         let mut worst = 0u8;
         for r in 0..=255u8 {
             for g in 0..=255u8 {
-                for b in (0..=255u8).step_by(3) {
+                for b in 0..=255u8 {
                     let (y, co, cg) = ycocg_encode([r, g, b]);
                     let d = ycocg_decode(y, co, cg);
                     worst = worst.max(d[0].abs_diff(r)).max(d[1].abs_diff(g)).max(d[2].abs_diff(b));
@@ -473,6 +619,84 @@ mod tests {
             .take(3)
             .all(|(x, y)| x.abs_diff(*y) <= COMPACT_COLOUR_MAX_ERR));
         assert!(d.normal[2] < -0.999);
+    }
+
+    #[test]
+    fn srgb_byte_table_equals_search() {
+        let t = srgb_thresholds();
+        for i in 0..=200_000 {
+            let l = i as f32 / 200_000.0 * 1.01;
+            assert_eq!(linear_to_srgb_byte(l) as usize, t.partition_point(|&x| x <= l), "{l}");
+        }
+        for &x in t.iter() {
+            for l in [x, f32::from_bits(x.to_bits() - 1), f32::from_bits(x.to_bits() + 1)] {
+                assert_eq!(linear_to_srgb_byte(l) as usize, t.partition_point(|&y| y <= l), "{l}");
+            }
+        }
+    }
+
+    #[test]
+    fn srgb_byte_rounding_matches_the_curve() {
+        for k in 0..=255u8 {
+            let l = srgb_to_linear_table()[k as usize];
+            assert_eq!(linear_to_srgb_byte(l), k);
+        }
+        for i in 0..=10_000 {
+            let l = i as f64 / 10_000.0;
+            let direct = (srgb_encode(l) * 255.0 + 0.5).floor() as i32;
+            let via = linear_to_srgb_byte(l as f32) as i32;
+            assert!((direct - via).abs() <= 1 && (direct == via || (srgb_encode(l) * 255.0).fract() > 0.499));
+        }
+        assert_eq!(linear_to_srgb_byte(-1.0), 0);
+        assert_eq!(linear_to_srgb_byte(2.0), 255);
+        assert_eq!(linear_to_srgb_byte(f32::NAN), 0);
+    }
+
+    #[test]
+    fn filter_palette_matches_filter_attributes() {
+        let mut seed = 0x1234_5678_9abc_def0u64;
+        for _ in 0..2000 {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            let count = 1 + (seed >> 61) as usize;
+            let vals: Vec<(u32, u32)> = (0..count)
+                .map(|i| {
+                    let h = seed.rotate_left(9 * i as u32 + 3);
+                    let n = [
+                        (h >> 8) as u8 as f32 - 127.5,
+                        (h >> 16) as u8 as f32 - 127.5,
+                        (h >> 24) as u8 as f32 - 127.5,
+                    ];
+                    (h as u32 ^ (h >> 32) as u32, encode_raw_normal(n))
+                })
+                .collect();
+            let attrs: Vec<Attributes> = vals.iter().map(|&(c, n)| palette_attributes(c, n)).collect();
+            let (fast, slow) = (filter_palette(&vals), palette_value(&filter_attributes(&attrs)));
+            assert_eq!(fast.0, slow.0);
+            let (a, b) = (decode_raw_normal_unit(fast.1), decode_raw_normal_unit(slow.1));
+            assert!(angle_deg(a, b) < 0.01, "{a:?} {b:?}");
+        }
+    }
+
+    #[test]
+    fn filter_compact_matches_filter_attributes() {
+        let mut seed = 0x0fed_cba9_8765_4321u64;
+        for _ in 0..3000 {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            let count = 1 + (seed >> 61) as usize;
+            let recs: Vec<[u8; 5]> = (0..count)
+                .map(|i| {
+                    let h = seed.rotate_left(11 * i as u32 + 5).to_le_bytes();
+                    // Few materials, so that ties and majorities both occur.
+                    pack_compact(h[0], h[1] & 63, h[2] & 63, h[3] & 63, h[4] & 63, h[5] & 3)
+                })
+                .collect();
+            let attrs: Vec<Attributes> = recs.iter().map(|&r| decode_compact(r)).collect();
+            let (fast, slow) = (filter_compact(&recs), encode_compact(&filter_attributes(&attrs)));
+            let (f, s) = (unpack_compact(fast), unpack_compact(slow));
+            assert_eq!((f.0, f.1, f.2, f.5), (s.0, s.1, s.2, s.5));
+            let (a, b) = (oct_decode(f.3, f.4), oct_decode(s.3, s.4));
+            assert!(angle_deg(a, b) <= 2.0 * COMPACT_NORMAL_MAX_ERR_DEG, "{a:?} {b:?}");
+        }
     }
 
     #[test]
