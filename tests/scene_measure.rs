@@ -25,4 +25,18 @@ fn default_scene_counts_and_speed() {
             count as f64 / secs / 1e6
         );
     }
+    // The same at depth 11 on one thread, to show what the parallel descent buys.
+    let s = esvo::scene::DefaultScene::new(11);
+    let t = Instant::now();
+    let mut count = 0u64;
+    s.visit_with_threads(1, &mut |_| {
+        count += 1;
+        Ok(())
+    })
+    .expect("visit");
+    let secs = t.elapsed().as_secs_f64();
+    println!(
+        "default depth 11, one thread: {count} leaves in {secs:.2} s = {:.1} M voxels/s",
+        count as f64 / secs / 1e6
+    );
 }
