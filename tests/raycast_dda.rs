@@ -64,9 +64,9 @@ fn random_ray(rng: &mut Pcg64, aim: Option<([f64; 3], [f64; 3])>) -> ([f32; 3], 
     if rng.gen_bool(0.25) {
         let keep = rng.gen_range(0..3);
         let zero_both = rng.gen_bool(0.4);
-        for a in 0..3 {
+        for (a, da) in dir.iter_mut().enumerate() {
             if a != keep && (zero_both || a == (keep + 1) % 3) {
-                dir[a] = if rng.gen_bool(0.5) { 0.0 } else { -0.0 };
+                *da = if rng.gen_bool(0.5) { 0.0 } else { -0.0 };
             }
         }
         if dir[keep] == 0.0 {
@@ -169,7 +169,7 @@ fn check_case(case: &Case, stats: &mut Stats) {
                 let (lo, hi) = cell_box(n, v);
                 let (lo, hi) = grown(lo, hi, tol);
                 match segment_box(o, d, lo, hi, 0.0, 1.0) {
-                    Some(t_touch) => first_robust.is_none_or(|t_robust| t_touch <= t_robust + 1e-12),
+                    Some(t_touch) => first_robust.map_or(true, |t_robust| t_touch <= t_robust + 1e-12),
                     None => false,
                 }
             }

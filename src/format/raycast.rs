@@ -28,6 +28,9 @@ pub enum RaycastError {
     /// The ray itself is unusable (zero, infinite or NaN components).
     #[error("bad ray: {0}")]
     BadRay(&'static str),
+    /// A point query asked for a level outside 1..=23.
+    #[error("level {0} is out of range (1..=23)")]
+    BadLevel(u32),
 }
 
 /// A ray in octree space: `p(t) = o + t·d`, footprint `size(t) = orig_sz + t·dir_sz`.
