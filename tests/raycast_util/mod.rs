@@ -69,9 +69,11 @@ impl Grid {
 
 /// ESVO words for a tree of `depth` levels whose cells are described by `any(level,
 /// coords)` ("the cell holds an occupied leaf"; at `level == depth`, "is occupied").
-/// The root descriptor is at dword 0 and its far slot at dword 2. Every sibling group
-/// reserves one far slot per member right after itself (spec §3.4); `force_far` uses
-/// them for every pointer, otherwise only where a near pointer does not reach.
+/// The root descriptor is at dword 0 and its far slot at dword 2. A sibling group
+/// reserves one far slot per member right after itself (spec §3.4) unless its members
+/// are within 4 levels of the leaves (their subtrees are then too small for a far
+/// pointer ever to be needed); `force_far` reserves them everywhere and uses them for
+/// every pointer, otherwise they are used only where a near pointer does not reach.
 pub fn write_tree(depth: u32, any: &dyn Fn(u32, [u32; 3]) -> bool, force_far: bool) -> Vec<u32> {
     let mut words = vec![0u32; 4];
     if any(0, [0, 0, 0]) {
@@ -109,18 +111,24 @@ fn fill(
     }
     let num = non_leaf.count_ones() as usize;
     let group = words.len();
-    words.resize(group + 4 * num, 0);
+    // Members at level l have subtrees of at most 16·(8^(depth-l-1) - 1)/7 words when no
+    // group below reserves slots: 1168 words at depth - l = 4, so 8 members stay far
+    // below the near reach of 65534 dwords.
+    let slots = force_far || depth - (level + 1) > 4;
+    words.resize(group + if slots { 4 } else { 2 } * num, 0);
     let dist = group - node;
     if !force_far && dist / 2 <= 0x7FFF {
         words[node] = ((dist as u32 / 2) << 17) | (valid << 8) | non_leaf;
     } else {
+        assert!(far_slot != usize::MAX, "a far pointer is needed where no slot was reserved");
         words[far_slot] = (dist / 2) as u32;
         words[node] = (((far_slot - node) as u32 / 2) << 17) | 0x1_0000 | (valid << 8) | non_leaf;
     }
     let mut k = 0;
     for c in 0..8 {
         if non_leaf & (1 << c) != 0 {
-            fill(words, group + 2 * k, group + 2 * num + 2 * k, level + 1, child(c), depth, any, force_far);
+            let slot = if slots { group + 2 * num + 2 * k } else { usize::MAX };
+            fill(words, group + 2 * k, slot, level + 1, child(c), depth, any, force_far);
             k += 1;
         }
     }

@@ -1,0 +1,111 @@
+//! `esvo cast` end to end: an `.esvo` file written through `esvo::format::file`, cast by
+//! the program, and its error contract (one line on stderr, non-zero exit).
+
+mod raycast_util;
+
+use esvo::format::{AttributeMode, BlockRange, Cube, Octree, OctreeStats};
+use raycast_util::{write_tree, Grid};
+use std::path::Path;
+use std::process::Command;
+
+/// A depth-3 tree in the world cube origin (10, 0, -4), size 8: voxels are 1 unit. The
+/// occupied voxels are the column x = 2, z = 5 for y <= 3.
+fn write_file(path: &Path) {
+    let grid = Grid::new(3, |[x, y, z]| x == 2 && z == 5 && y <= 3);
+    let words = write_tree(3, &|l, c| grid.any(l, c), false);
+    let len = words.len() as u32;
+    let octree = Octree {
+        words,
+        blocks: vec![BlockRange { start: 0, len }],
+        root: 0,
+        depth: 3,
+        cube: Cube { origin: [10.0, 0.0, -4.0], size: 8.0 },
+        attributes: AttributeMode::Palette,
+        compact: None,
+        has_contours: false,
+        stats: OctreeStats::default(),
+        source: "cli test".into(),
+        build_options: String::new(),
+    };
+    esvo::format::file::write(&octree, path).expect("write .esvo");
+}
+
+fn esvo(args: &[&str]) -> (i32, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_esvo"))
+        .args(args)
+        .env_remove("ESVO_DEVICE")
+        .output()
+        .expect("run esvo");
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+#[test]
+fn cast_json_reports_world_distance_voxel_and_level() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let file = dir.path().join("column.esvo");
+    write_file(&file);
+    let f = file.to_str().expect("utf-8 path");
+    // From above the column, straight down: the top voxel (y = 3) spans world y in [3, 4),
+    // entered at y = 4, 6 units below the origin at y = 10.
+    let (code, out, err) = esvo(&["cast", f, "--origin", "12.5,10,1.5", "--dir", "0,-3,0", "--json"]);
+    assert_eq!(code, 0, "stderr: {err}");
+    let v: serde_json::Value = serde_json::from_str(out.trim()).expect("one JSON object");
+    assert_eq!(v["hit"], true);
+    assert!((v["t"].as_f64().expect("t") - 6.0).abs() < 1e-4, "{v}");
+    assert_eq!(v["voxel"], serde_json::json!([2, 3, 5]));
+    assert_eq!(v["level"], 3);
+    let p: Vec<f64> =
+        v["position"].as_array().expect("position").iter().map(|x| x.as_f64().unwrap()).collect();
+    assert!((p[0] - 12.5).abs() < 1e-4 && (p[1] - 4.0).abs() < 1e-4 && (p[2] - 1.5).abs() < 1e-4, "{v}");
+    assert!(v["iterations"].as_u64().expect("iterations") >= 1);
+
+    // Negative components right after the option, --device cpu, and a miss.
+    let (code, out, err) =
+        esvo(&["cast", f, "--origin", "-5,-5,-5", "--dir", "-1,0,0", "--device", "cpu", "--json"]);
+    assert_eq!(code, 0, "stderr: {err}");
+    let v: serde_json::Value = serde_json::from_str(out.trim()).expect("one JSON object");
+    assert_eq!(v["hit"], false);
+    assert!(v["t"].is_null());
+
+    // Text output.
+    let (code, out, _) = esvo(&["cast", f, "--origin", "12.5,10,1.5", "--dir", "0,-1,0"]);
+    assert_eq!(code, 0);
+    let t: f64 = out
+        .strip_prefix("hit at t = ")
+        .and_then(|r| r.split_whitespace().next())
+        .and_then(|t| t.parse().ok())
+        .unwrap_or_else(|| panic!("unexpected text output {out:?}"));
+    assert!((t - 6.0).abs() < 1e-4, "{out}");
+}
+
+#[test]
+fn cast_rejects_bad_input_on_one_line() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let file = dir.path().join("column.esvo");
+    write_file(&file);
+    let f = file.to_str().expect("utf-8 path");
+    let missing = dir.path().join("missing.esvo");
+    let m = missing.to_str().expect("utf-8 path");
+    for (args, needle) in [
+        (vec!["cast", f, "--origin", "0,0,0", "--dir", "0,0,0"], "zero"),
+        (vec!["cast", f, "--origin", "0,0,0", "--dir", "1,x,0"], "not a number"),
+        (vec!["cast", f, "--origin", "NaN,0,0", "--dir", "1,0,0"], "finite"),
+        (vec!["cast", f, "--origin", "0,0", "--dir", "1,0,0"], "X,Y,Z"),
+        (
+            vec!["cast", f, "--origin", "0,0,0", "--dir", "1,0,0", "--device", "gpu"],
+            "GPU cast is not available yet",
+        ),
+        (vec!["cast", m, "--origin", "0,0,0", "--dir", "1,0,0"], "missing.esvo"),
+    ] {
+        let (code, out, err) = esvo(&args);
+        assert_ne!(code, 0, "{args:?} succeeded: {out}");
+        assert!(err.contains(needle), "{args:?}: stderr {err:?} lacks {needle:?}");
+        assert!(out.is_empty(), "{args:?} printed {out:?}");
+        assert!(!err.contains("panicked"), "{args:?} panicked: {err}");
+        assert_eq!(err.trim_end().lines().count(), 1, "{args:?}: not one line: {err:?}");
+    }
+}
