@@ -18,6 +18,7 @@
 mod raycast_util;
 
 use esvo::format::raycast::{cast_ray, voxel_coords, CastOptions, Ray};
+use esvo::format::VoxelSource;
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64;
 use raycast_util::{cell_box, dda, dda_walk, segment_box, write_tree, Grid};
@@ -352,4 +353,57 @@ fn rays_inside_grid_planes() {
     }
     assert!(stats.mismatches.is_empty(), "{} rays disagree beyond a tie", stats.mismatches.len());
     assert!(stats.ties > 0, "the snapped rays should produce some ties");
+}
+
+/// The built-in scenes at small depth, as dense grids.
+fn scene_grid(name: &str, depth: u32) -> Grid {
+    let scene = esvo::scene::by_name(name, depth).expect("built-in scene");
+    let n = 1usize << depth;
+    let mut occ = vec![false; n * n * n];
+    scene
+        .visit(&mut |v| {
+            let [x, y, z] = esvo::format::morton_decode(v.morton);
+            occ[x as usize + n * (y as usize + n * z as usize)] = true;
+            Ok(())
+        })
+        .expect("scene voxels");
+    Grid::new(depth, |[x, y, z]| occ[x as usize + n * (y as usize + n * z as usize)])
+}
+
+#[test]
+fn builtin_scenes_small_depth() {
+    let mut stats = Stats::default();
+    for (name, depth) in [
+        ("default", 6),
+        ("default", 7),
+        ("sphere", 7),
+        ("wall", 6),
+        ("checkerboard", 4),
+        ("full-cube", 3),
+        ("one-voxel", 5),
+        ("far-pointers", 7),
+    ] {
+        let grid = scene_grid(name, depth);
+        assert!(grid.count() > 0, "{name} is empty");
+        let mut case_stats = Stats::default();
+        let case = Case {
+            name: format!("{name} d{depth}"),
+            grid: &grid,
+            force_far: false,
+            rays: 5000,
+            seed: depth as u64 * 31 + name.len() as u64,
+            aim: None,
+            snap: false,
+        };
+        check_case(&case, &mut case_stats);
+        println!(
+            "{name} d{depth}: rays {} hits {} ties {}",
+            case_stats.rays, case_stats.hits, case_stats.ties
+        );
+        stats.rays += case_stats.rays;
+        stats.hits += case_stats.hits;
+        stats.ties += case_stats.ties;
+        stats.mismatches.extend(case_stats.mismatches);
+    }
+    report(&stats);
 }
