@@ -18,7 +18,7 @@
 mod raycast_util;
 
 use esvo::format::raycast::{cast_ray, voxel_coords, CastOptions, Ray};
-use esvo::format::VoxelSource;
+use esvo::format::{Attributes, BuildOptions, VoxelSet};
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64;
 use raycast_util::{cell_box, dda, dda_walk, segment_box, write_tree, Grid};
@@ -90,10 +90,37 @@ fn grown(lo: [f64; 3], hi: [f64; 3], by: f64) -> ([f64; 3], [f64; 3]) {
     (std::array::from_fn(|a| lo[a] - by), std::array::from_fn(|a| hi[a] + by))
 }
 
+/// Where the ESVO words of a case come from.
+#[derive(Clone, Copy)]
+enum Tree {
+    /// The tests' own writer (`raycast_util::write_tree`); true: far pointers everywhere.
+    Writer(bool),
+    /// The crate's builder (`esvo::format::build`) with this block size in dwords.
+    Builder(u32),
+}
+
+/// The grid's voxels through the crate's builder.
+fn build_octree(grid: &Grid, block_dwords: u32) -> esvo::format::Octree {
+    let n = grid.n;
+    let mut coords = Vec::new();
+    for z in 0..n {
+        for y in 0..n {
+            for x in 0..n {
+                if grid.occupied([x as i64, y as i64, z as i64]) {
+                    coords.push([x, y, z]);
+                }
+            }
+        }
+    }
+    let set = VoxelSet::from_coords(grid.depth, coords, Attributes::default());
+    let options = BuildOptions { block_dwords, ..BuildOptions::default() };
+    esvo::format::build(&set, &options).expect("build")
+}
+
 struct Case<'a> {
     name: String,
     grid: &'a Grid,
-    force_far: bool,
+    tree: Tree,
     rays: usize,
     seed: u64,
     aim: Option<([f64; 3], [f64; 3])>,
@@ -103,8 +130,14 @@ struct Case<'a> {
 }
 
 fn check_case(case: &Case, stats: &mut Stats) {
-    let Case { ref name, grid, force_far, rays, seed, aim, snap } = *case;
-    let words = write_tree(grid.depth, &|l, c| grid.any(l, c), force_far);
+    let Case { ref name, grid, tree, rays, seed, aim, snap } = *case;
+    let (words, root) = match tree {
+        Tree::Writer(force_far) => (write_tree(grid.depth, &|l, c| grid.any(l, c), force_far), 0),
+        Tree::Builder(block_dwords) => {
+            let built = build_octree(grid, block_dwords);
+            (built.words, built.root)
+        }
+    };
     let n = grid.n;
     let edge = 1.0 / n as f64;
     let tol = (1e-5 * edge).max(2e-6);
@@ -120,7 +153,7 @@ fn check_case(case: &Case, stats: &mut Stats) {
                 }
             }
         }
-        let r = cast_ray(&words, 0, &Ray::new(o32, d32), &options).expect("well-formed tree");
+        let r = cast_ray(&words, root, &Ray::new(o32, d32), &options).expect("well-formed tree");
         let o: [f64; 3] = std::array::from_fn(|a| o32[a] as f64);
         let d: [f64; 3] = std::array::from_fn(|a| d32[a] as f64);
         let want = dda(grid, o, d);
@@ -228,7 +261,11 @@ fn random_voxel_sets_depth_3_to_7() {
             &Case {
                 name,
                 grid: &grid,
-                force_far: case % 3 == 0,
+                tree: match case % 3 {
+                    0 => Tree::Writer(true),
+                    1 => Tree::Builder(64),
+                    _ => Tree::Builder(esvo::format::builder::DEFAULT_BLOCK_DWORDS),
+                },
                 rays,
                 seed: seed ^ 1,
                 aim: None,
@@ -255,7 +292,7 @@ fn structured_voxel_sets() {
             &Case {
                 name,
                 grid: &shell,
-                force_far: false,
+                tree: Tree::Builder(4096),
                 rays: 8000,
                 seed: 100 + depth as u64,
                 aim: None,
@@ -273,7 +310,7 @@ fn structured_voxel_sets() {
             &Case {
                 name,
                 grid: &floor,
-                force_far: depth == 6,
+                tree: Tree::Writer(depth == 6),
                 rays: 8000,
                 seed: 200 + depth as u64,
                 aim: None,
@@ -292,7 +329,7 @@ fn structured_voxel_sets() {
             &Case {
                 name,
                 grid: &single,
-                force_far: false,
+                tree: Tree::Builder(64),
                 rays: 1000,
                 seed: 300 + depth as u64,
                 aim,
@@ -344,7 +381,7 @@ fn rays_inside_grid_planes() {
     let mut stats = Stats::default();
     let name = "grid planes".to_string();
     check_case(
-        &Case { name, grid: &grid, force_far: false, rays: 8000, seed: 78, aim: None, snap: true },
+        &Case { name, grid: &grid, tree: Tree::Writer(false), rays: 8000, seed: 78, aim: None, snap: true },
         &mut stats,
     );
     println!("grid planes: rays {} hits {} ties {}", stats.rays, stats.hits, stats.ties);
@@ -373,15 +410,20 @@ fn scene_grid(name: &str, depth: u32) -> Grid {
 #[test]
 fn builtin_scenes_small_depth() {
     let mut stats = Stats::default();
-    for (name, depth) in [
-        ("default", 6),
-        ("default", 7),
-        ("sphere", 7),
-        ("wall", 6),
-        ("checkerboard", 4),
-        ("full-cube", 3),
-        ("one-voxel", 5),
-        ("far-pointers", 7),
+    // Each scene through the builder (default blocks, or tiny 64-dword blocks that force
+    // many blocks and far pointers) and through the tests' own writer.
+    const DEFAULT: u32 = esvo::format::builder::DEFAULT_BLOCK_DWORDS;
+    for (name, depth, tree) in [
+        ("default", 6, Tree::Builder(DEFAULT)),
+        ("default", 7, Tree::Builder(64)),
+        ("default", 7, Tree::Writer(false)),
+        ("sphere", 7, Tree::Builder(DEFAULT)),
+        ("wall", 6, Tree::Builder(64)),
+        ("checkerboard", 4, Tree::Builder(DEFAULT)),
+        ("full-cube", 3, Tree::Builder(64)),
+        ("one-voxel", 5, Tree::Builder(DEFAULT)),
+        ("far-pointers", 7, Tree::Builder(DEFAULT)),
+        ("far-pointers", 7, Tree::Writer(true)),
     ] {
         let grid = scene_grid(name, depth);
         assert!(grid.count() > 0, "{name} is empty");
@@ -389,7 +431,7 @@ fn builtin_scenes_small_depth() {
         let case = Case {
             name: format!("{name} d{depth}"),
             grid: &grid,
-            force_far: false,
+            tree,
             rays: 5000,
             seed: depth as u64 * 31 + name.len() as u64,
             aim: None,
@@ -406,4 +448,34 @@ fn builtin_scenes_small_depth() {
         stats.mismatches.extend(case_stats.mismatches);
     }
     report(&stats);
+}
+
+#[test]
+fn result_does_not_depend_on_the_layout() {
+    // The same voxel set laid out three ways (the builder with default and with tiny
+    // blocks, and the tests' writer with far pointers everywhere): everything but the
+    // node index must be bit-identical, since the cast sees the same masks in the same
+    // order.
+    let grid = scene_grid("default", 7);
+    let a = build_octree(&grid, esvo::format::builder::DEFAULT_BLOCK_DWORDS);
+    let b = build_octree(&grid, 64);
+    let c = write_tree(grid.depth, &|l, cc| grid.any(l, cc), true);
+    assert!(b.blocks.len() > 1, "tiny blocks should give several blocks");
+    let options = CastOptions::default();
+    let mut rng = Pcg64::seed_from_u64(4242);
+    for _ in 0..5000 {
+        let (o, d) = random_ray(&mut rng, None);
+        let ray = Ray::new(o, d);
+        let ra = cast_ray(&a.words, a.root, &ray, &options).expect("cast");
+        let rb = cast_ray(&b.words, b.root, &ray, &options).expect("cast");
+        let rc = cast_ray(&c, 0, &ray, &options).expect("cast");
+        for r in [rb, rc] {
+            assert_eq!(ra.t.to_bits(), r.t.to_bits());
+            assert_eq!(ra.pos.map(f32::to_bits), r.pos.map(f32::to_bits));
+            assert_eq!(
+                (ra.hit, ra.child, ra.scale, ra.iterations, ra.counters),
+                (r.hit, r.child, r.scale, r.iterations, r.counters)
+            );
+        }
+    }
 }
