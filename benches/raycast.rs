@@ -1,13 +1,14 @@
 //! CPU reference ray cast throughput: primary rays of a pinhole camera, one thread.
 //!
-//! `cargo bench --bench raycast [-- --depth N --size WxH --passes K]`
+//! `cargo bench --bench raycast [-- --scene NAME --depth N --size WxH --passes K]`
 //!
-//! The scene is the shell of a sphere of radius 0.4 (octree units) at the cube's centre,
-//! written at depth N (default 12) by the tests' own tree writer from an exact
-//! box-versus-sphere test, so the benchmark does not depend on the builder. Rays are
-//! generated before timing; each pass casts every ray once. The iteration cap (10000)
-//! stays on, as in every kernel of the project (spec §7.4). Prints a human summary and,
-//! last, one JSON line.
+//! Scenes: a built-in scene (`esvo::scene`, default `default`) built by
+//! `esvo::format::build`, or `sphere-shell`: the shell of a sphere of radius 0.4 (octree
+//! units) at the cube's centre, written by the tests' own tree writer from an exact
+//! box-versus-sphere test. Default depth 12. The camera is the scene's suggested camera
+//! (`sphere-shell`: a close view of the sphere). Rays are generated before timing; each
+//! pass casts every ray once. The iteration cap (10000) stays on, as in every kernel of
+//! the project (spec §7.4). Prints a human summary and, last, one JSON line.
 
 #[path = "../tests/raycast_util/mod.rs"]
 mod raycast_util;
@@ -16,6 +17,7 @@ use esvo::format::raycast::{cast_ray, CastOptions, Ray};
 use std::time::Instant;
 
 struct Args {
+    scene: String,
     depth: u32,
     width: u32,
     height: u32,
@@ -23,12 +25,13 @@ struct Args {
 }
 
 fn parse_args() -> Args {
-    let mut a = Args { depth: 12, width: 640, height: 480, passes: 5 };
+    let mut a = Args { scene: "default".into(), depth: 12, width: 640, height: 480, passes: 5 };
     let argv: Vec<String> = std::env::args().skip(1).collect();
     let mut i = 0;
     while i < argv.len() {
         let value = argv.get(i + 1).cloned().unwrap_or_default();
         match argv[i].as_str() {
+            "--scene" => a.scene = value,
             "--depth" => a.depth = value.parse().unwrap_or(a.depth),
             "--passes" => a.passes = value.parse().unwrap_or(a.passes),
             "--size" => {
@@ -81,15 +84,14 @@ fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
     [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
 }
 
-/// Primary rays in octree space: eye just outside the cube looking at its centre, 60° vertical
-/// field of view, pixel centres, row 0 on top; t in [0,1] spans the whole cube crossing.
-fn camera_rays(width: u32, height: u32) -> Vec<Ray> {
-    let eye = [1.5 + 0.6, 1.5 + 0.45, 1.5 + 0.7];
-    let target = [1.5, 1.5, 1.5];
+/// Primary rays in octree space from `eye` towards `target` (octree space), vertical field
+/// of view `fov_deg`, up +y, pixel centres, row 0 on top; t in [0,1] spans the whole cube
+/// crossing.
+fn camera_rays(eye: [f64; 3], target: [f64; 3], fov_deg: f64, width: u32, height: u32) -> Vec<Ray> {
     let fwd = normalize([target[0] - eye[0], target[1] - eye[1], target[2] - eye[2]]);
     let right = normalize(cross(fwd, [0.0, 1.0, 0.0]));
     let up = cross(right, fwd);
-    let tan = (30.0f64).to_radians().tan();
+    let tan = (fov_deg / 2.0).to_radians().tan();
     let aspect = width as f64 / height as f64;
     let span = {
         let d = [eye[0] - 1.5, eye[1] - 1.5, eye[2] - 1.5];
@@ -112,15 +114,39 @@ fn camera_rays(width: u32, height: u32) -> Vec<Ray> {
 fn main() {
     let args = parse_args();
     let t0 = Instant::now();
-    let words = raycast_util::write_tree(args.depth, &|l, c| meets_sphere(l, c, 0.4), false);
+    let (words, root, eye, target, fov) = if args.scene == "sphere-shell" {
+        let words = raycast_util::write_tree(args.depth, &|l, c| meets_sphere(l, c, 0.4), false);
+        (words, 0, [2.1, 1.95, 2.2], [1.5; 3], 60.0)
+    } else {
+        let scene = match esvo::scene::by_name(&args.scene, args.depth) {
+            Ok(s) => s,
+            Err(e) => {
+                eprintln!("raycast bench: {e}");
+                std::process::exit(2);
+            }
+        };
+        let cube = scene.cube();
+        let options =
+            esvo::format::BuildOptions { cube, source_name: args.scene.clone(), ..Default::default() };
+        let octree = match esvo::format::build(scene.as_ref(), &options) {
+            Ok(o) => o,
+            Err(e) => {
+                eprintln!("raycast bench: build failed: {e}");
+                std::process::exit(2);
+            }
+        };
+        let cam = scene.camera();
+        let to_oct = |p: [f32; 3]| cube.to_octree(p).map(|v| v as f64);
+        (octree.words, octree.root, to_oct(cam.eye), to_oct(cam.target), cam.fov_deg as f64)
+    };
     let build_s = t0.elapsed().as_secs_f64();
-    let rays = camera_rays(args.width, args.height);
+    let rays = camera_rays(eye, target, fov, args.width, args.height);
     let options = CastOptions { contours: false, ..CastOptions::default() };
 
     // One untimed pass warms the caches and counts hits and iterations.
     let (mut hits, mut iterations, mut max_iter) = (0u64, 0u64, 0u32);
     for ray in &rays {
-        let r = cast_ray(&words, 0, ray, &options).expect("well-formed tree");
+        let r = cast_ray(&words, root, ray, &options).expect("well-formed tree");
         hits += r.hit as u64;
         iterations += r.iterations as u64;
         max_iter = max_iter.max(r.iterations);
@@ -131,7 +157,7 @@ fn main() {
     for _ in 0..args.passes {
         let start = Instant::now();
         for ray in &rays {
-            let r = cast_ray(&words, 0, std::hint::black_box(ray), &options).expect("well-formed tree");
+            let r = cast_ray(&words, root, std::hint::black_box(ray), &options).expect("well-formed tree");
             checksum = checksum.wrapping_add(r.t.to_bits() as u64);
         }
         let s = start.elapsed().as_secs_f64();
@@ -143,7 +169,8 @@ fn main() {
     let best_rays_s = n / best;
     let mean_iter = iterations as f64 / n;
     println!(
-        "sphere shell depth {}: {} words ({:.1} MiB), written in {:.2} s",
+        "scene {} depth {}: {} words ({:.1} MiB), built in {:.2} s",
+        args.scene,
         args.depth,
         words.len(),
         words.len() as f64 * 4.0 / (1 << 20) as f64,
@@ -163,7 +190,7 @@ fn main() {
     );
     let json = serde_json::json!({
         "bench": "raycast_cpu",
-        "scene": "sphere-shell",
+        "scene": args.scene,
         "depth": args.depth,
         "width": args.width,
         "height": args.height,
