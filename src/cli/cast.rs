@@ -35,6 +35,11 @@ impl FromStr for Vec3 {
 }
 
 #[derive(clap::Args, Debug)]
+#[command(
+    after_help = "Device: no --device, or --device cpu, runs the CPU reference cast; --device gpu (or a \
+Vulkan device name or index) selects the GPU kernel, which is not available yet.\n\
+t is the world distance from the origin along the normalised direction."
+)]
 pub struct CastArgs {
     /// The .esvo file.
     pub file: PathBuf,
