@@ -179,7 +179,7 @@ fn reseal_header_only(b: &mut [u8]) {
 fn unknown_sections_optional_skipped_required_rejected() {
     let o = sample(AttributeMode::Compact, 3);
     let opt = ExtraSection { tag: *b"XTRA", required: false, data: vec![1, 2, 3, 4, 5] };
-    let b = file::to_bytes_with_extra(&o, &[opt.clone()]).expect("serialise");
+    let b = file::to_bytes_with_extra(&o, std::slice::from_ref(&opt)).expect("serialise");
     assert_eq!(file::read_from_bytes(&b).expect("optional section is skipped"), o);
     let req = ExtraSection { required: true, ..opt };
     let b = file::to_bytes_with_extra(&o, &[req]).expect("serialise");
@@ -247,4 +247,26 @@ fn failed_writes_leave_nothing_behind() {
     file::write(&o, &good).expect("write");
     assert!(file::write(&bad, &good).is_err());
     assert_eq!(file::read(&good).expect("still good"), o);
+}
+
+#[test]
+fn built_scenes_round_trip_and_stay_valid() {
+    use esvo::format::{build, BuildOptions};
+    for name in esvo::scene::names() {
+        for mode in [AttributeMode::Palette, AttributeMode::Compact] {
+            let s = esvo::scene::by_name(name, 5).expect("scene");
+            let opts = BuildOptions {
+                attributes: mode,
+                cube: s.cube(),
+                source_name: name.into(),
+                block_dwords: 256,
+            };
+            let o = build(s.as_ref(), &opts).expect("build");
+            let b = file::to_bytes(&o).expect("serialise");
+            let back = file::read_from_bytes(&b).expect("read");
+            assert_eq!(back, o, "{name} {mode:?}");
+            back.validate().expect("the read octree passes the format's own validation");
+            assert_eq!(back.source, name);
+        }
+    }
 }
