@@ -75,24 +75,36 @@ impl Grid {
 /// pointer ever to be needed); `force_far` reserves them everywhere and uses them for
 /// every pointer, otherwise they are used only where a near pointer does not reach.
 pub fn write_tree(depth: u32, any: &dyn Fn(u32, [u32; 3]) -> bool, force_far: bool) -> Vec<u32> {
+    write_tree_with_contours(depth, any, force_far, &|_, _| None)
+}
+
+/// [`write_tree`] where the voxel at `(level, coords)` gets the contour word
+/// `contour(level, coords)` when that is `Some`: stored with its parent (y word, spec
+/// §2.3), the words of a sibling set in ascending c right after the parent's child group
+/// (padded to an even length so descriptors stay 8-byte aligned).
+pub fn write_tree_with_contours(
+    depth: u32,
+    any: &dyn Fn(u32, [u32; 3]) -> bool,
+    force_far: bool,
+    contour: &dyn Fn(u32, [u32; 3]) -> Option<u32>,
+) -> Vec<u32> {
     let mut words = vec![0u32; 4];
     if any(0, [0, 0, 0]) {
-        fill(&mut words, 0, 2, 0, [0, 0, 0], depth, any, force_far);
+        let ctx = Ctx { depth, any, force_far, contour };
+        fill(&mut words, 0, 2, 0, [0, 0, 0], &ctx);
     }
     words
 }
 
-#[allow(clippy::too_many_arguments)]
-fn fill(
-    words: &mut Vec<u32>,
-    node: usize,
-    far_slot: usize,
-    level: u32,
-    coords: [u32; 3],
+struct Ctx<'a> {
     depth: u32,
-    any: &dyn Fn(u32, [u32; 3]) -> bool,
+    any: &'a dyn Fn(u32, [u32; 3]) -> bool,
     force_far: bool,
-) {
+    contour: &'a dyn Fn(u32, [u32; 3]) -> Option<u32>,
+}
+
+fn fill(words: &mut Vec<u32>, node: usize, far_slot: usize, level: u32, coords: [u32; 3], ctx: &Ctx) {
+    let Ctx { depth, any, force_far, contour } = *ctx;
     let child =
         |c: u32| [2 * coords[0] + (c & 1), 2 * coords[1] + ((c >> 1) & 1), 2 * coords[2] + ((c >> 2) & 1)];
     let mut valid = 0u32;
@@ -105,8 +117,28 @@ fn fill(
             }
         }
     }
+    // Contours of the valid children, in ascending c.
+    let contours: Vec<(u32, u32)> = (0..8)
+        .filter(|c| valid & (1 << c) != 0)
+        .filter_map(|c| contour(level + 1, child(c)).map(|w| (c, w)))
+        .collect();
+    let put_contours = |words: &mut Vec<u32>| {
+        if contours.is_empty() {
+            return;
+        }
+        let at = words.len();
+        let rel = (at - node) as u32;
+        assert!(rel < 1 << 24, "contour pointer out of reach");
+        let mask = contours.iter().fold(0u32, |m, &(c, _)| m | 1 << c);
+        words.extend(contours.iter().map(|&(_, w)| w));
+        if words.len() % 2 != 0 {
+            words.push(0);
+        }
+        words[node + 1] = rel << 8 | mask;
+    };
     if non_leaf == 0 {
         words[node] = valid << 8;
+        put_contours(words);
         return;
     }
     let num = non_leaf.count_ones() as usize;
@@ -124,11 +156,12 @@ fn fill(
         words[far_slot] = (dist / 2) as u32;
         words[node] = (((far_slot - node) as u32 / 2) << 17) | 0x1_0000 | (valid << 8) | non_leaf;
     }
+    put_contours(words);
     let mut k = 0;
     for c in 0..8 {
         if non_leaf & (1 << c) != 0 {
             let slot = if slots { group + 2 * num + 2 * k } else { usize::MAX };
-            fill(words, group + 2 * k, slot, level + 1, child(c), depth, any, force_far);
+            fill(words, group + 2 * k, slot, level + 1, child(c), ctx);
             k += 1;
         }
     }
