@@ -146,7 +146,7 @@ fn random_contours_against_an_f64_slab_model() {
             let got = r.hit.then(|| voxel_coords(r.pos, r.scale).map(|v| v as i64));
             if let Some(v) = got {
                 hits += 1;
-                if let Some(w) = leaf_contour(v) {
+                if leaf_contour(v).is_some() {
                     contour_hits += 1;
                     // Did this hit need a contour rank > 0 (an earlier sibling with one)?
                     let c = (v[0] & 1) | (v[1] & 1) << 1 | (v[2] & 1) << 2;
@@ -157,7 +157,6 @@ fn random_contours_against_an_f64_slab_model() {
                         grid.occupied(sib) && leaf_contour(sib).is_some()
                     });
                     ranked_hits += earlier as usize;
-                    let _ = w;
                 }
             }
             let want = first_robust.or(first_any);
@@ -207,8 +206,8 @@ fn contours_only_remove_geometry() {
     let occ: Vec<bool> = (0..n * n * n).map(|_| rng.gen_bool(0.2)).collect();
     let grid = Grid::new(depth, |[x, y, z]| occ[x as usize + n * (y as usize + n * z as usize)]);
     let mut table = HashMap::new();
-    for i in 0..n * n * n {
-        if occ[i] {
+    for (i, &occupied) in occ.iter().enumerate() {
+        if occupied {
             let normal = random_unit(&mut rng).map(|v| v as f32);
             table.insert(i, encode_contour(normal, -2.0, 2.0));
         }
