@@ -33,10 +33,17 @@ fn slab(w: u32) -> ([f64; 3], f64, f64) {
     (n, pos, thick)
 }
 
-/// The t-interval of the segment `o + t·d`, t in [0,1], inside the leaf `cell` (with its
-/// contour, if any); None when empty (below `-slack`).
-fn leaf_interval(n_cells: u32, cell: [i64; 3], contour: Option<u32>, o: [f64; 3], d: [f64; 3]) -> (f64, f64) {
-    let (lo, hi) = cell_box(n_cells, cell);
+/// The t-interval of the segment `o + t·d`, t in [0,1], inside the leaf `cell` of a
+/// depth-`depth` grid, cut by the slab of every voxel on its path (levels 1..=depth)
+/// that `contour_at(level, coords)` gives a contour; empty when a > b.
+fn leaf_interval(
+    depth: u32,
+    cell: [i64; 3],
+    contour_at: &dyn Fn(u32, [u32; 3]) -> Option<u32>,
+    o: [f64; 3],
+    d: [f64; 3],
+) -> (f64, f64) {
+    let (lo, hi) = cell_box(1 << depth, cell);
     let (mut a, mut b) = (0.0f64, 1.0f64);
     for k in 0..3 {
         if d[k] == 0.0 {
@@ -49,10 +56,12 @@ fn leaf_interval(n_cells: u32, cell: [i64; 3], contour: Option<u32>, o: [f64; 3]
             b = b.min(ta.max(tb));
         }
     }
-    if let Some(w) = contour {
+    for level in 1..=depth {
+        let coords: [u32; 3] = std::array::from_fn(|k| (cell[k] as u32) >> (depth - level));
+        let Some(w) = contour_at(level, coords) else { continue };
         let (n, pos, thick) = slab(w);
-        let s = 1.0 / n_cells as f64;
-        let c: [f64; 3] = std::array::from_fn(|k| (lo[k] + hi[k]) * 0.5);
+        let s = 1.0 / (1u64 << level) as f64;
+        let c: [f64; 3] = std::array::from_fn(|k| 1.0 + (coords[k] as f64 + 0.5) * s);
         // n·(p(t) − C)/S = u + t·v
         let u = (0..3).map(|k| n[k] * (o[k] - c[k])).sum::<f64>() / s;
         let v = (0..3).map(|k| n[k] * d[k]).sum::<f64>() / s;
@@ -81,7 +90,18 @@ fn random_unit(rng: &mut Pcg64) -> [f64; 3] {
 }
 
 #[test]
-fn random_contours_against_an_f64_slab_model() {
+fn random_leaf_contours_against_an_f64_slab_model() {
+    check_against_model(false);
+}
+
+#[test]
+fn random_ancestor_contours_against_an_f64_slab_model() {
+    // Internal voxels carry contours too: their slabs cut every leaf below them (§6.6
+    // "t-span shrinking").
+    check_against_model(true);
+}
+
+fn check_against_model(internal: bool) {
     let (mut rays, mut hits, mut ties, mut contour_hits, mut ranked_hits) = (0usize, 0, 0, 0, 0);
     let mut failures = Vec::new();
     for case in 0..8u64 {
@@ -90,28 +110,29 @@ fn random_contours_against_an_f64_slab_model() {
         let n = 1usize << depth;
         let occ: Vec<bool> = (0..n * n * n).map(|_| rng.gen_bool(0.15)).collect();
         let grid = Grid::new(depth, |[x, y, z]| occ[x as usize + n * (y as usize + n * z as usize)]);
-        // Contours on 70 % of the leaves: a random plane through the voxel, random width.
-        let mut contours: HashMap<[u32; 3], u32> = HashMap::new();
-        for z in 0..n as u32 {
-            for y in 0..n as u32 {
-                for x in 0..n as u32 {
-                    if grid.occupied([x as i64, y as i64, z as i64]) && rng.gen_bool(0.7) {
-                        let normal = random_unit(&mut rng).map(|v| v as f32);
-                        let centre = rng.gen_range(-8.0f32..8.0);
-                        let half = rng.gen_range(0.5f32..12.0);
-                        contours.insert([x, y, z], encode_contour(normal, centre - half, centre + half));
+        // Contours on 70 % of the leaves (and, with `internal`, on 30 % of the internal
+        // voxels, wider so that something is left): a random plane, random width.
+        let mut contours: HashMap<(u32, [u32; 3]), u32> = HashMap::new();
+        for level in 1..=depth {
+            let m = 1u32 << level;
+            let (p, widest) = if level == depth { (0.7, 12.0) } else { (0.3 * internal as u32 as f64, 30.0) };
+            for z in 0..m {
+                for y in 0..m {
+                    for x in 0..m {
+                        if grid.any(level, [x, y, z]) && rng.gen_bool(p) {
+                            let normal = random_unit(&mut rng).map(|v| v as f32);
+                            let centre = rng.gen_range(-8.0f32..8.0);
+                            let half = rng.gen_range(0.5f32..widest);
+                            let w = encode_contour(normal, centre - half, centre + half);
+                            contours.insert((level, [x, y, z]), w);
+                        }
                     }
                 }
             }
         }
-        let leaf_contour = |c: [i64; 3]| contours.get(&[c[0] as u32, c[1] as u32, c[2] as u32]).copied();
-        let words = write_tree_with_contours(depth, &|l, c| grid.any(l, c), case % 2 == 1, &|l, c| {
-            if l == depth {
-                contours.get(&c).copied()
-            } else {
-                None
-            }
-        });
+        let contour_at = |l: u32, c: [u32; 3]| contours.get(&(l, c)).copied();
+        let leaf_contour = |c: [i64; 3]| contour_at(depth, [c[0] as u32, c[1] as u32, c[2] as u32]);
+        let words = write_tree_with_contours(depth, &|l, c| grid.any(l, c), case % 2 == 1, &contour_at);
         let options = CastOptions::default();
         for _ in 0..4000 {
             let o: [f32; 3] = std::array::from_fn(|_| rng.gen_range(-0.5f32..3.5));
@@ -133,7 +154,7 @@ fn random_contours_against_an_f64_slab_model() {
                 if !grid.occupied(c) {
                     return false;
                 }
-                let (a, b) = leaf_interval(grid.n, c, leaf_contour(c), of, df);
+                let (a, b) = leaf_interval(depth, c, &contour_at, of, df);
                 if first_any.is_none() && a <= b {
                     first_any = Some((c, a));
                 }
@@ -170,7 +191,7 @@ fn random_contours_against_an_f64_slab_model() {
             }
             let tie = match got {
                 Some(v) if grid.occupied(v) => {
-                    let (a, b) = leaf_interval(grid.n, v, leaf_contour(v), of, df);
+                    let (a, b) = leaf_interval(depth, v, &contour_at, of, df);
                     b - a >= -tol_t && first_robust.map_or(true, |(_, t)| a <= t + tol_t)
                 }
                 Some(_) => false,
