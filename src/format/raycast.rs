@@ -16,7 +16,7 @@ const EPSILON: f32 = 1.0 / 8_388_608.0;
 /// Mantissa origin of [1,2): `bits(1.0)`.
 const ONE_BITS: u32 = 0x3F80_0000;
 
-/// Errors of the ray cast and the point queries: malformed words, never bad luck.
+/// Errors of the ray cast and the point queries: malformed words or unusable input.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum RaycastError {
     /// A descriptor, far slot or contour word lies outside the buffer.
@@ -38,7 +38,7 @@ pub enum RaycastError {
 pub struct Ray {
     pub o: [f32; 3],
     pub d: [f32; 3],
-    /// Footprint at the origin (octree units); 0 disables the LOD cut-off.
+    /// Footprint at the origin (octree units). With `dir_sz`, 0 disables the LOD cut-off.
     pub orig_sz: f32,
     /// Footprint growth per unit t (octree units).
     pub dir_sz: f32,
@@ -54,7 +54,8 @@ impl Ray {
 /// Switches of the cast.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct CastOptions {
-    /// Apply contour slabs (§6.6). Only meaningful when the descriptors' y words hold them.
+    /// Apply contour slabs (§6.6). Turn off for octrees without contours: their y words
+    /// must then be ignored (§2.2 rule 6).
     pub contours: bool,
     /// Skip redundant stack writes (§7.3, "Push optimisation"). Must be off when the
     /// stack is read after the cast (§9 rule 3).
@@ -95,7 +96,8 @@ pub struct CastResult {
     pub node: u32,
     /// Real child index `c` of the hit voxel within `node`.
     pub child: u32,
-    /// Scale of the hit voxel (edge `2^(scale-23)`); 23 (or more) on a miss.
+    /// Scale of the hit voxel (edge `2^(scale-23)`). 23 when the ray left the root; on an
+    /// iteration-cap miss, the scale the cast had reached.
     pub scale: u32,
     /// Executions of L1. A ray stopped by the cap reports `max_iterations + 1`.
     pub iterations: u32,
