@@ -75,6 +75,12 @@ fn meets_sphere(level: u32, c: [u32; 3], r: f64) -> bool {
     near <= r * r && r * r <= far
 }
 
+/// Nanoseconds this thread has run on a CPU (Linux schedstat), so that throughput can
+/// also be given per CPU second on a machine shared with other work.
+fn thread_cpu_ns() -> Option<u64> {
+    std::fs::read_to_string("/proc/thread-self/schedstat").ok()?.split_whitespace().next()?.parse().ok()
+}
+
 fn normalize(v: [f64; 3]) -> [f64; 3] {
     let l = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
     [v[0] / l, v[1] / l, v[2] / l]
@@ -151,6 +157,7 @@ fn main() {
         iterations += r.iterations as u64;
         max_iter = max_iter.max(r.iterations);
     }
+    let cpu_start = thread_cpu_ns();
     let mut best = f64::INFINITY;
     let mut total = 0.0;
     let mut checksum = 0u64;
@@ -165,7 +172,9 @@ fn main() {
         total += s;
     }
     let n = rays.len() as f64;
+    let cpu_s = cpu_start.zip(thread_cpu_ns()).map(|(a, b)| (b - a) as f64 * 1e-9);
     let mean_rays_s = n * args.passes as f64 / total;
+    let cpu_rays_s = cpu_s.map(|c| n * args.passes as f64 / c);
     let best_rays_s = n / best;
     let mean_iter = iterations as f64 / n;
     println!(
@@ -188,6 +197,9 @@ fn main() {
         mean_iter,
         1e9 / (mean_rays_s * mean_iter)
     );
+    if let Some(c) = cpu_rays_s {
+        println!("per CPU second of this thread: {:.3} M rays/s", c / 1e6);
+    }
     let json = serde_json::json!({
         "bench": "raycast_cpu",
         "scene": args.scene,
@@ -199,6 +211,7 @@ fn main() {
         "threads": 1,
         "rays_per_s": mean_rays_s,
         "rays_per_s_best": best_rays_s,
+        "rays_per_cpu_s": cpu_rays_s,
         "mean_iterations": mean_iter,
         "max_iterations": max_iter,
         "hit_rate": hits as f64 / n,
