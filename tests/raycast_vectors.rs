@@ -1,8 +1,10 @@
 //! The ray-cast test vectors of spec §7.6 on the hand-built trees T1, T1far, T2, T2b, T3.
 //!
 //! Expected values are the spec's table, typed in from it (9 significant digits, which
-//! identify an f32). Floats must agree within 1 ulp; the discrete fields and the
-//! P/W/A/Pop counts exactly.
+//! identify an f32). Everything must agree exactly: the nearest f32 of every printed
+//! float is the cast's result bit for bit (0 ulps), and so are the discrete fields and the
+//! P/W/A/Pop counts. (The spec's tolerances of §10 are for the GPU, not for this
+//! reference against the spec's own float32 transliteration.)
 
 // The spec prints 9 significant digits; keep them as written rather than round them.
 #![allow(clippy::excessive_precision)]
@@ -64,7 +66,7 @@ fn run(words: &[u32], o: [f32; 3], d: [f32; 3], sz: (f32, f32), options: CastOpt
 
 fn check(id: &str, r: &CastResult, e: &Expect) {
     let counts = [r.counters.push, r.counters.stack_writes, r.counters.advance, r.counters.pop];
-    assert!(ulps(r.t, e.t) <= 1, "{id}: t = {:.9} (bits {:#x}), expected {:.9}", r.t, r.t.to_bits(), e.t);
+    assert!(ulps(r.t, e.t) == 0, "{id}: t = {:.9} (bits {:#x}), expected {:.9}", r.t, r.t.to_bits(), e.t);
     assert_eq!(r.scale, e.scale, "{id}: scale");
     assert_eq!(r.iterations, e.iter, "{id}: iterations");
     assert_eq!(counts, e.counts, "{id}: P/W/A/Pop");
@@ -72,7 +74,7 @@ fn check(id: &str, r: &CastResult, e: &Expect) {
         Some((pos, node, c)) => {
             assert!(r.hit, "{id}: expected a hit, got {r:?}");
             for (a, (&got, &want)) in r.pos.iter().zip(pos.iter()).enumerate() {
-                assert!(ulps(got, want) <= 1, "{id}: pos[{a}] = {got:.9}, expected {want:.9}");
+                assert!(ulps(got, want) == 0, "{id}: pos[{a}] = {got:.9}, expected {want:.9}");
             }
             assert_eq!(r.node, node, "{id}: node");
             assert_eq!(r.child, c, "{id}: c");
