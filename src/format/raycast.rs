@@ -5,7 +5,7 @@
 //! contracts on its own), IEEE division, `as f32` conversions (round to nearest, ties to
 //! even). Step names in comments (S1..S7, L1..L7, E1..E3) are the spec's.
 //!
-//! [`cast_ray`] works on octree space ([1,2)^3, t in [0,1], miss = 2.0). The world-space
+//! [`cast_ray`] works on octree space ([1,2)^3, t in `[0, 1]`, miss = 2.0). The world-space
 //! wrapper [`Octree::cast_world`] maps a world ray onto it and back.
 
 use super::{Cube, Octree};
@@ -398,15 +398,15 @@ pub struct WorldHit {
     pub voxel: [u32; 3],
     /// Level of the hit voxel below the root (`23 - scale`).
     pub level: u32,
-    /// The octree-space cast it came from (t in [0,1], 2.0 on a miss).
+    /// The octree-space cast it came from (t in `[0, 1]`, 2.0 on a miss).
     pub octree: CastResult,
 }
 
 /// How a world ray becomes an octree ray in [`Octree::cast_world`].
 ///
-/// The octree cast only looks at t in [0,1]. The world direction is normalised and,
+/// The octree cast only looks at t in `[0, 1]`. The world direction is normalised and,
 /// in octree space, scaled to length `span = |o - centre| + √3`, which is at least the
-/// distance from the origin to the farthest point of the cube, so [0,1] covers the whole
+/// distance from the origin to the farthest point of the cube, so `[0, 1]` covers the whole
 /// cube crossing. World distance is then `t_world = t_octree · span · cube.size`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct WorldRayMapping {
