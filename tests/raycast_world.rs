@@ -246,3 +246,37 @@ fn queries_follow_the_spec_trees() {
     // A pointer out of the buffer is an error.
     assert!(matches!(occupied(&w[..10], 2, [1.6, 1.7, 1.5]), Err(RaycastError::OutOfBounds { .. })));
 }
+
+#[test]
+fn recorded_stack_is_the_path_of_the_hit_point() {
+    // Without the push optimisation, stack entry k (k above the hit's scale) holds the
+    // parent descriptor of the hit's ancestor at scale k, which is what the attribute
+    // fallback walk of §5.4 relies on. The point query finds the same descriptors from
+    // the hit position alone.
+    use esvo::format::raycast::{cast_ray_with_stack, CastOptions, Ray};
+    let grid = random_grid(6, 0.02, 31);
+    for far in [false, true] {
+        let tree = octree(&grid, CUBE, far);
+        let options = CastOptions { push_optimisation: false, ..CastOptions::default() };
+        let mut rng = Pcg64::seed_from_u64(32);
+        let mut checked = 0;
+        for _ in 0..3000 {
+            let o: [f32; 3] = std::array::from_fn(|_| rng.gen_range(-0.5f32..3.5));
+            let d: [f32; 3] = std::array::from_fn(|a| (rng.gen_range(1.0f32..2.0) - o[a]) * 3.0);
+            let (r, stack) = cast_ray_with_stack(&tree.words, 0, &Ray::new(o, d), &options).expect("cast");
+            if !r.hit {
+                continue;
+            }
+            checked += 1;
+            let at = |scale: u32| {
+                voxel_at(&tree.words, 0, r.pos, 23 - scale).expect("query").expect("on the path")
+            };
+            let hit = at(r.scale);
+            assert_eq!((hit.node, hit.child), (r.node, r.child));
+            for k in r.scale + 1..23 {
+                assert_eq!(stack[k as usize].node, at(k).node, "stack entry {k}");
+            }
+        }
+        assert!(checked > 500, "only {checked} hits");
+    }
+}
