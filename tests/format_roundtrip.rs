@@ -158,6 +158,22 @@ fn blocks_relocate() {
     }
 }
 
+/// The contour reader path on the hand-made tree T2 of spec §7.6: root at dword 2 with
+/// one leaf child 0 carrying the contour word at dword 6 (contourPtr 4, mask {0}).
+#[test]
+fn contour_reader_path() {
+    let set = set_from(1, [0]);
+    let mut t = build(&set, &BuildOptions::default()).unwrap();
+    assert_eq!(t.contour_word(t.root, 0).unwrap(), None);
+    assert_eq!(t.words[t.root as usize], 0x0000_0100);
+    t.words[t.root as usize + 1] = 0x0000_0401;
+    t.words[t.root as usize + 4] = 0x0201_F000;
+    assert_eq!(t.contour_word(t.root, 0).unwrap(), Some(0x0201_F000));
+    assert_eq!(t.contour_word(t.root, 1).unwrap(), None);
+    let d = esvo::format::contour::decode_contour(0x0201_F000);
+    assert_eq!(d.normal, [31.0, 0.0, 0.0]);
+}
+
 #[test]
 fn lod_filter_by_hand() {
     // Depth 2: two leaves in root child 0 (children 0 and 1 of it), one in root child 7.

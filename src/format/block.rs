@@ -28,14 +28,6 @@ pub fn place_group(o: u32, n: u32, node_align: u32) -> (u32, u32) {
     (start, round_up(start + n, node_align))
 }
 
-/// The three attachment slots of a block in the order the builder writes them.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct AttachInfo {
-    pub kind: u32,
-    /// Data start relative to the BlockInfo (dwords).
-    pub ptr: i32,
-}
-
 /// Write the page headers of the node area `[0, block_info_ofs)` of a block whose words
 /// start at `block[0]`: `block[2048k] = block_info_ofs − 2048k`, `block[2048k + 1] = 0`.
 pub fn write_page_headers(block: &mut [u32], block_info_ofs: u32) {

@@ -127,6 +127,21 @@ impl Octree {
         }
     }
 
+    /// The contour word of child `c` of the descriptor at dword `n` (§2.3):
+    /// `words[n + (y >> 8) + popc(contourMask & ((1 << c) − 1))]`, read through the
+    /// shifted y as the ray cast does. `None` when the child has no contour. The builder
+    /// writes no contours yet (y = 0), so this returns `None` on its trees.
+    pub fn contour_word(&self, n: u32, c: u32) -> Result<Option<u32>, WalkError> {
+        let y = *self.words.get(n as usize + 1).ok_or(WalkError::OutOfBounds(n))?;
+        let m = y << (7 - (c & 7));
+        if m & 0x80 == 0 {
+            return Ok(None);
+        }
+        let i = n as u64 + (y >> 8) as u64 + (m & 0x7F).count_ones() as u64;
+        let i = u32::try_from(i).map_err(|_| WalkError::OutOfBounds(u32::MAX))?;
+        Ok(Some(*self.words.get(i as usize).ok_or(WalkError::OutOfBounds(i))?))
+    }
+
     /// Visit every occupied voxel (internal voxels and leaves) in depth-first child order,
     /// reading the words as the ray cast does.
     pub fn for_each_voxel(&self, mut f: impl FnMut(&VoxelRef)) -> Result<(), WalkError> {
