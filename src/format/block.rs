@@ -86,7 +86,7 @@ pub fn chain(words: &[u32], n: u32, slot: u32) -> Result<Chain, LookupError> {
 
 /// The palette value `(colour, raw normal)` of child `c` of the descriptor at dword `n`,
 /// read exactly as the GPU shading fetch does (§4.6): page header → BlockInfo →
-/// AttachInfo[1] → PaletteNode → value. `Ok(None)` when slot 1 is not a palette or the
+/// AttachInfo\[1\] → PaletteNode → value. `Ok(None)` when slot 1 is not a palette or the
 /// node has no value for `c` (the caller then walks up the stack, §5.4).
 pub fn lookup_palette(words: &[u32], n: u32, c: u32) -> Result<Option<(u32, u32)>, LookupError> {
     let ch = chain(words, n, ATTACH_SLOT_ATTRIB)?;

@@ -9,17 +9,17 @@ pub const MAX_NEAR_QWORDS: u32 = 0x7FFF;
 /// The fields of one child descriptor, decoded.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct Descriptor {
-    /// x[31:17]: qwords to the first child descriptor (far = false) or to the far slot.
+    /// `x[31:17]`: qwords to the first child descriptor (far = false) or to the far slot.
     pub child_ptr: u32,
-    /// x[16]: `child_ptr` points at a far slot.
+    /// `x[16]`: `child_ptr` points at a far slot.
     pub far: bool,
-    /// x[15:8]: bit c set when child c exists.
+    /// `x[15:8]`: bit c set when child c exists.
     pub valid_mask: u8,
-    /// x[7:0]: bit c set when child c has its own descriptor.
+    /// `x[7:0]`: bit c set when child c has its own descriptor.
     pub non_leaf_mask: u8,
-    /// y[31:8]: dwords from this descriptor to the first contour word (24 bits).
+    /// `y[31:8]`: dwords from this descriptor to the first contour word (24 bits).
     pub contour_ptr: u32,
-    /// y[7:0]: bit c set when child c has a contour word.
+    /// `y[7:0]`: bit c set when child c has a contour word.
     pub contour_mask: u8,
 }
 
