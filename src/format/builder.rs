@@ -52,7 +52,9 @@
 //! through the attribute pass. Nothing is held per leaf. Level arrays grow by doubling,
 //! so their capacity can reach twice the figure above, but they are freed before the
 //! output is allocated. Largest sum: output + topology + 4 bytes per node (assembly).
-//! The benchmark (`benches/format.rs`) measures it.
+//! The benchmark (`benches/format.rs`) measures it: on a one-voxel sphere shell the heap
+//! peak is 1.38–1.41× the output in palette mode and 1.14× in compact mode (output
+//! ≈ 16.6 and 12.3 bytes per leaf).
 
 use super::attrib::{
     encode_compact, encode_palette_node, filter_compact, filter_palette, palette_value, MAX_PALETTE_PTR,

@@ -250,6 +250,21 @@ mod tests {
         assert_eq!(child_base(&words, 99), Err(AddressError::NodeOutOfBounds(99)));
     }
 
+    /// The shifted form agrees with the direct mask reading for every mask pair and c
+    /// (the pointer bits above never reach bit 15 after a shift of at most 7).
+    #[test]
+    fn shifted_equals_direct_masks_exhaustively() {
+        for masks in 0..=0xFFFFu32 {
+            let x = 0xABCD_0000 | masks;
+            for c in 0..8 {
+                let s = shifted(x, c);
+                assert_eq!(s.valid, (x >> (8 + c)) & 1 == 1);
+                assert_eq!(s.non_leaf, (x >> c) & 1 == 1);
+                assert_eq!(s.rank, rank(x as u8, c));
+            }
+        }
+    }
+
     #[test]
     fn decode_encode_identity_on_fields() {
         let d = Descriptor {
