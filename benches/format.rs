@@ -19,7 +19,13 @@
 //! machine is shared) and per wall second. The set exists before the peak counter is
 //! reset, so the peak is the builder's own (working set + output).
 //!
-//! Usage: `cargo bench --bench format [-- DEPTHS]`, e.g. `-- 10,11`.
+//! With `--scene NAME` the source is a built-in scene instead (`esvo::scene::by_name`),
+//! streamed straight into the builder without a stream cut: a scene at depth 14 does not
+//! fit in memory as a voxel list. `build()` reads its source twice, so for scenes the
+//! generator's time (measured alone in a counting pass) is subtracted to give the
+//! builder's own throughput, and the peak includes the generator's buffers.
+//!
+//! Usage: `cargo bench --bench format [-- DEPTHS] [--scene NAME]`, e.g. `-- 10,11`.
 
 use esvo::format::{
     build, morton_encode, AttributeMode, Attributes, BuildError, BuildOptions, LeafVoxel, VoxelSet,
@@ -189,26 +195,46 @@ fn reset_peak() -> u64 {
     live as u64
 }
 
-fn child(depth: u32, mode: &str, max_voxels: u64) -> Result<(), String> {
+fn child(depth: u32, mode: &str, max_voxels: u64, scene: Option<&str>) -> Result<(), String> {
     let attributes = if mode == "compact" { AttributeMode::Compact } else { AttributeMode::Palette };
-    let shell = Shell { depth, max_voxels, half: half_thickness() };
-    let t = Instant::now();
-    let mut voxels = Vec::new();
-    shell
-        .visit(&mut |v| {
-            voxels.push(v);
-            Ok(())
-        })
-        .map_err(|e| e.to_string())?;
-    let t_source = t.elapsed().as_secs_f64();
-    let set = VoxelSet::new(depth, voxels);
-    let base = reset_peak();
-    let cpu0 = cpu_seconds();
-    let t = Instant::now();
-    let tree = build(&set, &BuildOptions { attributes, ..Default::default() }).map_err(|e| e.to_string())?;
-    let t_build = t.elapsed().as_secs_f64();
-    let cpu_build = cpu_seconds() - cpu0;
-    let peak = heap_peak() - base;
+    let options = BuildOptions { attributes, ..Default::default() };
+    let (tree, t_source, t_build, cpu_build, peak, base) = match scene {
+        None => {
+            let shell = Shell { depth, max_voxels, half: half_thickness() };
+            let t = Instant::now();
+            let mut voxels = Vec::new();
+            shell
+                .visit(&mut |v| {
+                    voxels.push(v);
+                    Ok(())
+                })
+                .map_err(|e| e.to_string())?;
+            let t_source = t.elapsed().as_secs_f64();
+            let set = VoxelSet::new(depth, voxels);
+            let base = reset_peak();
+            let cpu0 = cpu_seconds();
+            let t = Instant::now();
+            let tree = build(&set, &options).map_err(|e| e.to_string())?;
+            let t_build = t.elapsed().as_secs_f64();
+            (tree, t_source, t_build, cpu_seconds() - cpu0, heap_peak() - base, base)
+        }
+        Some(name) => {
+            let scene = esvo::scene::by_name(name, depth).map_err(|e| e.to_string())?;
+            // One counting pass times the generator alone.
+            let (t, cpu0) = (Instant::now(), cpu_seconds());
+            scene.visit(&mut |_| Ok(())).map_err(|e| e.to_string())?;
+            let (t_source, cpu_source) = (t.elapsed().as_secs_f64(), cpu_seconds() - cpu0);
+            let base = reset_peak();
+            let cpu0 = cpu_seconds();
+            let t = Instant::now();
+            let tree = build(scene.as_ref(), &BuildOptions { cube: scene.cube(), ..options })
+                .map_err(|e| e.to_string())?;
+            // The builder visits the source twice; what remains is the builder's own time.
+            let t_build = (t.elapsed().as_secs_f64() - 2.0 * t_source).max(1e-3);
+            let cpu_build = (cpu_seconds() - cpu0 - 2.0 * cpu_source).max(1e-2);
+            (tree, t_source, t_build, cpu_build, heap_peak() - base, base)
+        }
+    };
     let s = &tree.stats;
     let compact_bytes =
         tree.compact.as_ref().map_or(0, |c| 4 * c.base.len() as u64 + 5 * c.records.len() as u64);
@@ -247,10 +273,11 @@ fn main() {
     let args: Vec<String> = std::env::args().collect();
     let max_voxels: u64 =
         std::env::var("ESVO_BENCH_MAX_VOXELS").ok().and_then(|v| v.parse().ok()).unwrap_or(40_000_000);
+    let scene = args.iter().position(|a| a == "--scene").and_then(|i| args.get(i + 1)).cloned();
     if let Some(i) = args.iter().position(|a| a == "--child") {
         let depth = args.get(i + 1).and_then(|d| d.parse().ok()).unwrap_or(10);
         let mode = args.get(i + 2).map_or("palette", |s| s.as_str());
-        if let Err(e) = child(depth, mode, max_voxels) {
+        if let Err(e) = child(depth, mode, max_voxels, scene.as_deref()) {
             eprintln!("bench child failed: {e}");
             std::process::exit(1);
         }
@@ -269,7 +296,13 @@ fn main() {
             std::process::exit(1);
         }
     };
-    println!("sphere shell (half thickness {} voxel), stream cut at {max_voxels} voxels", half_thickness());
+    match &scene {
+        Some(name) => println!("scene '{name}', streamed into the builder"),
+        None => println!(
+            "sphere shell (half thickness {} voxel), stream cut at {max_voxels} voxels",
+            half_thickness()
+        ),
+    }
     println!(
         "{:>5} {:>8} {:>11} {:>10} {:>7} {:>13} {:>13} {:>13} {:>10} {:>10} {:>9} {:>10} {:>6}",
         "depth",
@@ -289,7 +322,12 @@ fn main() {
     let mut lines = Vec::new();
     for &depth in &depths {
         for mode in ["palette", "compact"] {
-            let out = Command::new(&exe).arg("--child").arg(depth.to_string()).arg(mode).output();
+            let mut cmd = Command::new(&exe);
+            cmd.arg("--child").arg(depth.to_string()).arg(mode);
+            if let Some(name) = &scene {
+                cmd.arg("--scene").arg(name);
+            }
+            let out = cmd.output();
             let line = match out {
                 Ok(o) if o.status.success() => String::from_utf8_lossy(&o.stdout).trim().to_string(),
                 Ok(o) => {
