@@ -1,0 +1,51 @@
+#version 460
+// Shadow and ambient-occlusion rays from the primary G-buffer (esvo-format.md §8.3), traced
+// afterwards by trace.comp like any other rays. Pixels without a hit get empty rays.
+#extension GL_GOOGLE_include_directive : require
+
+layout(local_size_x = 64) in;
+
+#include "frame.glsl"
+#include "attrib.glsl"
+
+layout(std430, binding = 1) readonly buffer Primary { Ray primary_rays[]; };
+layout(std430, binding = 2) readonly buffer PrimaryHits { uvec4 primary_hits[]; };
+layout(std430, binding = 3) writeonly buffer ShadowRays { Ray shadow_rays[]; };
+layout(std430, binding = 4) writeonly buffer AoRays { Ray ao_rays[]; };
+
+void main() {
+    uint i = gl_GlobalInvocationID.x;
+    if (i >= frame.size.z) return;
+    uint ao_count = frame.size.w;
+    GHit h = unpack_hit(primary_hits[i]);
+    Ray r = primary_rays[i];
+    if (h.t > 1.0 || r.dir_sz.xyz == vec3(0.0)) {
+        shadow_rays[i] = Ray(vec4(0.0), vec4(0.0));
+        for (uint k = 0u; k < ao_count; k++) ao_rays[i * ao_count + k] = Ray(vec4(0.0), vec4(0.0));
+        return;
+    }
+    vec3 n_face = face_normal(h.face);
+    vec3 n = shading_normal(h.node, h.child, n_face);
+    // Step off the surface by a small fraction of the hit voxel so that secondary rays
+    // start in the empty neighbour the primary ray came through.
+    float edge = uintBitsToFloat((h.scale + 127u - S_MAX) << 23);
+    vec3 p = r.origin_sz.xyz + h.t * r.dir_sz.xyz + n_face * (edge * 0.05 + 1e-6);
+
+    // Shadow ray toward the sun; length 3 leaves the unit cube from anywhere inside.
+    shadow_rays[i] = Ray(vec4(p, 0.0), vec4(frame.sun_dir.xyz * 3.0, 0.0));
+
+    // Cosine-weighted hemisphere around the shading normal, kept above the face plane.
+    vec3 t0 = abs(n.x) > 0.5 ? vec3(0.0, 1.0, 0.0) : vec3(1.0, 0.0, 0.0);
+    vec3 b1 = normalize(cross(n, t0));
+    vec3 b2 = cross(n, b1);
+    for (uint k = 0u; k < ao_count; k++) {
+        uint s = hash_u32(i * 0x9E3779B9u + k * 0x85EBCA6Bu + frame.mode.z);
+        float u1 = float(s & 0xFFFFu) / 65536.0;
+        float u2 = float(s >> 16) / 65536.0;
+        float rad = sqrt(u1);
+        float phi = 6.2831853 * u2;
+        vec3 dir = b1 * (rad * cos(phi)) + b2 * (rad * sin(phi)) + n * sqrt(max(0.0, 1.0 - u1));
+        if (dot(dir, n_face) < 0.0) dir = reflect(dir, n_face);
+        ao_rays[i * ao_count + k] = Ray(vec4(p, 0.0), vec4(dir * frame.ground_colour.w, 0.0));
+    }
+}

@@ -1,0 +1,62 @@
+#version 460
+// Deferred shading: reads the minimal G-buffer of the primary rays and the hits of their
+// shadow and AO rays, fetches attributes only for hits, and writes the output image
+// (tone mapped, sRGB encoded) plus the depth and normal AOVs. CPU twin: render::shade.
+#extension GL_GOOGLE_include_directive : require
+
+layout(local_size_x = 64) in;
+
+#include "frame.glsl"
+#include "attrib.glsl"
+
+layout(std430, binding = 1) readonly buffer Primary { Ray primary_rays[]; };
+layout(std430, binding = 2) readonly buffer PrimaryHits { uvec4 primary_hits[]; };
+layout(std430, binding = 3) readonly buffer ShadowHits { uvec4 shadow_hits[]; };
+layout(std430, binding = 4) readonly buffer AoHits { uvec4 ao_hits[]; };
+layout(std430, binding = 5) writeonly buffer Aov { vec4 aov[]; }; // per pixel: normal xyz, depth
+layout(rgba8, binding = 6) uniform writeonly image2D out_image;
+
+#include "pixel_order.glsl"
+#include "shading.glsl"
+
+void main() {
+    uint i = gl_GlobalInvocationID.x;
+    if (i >= frame.size.z) return;
+    uvec2 px;
+    if (!pixel_of_ray(i, frame.size.x, frame.size.y, px)) return;
+
+    Ray r = primary_rays[i];
+    GHit h = unpack_hit(primary_hits[i]);
+    uint pixel = px.y * frame.size.x + px.x;
+    vec3 dir = r.dir_sz.xyz;
+
+    if (h.t > 1.0) {
+        aov[pixel] = vec4(0.0, 0.0, 0.0, uintBitsToFloat(0x7F800000u)); // depth +inf on a miss
+        vec3 c = frame.mode.x == SHADING_ITERATIONS ? heatmap(h.iter) : sky(normalize(dir));
+        if (frame.mode.x == SHADING_ALBEDO || frame.mode.x == SHADING_NORMAL || frame.mode.x == SHADING_DEPTH) c = vec3(0.0);
+        imageStore(out_image, ivec2(px), vec4(output_encode(c, frame.mode.x), 1.0));
+        return;
+    }
+
+    vec3 n_face = face_normal(h.face);
+    vec3 albedo, n;
+    fetch_attributes(h.node, h.child, n_face, albedo, n);
+    float depth = h.t * length(dir) * frame.up.w;
+    aov[pixel] = vec4(n, depth);
+
+    vec3 c;
+    if (frame.mode.x == SHADING_ALBEDO) c = albedo;
+    else if (frame.mode.x == SHADING_NORMAL) c = n * 0.5 + 0.5;
+    else if (frame.mode.x == SHADING_DEPTH) c = vec3(1.0 / (1.0 + depth));
+    else if (frame.mode.x == SHADING_ITERATIONS) c = heatmap(h.iter);
+    else {
+        float visible = uintBitsToFloat(shadow_hits[i].x) > 1.0 ? 1.0 : 0.0;
+        uint open = 0u;
+        for (uint k = 0u; k < frame.size.w; k++) {
+            if (uintBitsToFloat(ao_hits[i * frame.size.w + k].x) > 1.0) open++;
+        }
+        float ao = frame.size.w == 0u ? 1.0 : float(open) / float(frame.size.w);
+        c = lighting(albedo, n, visible, ao);
+    }
+    imageStore(out_image, ivec2(px), vec4(output_encode(c, frame.mode.x), 1.0));
+}

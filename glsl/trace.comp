@@ -1,0 +1,38 @@
+#version 460
+// Trace a buffer of rays through the octree (esvo-format.md §7). Every ray type goes
+// through this kernel; the ray order (binning) is the caller's.
+#extension GL_EXT_buffer_reference : require
+#extension GL_EXT_buffer_reference_uvec2 : require
+#extension GL_GOOGLE_include_directive : require
+
+layout(local_size_x = 64) in;
+
+layout(buffer_reference, std430, buffer_reference_align = 4) readonly buffer Words { uint w[]; };
+
+layout(push_constant) uniform Push {
+    uvec2 words_addr;   // device address of the node buffer (8 KiB aligned)
+    uint root;          // dword index of the root descriptor
+    uint ray_count;
+} pc;
+
+struct Ray { vec4 origin_sz; vec4 dir_sz; };
+layout(std430, binding = 0) readonly buffer Rays { Ray rays[]; };
+layout(std430, binding = 1) writeonly buffer Hits { uvec4 hits[]; };
+
+uint esvo_word(uint i) { return Words(pc.words_addr).w[i]; }
+
+#include "raycast.glsl"
+
+void main() {
+    uint i = gl_GlobalInvocationID.x;
+    if (i >= pc.ray_count) return;
+    Ray ray = rays[i];
+    // A zero direction marks an empty slot (a pixel without a hit, a thread past the image).
+    if (ray.dir_sz.xyz == vec3(0.0)) {
+        hits[i] = uvec4(floatBitsToUint(2.0), 0u, (31u << 3) | (6u << 8), 0u);
+        return;
+    }
+    CastResult r = esvo_cast(ray.origin_sz.xyz, ray.dir_sz.xyz, ray.origin_sz.w, ray.dir_sz.w, pc.root);
+    // The minimal G-buffer record: t, leaf reference (node, child), scale, face, iterations.
+    hits[i] = uvec4(floatBitsToUint(r.t), r.node, r.child | (uint(min(r.scale, 31)) << 3) | (r.face << 8), r.iter);
+}
