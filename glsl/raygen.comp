@@ -4,7 +4,7 @@
 // write empty rays (zero direction), which trace.comp skips.
 #extension GL_GOOGLE_include_directive : require
 
-layout(local_size_x = 64) in;
+layout(local_size_x = WORKGROUP_SIZE) in;
 
 #include "frame.glsl"
 #include "pixel_order.glsl"

@@ -3,7 +3,7 @@
 // afterwards by trace.comp like any other rays. Pixels without a hit get empty rays.
 #extension GL_GOOGLE_include_directive : require
 
-layout(local_size_x = 64) in;
+layout(local_size_x = WORKGROUP_SIZE) in;
 
 #include "frame.glsl"
 #include "attrib.glsl"

@@ -4,7 +4,7 @@
 // (tone mapped, sRGB encoded) plus the depth and normal AOVs. CPU twin: render::shade.
 #extension GL_GOOGLE_include_directive : require
 
-layout(local_size_x = 64) in;
+layout(local_size_x = WORKGROUP_SIZE) in;
 
 #include "frame.glsl"
 #include "attrib.glsl"

@@ -1,16 +1,18 @@
 #version 460
+// variants: contours=ESVO_CONTOURS
 // Trace a buffer of rays through the octree (esvo-format.md §7). Every ray type goes
-// through this kernel; the ray order (binning) is the caller's.
+// through this kernel; the ray order (binning) is the caller's. The `contours` variant is
+// selected for octrees that carry contours.
 #extension GL_EXT_buffer_reference : require
 #extension GL_EXT_buffer_reference_uvec2 : require
 #extension GL_GOOGLE_include_directive : require
 
-layout(local_size_x = 64) in;
+layout(local_size_x = WORKGROUP_SIZE) in;
 
 layout(buffer_reference, std430, buffer_reference_align = 4) readonly buffer Words { uint w[]; };
 
 layout(push_constant) uniform Push {
-    uvec2 words_addr;   // device address of the node buffer (8 KiB aligned)
+    uvec2 words_addr;   // device address of the node buffer (8 KiB aligned, §4.8)
     uint root;          // dword index of the root descriptor
     uint ray_count;
 } pc;
@@ -24,15 +26,17 @@ uint esvo_word(uint i) { return Words(pc.words_addr).w[i]; }
 #include "raycast.glsl"
 
 void main() {
-    uint i = gl_GlobalInvocationID.x;
+    // 2-D grid of workgroups: large ray buffers exceed the x limit of one dispatch.
+    uint i = (gl_WorkGroupID.y * gl_NumWorkGroups.x + gl_WorkGroupID.x) * WORKGROUP_SIZE + gl_LocalInvocationID.x;
     if (i >= pc.ray_count) return;
     Ray ray = rays[i];
     // A zero direction marks an empty slot (a pixel without a hit, a thread past the image).
     if (ray.dir_sz.xyz == vec3(0.0)) {
-        hits[i] = uvec4(floatBitsToUint(2.0), 0u, (31u << 3) | (6u << 8), 0u);
+        hits[i] = uvec4(floatBitsToUint(2.0), 0u, (31u << GBUF_SCALE_SHIFT) | (FACE_NONE << GBUF_FACE_SHIFT), 0u);
         return;
     }
     CastResult r = esvo_cast(ray.origin_sz.xyz, ray.dir_sz.xyz, ray.origin_sz.w, ray.dir_sz.w, pc.root);
     // The minimal G-buffer record: t, leaf reference (node, child), scale, face, iterations.
-    hits[i] = uvec4(floatBitsToUint(r.t), r.node, r.child | (uint(min(r.scale, 31)) << 3) | (r.face << 8), r.iter);
+    hits[i] = uvec4(floatBitsToUint(r.t), r.node,
+                    r.child | (uint(min(r.scale, 31)) << GBUF_SCALE_SHIFT) | (r.face << GBUF_FACE_SHIFT), r.iter);
 }

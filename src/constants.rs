@@ -44,6 +44,17 @@ pub const DESC_VALID_SHIFT: u32 = 8;
 pub const DESC_CONTOUR_PTR_SHIFT: u32 = 8;
 /// Size of one compact leaf record in bytes (YCoCg 8:8:8, octahedral normal 2x8, material).
 pub const COMPACT_RECORD_BYTES: u32 = 5;
+/// Invocations per workgroup of the render kernels (raygen, trace, secondary, shade).
+pub const WORKGROUP_SIZE: u32 = 64;
+/// Workgroups along x of one 2-D trace dispatch (`maxComputeWorkGroupCount[0]` is 65535 on
+/// lavapipe): larger ray buffers spill into y.
+pub const TRACE_GROUPS_X: u32 = 32768;
+/// G-buffer record word z: child index in bits 0..2, scale from this bit (5 bits) ...
+pub const GBUF_SCALE_SHIFT: u32 = 3;
+/// ... and the entered face from this bit (3 bits: axis*2 + negative-normal, 6 = none).
+pub const GBUF_FACE_SHIFT: u32 = 8;
+/// Face code of a hit whose entry face is unknown (origin inside the voxel, contour).
+pub const FACE_NONE: u32 = 6;
 
 /// Every constant above, by the name the shaders see (`#define NAME VALUEu`).
 pub const SHARED_CONSTANTS: &[(&str, u32)] = &[
@@ -66,6 +77,11 @@ pub const SHARED_CONSTANTS: &[(&str, u32)] = &[
     ("DESC_VALID_SHIFT", DESC_VALID_SHIFT),
     ("DESC_CONTOUR_PTR_SHIFT", DESC_CONTOUR_PTR_SHIFT),
     ("COMPACT_RECORD_BYTES", COMPACT_RECORD_BYTES),
+    ("WORKGROUP_SIZE", WORKGROUP_SIZE),
+    ("TRACE_GROUPS_X", TRACE_GROUPS_X),
+    ("GBUF_SCALE_SHIFT", GBUF_SCALE_SHIFT),
+    ("GBUF_FACE_SHIFT", GBUF_FACE_SHIFT),
+    ("FACE_NONE", FACE_NONE),
 ];
 
 /// `(name, value)` pairs as GLSL macro definitions (`value` carries the `u` suffix).

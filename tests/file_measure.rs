@@ -10,7 +10,12 @@ fn file_throughput() {
     let dir = tempfile::tempdir().expect("tempdir");
     for mode in [AttributeMode::Palette, AttributeMode::Compact] {
         let s = esvo::scene::by_name("default", depth).expect("scene");
-        let opts = BuildOptions { attributes: mode, cube: s.cube(), source_name: "default".into(), ..Default::default() };
+        let opts = BuildOptions {
+            attributes: mode,
+            cube: s.cube(),
+            source_name: "default".into(),
+            ..Default::default()
+        };
         let o = build(s.as_ref(), &opts).expect("build");
         let path = dir.path().join("m.esvo");
         let t = Instant::now();

@@ -34,7 +34,7 @@ struct Ray { vec4 origin_sz; vec4 dir_sz; };
 // Decoded G-buffer record written by trace.comp.
 struct GHit { float t; uint node; uint child; uint scale; uint face; uint iter; };
 GHit unpack_hit(uvec4 h) {
-    return GHit(uintBitsToFloat(h.x), h.y, h.z & 7u, (h.z >> 3) & 31u, (h.z >> 8) & 7u, h.w);
+    return GHit(uintBitsToFloat(h.x), h.y, h.z & 7u, (h.z >> GBUF_SCALE_SHIFT) & 31u, (h.z >> GBUF_FACE_SHIFT) & 7u, h.w);
 }
 
 vec3 face_normal(uint face) {

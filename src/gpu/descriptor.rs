@@ -38,6 +38,9 @@ pub enum Resource<'a> {
         size: u64,
     },
     Image(&'a StorageImage),
+    /// A host's storage-image view (2D, format matching the shader, `STORAGE` usage), used
+    /// in `GENERAL` layout. The host keeps the view alive while the set is used.
+    HostImageView(vk::ImageView),
 }
 
 /// A set layout for compute shaders: binding `i` is `bindings[i]`, one descriptor each.
@@ -194,16 +197,26 @@ impl DescriptorPool {
                     }
                     buffer_infos.push((i, vk::DescriptorBufferInfo { buffer: b.raw(), offset, range: size }));
                 }
-                Resource::Image(img) => {
-                    ctx.same_device(img.context())?;
+                Resource::Image(_) | Resource::HostImageView(_) => {
+                    let view = match *res {
+                        Resource::Image(img) => {
+                            ctx.same_device(img.context())?;
+                            img.view()
+                        }
+                        Resource::HostImageView(v) => v,
+                        _ => vk::ImageView::null(),
+                    };
                     if *kind != BindingKind::StorageImage {
                         return Err(bad("an image for a buffer binding"));
+                    }
+                    if view == vk::ImageView::null() {
+                        return Err(bad("a null image view"));
                     }
                     image_infos.push((
                         i,
                         vk::DescriptorImageInfo {
                             sampler: vk::Sampler::null(),
-                            image_view: img.view(),
+                            image_view: view,
                             image_layout: vk::ImageLayout::GENERAL,
                         },
                     ));

@@ -300,6 +300,30 @@ impl<'a> Recorder<'a> {
         Ok(())
     }
 
+    /// Writes `data` (at most 65536 bytes, a multiple of 4) at `offset` (a multiple of 4)
+    /// into `dst` as a transfer command (`vkCmdUpdateBuffer`): per-frame constants recorded
+    /// into the command buffer itself, so no host write races the GPU.
+    pub fn update_buffer(&mut self, dst: &Buffer, offset: u64, data: &[u8]) -> GpuResult<()> {
+        self.ctx.same_device(dst.context())?;
+        let len = data.len() as u64;
+        if len == 0
+            || len > 65536
+            || len % 4 != 0
+            || offset % 4 != 0
+            || offset.saturating_add(len) > dst.size()
+        {
+            return Err(GpuError::InvalidArgument(format!(
+                "update of {len} bytes at {offset} in `{}` ({} bytes)",
+                dst.name(),
+                dst.size()
+            )));
+        }
+        // SAFETY: recording outside a render pass; live buffer with TRANSFER_DST usage
+        // (always added); size and offset checked against the limits above.
+        unsafe { self.ctx.device().cmd_update_buffer(self.cmd, dst.raw(), offset, data) };
+        Ok(())
+    }
+
     /// Copies `size` bytes from the start of `src` to the start of `dst`.
     pub fn copy_buffer(&mut self, src: &Buffer, dst: &Buffer, size: u64) -> GpuResult<()> {
         self.ctx.same_device(src.context())?;

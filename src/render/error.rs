@@ -1,0 +1,23 @@
+//! Errors of the render layer.
+
+use crate::gpu::GpuError;
+
+/// Everything that can go wrong while uploading a scene, recording or reading a frame.
+#[derive(Debug, thiserror::Error)]
+pub enum RenderError {
+    #[error(transparent)]
+    Gpu(#[from] GpuError),
+    #[error(transparent)]
+    Camera(#[from] super::camera::CameraError),
+    /// The device lacks something the renderer needs.
+    #[error("{0}")]
+    Unsupported(String),
+    /// An argument out of range (image size, ray count, ...).
+    #[error("{0}")]
+    InvalidArgument(String),
+    /// Writing an image or AOV file failed.
+    #[error("{path}: {reason}")]
+    Output { path: String, reason: String },
+}
+
+pub type RenderResult<T> = Result<T, RenderError>;

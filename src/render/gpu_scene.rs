@@ -1,0 +1,164 @@
+//! An octree on the GPU: the runtime words verbatim (reached through a buffer device
+//! address, so pools above the 128 MiB binding limit of lavapipe work) and, in the compact
+//! attribute mode, its two parallel arrays.
+
+use super::error::{RenderError, RenderResult};
+use crate::constants::PAGE_BYTES;
+use crate::format::{AttributeMode, Cube, Octree};
+use crate::gpu::ash::vk;
+use crate::gpu::{Buffer, GpuContext, MemoryKind};
+
+/// Usage of every buffer the shaders reach by address.
+const ADDRESSED: vk::BufferUsageFlags = vk::BufferUsageFlags::from_raw(
+    vk::BufferUsageFlags::STORAGE_BUFFER.as_raw() | vk::BufferUsageFlags::SHADER_DEVICE_ADDRESS.as_raw(),
+);
+
+/// An uploaded octree. Its buffers must outlive every frame recorded with it.
+pub struct GpuScene {
+    words: Buffer,
+    words_addr: u64,
+    base: Option<(Buffer, u64)>,
+    records: Option<(Buffer, u64)>,
+    root: u32,
+    depth: u32,
+    cube: Cube,
+    attributes: AttributeMode,
+    has_contours: bool,
+    word_count: usize,
+}
+
+impl GpuScene {
+    /// Uploads `octree` (one submission per buffer). Needs `bufferDeviceAddress`.
+    pub fn upload(ctx: &GpuContext, octree: &Octree) -> RenderResult<Self> {
+        if !ctx.info().has("bufferDeviceAddress") {
+            return Err(RenderError::Unsupported(format!(
+                "device '{}' has no bufferDeviceAddress (enabled): the ray cast reads the node pool by address",
+                ctx.info().name
+            )));
+        }
+        if octree.words.is_empty() {
+            return Err(RenderError::InvalidArgument("the octree has no words".into()));
+        }
+        let (words, words_addr) = upload_aligned(ctx, "esvo nodes", &octree.words, PAGE_BYTES as u64)?;
+        let (base, records) = match (&octree.attributes, &octree.compact) {
+            (AttributeMode::Compact, Some(c)) => {
+                let base = upload_aligned(ctx, "esvo compact base", nonempty(&c.base), 16)?;
+                // Records are 5 bytes; the shader reads them as words (two per record, so
+                // one word of slack at the end).
+                let mut bytes: Vec<u8> = c.records.iter().flatten().copied().collect();
+                bytes.resize(bytes.len().div_ceil(4) * 4 + 8, 0);
+                let packed: Vec<u32> =
+                    bytes.chunks_exact(4).map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
+                let records = upload_aligned(ctx, "esvo compact records", &packed, 16)?;
+                (Some(base), Some(records))
+            }
+            (AttributeMode::Compact, None) => {
+                return Err(RenderError::InvalidArgument(
+                    "compact attribute mode without compact arrays".into(),
+                ))
+            }
+            _ => (None, None),
+        };
+        Ok(GpuScene {
+            words,
+            words_addr,
+            base,
+            records,
+            root: octree.root,
+            depth: octree.depth,
+            cube: octree.cube,
+            attributes: octree.attributes,
+            has_contours: octree.has_contours,
+            word_count: octree.words.len(),
+        })
+    }
+
+    /// A bare node pool without attributes (hand-built test trees such as the spec's
+    /// §7.6 trees, or ray-only use): `root` is the root descriptor's dword index.
+    pub fn from_words(ctx: &GpuContext, words: &[u32], root: u32, has_contours: bool) -> RenderResult<Self> {
+        if !ctx.info().has("bufferDeviceAddress") {
+            return Err(RenderError::Unsupported(format!(
+                "device '{}' has no bufferDeviceAddress (enabled)",
+                ctx.info().name
+            )));
+        }
+        let (buf, addr) = upload_aligned(ctx, "esvo nodes", nonempty(words), PAGE_BYTES as u64)?;
+        Ok(GpuScene {
+            words: buf,
+            words_addr: addr,
+            base: None,
+            records: None,
+            root,
+            depth: 0,
+            cube: Cube::default(),
+            attributes: AttributeMode::Palette,
+            has_contours,
+            word_count: words.len(),
+        })
+    }
+
+    /// Device address of dword 0 of the node pool (8 KiB aligned, spec §4.8).
+    pub fn words_address(&self) -> u64 {
+        self.words_addr
+    }
+    /// Addresses of the compact base and record arrays (0 in palette mode).
+    pub fn compact_addresses(&self) -> (u64, u64) {
+        (self.base.as_ref().map_or(0, |b| b.1), self.records.as_ref().map_or(0, |r| r.1))
+    }
+    pub fn root(&self) -> u32 {
+        self.root
+    }
+    pub fn depth(&self) -> u32 {
+        self.depth
+    }
+    pub fn cube(&self) -> Cube {
+        self.cube
+    }
+    pub fn attributes(&self) -> AttributeMode {
+        self.attributes
+    }
+    /// Whether the trace uses the `contours` kernel variant.
+    pub fn has_contours(&self) -> bool {
+        self.has_contours
+    }
+    pub fn word_count(&self) -> usize {
+        self.word_count
+    }
+    /// The node buffer (for hosts that want to name or track it).
+    pub fn words_buffer(&self) -> &Buffer {
+        &self.words
+    }
+}
+
+fn nonempty(v: &[u32]) -> &[u32] {
+    if v.is_empty() {
+        &[u32::MAX]
+    } else {
+        v
+    }
+}
+
+/// A device-local buffer with `data` starting at an `align`-byte aligned device address:
+/// the buffer is over-allocated and the data placed after the padding.
+fn upload_aligned(ctx: &GpuContext, name: &str, data: &[u32], align: u64) -> RenderResult<(Buffer, u64)> {
+    let bytes = data.len() as u64 * 4;
+    let buffer = ctx.create_buffer(name, bytes + align, ADDRESSED, MemoryKind::DeviceLocal)?;
+    let addr = buffer
+        .device_address()
+        .ok_or_else(|| RenderError::Unsupported(format!("buffer `{name}` has no device address")))?;
+    let pad = addr.next_multiple_of(align) - addr;
+    let mut staging = ctx.create_buffer(
+        &format!("{name} (staging)"),
+        pad + bytes,
+        vk::BufferUsageFlags::empty(),
+        MemoryKind::Upload,
+    )?;
+    staging.write(pad, data)?;
+    ctx.one_shot(&format!("upload {name}"), |rec| {
+        rec.host_to_transfer_barrier();
+        rec.copy_buffer(&staging, &buffer, pad + bytes)?;
+        rec.transfer_to_compute_barrier();
+        Ok(())
+    })?;
+    Ok((buffer, addr + pad))
+}

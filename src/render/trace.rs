@@ -1,0 +1,187 @@
+//! The trace pass: `glsl/trace.comp` on a buffer of rays, writing one G-buffer record per
+//! ray. Every ray type (primary, shadow, AO) goes through it.
+
+use super::error::{RenderError, RenderResult};
+use super::gpu_scene::GpuScene;
+use super::params::address_words;
+use crate::constants::{FACE_NONE, GBUF_FACE_SHIFT, GBUF_SCALE_SHIFT, TRACE_GROUPS_X, WORKGROUP_SIZE};
+use crate::gpu::ash::vk;
+use crate::gpu::{
+    BindingKind, Buffer, ComputeKernel, DescriptorSet, GpuContext, MemoryKind, Recorder, Resource,
+};
+
+/// One ray as the kernels store it (`struct Ray` in the GLSL): octree space, footprint in w.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct GpuRay {
+    /// xyz: origin; w: footprint at the origin (`orig_sz`).
+    pub origin_sz: [f32; 4],
+    /// xyz: direction (zero = empty slot); w: footprint growth per unit t (`dir_sz`).
+    pub dir_sz: [f32; 4],
+}
+
+impl GpuRay {
+    pub fn new(o: [f32; 3], d: [f32; 3], orig_sz: f32, dir_sz: f32) -> Self {
+        GpuRay { origin_sz: [o[0], o[1], o[2], orig_sz], dir_sz: [d[0], d[1], d[2], dir_sz] }
+    }
+}
+
+/// Bytes of one ray and of one G-buffer record.
+pub const RAY_BYTES: u64 = 32;
+pub const HIT_BYTES: u64 = 16;
+
+/// A decoded G-buffer record (`uvec4`: t bits, node, child | scale << 3 | face << 8, iterations).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TraceHit {
+    /// Octree-space t; 2.0 on a miss.
+    pub t: f32,
+    pub node: u32,
+    pub child: u32,
+    /// Hit voxel scale; 23 (or more) on a miss, 31 for an empty slot.
+    pub scale: u32,
+    /// Entered face: axis * 2 + 1 when the outward normal points to -axis; 6 = unknown.
+    pub face: u32,
+    pub iterations: u32,
+}
+
+impl TraceHit {
+    pub fn from_record(r: [u32; 4]) -> Self {
+        TraceHit {
+            t: f32::from_bits(r[0]),
+            node: r[1],
+            child: r[2] & 7,
+            scale: (r[2] >> GBUF_SCALE_SHIFT) & 31,
+            face: (r[2] >> GBUF_FACE_SHIFT) & 7,
+            iterations: r[3],
+        }
+    }
+    pub fn hit(&self) -> bool {
+        self.t <= 1.0
+    }
+    /// The outward unit normal of the entered face (zero when unknown).
+    pub fn face_normal(&self) -> [f32; 3] {
+        face_normal(self.face)
+    }
+}
+
+/// Outward normal of face code `face` (CPU twin of `face_normal` in `frame.glsl`).
+pub fn face_normal(face: u32) -> [f32; 3] {
+    let mut n = [0.0; 3];
+    if face < FACE_NONE {
+        n[(face >> 1) as usize] = if face & 1 != 0 { -1.0 } else { 1.0 };
+    }
+    n
+}
+
+/// The trace kernel for one scene flavour (with or without contours).
+pub struct Tracer {
+    kernel: ComputeKernel,
+    contours: bool,
+}
+
+impl Tracer {
+    /// The kernel variant for `scene` (`trace.contours` when it has contours).
+    pub fn new(ctx: &GpuContext, scene: &GpuScene) -> RenderResult<Self> {
+        Self::with_contours(ctx, scene.has_contours())
+    }
+
+    pub fn with_contours(ctx: &GpuContext, contours: bool) -> RenderResult<Self> {
+        let name = if contours { "trace.contours" } else { "trace" };
+        let kernel = ctx.create_kernel(name, &[BindingKind::StorageBuffer; 2], 16)?;
+        Ok(Tracer { kernel, contours })
+    }
+
+    pub fn contours(&self) -> bool {
+        self.contours
+    }
+
+    /// The descriptor set binding `rays` (read) and `hits` (written).
+    pub fn bind(&self, rays: &Buffer, hits: &Buffer) -> RenderResult<DescriptorSet> {
+        Ok(self.kernel.descriptor_set(&[Resource::Buffer(rays), Resource::Buffer(hits)])?)
+    }
+
+    /// Records one labelled trace dispatch of `ray_count` rays through `set`. The caller
+    /// orders it against the writes of the rays and the reads of the hits.
+    pub fn record(
+        &self,
+        rec: &mut Recorder<'_>,
+        label: &str,
+        scene: &GpuScene,
+        set: &DescriptorSet,
+        ray_count: u32,
+    ) -> RenderResult<()> {
+        if scene.has_contours() != self.contours {
+            return Err(RenderError::InvalidArgument(format!(
+                "trace kernel (contours {}) used on a scene with contours {}",
+                self.contours,
+                scene.has_contours()
+            )));
+        }
+        if ray_count == 0 {
+            return Ok(());
+        }
+        let [lo, hi] = address_words(scene.words_address());
+        let push: [u32; 4] = [lo, hi, scene.root(), ray_count];
+        rec.dispatch_pass(
+            label,
+            &self.kernel.pipeline,
+            &[set],
+            bytemuck::bytes_of(&push),
+            trace_groups(ray_count),
+        )?;
+        Ok(())
+    }
+
+    /// Traces `rays` in one submission and returns their G-buffer records (tests, `esvo
+    /// cast --device gpu`, tools).
+    pub fn trace(&self, ctx: &GpuContext, scene: &GpuScene, rays: &[GpuRay]) -> RenderResult<Vec<[u32; 4]>> {
+        if rays.is_empty() {
+            return Ok(Vec::new());
+        }
+        let count = u32::try_from(rays.len())
+            .map_err(|_| RenderError::InvalidArgument(format!("{} rays in one trace", rays.len())))?;
+        let ray_buf = ctx.upload_buffer("trace rays", rays, vk::BufferUsageFlags::STORAGE_BUFFER)?;
+        let hit_buf = ctx.create_buffer(
+            "trace hits",
+            count as u64 * HIT_BYTES,
+            vk::BufferUsageFlags::STORAGE_BUFFER,
+            MemoryKind::Readback,
+        )?;
+        let set = self.bind(&ray_buf, &hit_buf)?;
+        ctx.one_shot("trace", |rec| {
+            self.record(rec, "trace", scene, &set, count).map_err(|e| match e {
+                RenderError::Gpu(g) => g,
+                other => crate::gpu::GpuError::InvalidArgument(other.to_string()),
+            })?;
+            rec.to_host_barrier();
+            Ok(())
+        })?;
+        let words: Vec<u32> = hit_buf.read()?;
+        Ok(words.chunks_exact(4).map(|c| [c[0], c[1], c[2], c[3]]).collect())
+    }
+}
+
+/// Workgroups of a trace dispatch: a 2-D grid, `TRACE_GROUPS_X` wide at most.
+pub fn trace_groups(ray_count: u32) -> [u32; 3] {
+    let groups = ray_count.div_ceil(WORKGROUP_SIZE);
+    let x = groups.clamp(1, TRACE_GROUPS_X);
+    [x, groups.div_ceil(x).max(1), 1]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn groups_cover_every_ray() {
+        for n in [1, 63, 64, 65, 64 * TRACE_GROUPS_X, 64 * TRACE_GROUPS_X + 1, 5_000_000] {
+            let [x, y, _] = trace_groups(n);
+            assert!(x as u64 * y as u64 * WORKGROUP_SIZE as u64 >= n as u64);
+            assert!(x <= TRACE_GROUPS_X && y <= 65535);
+        }
+        let h = TraceHit::from_record([2.0f32.to_bits(), 7, 5 | (20 << 3) | (3 << 8), 9]);
+        assert_eq!((h.child, h.scale, h.face, h.iterations, h.hit()), (5, 20, 3, 9, false));
+        assert_eq!(face_normal(3), [0.0, -1.0, 0.0]);
+        assert_eq!(face_normal(6), [0.0; 3]);
+    }
+}

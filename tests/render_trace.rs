@@ -1,0 +1,280 @@
+//! The GPU trace kernel against the CPU reference ray cast (spec §10 tolerances), on every
+//! built-in scene (random rays and camera rays with the LOD footprint) and on the §7.6
+//! trees. Validation (with synchronization validation) must stay silent.
+//!
+//! Rules checked:
+//! - ≥ 99.9 % of rays have the same discrete outcome (hit/miss, node, child, scale), and
+//!   those have |Δt| ≤ 1e-5;
+//! - every other ray is a boundary tie: |Δt| ≤ 1e-4, and each side's voxel touches the
+//!   CPU hit point within 1e-4 octree units (the ray grazes a voxel edge or face);
+//! - iteration counts within ±1 for ≥ 99.9 % of rays.
+
+mod gpu_common;
+mod render_common;
+
+use esvo::format::query::voxel_at;
+use esvo::format::raycast::{cast_ray, CastOptions, CastResult, Ray};
+use esvo::render::{GpuRay, GpuScene, RayGen, TraceHit, Tracer};
+use rand::{Rng, SeedableRng};
+
+const TIE_EPS: f32 = 1e-4;
+
+#[derive(Default, Debug)]
+struct Tally {
+    rays: usize,
+    same: usize,
+    ties: usize,
+    iter_ok: usize,
+    max_dt: f32,
+}
+
+/// Does the voxel (node, child) at `level` contain a point within `eps` of `q`?
+fn touches(words: &[u32], root: u32, q: [f32; 3], node: u32, child: u32, level: u32, eps: f32) -> bool {
+    for dz in [-eps, 0.0, eps] {
+        for dy in [-eps, 0.0, eps] {
+            for dx in [-eps, 0.0, eps] {
+                let p = [q[0] + dx, q[1] + dy, q[2] + dz];
+                if let Ok(Some(v)) = voxel_at(words, root, p, level) {
+                    if v.node == node && v.child == child {
+                        return true;
+                    }
+                }
+            }
+        }
+    }
+    false
+}
+
+/// Is `q` within `eps` of empty space (or of the outside)?
+fn near_empty(words: &[u32], root: u32, q: [f32; 3], eps: f32) -> bool {
+    for dz in [-eps, 0.0, eps] {
+        for dy in [-eps, 0.0, eps] {
+            for dx in [-eps, 0.0, eps] {
+                let p = [q[0] + dx, q[1] + dy, q[2] + dz];
+                if !esvo::format::query::occupied(words, root, p).unwrap_or(false) {
+                    return true;
+                }
+            }
+        }
+    }
+    false
+}
+
+fn point(r: &Ray, t: f32) -> [f32; 3] {
+    std::array::from_fn(|a| r.o[a] + t * r.d[a])
+}
+
+fn compare(
+    words: &[u32],
+    root: u32,
+    rays: &[Ray],
+    cpu: &[CastResult],
+    gpu: &[TraceHit],
+    tally: &mut Tally,
+    what: &str,
+) {
+    for ((ray, c), g) in rays.iter().zip(cpu).zip(gpu) {
+        tally.rays += 1;
+        if c.iterations.abs_diff(g.iterations) <= 1 {
+            tally.iter_ok += 1;
+        }
+        let same =
+            c.hit == g.hit() && (!c.hit || (c.node == g.node && c.child == g.child && c.scale == g.scale));
+        let dt = (c.t - g.t).abs();
+        if same {
+            tally.same += 1;
+            assert!(dt <= 1e-5, "{what}: same voxel but |dt| = {dt} for {ray:?}: cpu {c:?} gpu {g:?}");
+            tally.max_dt = tally.max_dt.max(dt);
+            continue;
+        }
+        // A mismatch must be a tie at a voxel boundary.
+        let t_ref = if c.hit { c.t } else { g.t };
+        let q = point(ray, t_ref);
+        let ok = match (c.hit, g.hit()) {
+            (true, true) => {
+                dt <= 1e-4
+                    && touches(words, root, q, g.node, g.child, 23 - g.scale, TIE_EPS)
+                    && touches(words, root, q, c.node, c.child, 23 - c.scale, TIE_EPS)
+            }
+            // One side grazed a voxel the other passed: the point lies on that voxel's
+            // boundary, next to empty space.
+            (true, false) => near_empty(words, root, q, TIE_EPS),
+            (false, true) => near_empty(words, root, q, TIE_EPS),
+            (false, false) => unreachable!(),
+        };
+        assert!(ok, "{what}: mismatch that is not a boundary tie for {ray:?}:\n cpu {c:?}\n gpu {g:?}");
+        tally.ties += 1;
+    }
+}
+
+fn to_gpu(r: &Ray) -> GpuRay {
+    GpuRay::new(r.o, r.d, r.orig_sz, r.dir_sz)
+}
+
+#[test]
+fn gpu_trace_matches_the_cpu_reference_on_every_scene() {
+    let ctx = gpu_common::context();
+    let mut rng = rand_pcg::Pcg64::seed_from_u64(0xE5F0);
+    let mut total = Tally::default();
+    for entry in esvo::scene::entries() {
+        let depth = render_common::test_depth(entry.name);
+        let (octree, cam) = render_common::build_scene(entry.name, depth);
+        let scene = GpuScene::upload(&ctx, &octree).expect("upload");
+        let tracer = Tracer::new(&ctx, &scene).expect("tracer");
+        let options = CastOptions { contours: octree.has_contours, ..CastOptions::default() };
+
+        // Random rays: origins around and inside the cube, any direction and length.
+        let mut rays: Vec<Ray> = (0..2500)
+            .map(|_| {
+                let o: [f32; 3] = std::array::from_fn(|_| rng.gen_range(0.3f32..2.7));
+                let d: [f32; 3] = std::array::from_fn(|_| rng.gen_range(-1.0f32..1.0));
+                let len =
+                    rng.gen_range(1.0f32..3.5) / (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt().max(1e-3);
+                Ray::new(o, d.map(|v| v * len))
+            })
+            .collect();
+        // Axis-aligned rays from random origins (exercise the ε fix and exact plane ties).
+        for k in 0..300 {
+            let o: [f32; 3] = std::array::from_fn(|_| rng.gen_range(0.5f32..2.5));
+            let mut d = [0.0f32; 3];
+            d[k % 3] = if k % 2 == 0 { 2.0 } else { -2.0 };
+            rays.push(Ray::new(o, d));
+        }
+        // Rays aimed at points inside leaves, from random origins outside the cube.
+        let cell = 1.0 / (1u32 << depth) as f32;
+        let leaves = render_common::sample_leaves(entry.name, depth, 600);
+        for v in leaves.iter().cycle().take(600) {
+            let target: [f32; 3] =
+                std::array::from_fn(|a| 1.0 + (v[a] as f32 + rng.gen_range(0.05f32..0.95)) * cell);
+            let o: [f32; 3] = std::array::from_fn(|_| {
+                if rng.gen::<bool>() {
+                    rng.gen_range(-0.5f32..0.9)
+                } else {
+                    rng.gen_range(2.1f32..3.5)
+                }
+            });
+            let d: [f32; 3] = std::array::from_fn(|a| (target[a] - o[a]) * 1.7);
+            rays.push(Ray::new(o, d));
+        }
+        // Camera rays of the scene's own camera with the pixel footprint (LOD cut-off).
+        let gen = RayGen::new(&render_common::camera(&cam), &octree.cube, 64, 48);
+        for j in 0..48 {
+            for i in 0..64 {
+                let (o, d) = gen.ray(i, j);
+                rays.push(Ray { o, d, orig_sz: 0.0, dir_sz: gen.dir_sz });
+            }
+        }
+        let gpu_rays: Vec<GpuRay> = rays.iter().map(to_gpu).collect();
+        let records = tracer.trace(&ctx, &scene, &gpu_rays).expect("trace");
+        let gpu: Vec<TraceHit> = records.into_iter().map(TraceHit::from_record).collect();
+        let cpu: Vec<CastResult> = rays
+            .iter()
+            .map(|r| cast_ray(&octree.words, octree.root, r, &options).expect("cpu cast"))
+            .collect();
+        let mut tally = Tally::default();
+        compare(&octree.words, octree.root, &rays, &cpu, &gpu, &mut tally, entry.name);
+        let hits = cpu.iter().filter(|c| c.hit).count();
+        eprintln!("{} (depth {depth}): {:?}, {hits} hits", entry.name, tally);
+        assert!(hits > 100, "{}: too few hits ({hits}) to mean anything", entry.name);
+        assert!(tally.same as f64 >= 0.999 * tally.rays as f64, "{}: {tally:?}", entry.name);
+        assert!(tally.iter_ok as f64 >= 0.999 * tally.rays as f64, "{}: {tally:?}", entry.name);
+        total.rays += tally.rays;
+        total.same += tally.same;
+        total.ties += tally.ties;
+        total.iter_ok += tally.iter_ok;
+        total.max_dt = total.max_dt.max(tally.max_dt);
+    }
+    eprintln!("all scenes: {total:?}");
+    gpu_common::assert_clean(&ctx);
+}
+
+/// The spec's §7.6 trees (typed as in tests/raycast_vectors.rs) and rays, through the GPU
+/// kernel: every discrete field and the iteration count identical to the CPU reference
+/// (which tests/raycast_vectors.rs checks against the spec's table), t within 1e-5.
+#[test]
+fn spec_vectors_through_the_gpu_kernel() {
+    let ctx = gpu_common::context();
+    let tree = |len: usize, set: &[(usize, u32)]| {
+        let mut w = vec![0u32; len];
+        for &(i, v) in set {
+            w[i] = v;
+        }
+        w
+    };
+    let t1 = tree(16, &[(2, 0x0002_8180), (4, 0x0000_0100)]);
+    let t1far = tree(80_016, &[(2, 0x0003_8180), (4, 40_000), (80_002, 0x0000_0100)]);
+    let t2 = tree(16, &[(2, 0x0000_0100), (3, 0x0000_0401), (6, 0x0201_F000)]);
+    let t2b = tree(16, &[(2, 0x0000_0100), (3, 0x0000_0401), (6, 0x17F9_F7C0)]);
+    let t3 = tree(16, &[(2, 0x0002_8181), (4, 0x0004_8080), (6, 0x0000_0100), (8, 0x0000_8100)]);
+    let p = |v: f32| [v; 3];
+    let r = |o: [f32; 3], d: [f32; 3]| Ray::new(o, d);
+    // (tree, contours, rays) for the vectors R*, F2, C*, D*, S*.
+    let cases: Vec<(&str, &[u32], bool, Vec<Ray>)> = vec![
+        (
+            "T1",
+            &t1,
+            true,
+            vec![
+                r(p(0.5), p(2.0)),
+                r(p(2.5), p(-2.0)),
+                r([0.5, 1.25, 1.25], [2.0, 0.0, 0.0]),
+                r([0.5, 1.25, 1.25], [2.0, -0.0, 0.0]),
+                r([0.5, 1.75, 1.25], [2.0, 0.0, 0.0]),
+                r([1.25, 1.25, 1.25], [0.5, 0.5, 0.5]),
+                r([0.5, 0.5, 2.5], [2.0, 2.0, -2.0]),
+            ],
+        ),
+        ("T1far", &t1far, true, vec![r(p(2.5), p(-2.0)), r(p(0.5), p(2.0))]),
+        (
+            "T2",
+            &t2,
+            true,
+            vec![
+                r([0.5, 1.25, 1.25], [2.0, 0.0, 0.0]),
+                r([2.5, 1.25, 1.25], [-2.0, 0.0, 0.0]),
+                r([1.25, 0.5, 1.25], [0.0, 2.0, 0.0]),
+            ],
+        ),
+        ("T2 contours off", &t2, false, vec![r([0.5, 1.25, 1.25], [2.0, 0.0, 0.0])]),
+        (
+            "T2b",
+            &t2b,
+            true,
+            vec![r([0.5, 1.25, 1.25], [2.0, 0.0, 0.0]), r([0.5, 0.5, 1.25], [2.0, 2.0, 0.0])],
+        ),
+        (
+            "T3",
+            &t3,
+            true,
+            vec![
+                r(p(0.5), p(2.0)),
+                r([1.45, 1.45, 0.5], [0.0, 0.0, 2.0]),
+                r([2.5, 1.45, 1.45], [-2.0, 0.0, 0.0]),
+                r([0.5, 1.55, 1.55], [2.0, 0.02, 0.02]),
+                Ray { o: p(0.5), d: p(2.0), orig_sz: 0.0, dir_sz: 0.6 },
+                r([57.0 / 64.0, 75.0 / 64.0, 37.0 / 64.0], [1.9375, 1.125, 2.34375]),
+                r([1.109375, 0.75, 0.84375], [1.25, 2.0, 2.15625]),
+            ],
+        ),
+    ];
+    let mut checked = 0;
+    for (name, words, contours, rays) in cases {
+        let scene = GpuScene::from_words(&ctx, words, 2, contours).expect("upload");
+        let tracer = Tracer::new(&ctx, &scene).expect("tracer");
+        let options = CastOptions { contours, ..CastOptions::default() };
+        let gpu = tracer.trace(&ctx, &scene, &rays.iter().map(to_gpu).collect::<Vec<_>>()).expect("trace");
+        for (ray, rec) in rays.iter().zip(gpu) {
+            let g = TraceHit::from_record(rec);
+            let c = cast_ray(words, 2, ray, &options).expect("cpu");
+            assert_eq!(g.hit(), c.hit, "{name} {ray:?}: hit");
+            assert_eq!(g.iterations, c.iterations, "{name} {ray:?}: iterations (gpu {g:?}, cpu {c:?})");
+            assert!((g.t - c.t).abs() <= 1e-5, "{name} {ray:?}: t {} vs {}", g.t, c.t);
+            if c.hit {
+                assert_eq!((g.node, g.child, g.scale), (c.node, c.child, c.scale), "{name} {ray:?}");
+            }
+            checked += 1;
+        }
+    }
+    assert_eq!(checked, 22);
+    gpu_common::assert_clean(&ctx);
+}
