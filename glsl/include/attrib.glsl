@@ -56,15 +56,57 @@ bool esvo_palette_lookup(uint node, uint c, out uint colour, out uint normal) {
 #endif
 
 #ifdef ESVO_FRAME_GLSL
-// Albedo (linear) and stored normal of a hit; `fallback_normal` when none is stored.
+// The compact attribute mode: two parallel arrays reached by address (frame block): the
+// base index of each qword slot's descriptor and the packed 5-byte records, read as words.
+layout(buffer_reference, std430, buffer_reference_align = 4) readonly buffer CompactWords { uint w[]; };
+
+// Record of child c of descriptor `node`: records[base[node/2] + popc(valid & ((1<<c)-1))]
+// (CPU twin: format::octree::CompactAttributes). Colour as sRGB 0..1, unit normal.
+bool esvo_compact_lookup(uint node, uint c, out vec3 srgb, out vec3 normal) {
+    uint valid = (esvo_word(node) >> DESC_VALID_SHIFT) & 0xFFu;
+    if (((valid >> c) & 1u) == 0u) return false;
+    uint base = CompactWords(frame.words_addr.zw).w[node >> 1];
+    if (base == 0xFFFFFFFFu) return false;
+    uint idx = base + uint(bitCount(valid & ((1u << c) - 1u)));
+    uint byte0 = idx * COMPACT_RECORD_BYTES;
+    uint w0 = CompactWords(frame.records_addr.xy).w[byte0 >> 2];
+    uint w1 = CompactWords(frame.records_addr.xy).w[(byte0 >> 2) + 1u];
+    uint sh = (byte0 & 3u) * 8u;
+    // Bits 0..31 of the record (Y 8, Co 6, Cg 6, oct u 6, oct v 6); the material byte is unused here.
+    uint r = sh == 0u ? w0 : ((w0 >> sh) | (w1 << (32u - sh)));
+    // YCoCg 8:6:6 (format::attrib::ycocg_decode).
+    const float chroma_step = 127.5 / 31.0;
+    float y = float(r & 0xFFu);
+    float cod = (float((r >> 8) & 63u) - 32.0) * chroma_step;
+    float cgd = (float((r >> 14) & 63u) - 32.0) * chroma_step;
+    vec3 rgb = clamp(round(vec3(y + cod - cgd, y + cgd, y - cod - cgd)), 0.0, 255.0);
+    srgb = rgb / 255.0;
+    // Octahedral 6+6 (format::attrib::oct_decode).
+    vec2 p = vec2(float((r >> 20) & 63u), float((r >> 26) & 63u)) * (2.0 / 63.0) - 1.0;
+    float z = 1.0 - abs(p.x) - abs(p.y);
+    if (z < 0.0) p = vec2((1.0 - abs(p.y)) * (p.x >= 0.0 ? 1.0 : -1.0), (1.0 - abs(p.x)) * (p.y >= 0.0 ? 1.0 : -1.0));
+    vec3 n = vec3(p, z);
+    float d = dot(n, n);
+    normal = d > 1e-30 ? n * (1.0 / sqrt(d)) : vec3(0.0, 0.0, 1.0);
+    return true;
+}
+
+// Albedo (linear) and stored normal of a hit; `fallback_normal` and grey when none is stored.
 void fetch_attributes(uint node, uint c, vec3 fallback_normal, out vec3 albedo, out vec3 normal) {
     albedo = vec3(0.8);
     normal = fallback_normal;
-    uint colour, raw;
-    if (frame.mode.y == 0u && esvo_palette_lookup(node, c, colour, raw)) {
-        vec4 srgb = esvo_decode_colour(colour);
-        albedo = srgb_to_linear(srgb.rgb);
-        normal = esvo_decode_raw_normal(raw);
+    if (frame.mode.y == 0u) {
+        uint colour, raw;
+        if (esvo_palette_lookup(node, c, colour, raw)) {
+            albedo = srgb_to_linear(esvo_decode_colour(colour).rgb);
+            normal = esvo_decode_raw_normal(raw);
+        }
+    } else {
+        vec3 srgb, n;
+        if (esvo_compact_lookup(node, c, srgb, n)) {
+            albedo = srgb_to_linear(srgb);
+            normal = n;
+        }
     }
 }
 vec3 shading_normal(uint node, uint c, vec3 fallback_normal) {

@@ -9,12 +9,12 @@
 //! - [`cpu`]: the CPU twin of a frame, the oracle of the image tests.
 
 pub mod camera;
-// pub mod cpu;
+pub mod cpu;
 pub mod error;
 pub mod gpu_scene;
-// pub mod image_io;
+pub mod image_io;
 pub mod params;
-// pub mod renderer;
+pub mod renderer;
 pub mod shade;
 pub mod trace;
 
@@ -22,6 +22,6 @@ pub use camera::{pixel_of_ray, tiled_ray_count, Camera, RayGen};
 pub use error::{RenderError, RenderResult};
 pub use gpu_scene::GpuScene;
 pub use params::FrameParams;
-// pub use renderer::{render_to_rgba8, FrameSettings, FrameTimings, RenderOutput, RenderTarget, Renderer};
+pub use renderer::{render_to_rgba8, FrameSettings, FrameTimings, RenderOutput, RenderTarget, Renderer};
 pub use shade::{Lighting, ShadingMode};
 pub use trace::{GpuRay, TraceHit, Tracer};

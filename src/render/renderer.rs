@@ -1,0 +1,478 @@
+//! A whole frame on the GPU: raygen → primary trace → secondary (shadow + AO) rays →
+//! shadow and AO traces → deferred shade, recorded into any command buffer (esvo's or a
+//! host's) and written into any RGBA8 storage image in `GENERAL` layout.
+//!
+//! Synchronisation inside the frame is esvo's; what the host provides around it is in
+//! `docs/EMBEDDING.md`.
+
+use super::camera::{pixel_of_ray, tiled_ray_count, Camera, RayGen};
+use super::error::{RenderError, RenderResult};
+use super::gpu_scene::GpuScene;
+use super::params::{address_words, FrameParams};
+use super::shade::{Lighting, ShadingMode};
+use super::trace::{TraceHit, Tracer, HIT_BYTES, RAY_BYTES};
+use crate::constants::WORKGROUP_SIZE;
+use crate::gpu::ash::vk;
+use crate::gpu::{
+    BindingKind, Buffer, ComputeKernel, DescriptorSet, GpuContext, ImageFormat, MemoryKind, QueryKind,
+    QueryPool, Recorder, Resource, StorageImage,
+};
+
+/// What one frame shows.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FrameSettings {
+    pub camera: Camera,
+    pub shading: ShadingMode,
+    /// Sun, sky, ambient and AO; `lighting.ao_rays` must not exceed the renderer's capacity.
+    pub lighting: Lighting,
+    /// Seed of the AO sample sequence.
+    pub seed: u32,
+}
+
+impl FrameSettings {
+    pub fn new(camera: Camera) -> Self {
+        FrameSettings { camera, shading: ShadingMode::Full, lighting: Lighting::default(), seed: 0 }
+    }
+}
+
+/// Where the shade pass writes.
+#[derive(Clone, Copy)]
+pub enum RenderTarget<'a> {
+    /// An esvo image (standalone use).
+    Image(&'a StorageImage),
+    /// A host's image view: 2D, `R8G8B8A8_UNORM`, created with `STORAGE` usage, of the
+    /// renderer's size, in `GENERAL` layout while the frame executes.
+    HostView { view: vk::ImageView, width: u32, height: u32 },
+}
+
+/// GPU time of each pass of one frame (milliseconds), from timestamps.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+pub struct FrameTimings {
+    pub raygen_ms: f64,
+    pub primary_trace_ms: f64,
+    pub secondary_ms: f64,
+    pub shadow_trace_ms: f64,
+    pub ao_trace_ms: f64,
+    pub shade_ms: f64,
+    pub total_ms: f64,
+}
+
+/// Timestamps one timed frame writes.
+pub const FRAME_TIMESTAMPS: u32 = 7;
+
+impl FrameTimings {
+    /// From the [`FRAME_TIMESTAMPS`] nanosecond values of one frame.
+    pub fn from_ns(ts: &[f64]) -> Self {
+        let d = |a: usize, b: usize| (ts[b] - ts[a]) * 1e-6;
+        FrameTimings {
+            raygen_ms: d(0, 1),
+            primary_trace_ms: d(1, 2),
+            secondary_ms: d(2, 3),
+            shadow_trace_ms: d(3, 4),
+            ao_trace_ms: d(4, 5),
+            shade_ms: d(5, 6),
+            total_ms: d(0, 6),
+        }
+    }
+}
+
+/// A frame's outputs read back to the CPU (standalone path).
+#[derive(Clone, Debug, PartialEq)]
+pub struct RenderOutput {
+    pub width: u32,
+    pub height: u32,
+    /// Row-major RGBA8, row 0 at the top.
+    pub rgba: Vec<u8>,
+    /// World distance from the eye per pixel; +inf on a miss.
+    pub depth: Vec<f32>,
+    /// Shading normal per pixel (zero on a miss).
+    pub normal: Vec<[f32; 3]>,
+    /// Iterations of each pixel's primary ray.
+    pub iterations: Vec<u32>,
+    /// The primary G-buffer records per pixel.
+    pub hits: Vec<TraceHit>,
+}
+
+/// Storage buffer usage of the per-frame buffers.
+const STORAGE: vk::BufferUsageFlags = vk::BufferUsageFlags::STORAGE_BUFFER;
+
+/// The render passes of one image size, with their buffers. One frame at a time: the host
+/// must not execute two frames of the same renderer concurrently.
+pub struct Renderer {
+    ctx: GpuContext,
+    tracer: Tracer,
+    raygen: ComputeKernel,
+    secondary: ComputeKernel,
+    shade: ComputeKernel,
+    frame: Buffer,
+    primary_rays: Buffer,
+    primary_hits: Buffer,
+    shadow_hits: Buffer,
+    ao_hits: Buffer,
+    aov: Buffer,
+    raygen_set: DescriptorSet,
+    primary_set: DescriptorSet,
+    secondary_set: DescriptorSet,
+    shadow_set: DescriptorSet,
+    ao_set: DescriptorSet,
+    /// Shade sets per target view (the image binding differs).
+    shade_sets: Vec<(vk::ImageView, DescriptorSet)>,
+    // Kept alive for the sets above.
+    _shadow_rays: Buffer,
+    _ao_rays: Buffer,
+    width: u32,
+    height: u32,
+    ray_count: u32,
+    ao_capacity: u32,
+}
+
+impl Renderer {
+    /// Passes and buffers for `width` x `height` images of scenes like `scene` (same
+    /// contour flag), with room for `ao_capacity` AO rays per pixel.
+    pub fn new(
+        ctx: &GpuContext,
+        scene: &GpuScene,
+        width: u32,
+        height: u32,
+        ao_capacity: u32,
+    ) -> RenderResult<Self> {
+        let max = ctx.info().max_image_dimension_2d.min(16384);
+        if width == 0 || height == 0 || width > max || height > max {
+            return Err(RenderError::InvalidArgument(format!(
+                "image size {width}x{height} (1..={max} per side)"
+            )));
+        }
+        if ao_capacity > 64 {
+            return Err(RenderError::InvalidArgument(format!(
+                "{ao_capacity} AO rays per pixel (at most 64)"
+            )));
+        }
+        let ray_count = tiled_ray_count(width, height);
+        let n = ray_count as u64;
+        let ao_n = (n * ao_capacity as u64).max(1);
+        let tracer = Tracer::new(ctx, scene)?;
+        use BindingKind::{StorageBuffer as S, StorageImage as I, UniformBuffer as U};
+        let raygen = ctx.create_kernel("raygen", &[U, S], 0)?;
+        let secondary = ctx.create_kernel("secondary", &[U, S, S, S, S], 0)?;
+        let shade = ctx.create_kernel("shade", &[U, S, S, S, S, S, I], 0)?;
+        let buf =
+            |name: &str, bytes: u64, usage| ctx.create_buffer(name, bytes, usage, MemoryKind::DeviceLocal);
+        let frame = buf(
+            "esvo frame params",
+            std::mem::size_of::<FrameParams>() as u64,
+            vk::BufferUsageFlags::UNIFORM_BUFFER,
+        )?;
+        let primary_rays = buf("esvo primary rays", n * RAY_BYTES, STORAGE)?;
+        let primary_hits = buf("esvo primary hits", n * HIT_BYTES, STORAGE)?;
+        let shadow_rays = buf("esvo shadow rays", n * RAY_BYTES, STORAGE)?;
+        let shadow_hits = buf("esvo shadow hits", n * HIT_BYTES, STORAGE)?;
+        let ao_rays = buf("esvo ao rays", ao_n * RAY_BYTES, STORAGE)?;
+        let ao_hits = buf("esvo ao hits", ao_n * HIT_BYTES, STORAGE)?;
+        let aov = buf("esvo aov", width as u64 * height as u64 * 16, STORAGE)?;
+        let raygen_set =
+            raygen.descriptor_set(&[Resource::Buffer(&frame), Resource::Buffer(&primary_rays)])?;
+        let primary_set = tracer.bind(&primary_rays, &primary_hits)?;
+        let secondary_set = secondary.descriptor_set(&[
+            Resource::Buffer(&frame),
+            Resource::Buffer(&primary_rays),
+            Resource::Buffer(&primary_hits),
+            Resource::Buffer(&shadow_rays),
+            Resource::Buffer(&ao_rays),
+        ])?;
+        let shadow_set = tracer.bind(&shadow_rays, &shadow_hits)?;
+        let ao_set = tracer.bind(&ao_rays, &ao_hits)?;
+        Ok(Renderer {
+            ctx: ctx.clone(),
+            tracer,
+            raygen,
+            secondary,
+            shade,
+            frame,
+            primary_rays,
+            primary_hits,
+            shadow_hits,
+            ao_hits,
+            aov,
+            raygen_set,
+            primary_set,
+            secondary_set,
+            shadow_set,
+            ao_set,
+            shade_sets: Vec::new(),
+            _shadow_rays: shadow_rays,
+            _ao_rays: ao_rays,
+            width,
+            height,
+            ray_count,
+            ao_capacity,
+        })
+    }
+
+    pub fn width(&self) -> u32 {
+        self.width
+    }
+    pub fn height(&self) -> u32 {
+        self.height
+    }
+    /// Threads (rays) of one primary pass: whole 8x8 tiles.
+    pub fn ray_count(&self) -> u32 {
+        self.ray_count
+    }
+    pub fn ao_capacity(&self) -> u32 {
+        self.ao_capacity
+    }
+    /// Per pixel (row-major): shading normal xyz and world depth (w), written by shade.
+    pub fn aov_buffer(&self) -> &Buffer {
+        &self.aov
+    }
+    /// Primary G-buffer records in ray order ([`pixel_of_ray`]).
+    pub fn primary_hits_buffer(&self) -> &Buffer {
+        &self.primary_hits
+    }
+
+    /// The uniform block of a frame.
+    pub fn frame_params(&self, scene: &GpuScene, settings: &FrameSettings) -> RenderResult<FrameParams> {
+        if settings.lighting.ao_rays > self.ao_capacity {
+            return Err(RenderError::InvalidArgument(format!(
+                "{} AO rays per pixel requested; this renderer has room for {}",
+                settings.lighting.ao_rays, self.ao_capacity
+            )));
+        }
+        let gen = RayGen::new(&settings.camera, &scene.cube(), self.width, self.height);
+        let mut p = FrameParams::new(
+            &gen,
+            &scene.cube(),
+            &settings.lighting,
+            self.ray_count,
+            settings.shading,
+            scene.attributes(),
+            settings.seed,
+            scene.root(),
+        );
+        let (base, records) = scene.compact_addresses();
+        let [a, b] = address_words(scene.words_address());
+        let [c, d] = address_words(base);
+        let [e, f] = address_words(records);
+        p.words_addr = [a, b, c, d];
+        p.records_addr = [e, f, 0, 0];
+        Ok(p)
+    }
+
+    /// Records one frame into `rec`. The target must be in `GENERAL` layout when the
+    /// commands execute; the host orders earlier and later uses of it (EMBEDDING.md).
+    pub fn record(
+        &mut self,
+        rec: &mut Recorder<'_>,
+        scene: &GpuScene,
+        settings: &FrameSettings,
+        target: RenderTarget<'_>,
+    ) -> RenderResult<()> {
+        self.record_timed(rec, scene, settings, target, None)
+    }
+
+    /// [`Renderer::record`] that also writes [`FRAME_TIMESTAMPS`] timestamps into `pool`
+    /// from index `first` (read them with [`FrameTimings::from_ns`]). The pool range must
+    /// have been reset.
+    pub fn record_timed(
+        &mut self,
+        rec: &mut Recorder<'_>,
+        scene: &GpuScene,
+        settings: &FrameSettings,
+        target: RenderTarget<'_>,
+        timestamps: Option<(&QueryPool, u32)>,
+    ) -> RenderResult<()> {
+        let params = self.frame_params(scene, settings)?;
+        let shade_index = self.shade_set(target)?;
+        let stamp = |rec: &mut Recorder<'_>, k: u32| -> RenderResult<()> {
+            if let Some((pool, first)) = timestamps {
+                rec.write_timestamp(pool, first + k)?;
+            }
+            Ok(())
+        };
+        let groups = [self.ray_count.div_ceil(WORKGROUP_SIZE), 1, 1];
+        rec.begin_label("esvo frame");
+        // The previous frame's reads and writes of every buffer (and of the uniform block)
+        // are done before this frame rewrites them.
+        rec.memory_barrier(
+            vk::PipelineStageFlags::COMPUTE_SHADER,
+            vk::AccessFlags::SHADER_WRITE,
+            vk::PipelineStageFlags::COMPUTE_SHADER | vk::PipelineStageFlags::TRANSFER,
+            vk::AccessFlags::SHADER_READ | vk::AccessFlags::SHADER_WRITE | vk::AccessFlags::TRANSFER_WRITE,
+        );
+        rec.update_buffer(&self.frame, 0, bytemuck::bytes_of(&params))?;
+        rec.memory_barrier(
+            vk::PipelineStageFlags::TRANSFER,
+            vk::AccessFlags::TRANSFER_WRITE,
+            vk::PipelineStageFlags::COMPUTE_SHADER,
+            vk::AccessFlags::UNIFORM_READ | vk::AccessFlags::SHADER_READ,
+        );
+        stamp(rec, 0)?;
+        rec.dispatch_pass("esvo raygen", &self.raygen.pipeline, &[&self.raygen_set], &[], groups)?;
+        rec.compute_to_compute_barrier();
+        stamp(rec, 1)?;
+        self.tracer.record(rec, "esvo trace primary", scene, &self.primary_set, self.ray_count)?;
+        rec.compute_to_compute_barrier();
+        stamp(rec, 2)?;
+        let full = settings.shading == ShadingMode::Full;
+        let ao = settings.lighting.ao_rays;
+        if full {
+            rec.dispatch_pass(
+                "esvo secondary rays",
+                &self.secondary.pipeline,
+                &[&self.secondary_set],
+                &[],
+                groups,
+            )?;
+            rec.compute_to_compute_barrier();
+        }
+        stamp(rec, 3)?;
+        if full {
+            self.tracer.record(rec, "esvo trace shadow", scene, &self.shadow_set, self.ray_count)?;
+        }
+        stamp(rec, 4)?;
+        if full && ao > 0 {
+            self.tracer.record(rec, "esvo trace ao", scene, &self.ao_set, self.ray_count * ao)?;
+        }
+        rec.compute_to_compute_barrier();
+        stamp(rec, 5)?;
+        rec.dispatch_pass(
+            "esvo shade",
+            &self.shade.pipeline,
+            &[&self.shade_sets[shade_index].1],
+            &[],
+            groups,
+        )?;
+        stamp(rec, 6)?;
+        rec.end_label();
+        Ok(())
+    }
+
+    fn shade_set(&mut self, target: RenderTarget<'_>) -> RenderResult<usize> {
+        let (view, w, h, resource) = match target {
+            RenderTarget::Image(img) => {
+                if img.format() != ImageFormat::Rgba8 {
+                    return Err(RenderError::InvalidArgument(format!(
+                        "target image `{}` is not RGBA8",
+                        img.name()
+                    )));
+                }
+                (img.view(), img.width(), img.height(), Resource::Image(img))
+            }
+            RenderTarget::HostView { view, width, height } => {
+                (view, width, height, Resource::HostImageView(view))
+            }
+        };
+        if (w, h) != (self.width, self.height) {
+            return Err(RenderError::InvalidArgument(format!(
+                "target is {w}x{h}; the renderer renders {}x{}",
+                self.width, self.height
+            )));
+        }
+        if let Some(k) = self.shade_sets.iter().position(|(v, _)| *v == view) {
+            return Ok(k);
+        }
+        let set = self.shade.descriptor_set(&[
+            Resource::Buffer(&self.frame),
+            Resource::Buffer(&self.primary_rays),
+            Resource::Buffer(&self.primary_hits),
+            Resource::Buffer(&self.shadow_hits),
+            Resource::Buffer(&self.ao_hits),
+            Resource::Buffer(&self.aov),
+            resource,
+        ])?;
+        self.shade_sets.push((view, set));
+        Ok(self.shade_sets.len() - 1)
+    }
+
+    /// Forgets the descriptor set of a host view (call before destroying a view that this
+    /// renderer wrote, if the renderer lives on).
+    pub fn forget_target(&mut self, view: vk::ImageView) {
+        self.shade_sets.retain(|(v, _)| *v != view);
+    }
+
+    /// Standalone frame: renders into an esvo image in one submission and reads back the
+    /// pixels, the AOVs and the primary G-buffer.
+    pub fn render(&mut self, scene: &GpuScene, settings: &FrameSettings) -> RenderResult<RenderOutput> {
+        let ctx = self.ctx.clone();
+        let image = ctx.create_storage_image("esvo output", self.width, self.height, ImageFormat::Rgba8)?;
+        ctx.one_shot("esvo render", |rec| {
+            rec.image_to_general(&image)?;
+            self.record(rec, scene, settings, RenderTarget::Image(&image)).map_err(to_gpu_error)?;
+            rec.compute_to_compute_barrier();
+            Ok(())
+        })?;
+        let rgba = ctx.read_image(&image)?;
+        self.forget_target(image.view());
+        self.read_output(rgba)
+    }
+
+    /// Like [`Renderer::render`] with `frames` timed frames after `warmup` untimed ones;
+    /// returns each timed frame's pass timings (one submission per frame).
+    pub fn time_frames(
+        &mut self,
+        scene: &GpuScene,
+        settings: &FrameSettings,
+        warmup: u32,
+        frames: u32,
+    ) -> RenderResult<Vec<FrameTimings>> {
+        let ctx = self.ctx.clone();
+        let image =
+            ctx.create_storage_image("esvo bench output", self.width, self.height, ImageFormat::Rgba8)?;
+        let pool = ctx.create_query_pool("esvo frame timestamps", QueryKind::Timestamp, FRAME_TIMESTAMPS)?;
+        let mut out = Vec::new();
+        for k in 0..warmup + frames {
+            ctx.one_shot("esvo timed frame", |rec| {
+                rec.reset_queries(&pool)?;
+                rec.image_to_general(&image)?;
+                self.record_timed(rec, scene, settings, RenderTarget::Image(&image), Some((&pool, 0)))
+                    .map_err(to_gpu_error)?;
+                Ok(())
+            })?;
+            if k >= warmup {
+                out.push(FrameTimings::from_ns(&pool.read_timestamps_ns()?));
+            }
+        }
+        self.forget_target(image.view());
+        Ok(out)
+    }
+
+    fn read_output(&self, rgba: Vec<u8>) -> RenderResult<RenderOutput> {
+        let aov: Vec<[f32; 4]> = self.ctx.read_buffer(&self.aov)?;
+        let records: Vec<[u32; 4]> = self.ctx.read_buffer(&self.primary_hits)?;
+        let (w, h) = (self.width, self.height);
+        let mut hits = vec![TraceHit::from_record([2.0f32.to_bits(), 0, 0, 0]); (w * h) as usize];
+        for (r, rec) in records.iter().enumerate() {
+            if let Some((x, y)) = pixel_of_ray(r as u32, w, h) {
+                hits[(y * w + x) as usize] = TraceHit::from_record(*rec);
+            }
+        }
+        Ok(RenderOutput {
+            width: w,
+            height: h,
+            rgba,
+            depth: aov.iter().map(|a| a[3]).collect(),
+            normal: aov.iter().map(|a| [a[0], a[1], a[2]]).collect(),
+            iterations: hits.iter().map(|h| h.iterations).collect(),
+            hits,
+        })
+    }
+}
+
+/// The standalone path: a renderer for one frame of `width` x `height`, its pixels back.
+pub fn render_to_rgba8(
+    ctx: &GpuContext,
+    scene: &GpuScene,
+    settings: &FrameSettings,
+    width: u32,
+    height: u32,
+) -> RenderResult<RenderOutput> {
+    let mut r = Renderer::new(ctx, scene, width, height, settings.lighting.ao_rays)?;
+    r.render(scene, settings)
+}
+
+fn to_gpu_error(e: RenderError) -> crate::gpu::GpuError {
+    match e {
+        RenderError::Gpu(g) => g,
+        other => crate::gpu::GpuError::InvalidArgument(other.to_string()),
+    }
+}
