@@ -1,9 +1,11 @@
 //! Command-line definitions and dispatch. Each command lives in its own module.
 
+mod bench;
 mod build;
 mod cast;
 mod doctor;
 mod info;
+mod render;
 
 use clap::{Args, Parser, Subcommand};
 use std::path::PathBuf;
@@ -42,6 +44,10 @@ pub enum Command {
     Cast(cast::CastArgs),
     /// Show the Vulkan loader and device and run a first-light dispatch.
     Doctor(doctor::DoctorArgs),
+    /// Render one frame on the GPU (PNG, EXR AOVs).
+    Render(render::RenderArgs),
+    /// Measure GPU ray throughput and frame time against the CPU reference cast.
+    Bench(bench::BenchArgs),
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<()> {
@@ -50,6 +56,8 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Info(a) => info::run(a),
         Command::Cast(a) => cast::run(a, &cli.global),
         Command::Doctor(a) => doctor::run(a, &cli.global),
+        Command::Render(a) => render::run(a, &cli.global),
+        Command::Bench(a) => bench::run(a, &cli.global),
     }
 }
 

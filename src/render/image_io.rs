@@ -19,6 +19,12 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> RenderResult<()> {
     };
     let mut tmp = tempfile::NamedTempFile::new_in(dir).map_err(|e| output_err(path, e))?;
     tmp.write_all(bytes).map_err(|e| output_err(path, e))?;
+    // Temporary files are private (0600); an image is an ordinary file.
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        tmp.as_file().set_permissions(std::fs::Permissions::from_mode(0o644)).map_err(|e| output_err(path, e))?;
+    }
     tmp.persist(path).map_err(|e| output_err(path, e.error))?;
     Ok(())
 }

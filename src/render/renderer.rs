@@ -230,6 +230,15 @@ impl Renderer {
         &self.primary_hits
     }
 
+    /// Shadow-ray G-buffer records (one per primary ray slot).
+    pub fn shadow_hits_buffer(&self) -> &Buffer {
+        &self.shadow_hits
+    }
+    /// AO-ray G-buffer records (`ao_rays` consecutive records per primary ray slot).
+    pub fn ao_hits_buffer(&self) -> &Buffer {
+        &self.ao_hits
+    }
+
     /// The uniform block of a frame.
     pub fn frame_params(&self, scene: &GpuScene, settings: &FrameSettings) -> RenderResult<FrameParams> {
         if settings.lighting.ao_rays > self.ao_capacity {

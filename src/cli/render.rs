@@ -1,0 +1,250 @@
+//! `esvo render [FILE | --scene NAME] [-o OUT.png] [--size WxH] [--camera SPEC] [--aov KIND=PATH]
+//! [--shading MODE] [--depth N] [--ao-rays K]`: one frame on the GPU, written as PNG (and EXR
+//! / PNG AOVs). Also the scene loading shared with `esvo bench`.
+
+use anyhow::{bail, Context};
+use clap::Args;
+use esvo::format::{self, AttributeMode, BuildError, BuildOptions, LeafVoxel, Octree, VoxelSource};
+use esvo::gpu::{ContextOptions, GpuContext};
+use esvo::render::{image_io, Camera, FrameSettings, GpuScene, Renderer, ShadingMode};
+use esvo::shaders::ShaderLibrary;
+use std::path::{Path, PathBuf};
+
+/// Where the octree comes from (shared by `render` and `bench`).
+#[derive(Args, Debug, Clone)]
+pub struct SceneArgs {
+    /// An .esvo file (omit it to render a built-in scene).
+    pub file: Option<PathBuf>,
+    /// Built-in scene built in memory when no FILE is given (`default` when neither is).
+    #[arg(long)]
+    pub scene: Option<String>,
+    /// Depth of the built-in scene (default: the scene's own, 10 for `default`).
+    #[arg(long)]
+    pub depth: Option<u32>,
+    /// Attribute mode of the built-in scene.
+    #[arg(long, value_enum, default_value_t = AttributeMode::Palette)]
+    pub attributes: AttributeMode,
+}
+
+#[derive(Args, Debug)]
+#[command(
+    after_help = "Camera SPEC: eye=X,Y,Z,target=X,Y,Z[,up=X,Y,Z][,fov=DEG] (world space, vertical fov, \
+                  default 60). Without --camera the scene's own camera is used.\n\
+                  AOVs: depth=PATH.exr (world distance from the eye, every channel, +inf on a miss), \
+                  normal=PATH.exr, iterations=PATH.png (heatmap)."
+)]
+pub struct RenderArgs {
+    #[command(flatten)]
+    pub scene: SceneArgs,
+    /// Output PNG.
+    #[arg(short = 'o', long = "output", default_value = "render.png")]
+    pub output: PathBuf,
+    /// Image size WxH.
+    #[arg(long, default_value = "1024x768")]
+    pub size: String,
+    /// Camera SPEC (see below).
+    #[arg(long)]
+    pub camera: Option<String>,
+    /// A camera set NAME:K (not available yet).
+    #[arg(long = "camera-set")]
+    pub camera_set: Option<String>,
+    /// Extra outputs: depth=PATH.exr, normal=PATH.exr, iterations=PATH.png (repeatable).
+    #[arg(long = "aov")]
+    pub aov: Vec<String>,
+    /// Shading mode.
+    #[arg(long, value_enum, default_value_t = ShadingMode::Full)]
+    pub shading: ShadingMode,
+    /// AO rays per pixel (full shading).
+    #[arg(long = "ao-rays", default_value_t = 4)]
+    pub ao_rays: u32,
+    /// Ray binning mode (not available yet).
+    #[arg(long)]
+    pub binning: Option<String>,
+}
+
+pub fn parse_size(s: &str) -> anyhow::Result<(u32, u32)> {
+    let bad = || anyhow::anyhow!("--size '{s}': expected WxH, e.g. 1024x768");
+    let (w, h) = s.trim().split_once(['x', 'X']).ok_or_else(bad)?;
+    let (w, h): (u32, u32) = (w.trim().parse().map_err(|_| bad())?, h.trim().parse().map_err(|_| bad())?);
+    if w == 0 || h == 0 || w > 16384 || h > 16384 {
+        bail!("--size {w}x{h}: each side must be 1..=16384");
+    }
+    Ok((w, h))
+}
+
+/// Which AOV files to write.
+#[derive(Debug, Default, PartialEq)]
+struct Aovs {
+    depth: Option<PathBuf>,
+    normal: Option<PathBuf>,
+    iterations: Option<PathBuf>,
+}
+
+fn parse_aovs(list: &[String]) -> anyhow::Result<Aovs> {
+    let mut a = Aovs::default();
+    for item in list {
+        let (kind, path) = item
+            .split_once('=')
+            .filter(|(_, p)| !p.is_empty())
+            .ok_or_else(|| anyhow::anyhow!("--aov '{item}': expected KIND=PATH (depth, normal, iterations)"))?;
+        let slot = match kind.trim() {
+            "depth" => &mut a.depth,
+            "normal" => &mut a.normal,
+            "iterations" => &mut a.iterations,
+            other => bail!("--aov '{item}': unknown kind '{other}' (depth, normal, iterations)"),
+        };
+        *slot = Some(PathBuf::from(path));
+    }
+    Ok(a)
+}
+
+/// Fail before any work when an output cannot be written at all.
+pub fn check_output(out: &Path) -> anyhow::Result<()> {
+    if out.is_dir() {
+        bail!("{}: is a folder, not a file name", out.display());
+    }
+    if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        if !dir.is_dir() {
+            bail!("{}: folder '{}' does not exist", out.display(), dir.display());
+        }
+    }
+    Ok(())
+}
+
+/// A voxel source that advances a progress spinner.
+struct Counting<'a> {
+    inner: &'a dyn VoxelSource,
+    bar: &'a indicatif::ProgressBar,
+}
+
+impl VoxelSource for Counting<'_> {
+    fn depth(&self) -> u32 {
+        self.inner.depth()
+    }
+    fn visit(&self, sink: &mut dyn FnMut(LeafVoxel) -> Result<(), BuildError>) -> Result<(), BuildError> {
+        let mut n = 0u64;
+        let res = self.inner.visit(&mut |v| {
+            n += 1;
+            if n % 65536 == 0 {
+                self.bar.set_position(n);
+            }
+            sink(v)
+        });
+        self.bar.set_position(n);
+        res
+    }
+}
+
+/// The octree and the camera to use when none is given.
+pub fn load_scene(args: &SceneArgs) -> anyhow::Result<(Octree, Camera)> {
+    if let Some(file) = &args.file {
+        if args.scene.is_some() {
+            bail!("give either FILE or --scene, not both");
+        }
+        let octree = format::file::read(file)?;
+        let cam = esvo::scene::Camera::overview(octree.cube);
+        return Ok((octree, to_camera(&cam)));
+    }
+    let name = args.scene.as_deref().unwrap_or("default");
+    let entry = esvo::scene::entry(name)?;
+    let depth = args.depth.unwrap_or(entry.default_depth);
+    let scene = esvo::scene::by_name(name, depth)?;
+    let options = BuildOptions {
+        attributes: args.attributes,
+        cube: scene.cube(),
+        source_name: name.to_string(),
+        ..Default::default()
+    };
+    let bar = indicatif::ProgressBar::new_spinner();
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{spinner} {msg} {human_pos} voxels ({per_sec}, {elapsed})")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_spinner()),
+    );
+    bar.set_message(format!("building '{name}' at depth {depth}"));
+    bar.enable_steady_tick(std::time::Duration::from_millis(120));
+    let built = format::build(&Counting { inner: scene.as_ref(), bar: &bar }, &options);
+    bar.finish_and_clear();
+    let octree = built.with_context(|| format!("scene '{name}': build failed"))?;
+    Ok((octree, to_camera(&scene.camera())))
+}
+
+fn to_camera(c: &esvo::scene::Camera) -> Camera {
+    Camera { eye: c.eye.into(), target: c.target.into(), up: c.up.into(), fov_deg: c.fov_deg }
+}
+
+pub fn gpu_context(global: &super::Global) -> anyhow::Result<GpuContext> {
+    let shaders = ShaderLibrary::load(global.shader_dir.as_deref())?;
+    let options = ContextOptions { device: global.device.clone(), shaders: Some(shaders), ..Default::default() };
+    Ok(GpuContext::new(&options)?)
+}
+
+pub fn run(args: &RenderArgs, global: &super::Global) -> anyhow::Result<()> {
+    if args.camera_set.is_some() {
+        bail!("--camera-set is not available yet (camera sets come with `esvo profile`)");
+    }
+    if args.binning.is_some() {
+        bail!("--binning is not available yet (ray binning is a later part)");
+    }
+    if args.scene.file.is_some() && args.scene.depth.is_some() {
+        bail!("--depth applies to built-in scenes only (FILE has its own depth)");
+    }
+    let (w, h) = parse_size(&args.size)?;
+    let aovs = parse_aovs(&args.aov)?;
+    if args.ao_rays > 64 {
+        bail!("--ao-rays {}: at most 64", args.ao_rays);
+    }
+    let camera = args.camera.as_deref().map(Camera::parse).transpose()?;
+    let outputs: Vec<&PathBuf> =
+        std::iter::once(&args.output).chain(aovs.depth.iter()).chain(aovs.normal.iter()).chain(aovs.iterations.iter()).collect();
+    for o in &outputs {
+        check_output(o)?;
+    }
+
+    let (octree, default_camera) = load_scene(&args.scene)?;
+    let ctx = gpu_context(global)?;
+    let scene = GpuScene::upload(&ctx, &octree)?;
+    let mut settings = FrameSettings::new(camera.unwrap_or(default_camera));
+    settings.shading = args.shading;
+    settings.lighting.ao_rays = args.ao_rays;
+    let mut renderer = Renderer::new(&ctx, &scene, w, h, args.ao_rays)?;
+    let t0 = std::time::Instant::now();
+    let out = renderer.render(&scene, &settings)?;
+    let elapsed = t0.elapsed();
+
+    image_io::write_png(&args.output, w, h, &out.rgba)?;
+    if let Some(p) = &aovs.depth {
+        image_io::write_depth_exr(p, w, h, &out.depth)?;
+    }
+    if let Some(p) = &aovs.normal {
+        image_io::write_normal_exr(p, w, h, &out.normal)?;
+    }
+    if let Some(p) = &aovs.iterations {
+        image_io::write_iterations_png(p, w, h, &out.iterations)?;
+    }
+    let hits = out.hits.iter().filter(|h| h.hit()).count();
+    println!(
+        "wrote {} ({w}x{h}, {:?} shading, {hits} of {} pixels hit) in {:.3} s on {}",
+        args.output.display(),
+        args.shading,
+        w * h,
+        elapsed.as_secs_f64(),
+        ctx.info().name
+    );
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sizes_and_aovs() {
+        assert_eq!(parse_size("1024x768").ok(), Some((1024, 768)));
+        assert!(parse_size("0x5").is_err() && parse_size("10").is_err() && parse_size("axb").is_err());
+        let a = parse_aovs(&["depth=d.exr".into(), "iterations=i.png".into()]).expect("aovs");
+        assert_eq!(a.depth, Some(PathBuf::from("d.exr")));
+        assert_eq!(a.iterations, Some(PathBuf::from("i.png")));
+        assert!(parse_aovs(&["colour=x.png".into()]).is_err());
+        assert!(parse_aovs(&["depth=".into()]).is_err());
+    }
+}
