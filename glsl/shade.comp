@@ -41,7 +41,8 @@ void main() {
     vec3 n_face = face_normal(h.face);
     vec3 albedo, n;
     fetch_attributes(h.node, h.child, n_face, albedo, n);
-    float depth = h.t * length(dir) * frame.up.w;
+    // World distance from the eye; a beam-pass ray starts on the pixel ray past the eye.
+    float depth = (length(r.origin_sz.xyz - frame.origin.xyz) + h.t * length(dir)) * frame.up.w;
     aov[pixel] = vec4(n, depth);
 
     vec3 c;

@@ -55,6 +55,8 @@ pub const GBUF_SCALE_SHIFT: u32 = 3;
 pub const GBUF_FACE_SHIFT: u32 = 8;
 /// Face code of a hit whose entry face is unknown (origin inside the voxel, contour).
 pub const FACE_NONE: u32 = 6;
+/// Pixel block edge of the beam pre-pass (spec §8.4): one coarse ray per block corner.
+pub const BEAM_BLOCK: u32 = 4;
 
 /// Every constant above, by the name the shaders see (`#define NAME VALUEu`).
 pub const SHARED_CONSTANTS: &[(&str, u32)] = &[
@@ -82,6 +84,7 @@ pub const SHARED_CONSTANTS: &[(&str, u32)] = &[
     ("GBUF_SCALE_SHIFT", GBUF_SCALE_SHIFT),
     ("GBUF_FACE_SHIFT", GBUF_FACE_SHIFT),
     ("FACE_NONE", FACE_NONE),
+    ("BEAM_BLOCK", BEAM_BLOCK),
 ];
 
 /// `(name, value)` pairs as GLSL macro definitions (`value` carries the `u` suffix).

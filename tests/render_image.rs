@@ -139,3 +139,45 @@ fn default_scene_matches_the_reference_png() {
         out.rgba.chunks_exact(4).map(|p| [p[0] / 16, p[1] / 16, p[2] / 16]).collect();
     assert!(distinct.len() > 20, "only {} colours", distinct.len());
 }
+
+/// The beam pre-pass (spec §8.4) changes where primary rays start, not what they hit:
+/// the same voxel on ≥ 99.5 % of pixels (a coarse ray can step past a feature thinner than
+/// its footprint: NVIDIA's conservative bound is a heuristic) and the image within the
+/// full-shading tolerance.
+#[test]
+fn beam_pre_pass_keeps_the_hits() {
+    let ctx = gpu_common::context();
+    let (octree, cam) = render_common::build_scene("default", 8);
+    let scene = GpuScene::upload(&ctx, &octree).expect("upload");
+    let mut settings = FrameSettings::new(render_common::camera(&cam));
+    let off = render_to_rgba8(&ctx, &scene, &settings, 160, 120).expect("render");
+    settings.beam = true;
+    let on = render_to_rgba8(&ctx, &scene, &settings, 160, 120).expect("render beam");
+    gpu_common::assert_clean(&ctx);
+    let same = off
+        .hits
+        .iter()
+        .zip(&on.hits)
+        .filter(|(a, b)| {
+            a.hit() == b.hit() && (!a.hit() || (a.node, a.child, a.scale) == (b.node, b.child, b.scale))
+        })
+        .count() as f64
+        / off.hits.len() as f64;
+    let less = on.iterations.iter().sum::<u32>() as f64 / off.iterations.iter().sum::<u32>() as f64;
+    let d = diff(&on.rgba, &off.rgba, 2);
+    eprintln!(
+        "beam: same voxel {same:.4}, iterations ratio {less:.3}, image {:.4} within 2/255, mae {:.3}",
+        d.within, d.mae
+    );
+    assert!(same >= 0.995, "same voxel on {same:.4}");
+    assert!(less < 1.0, "the beam pass saves no iterations ({less:.3})");
+    assert!(d.within >= 0.99 && d.mae <= 0.5);
+    for (k, (a, b)) in off.depth.iter().zip(&on.depth).enumerate() {
+        if off.hits[k].hit()
+            && on.hits[k].hit()
+            && (off.hits[k].node, off.hits[k].child) == (on.hits[k].node, on.hits[k].child)
+        {
+            assert!((a - b).abs() <= 1e-4 * a.max(1.0), "pixel {k}: depth {a} vs {b}");
+        }
+    }
+}

@@ -84,6 +84,23 @@ pub fn run(args: &BenchArgs, global: &super::Global) -> anyhow::Result<()> {
     let primary = records(ctx.read_buffer(renderer.primary_hits_buffer())?);
     let shadow = records(ctx.read_buffer(renderer.shadow_hits_buffer())?);
     let ao_all = records(ctx.read_buffer(renderer.ao_hits_buffer())?);
+
+    // The same frames with the beam pre-pass (§8.4); its time counts as primary time.
+    let beam_settings = FrameSettings { beam: true, ..settings };
+    let beam_timings = renderer.time_frames(&scene, &beam_settings, WARMUP, args.frames)?;
+    let mb = |f: fn(&FrameTimings) -> f64| median(beam_timings.iter().map(f).collect());
+    let (beam_coarse_ms, beam_primary_ms, beam_frame_ms) =
+        (mb(|t| t.beam_ms), mb(|t| t.primary_trace_ms), mb(|t| t.total_ms));
+    let beam_primary = records(ctx.read_buffer(renderer.primary_hits_buffer())?);
+    let (beam_iter, _) = mean_iterations(&beam_primary);
+    let same_voxel = primary
+        .iter()
+        .zip(&beam_primary)
+        .filter(|(a, b)| {
+            a.hit() == b.hit() && (!a.hit() || (a.node, a.child, a.scale) == (b.node, b.child, b.scale))
+        })
+        .count() as f64
+        / primary.len().max(1) as f64;
     let ao = &ao_all[..(renderer.ray_count() * args.ao_rays) as usize];
     let pixels = (w * h) as f64;
     let (prim_iter, _) = mean_iterations(&primary);
@@ -117,7 +134,10 @@ pub fn run(args: &BenchArgs, global: &super::Global) -> anyhow::Result<()> {
     let tn = Instant::now();
     let results: Vec<anyhow::Result<u64>> = std::thread::scope(|s| {
         let handles: Vec<_> = rays.chunks(chunk).map(|c| s.spawn(move || cast_all(c))).collect();
-        handles.into_iter().map(|h| h.join().unwrap_or_else(|_| Err(anyhow::anyhow!("CPU cast thread panicked")))).collect()
+        handles
+            .into_iter()
+            .map(|h| h.join().unwrap_or_else(|_| Err(anyhow::anyhow!("CPU cast thread panicked"))))
+            .collect()
     });
     let cpun_s = tn.elapsed().as_secs_f64();
     let cpun_iters: u64 = results.into_iter().sum::<anyhow::Result<u64>>()?;
@@ -140,7 +160,15 @@ pub fn run(args: &BenchArgs, global: &super::Global) -> anyhow::Result<()> {
             settings.camera.fov_deg),
         "contours": octree.has_contours,
         "iteration_cap": esvo::constants::MAX_RAYCAST_ITERATIONS,
-        "beam_pass": false,
+        "beam_pass": {
+            "default": false,
+            "coarse_ms": beam_coarse_ms,
+            "primary_trace_ms": beam_primary_ms,
+            "primary_mrays_per_s": mrays(pixels, beam_coarse_ms + beam_primary_ms),
+            "iterations_per_ray": beam_iter,
+            "frame_gpu_ms": beam_frame_ms,
+            "same_hit_voxel_fraction": same_voxel,
+        },
         "ray_order": "8x8 tiles, Morton inside",
         "warmup_frames": WARMUP,
         "timed_frames": args.frames,
@@ -173,11 +201,25 @@ pub fn run(args: &BenchArgs, global: &super::Global) -> anyhow::Result<()> {
         println!("{}", serde_json::to_string_pretty(&report)?);
     } else {
         println!("device: {} (subgroup size {})", info.name, info.subgroup_size);
-        println!("scene: {} depth {}, {}x{}, {} timed frames after {WARMUP} warm-up", octree.source, octree.depth, w, h, args.frames);
+        println!(
+            "scene: {} depth {}, {}x{}, {} timed frames after {WARMUP} warm-up",
+            octree.source, octree.depth, w, h, args.frames
+        );
         println!("primary: {:.2} Mrays/s trace-only ({primary_ms:.2} ms), {prim_iter:.1} iterations/ray, {:.1}% hit", mrays(pixels, primary_ms), 100.0 * primary_hits as f64 / pixels);
-        println!("shadow:  {:.2} Mrays/s ({shadow_n} rays, {shadow_ms:.2} ms), {shadow_iter:.1} iterations/ray", mrays(shadow_n as f64, shadow_ms));
-        println!("ao:      {:.2} Mrays/s ({ao_n} rays, {ao_ms:.2} ms), {ao_iter:.1} iterations/ray", mrays(ao_n as f64, ao_ms));
+        println!(
+            "shadow:  {:.2} Mrays/s ({shadow_n} rays, {shadow_ms:.2} ms), {shadow_iter:.1} iterations/ray",
+            mrays(shadow_n as f64, shadow_ms)
+        );
+        println!(
+            "ao:      {:.2} Mrays/s ({ao_n} rays, {ao_ms:.2} ms), {ao_iter:.1} iterations/ray",
+            mrays(ao_n as f64, ao_ms)
+        );
         println!("frame:   {frame_ms:.2} ms GPU (wall {:.2} ms incl. submit)", wall_per_frame * 1e3);
+        println!(
+            "beam pre-pass (off by default): primary {:.2} Mrays/s incl. coarse pass ({beam_coarse_ms:.2} + {beam_primary_ms:.2} ms), {beam_iter:.1} iterations/ray, frame {beam_frame_ms:.2} ms, same voxel {:.4}",
+            mrays(pixels, beam_coarse_ms + beam_primary_ms),
+            same_voxel
+        );
         println!(
             "cpu reference: {:.2} Mrays/s single thread, {:.2} Mrays/s on {threads} threads",
             rays.len() as f64 / cpu1_s / 1e6,

@@ -83,10 +83,9 @@ struct Aovs {
 fn parse_aovs(list: &[String]) -> anyhow::Result<Aovs> {
     let mut a = Aovs::default();
     for item in list {
-        let (kind, path) = item
-            .split_once('=')
-            .filter(|(_, p)| !p.is_empty())
-            .ok_or_else(|| anyhow::anyhow!("--aov '{item}': expected KIND=PATH (depth, normal, iterations)"))?;
+        let (kind, path) = item.split_once('=').filter(|(_, p)| !p.is_empty()).ok_or_else(|| {
+            anyhow::anyhow!("--aov '{item}': expected KIND=PATH (depth, normal, iterations)")
+        })?;
         let slot = match kind.trim() {
             "depth" => &mut a.depth,
             "normal" => &mut a.normal,
@@ -174,7 +173,8 @@ fn to_camera(c: &esvo::scene::Camera) -> Camera {
 
 pub fn gpu_context(global: &super::Global) -> anyhow::Result<GpuContext> {
     let shaders = ShaderLibrary::load(global.shader_dir.as_deref())?;
-    let options = ContextOptions { device: global.device.clone(), shaders: Some(shaders), ..Default::default() };
+    let options =
+        ContextOptions { device: global.device.clone(), shaders: Some(shaders), ..Default::default() };
     Ok(GpuContext::new(&options)?)
 }
 
@@ -194,8 +194,11 @@ pub fn run(args: &RenderArgs, global: &super::Global) -> anyhow::Result<()> {
         bail!("--ao-rays {}: at most 64", args.ao_rays);
     }
     let camera = args.camera.as_deref().map(Camera::parse).transpose()?;
-    let outputs: Vec<&PathBuf> =
-        std::iter::once(&args.output).chain(aovs.depth.iter()).chain(aovs.normal.iter()).chain(aovs.iterations.iter()).collect();
+    let outputs: Vec<&PathBuf> = std::iter::once(&args.output)
+        .chain(aovs.depth.iter())
+        .chain(aovs.normal.iter())
+        .chain(aovs.iterations.iter())
+        .collect();
     for o in &outputs {
         check_output(o)?;
     }
@@ -211,15 +214,20 @@ pub fn run(args: &RenderArgs, global: &super::Global) -> anyhow::Result<()> {
     let out = renderer.render(&scene, &settings)?;
     let elapsed = t0.elapsed();
 
-    image_io::write_png(&args.output, w, h, &out.rgba)?;
+    // Encode everything first, so a failure leaves no output behind; each file is then
+    // written to a temporary name and renamed.
+    let mut files: Vec<(&PathBuf, Vec<u8>)> = vec![(&args.output, image_io::encode_png(w, h, &out.rgba)?)];
     if let Some(p) = &aovs.depth {
-        image_io::write_depth_exr(p, w, h, &out.depth)?;
+        files.push((p, image_io::encode_depth_exr(w, h, &out.depth)?));
     }
     if let Some(p) = &aovs.normal {
-        image_io::write_normal_exr(p, w, h, &out.normal)?;
+        files.push((p, image_io::encode_exr_rgb(w, h, &out.normal)?));
     }
     if let Some(p) = &aovs.iterations {
-        image_io::write_iterations_png(p, w, h, &out.iterations)?;
+        files.push((p, image_io::encode_iterations_png(w, h, &out.iterations)?));
+    }
+    for (path, bytes) in &files {
+        image_io::write_atomic(path, bytes)?;
     }
     let hits = out.hits.iter().filter(|h| h.hit()).count();
     println!(

@@ -23,7 +23,9 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> RenderResult<()> {
     #[cfg(unix)]
     {
         use std::os::unix::fs::PermissionsExt;
-        tmp.as_file().set_permissions(std::fs::Permissions::from_mode(0o644)).map_err(|e| output_err(path, e))?;
+        tmp.as_file()
+            .set_permissions(std::fs::Permissions::from_mode(0o644))
+            .map_err(|e| output_err(path, e))?;
     }
     tmp.persist(path).map_err(|e| output_err(path, e.error))?;
     Ok(())
@@ -46,6 +48,11 @@ pub fn write_png(path: &Path, width: u32, height: u32, rgba: &[u8]) -> RenderRes
 
 /// The iterations AOV as a heatmap PNG (the ramp of `--shading iterations`).
 pub fn write_iterations_png(path: &Path, width: u32, height: u32, iterations: &[u32]) -> RenderResult<()> {
+    write_atomic(path, &encode_iterations_png(width, height, iterations)?)
+}
+
+/// PNG bytes of the iterations heatmap.
+pub fn encode_iterations_png(width: u32, height: u32, iterations: &[u32]) -> RenderResult<Vec<u8>> {
     let rgba: Vec<u8> = iterations
         .iter()
         .flat_map(|&i| {
@@ -53,7 +60,7 @@ pub fn write_iterations_png(path: &Path, width: u32, height: u32, iterations: &[
             [c.x, c.y, c.z].map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8).into_iter().chain([255])
         })
         .collect();
-    write_png(path, width, height, &rgba)
+    encode_png(width, height, &rgba)
 }
 
 /// An uncompressed scanline OpenEXR file with FLOAT channels `B`, `G`, `R` (stored in that
@@ -114,8 +121,13 @@ pub fn encode_exr_rgb(width: u32, height: u32, rgb: &[[f32; 3]]) -> RenderResult
 
 /// The depth AOV: the value in every channel (+inf on a miss).
 pub fn write_depth_exr(path: &Path, width: u32, height: u32, depth: &[f32]) -> RenderResult<()> {
+    write_atomic(path, &encode_depth_exr(width, height, depth)?)
+}
+
+/// EXR bytes of the depth AOV.
+pub fn encode_depth_exr(width: u32, height: u32, depth: &[f32]) -> RenderResult<Vec<u8>> {
     let rgb: Vec<[f32; 3]> = depth.iter().map(|&d| [d; 3]).collect();
-    write_atomic(path, &encode_exr_rgb(width, height, &rgb)?)
+    encode_exr_rgb(width, height, &rgb)
 }
 
 /// The normal AOV: world-space unit normal in R, G, B (zero on a miss).

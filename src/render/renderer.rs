@@ -11,7 +11,7 @@ use super::gpu_scene::GpuScene;
 use super::params::{address_words, FrameParams};
 use super::shade::{Lighting, ShadingMode};
 use super::trace::{TraceHit, Tracer, HIT_BYTES, RAY_BYTES};
-use crate::constants::WORKGROUP_SIZE;
+use crate::constants::{BEAM_BLOCK, WORKGROUP_SIZE};
 use crate::gpu::ash::vk;
 use crate::gpu::{
     BindingKind, Buffer, ComputeKernel, DescriptorSet, GpuContext, ImageFormat, MemoryKind, QueryKind,
@@ -27,11 +27,20 @@ pub struct FrameSettings {
     pub lighting: Lighting,
     /// Seed of the AO sample sequence.
     pub seed: u32,
+    /// Beam pre-pass (spec §8.4): primary rays start at a conservative t from a coarse
+    /// pass over 4x4 pixel blocks.
+    pub beam: bool,
 }
 
 impl FrameSettings {
     pub fn new(camera: Camera) -> Self {
-        FrameSettings { camera, shading: ShadingMode::Full, lighting: Lighting::default(), seed: 0 }
+        FrameSettings {
+            camera,
+            shading: ShadingMode::Full,
+            lighting: Lighting::default(),
+            seed: 0,
+            beam: false,
+        }
     }
 }
 
@@ -48,6 +57,8 @@ pub enum RenderTarget<'a> {
 /// GPU time of each pass of one frame (milliseconds), from timestamps.
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
 pub struct FrameTimings {
+    /// Beam pre-pass (0 when off).
+    pub beam_ms: f64,
     pub raygen_ms: f64,
     pub primary_trace_ms: f64,
     pub secondary_ms: f64,
@@ -58,20 +69,21 @@ pub struct FrameTimings {
 }
 
 /// Timestamps one timed frame writes.
-pub const FRAME_TIMESTAMPS: u32 = 7;
+pub const FRAME_TIMESTAMPS: u32 = 8;
 
 impl FrameTimings {
     /// From the [`FRAME_TIMESTAMPS`] nanosecond values of one frame.
     pub fn from_ns(ts: &[f64]) -> Self {
         let d = |a: usize, b: usize| (ts[b] - ts[a]) * 1e-6;
         FrameTimings {
-            raygen_ms: d(0, 1),
-            primary_trace_ms: d(1, 2),
-            secondary_ms: d(2, 3),
-            shadow_trace_ms: d(3, 4),
-            ao_trace_ms: d(4, 5),
-            shade_ms: d(5, 6),
-            total_ms: d(0, 6),
+            beam_ms: d(0, 1),
+            raygen_ms: d(1, 2),
+            primary_trace_ms: d(2, 3),
+            secondary_ms: d(3, 4),
+            shadow_trace_ms: d(4, 5),
+            ao_trace_ms: d(5, 6),
+            shade_ms: d(6, 7),
+            total_ms: d(0, 7),
         }
     }
 }
@@ -102,6 +114,7 @@ pub struct Renderer {
     ctx: GpuContext,
     tracer: Tracer,
     raygen: ComputeKernel,
+    beam: ComputeKernel,
     secondary: ComputeKernel,
     shade: ComputeKernel,
     frame: Buffer,
@@ -111,6 +124,8 @@ pub struct Renderer {
     ao_hits: Buffer,
     aov: Buffer,
     raygen_set: DescriptorSet,
+    beam_set: DescriptorSet,
+    beam_rays: u32,
     primary_set: DescriptorSet,
     secondary_set: DescriptorSet,
     shadow_set: DescriptorSet,
@@ -120,6 +135,7 @@ pub struct Renderer {
     // Kept alive for the sets above.
     _shadow_rays: Buffer,
     _ao_rays: Buffer,
+    _coarse: Buffer,
     width: u32,
     height: u32,
     ray_count: u32,
@@ -152,7 +168,8 @@ impl Renderer {
         let ao_n = (n * ao_capacity as u64).max(1);
         let tracer = Tracer::new(ctx, scene)?;
         use BindingKind::{StorageBuffer as S, StorageImage as I, UniformBuffer as U};
-        let raygen = ctx.create_kernel("raygen", &[U, S], 0)?;
+        let raygen = ctx.create_kernel("raygen", &[U, S, S], 0)?;
+        let beam = ctx.create_kernel("beam", &[U, S], 0)?;
         let secondary = ctx.create_kernel("secondary", &[U, S, S, S, S], 0)?;
         let shade = ctx.create_kernel("shade", &[U, S, S, S, S, S, I], 0)?;
         let buf =
@@ -169,8 +186,14 @@ impl Renderer {
         let ao_rays = buf("esvo ao rays", ao_n * RAY_BYTES, STORAGE)?;
         let ao_hits = buf("esvo ao hits", ao_n * HIT_BYTES, STORAGE)?;
         let aov = buf("esvo aov", width as u64 * height as u64 * 16, STORAGE)?;
-        let raygen_set =
-            raygen.descriptor_set(&[Resource::Buffer(&frame), Resource::Buffer(&primary_rays)])?;
+        let beam_rays = (width.div_ceil(BEAM_BLOCK) + 1) * (height.div_ceil(BEAM_BLOCK) + 1);
+        let coarse = buf("esvo beam coarse t", beam_rays as u64 * 4, STORAGE)?;
+        let raygen_set = raygen.descriptor_set(&[
+            Resource::Buffer(&frame),
+            Resource::Buffer(&primary_rays),
+            Resource::Buffer(&coarse),
+        ])?;
+        let beam_set = beam.descriptor_set(&[Resource::Buffer(&frame), Resource::Buffer(&coarse)])?;
         let primary_set = tracer.bind(&primary_rays, &primary_hits)?;
         let secondary_set = secondary.descriptor_set(&[
             Resource::Buffer(&frame),
@@ -185,6 +208,7 @@ impl Renderer {
             ctx: ctx.clone(),
             tracer,
             raygen,
+            beam,
             secondary,
             shade,
             frame,
@@ -194,6 +218,8 @@ impl Renderer {
             ao_hits,
             aov,
             raygen_set,
+            beam_set,
+            beam_rays,
             primary_set,
             secondary_set,
             shadow_set,
@@ -201,6 +227,7 @@ impl Renderer {
             shade_sets: Vec::new(),
             _shadow_rays: shadow_rays,
             _ao_rays: ao_rays,
+            _coarse: coarse,
             width,
             height,
             ray_count,
@@ -263,7 +290,7 @@ impl Renderer {
         let [c, d] = address_words(base);
         let [e, f] = address_words(records);
         p.words_addr = [a, b, c, d];
-        p.records_addr = [e, f, 0, 0];
+        p.records_addr = [e, f, u32::from(settings.beam), 0];
         Ok(p)
     }
 
@@ -316,12 +343,24 @@ impl Renderer {
             vk::AccessFlags::UNIFORM_READ | vk::AccessFlags::SHADER_READ,
         );
         stamp(rec, 0)?;
+        if settings.beam {
+            let beam_groups = [self.beam_rays.div_ceil(WORKGROUP_SIZE), 1, 1];
+            rec.dispatch_pass(
+                "esvo beam pre-pass",
+                &self.beam.pipeline,
+                &[&self.beam_set],
+                &[],
+                beam_groups,
+            )?;
+            rec.compute_to_compute_barrier();
+        }
+        stamp(rec, 1)?;
         rec.dispatch_pass("esvo raygen", &self.raygen.pipeline, &[&self.raygen_set], &[], groups)?;
         rec.compute_to_compute_barrier();
-        stamp(rec, 1)?;
+        stamp(rec, 2)?;
         self.tracer.record(rec, "esvo trace primary", scene, &self.primary_set, self.ray_count)?;
         rec.compute_to_compute_barrier();
-        stamp(rec, 2)?;
+        stamp(rec, 3)?;
         let full = settings.shading == ShadingMode::Full;
         let ao = settings.lighting.ao_rays;
         if full {
@@ -334,16 +373,16 @@ impl Renderer {
             )?;
             rec.compute_to_compute_barrier();
         }
-        stamp(rec, 3)?;
+        stamp(rec, 4)?;
         if full {
             self.tracer.record(rec, "esvo trace shadow", scene, &self.shadow_set, self.ray_count)?;
         }
-        stamp(rec, 4)?;
+        stamp(rec, 5)?;
         if full && ao > 0 {
             self.tracer.record(rec, "esvo trace ao", scene, &self.ao_set, self.ray_count * ao)?;
         }
         rec.compute_to_compute_barrier();
-        stamp(rec, 5)?;
+        stamp(rec, 6)?;
         rec.dispatch_pass(
             "esvo shade",
             &self.shade.pipeline,
@@ -351,7 +390,7 @@ impl Renderer {
             &[],
             groups,
         )?;
-        stamp(rec, 6)?;
+        stamp(rec, 7)?;
         rec.end_label();
         Ok(())
     }

@@ -1,0 +1,32 @@
+#version 460
+// Beam optimisation, coarse pass (esvo-format.md §8.4): one ray per corner of each 4x4
+// pixel block, cast with a 4*2.83-pixel footprint and contours off; stores a conservative
+// start t for the full-resolution rays of the blocks around it. CPU twin:
+// render::beam::coarse_t.
+#extension GL_GOOGLE_include_directive : require
+
+layout(local_size_x = WORKGROUP_SIZE) in;
+
+#include "frame.glsl"
+#include "raycast.glsl"
+
+layout(std430, binding = 1) writeonly buffer Coarse { float coarse[]; };
+
+void main() {
+    uint cw = (frame.size.x + BEAM_BLOCK - 1u) / BEAM_BLOCK + 1u;
+    uint ch = (frame.size.y + BEAM_BLOCK - 1u) / BEAM_BLOCK + 1u;
+    uint k = gl_GlobalInvocationID.x;
+    if (k >= cw * ch) return;
+    uint i = k % cw, j = k / cw;
+    // Through the pixel corner (4i, 4j): no +0.5.
+    precise float x = (float(i * BEAM_BLOCK) / float(frame.size.x)) * 2.0 - 1.0;
+    precise float y = 1.0 - (float(j * BEAM_BLOCK) / float(frame.size.y)) * 2.0;
+    precise vec3 d = frame.forward.xyz + x * frame.right.xyz + y * frame.up.xyz;
+    CastResult r = esvo_cast(frame.origin.xyz, d, 0.0, frame.forward.w * (float(BEAM_BLOCK) * 2.83), frame.mode.w);
+    float t = r.t;
+    if (t < 1.0) {
+        float edge = uintBitsToFloat(uint(r.scale - int(S_MAX) + 127) << 23);
+        t = max(t - edge / length(d) * 0.5, 0.0);
+    }
+    coarse[k] = t;
+}
