@@ -58,6 +58,8 @@ fn check_modes(ctx: &esvo::gpu::GpuContext, name: &str, attributes: AttributeMod
     for &mode in modes {
         let mut settings = FrameSettings::new(render_common::camera(&scene.camera()));
         settings.shading = mode;
+        // The CPU twin traces the plain primary rays.
+        settings.beam = false;
         let gpu: RenderOutput = render_to_rgba8(ctx, &gpu_scene, &settings, w, h).expect("render");
         let cpu = cpu::render_cpu(&octree, &settings, w, h).expect("cpu twin");
         let hits = cpu.hits.iter().filter(|h| h.hit()).count();
@@ -150,6 +152,7 @@ fn beam_pre_pass_keeps_the_hits() {
     let (octree, cam) = render_common::build_scene("default", 8);
     let scene = GpuScene::upload(&ctx, &octree).expect("upload");
     let mut settings = FrameSettings::new(render_common::camera(&cam));
+    settings.beam = false;
     let off = render_to_rgba8(&ctx, &scene, &settings, 160, 120).expect("render");
     settings.beam = true;
     let on = render_to_rgba8(&ctx, &scene, &settings, 160, 120).expect("render beam");

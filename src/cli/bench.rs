@@ -71,6 +71,8 @@ pub fn run(args: &BenchArgs, global: &super::Global) -> anyhow::Result<()> {
     let mut settings = FrameSettings::new(camera.unwrap_or(default_camera));
     settings.shading = ShadingMode::Full;
     settings.lighting.ao_rays = args.ao_rays;
+    // The single-pass run first (spec §8.2 reports both), then the beam pre-pass run.
+    settings.beam = false;
     let mut renderer = Renderer::new(&ctx, &scene, w, h, args.ao_rays)?;
 
     // GPU: warm-up and timed frames, pass times from timestamps.
@@ -161,7 +163,7 @@ pub fn run(args: &BenchArgs, global: &super::Global) -> anyhow::Result<()> {
         "contours": octree.has_contours,
         "iteration_cap": esvo::constants::MAX_RAYCAST_ITERATIONS,
         "beam_pass": {
-            "default": false,
+            "default": true,
             "coarse_ms": beam_coarse_ms,
             "primary_trace_ms": beam_primary_ms,
             "primary_mrays_per_s": mrays(pixels, beam_coarse_ms + beam_primary_ms),
@@ -216,7 +218,7 @@ pub fn run(args: &BenchArgs, global: &super::Global) -> anyhow::Result<()> {
         );
         println!("frame:   {frame_ms:.2} ms GPU (wall {:.2} ms incl. submit)", wall_per_frame * 1e3);
         println!(
-            "beam pre-pass (off by default): primary {:.2} Mrays/s incl. coarse pass ({beam_coarse_ms:.2} + {beam_primary_ms:.2} ms), {beam_iter:.1} iterations/ray, frame {beam_frame_ms:.2} ms, same voxel {:.4}",
+            "beam pre-pass (on by default in render): primary {:.2} Mrays/s incl. coarse pass ({beam_coarse_ms:.2} + {beam_primary_ms:.2} ms), {beam_iter:.1} iterations/ray, frame {beam_frame_ms:.2} ms, same voxel {:.4}",
             mrays(pixels, beam_coarse_ms + beam_primary_ms),
             same_voxel
         );

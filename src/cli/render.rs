@@ -57,6 +57,10 @@ pub struct RenderArgs {
     /// AO rays per pixel (full shading).
     #[arg(long = "ao-rays", default_value_t = 4)]
     pub ao_rays: u32,
+    /// Trace the primary rays without the beam pre-pass (spec §8.4), exactly as the CPU
+    /// reference does.
+    #[arg(long = "no-beam")]
+    pub no_beam: bool,
     /// Ray binning mode (not available yet).
     #[arg(long)]
     pub binning: Option<String>,
@@ -209,6 +213,7 @@ pub fn run(args: &RenderArgs, global: &super::Global) -> anyhow::Result<()> {
     let mut settings = FrameSettings::new(camera.unwrap_or(default_camera));
     settings.shading = args.shading;
     settings.lighting.ao_rays = args.ao_rays;
+    settings.beam = !args.no_beam;
     let mut renderer = Renderer::new(&ctx, &scene, w, h, args.ao_rays)?;
     let t0 = std::time::Instant::now();
     let out = renderer.render(&scene, &settings)?;

@@ -20,7 +20,7 @@ pub fn entered_face(ray: &Ray, r: &CastResult) -> u32 {
     let mut coef = [0f32; 3];
     let mut bias = [0f32; 3];
     let mut pos_m = [0f32; 3];
-    let edge = f32::from_bits(((r.scale.min(S_MAX) + 127 - S_MAX) as u32) << 23);
+    let edge = f32::from_bits((r.scale.min(S_MAX) + 127 - S_MAX) << 23);
     let mut d = ray.d;
     for a in 0..3 {
         if d[a].abs() < EPS {
@@ -195,7 +195,8 @@ fn secondary(
         let u1 = (s & 0xFFFF) as f32 / 65536.0;
         let u2 = (s >> 16) as f32 / 65536.0;
         let rad = u1.sqrt();
-        let phi = 6.283_185_3 * u2;
+        // The same f32 as the GLSL literal 6.2831853.
+        let phi = std::f32::consts::TAU * u2;
         let mut dir = b1 * (rad * phi.cos()) + b2 * (rad * phi.sin()) + n * (1.0 - u1).max(0.0).sqrt();
         if dir.dot(n_face) < 0.0 {
             dir -= 2.0 * dir.dot(n_face) * n_face;

@@ -28,7 +28,8 @@ pub struct FrameSettings {
     /// Seed of the AO sample sequence.
     pub seed: u32,
     /// Beam pre-pass (spec §8.4): primary rays start at a conservative t from a coarse
-    /// pass over 4x4 pixel blocks.
+    /// pass over 4x4 pixel blocks. On by default (it measures faster on lavapipe); turn it
+    /// off to trace exactly the rays of the CPU reference.
     pub beam: bool,
 }
 
