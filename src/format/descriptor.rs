@@ -9,17 +9,17 @@ pub const MAX_NEAR_QWORDS: u32 = 0x7FFF;
 /// The fields of one child descriptor, decoded.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct Descriptor {
-    /// x[31:17]: qwords to the first child descriptor (far = false) or to the far slot.
+    /// `x[31:17]`: qwords to the first child descriptor (far = false) or to the far slot.
     pub child_ptr: u32,
-    /// x[16]: `child_ptr` points at a far slot.
+    /// `x[16]`: `child_ptr` points at a far slot.
     pub far: bool,
-    /// x[15:8]: bit c set when child c exists.
+    /// `x[15:8]`: bit c set when child c exists.
     pub valid_mask: u8,
-    /// x[7:0]: bit c set when child c has its own descriptor.
+    /// `x[7:0]`: bit c set when child c has its own descriptor.
     pub non_leaf_mask: u8,
-    /// y[31:8]: dwords from this descriptor to the first contour word (24 bits).
+    /// `y[31:8]`: dwords from this descriptor to the first contour word (24 bits).
     pub contour_ptr: u32,
-    /// y[7:0]: bit c set when child c has a contour word.
+    /// `y[7:0]`: bit c set when child c has a contour word.
     pub contour_mask: u8,
 }
 
@@ -248,6 +248,21 @@ mod tests {
         words[60] = encode_far(0xFFFE, 0x01, 0x01);
         assert!(matches!(child_base(&words, 60), Err(AddressError::FarSlotOutOfBounds(_))));
         assert_eq!(child_base(&words, 99), Err(AddressError::NodeOutOfBounds(99)));
+    }
+
+    /// The shifted form agrees with the direct mask reading for every mask pair and c
+    /// (the pointer bits above never reach bit 15 after a shift of at most 7).
+    #[test]
+    fn shifted_equals_direct_masks_exhaustively() {
+        for masks in 0..=0xFFFFu32 {
+            let x = 0xABCD_0000 | masks;
+            for c in 0..8 {
+                let s = shifted(x, c);
+                assert_eq!(s.valid, (x >> (8 + c)) & 1 == 1);
+                assert_eq!(s.non_leaf, (x >> c) & 1 == 1);
+                assert_eq!(s.rank, rank(x as u8, c));
+            }
+        }
     }
 
     #[test]
