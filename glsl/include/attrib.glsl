@@ -74,12 +74,14 @@ bool esvo_compact_lookup(uint node, uint c, out vec3 srgb, out vec3 normal) {
     uint sh = (byte0 & 3u) * 8u;
     // Bits 0..31 of the record (Y 8, Co 6, Cg 6, oct u 6, oct v 6); the material byte is unused here.
     uint r = sh == 0u ? w0 : ((w0 >> sh) | (w1 << (32u - sh)));
-    // YCoCg 8:6:6 (format::attrib::ycocg_decode).
-    const float chroma_step = 127.5 / 31.0;
-    float y = float(r & 0xFFu);
-    float cod = (float((r >> 8) & 63u) - 32.0) * chroma_step;
-    float cgd = (float((r >> 14) & 63u) - 32.0) * chroma_step;
-    vec3 rgb = clamp(round(vec3(y + cod - cgd, y + cgd, y - cod - cgd)), 0.0, 255.0);
+    // YCoCg 8:6:6 in exact integer arithmetic (format::attrib::ycocg_decode): channels are
+    // (62*Y ± 255*(Co-32) ± 255*(Cg-32)) / 62, rounded half away from zero.
+    int y = 62 * int(r & 0xFFu);
+    int co = 255 * (int((r >> 8) & 63u) - 32);
+    int cg = 255 * (int((r >> 14) & 63u) - 32);
+    ivec3 v = ivec3(y + co - cg, y + cg, y - co - cg);
+    ivec3 q = ivec3(greaterThanEqual(v, ivec3(0))) * 2 - 1; // sign, 0 counts as positive
+    vec3 rgb = vec3(clamp(q * ((2 * abs(v) + 62) / 124), 0, 255));
     srgb = rgb / 255.0;
     // Octahedral 6+6 (format::attrib::oct_decode).
     vec2 p = vec2(float((r >> 20) & 63u), float((r >> 26) & 63u)) * (2.0 / 63.0) - 1.0;
