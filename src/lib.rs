@@ -4,6 +4,8 @@
 //! - [`format`]: the format on the CPU (builder, `.esvo` file, reference ray cast);
 //! - [`scene`]: built-in procedural scenes;
 //! - [`gpu`]: a thin ownership layer over `ash` (owned or borrowed devices);
+//! - [`render`]: the GPU ray cast and deferred shading (`Renderer`, `GpuScene`), their CPU
+//!   twins, image and AOV output (embedding: `docs/EMBEDDING.md`);
 //! - [`shaders`]: the GLSL kernels, compiled at build time or from disk.
 
 pub mod constants;
