@@ -54,6 +54,17 @@ fn mean_iterations(hits: &[TraceHit]) -> (f64, usize) {
     (used.iter().map(|h| h.iterations as f64).sum::<f64>() / n.max(1) as f64, n)
 }
 
+/// Iterations over the per-subgroup maximum: the lane utilisation of the loop when `width`
+/// consecutive rays run as one SIMD group (empty slots count as idle lanes).
+fn simd_efficiency(hits: &[TraceHit], width: usize) -> f64 {
+    let (mut used, mut issued) = (0u64, 0u64);
+    for group in hits.chunks(width.max(1)) {
+        used += group.iter().map(|h| h.iterations as u64).sum::<u64>();
+        issued += group.iter().map(|h| h.iterations as u64).max().unwrap_or(0) * width as u64;
+    }
+    used as f64 / issued.max(1) as f64
+}
+
 pub fn run(args: &BenchArgs, global: &super::Global) -> anyhow::Result<()> {
     let (w, h) = parse_size(&args.size)?;
     if args.frames == 0 || args.frames > 1000 {
@@ -109,6 +120,9 @@ pub fn run(args: &BenchArgs, global: &super::Global) -> anyhow::Result<()> {
     let (shadow_iter, shadow_n) = mean_iterations(&shadow);
     let (ao_iter, ao_n) = mean_iterations(ao);
     let primary_hits = primary.iter().filter(|h| h.hit()).count();
+    let w_sg = ctx.info().subgroup_size.max(1) as usize;
+    let (simd_p, simd_s, simd_a) =
+        (simd_efficiency(&primary, w_sg), simd_efficiency(&shadow, w_sg), simd_efficiency(ao, w_sg));
     let mrays = |n: f64, ms: f64| if ms > 0.0 { n / (ms * 1e-3) / 1e6 } else { 0.0 };
 
     // CPU reference on the same primary rays (pixel order), 1 thread and all cores.
@@ -177,11 +191,13 @@ pub fn run(args: &BenchArgs, global: &super::Global) -> anyhow::Result<()> {
         "build_s": build_s,
         "gpu": {
             "primary": { "rays": pixels, "hit_fraction": primary_hits as f64 / pixels, "trace_ms": primary_ms,
-                         "mrays_per_s": mrays(pixels, primary_ms), "iterations_per_ray": prim_iter },
+                         "mrays_per_s": mrays(pixels, primary_ms), "iterations_per_ray": prim_iter,
+                         "simd_efficiency": simd_p },
             "shadow": { "rays": shadow_n, "trace_ms": shadow_ms, "mrays_per_s": mrays(shadow_n as f64, shadow_ms),
-                        "iterations_per_ray": shadow_iter },
+                        "iterations_per_ray": shadow_iter, "simd_efficiency": simd_s },
             "ao": { "rays_per_hit": args.ao_rays, "rays": ao_n, "trace_ms": ao_ms,
-                    "mrays_per_s": mrays(ao_n as f64, ao_ms), "iterations_per_ray": ao_iter },
+                    "mrays_per_s": mrays(ao_n as f64, ao_ms), "iterations_per_ray": ao_iter,
+                    "simd_efficiency": simd_a },
             "frame": {
                 "gpu_ms": frame_ms,
                 "wall_ms": wall_per_frame * 1e3,
@@ -207,7 +223,7 @@ pub fn run(args: &BenchArgs, global: &super::Global) -> anyhow::Result<()> {
             "scene: {} depth {}, {}x{}, {} timed frames after {WARMUP} warm-up",
             octree.source, octree.depth, w, h, args.frames
         );
-        println!("primary: {:.2} Mrays/s trace-only ({primary_ms:.2} ms), {prim_iter:.1} iterations/ray, {:.1}% hit", mrays(pixels, primary_ms), 100.0 * primary_hits as f64 / pixels);
+        println!("primary: {:.2} Mrays/s trace-only ({primary_ms:.2} ms), {prim_iter:.1} iterations/ray, SIMD-{w_sg} efficiency {simd_p:.2}, {:.1}% hit", mrays(pixels, primary_ms), 100.0 * primary_hits as f64 / pixels);
         println!(
             "shadow:  {:.2} Mrays/s ({shadow_n} rays, {shadow_ms:.2} ms), {shadow_iter:.1} iterations/ray",
             mrays(shadow_n as f64, shadow_ms)
