@@ -1,6 +1,7 @@
 #version 460
 // Shadow and ambient-occlusion rays from the primary G-buffer (esvo-format.md §8.3), traced
 // afterwards by trace.comp like any other rays. Pixels without a hit get empty rays.
+// CPU twin: render::cpu (secondary).
 #extension GL_GOOGLE_include_directive : require
 
 layout(local_size_x = WORKGROUP_SIZE) in;

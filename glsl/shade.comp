@@ -1,7 +1,8 @@
 #version 460
 // Deferred shading: reads the minimal G-buffer of the primary rays and the hits of their
 // shadow and AO rays, fetches attributes only for hits, and writes the output image
-// (tone mapped, sRGB encoded) plus the depth and normal AOVs. CPU twin: render::shade.
+// (tone mapped, sRGB encoded) plus the depth and normal AOVs. CPU twin: render::cpu with
+// the functions of render::shade.
 #extension GL_GOOGLE_include_directive : require
 
 layout(local_size_x = WORKGROUP_SIZE) in;

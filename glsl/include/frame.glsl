@@ -1,5 +1,5 @@
 // Per-frame parameters shared by the raygen, secondary and shade kernels (std140).
-// Rust twin: render::frame::FrameParams (#[repr(C)], same field order).
+// Rust twin: render::params::FrameParams (#[repr(C)], same field order).
 #ifndef ESVO_FRAME_GLSL
 #define ESVO_FRAME_GLSL
 #extension GL_EXT_buffer_reference : require
@@ -43,7 +43,7 @@ vec3 face_normal(uint face) {
     return n;
 }
 
-// Small integer hash (lowbias32) for per-pixel sample sequences; CPU twin in render::frame.
+// Small integer hash (lowbias32) for per-pixel sample sequences; CPU twin: render::shade::hash_u32.
 uint hash_u32(uint x) {
     x ^= x >> 16; x *= 0x7feb352du;
     x ^= x >> 15; x *= 0x846ca68bu;
