@@ -9,6 +9,10 @@ layout(local_size_x = WORKGROUP_SIZE) in;
 #include "frame.glsl"
 #include "attrib.glsl"
 
+// Start offsets in edges of the hit voxel (CPU twin: render::cpu).
+const float SECONDARY_OFFSET_LEAF = 0.05;
+const float SECONDARY_OFFSET_INTERNAL = 1.0;
+
 layout(std430, binding = 1) readonly buffer Primary { Ray primary_rays[]; };
 layout(std430, binding = 2) readonly buffer PrimaryHits { uvec4 primary_hits[]; };
 layout(std430, binding = 3) writeonly buffer ShadowRays { Ray shadow_rays[]; };
@@ -27,10 +31,13 @@ void main() {
     }
     vec3 n_face = face_normal(h.face);
     vec3 n = shading_normal(h.node, h.child, n_face);
-    // Step off the surface by a small fraction of the hit voxel so that secondary rays
-    // start in the empty neighbour the primary ray came through.
+    // Step off the surface so that secondary rays start in the empty neighbour the primary
+    // ray came through: a small fraction of a leaf, but a whole edge of an internal voxel
+    // hit by the LOD cut-off, whose leaves (which secondary rays reach, footprint 0) may
+    // rise anywhere inside it.
     float edge = uintBitsToFloat((h.scale + 127u - S_MAX) << 23);
-    vec3 p = r.origin_sz.xyz + h.t * r.dir_sz.xyz + n_face * (edge * 0.05 + 1e-6);
+    bool internal = ((esvo_word(h.node) >> h.child) & 1u) != 0u;
+    vec3 p = r.origin_sz.xyz + h.t * r.dir_sz.xyz + n_face * (edge * (internal ? SECONDARY_OFFSET_INTERNAL : SECONDARY_OFFSET_LEAF) + 1e-6);
 
     // Shadow ray toward the sun; length 3 leaves the unit cube from anywhere inside.
     shadow_rays[i] = Ray(vec4(p, 0.0), vec4(frame.sun_dir.xyz * 3.0, 0.0));

@@ -7,6 +7,11 @@ use super::renderer::{FrameSettings, RenderOutput};
 use super::shade::{self, ShadingMode};
 use super::trace::{face_normal, TraceHit};
 use crate::constants::{FACE_NONE, S_MAX};
+
+/// Secondary-ray start offsets along the face normal, in edges of the hit voxel (the
+/// literals of `glsl/secondary.comp`).
+const SECONDARY_OFFSET_LEAF: f32 = 0.05;
+const SECONDARY_OFFSET_INTERNAL: f32 = 1.0;
 use crate::format::attrib::decode_compact;
 use crate::format::block::lookup_palette_decoded;
 use crate::format::raycast::{cast_ray, CastOptions, CastResult, Ray, RaycastError};
@@ -176,7 +181,9 @@ fn secondary(
     let l = &settings.lighting;
     let n_face = Vec3::from(face_normal(p.face));
     let edge = f32::from_bits((p.hit.scale + 127 - S_MAX) << 23);
-    let o = Vec3::from(p.ray.o) + p.hit.t * Vec3::from(p.ray.d) + n_face * (edge * 0.05 + 1e-6);
+    let internal = (octree.words.get(p.hit.node as usize).copied().unwrap_or(0) >> p.hit.child) & 1 != 0;
+    let k = if internal { SECONDARY_OFFSET_INTERNAL } else { SECONDARY_OFFSET_LEAF };
+    let o = Vec3::from(p.ray.o) + p.hit.t * Vec3::from(p.ray.d) + n_face * (edge * k + 1e-6);
     let shadow = cast(octree, &Ray::new(o.to_array(), (l.sun_dir * 3.0).to_array()))?;
     let visible = if shadow.t > 1.0 { 1.0 } else { 0.0 };
     if l.ao_rays == 0 {
