@@ -1,0 +1,119 @@
+// Attribute fetch for a hit (esvo-format.md §4.6, §5): the palette chain
+// page header -> BlockInfo -> AttachInfo -> PaletteNode -> value, on the exact words.
+// The including shader defines `uint esvo_word(uint i)`.
+
+#ifndef ESVO_ATTRIB_GLSL
+#define ESVO_ATTRIB_GLSL
+
+// Colour word: R in bits 7..0, G 15..8, B 23..16, A 31..24 (§5.2), as 0..1 floats.
+vec4 esvo_decode_colour(uint w) {
+    return vec4(float(w & 0xFFu), float((w >> 8) & 0xFFu), float((w >> 16) & 0xFFu), float(w >> 24)) / 255.0;
+}
+
+vec3 srgb_to_linear(vec3 c) {
+    return mix(c / 12.92, pow((c + 0.055) / 1.055, vec3(2.4)), greaterThan(c, vec3(0.04045)));
+}
+
+// Raw 32-bit normal (§5.3), decoded exactly and then normalised.
+vec3 esvo_decode_raw_normal(uint w) {
+    float t = float((int(w) >> 31) ^ 0x7FFFFFFF);
+    float u = float(int(w << 3));
+    float v = float(int(w << 18));
+    vec3 n = vec3(t, u, v);
+    if ((w & 0x20000000u) != 0u) n = vec3(v, t, u);
+    else if ((w & 0x40000000u) != 0u) n = vec3(u, v, t);
+    return normalize(n);
+}
+
+// Data start of attachment slot `slot` of the block that holds descriptor `node`, or
+// 0xFFFFFFFF when the slot is void or absent. Offsets are signed; uint addition wraps.
+uint esvo_attach_data(uint node, uint slot, uint type_wanted) {
+    uint ph = node & ~(PAGE_DWORDS - 1u);
+    uint bi = ph + esvo_word(ph);
+    if (slot >= esvo_word(bi + 3u)) return 0xFFFFFFFFu;
+    uint info = bi + BLOCK_INFO_DWORDS + ATTACH_INFO_DWORDS * slot;
+    if (esvo_word(info) != type_wanted) return 0xFFFFFFFFu;
+    return bi + esvo_word(info + 1u);
+}
+
+// Palette value {colour, raw normal} of child c of descriptor `node`; false when the
+// node has no value for that child (the caller falls back to a default).
+bool esvo_palette_lookup(uint node, uint c, out uint colour, out uint normal) {
+    uint ad = esvo_attach_data(node, ATTACH_SLOT_ATTRIB, ATTACH_TYPE_PALETTE);
+    if (ad == 0xFFFFFFFFu) return false;
+    uint ph = node & ~(PAGE_DWORDS - 1u);
+    uint bi = ph + esvo_word(ph);
+    uint bs = bi + esvo_word(bi + 2u);
+    uint q = (node - bs) >> 1;
+    uint pn = esvo_word(ad + q);
+    if (((pn >> c) & 1u) == 0u) return false;
+    uint v = ad + (pn >> 8) + 2u * uint(bitCount(pn & 0xFFu & ((1u << c) - 1u)));
+    colour = esvo_word(v);
+    normal = esvo_word(v + 1u);
+    return true;
+}
+
+#endif
+
+#ifdef ESVO_FRAME_GLSL
+// The compact attribute mode: two parallel arrays reached by address (frame block): the
+// base index of each qword slot's descriptor and the packed 5-byte records, read as words.
+layout(buffer_reference, std430, buffer_reference_align = 4) readonly buffer CompactWords { uint w[]; };
+
+// Record of child c of descriptor `node`: records[base[node/2] + popc(valid & ((1<<c)-1))]
+// (CPU twin: format::octree::CompactAttributes). Colour as sRGB 0..1, unit normal.
+bool esvo_compact_lookup(uint node, uint c, out vec3 srgb, out vec3 normal) {
+    uint valid = (esvo_word(node) >> DESC_VALID_SHIFT) & 0xFFu;
+    if (((valid >> c) & 1u) == 0u) return false;
+    uint base = CompactWords(frame.words_addr.zw).w[node >> 1];
+    if (base == 0xFFFFFFFFu) return false;
+    uint idx = base + uint(bitCount(valid & ((1u << c) - 1u)));
+    uint byte0 = idx * COMPACT_RECORD_BYTES;
+    uint w0 = CompactWords(frame.records_addr.xy).w[byte0 >> 2];
+    uint w1 = CompactWords(frame.records_addr.xy).w[(byte0 >> 2) + 1u];
+    uint sh = (byte0 & 3u) * 8u;
+    // Bits 0..31 of the record (Y 8, Co 6, Cg 6, oct u 6, oct v 6); the material byte is unused here.
+    uint r = sh == 0u ? w0 : ((w0 >> sh) | (w1 << (32u - sh)));
+    // YCoCg 8:6:6 in exact integer arithmetic (format::attrib::ycocg_decode): channels are
+    // (62*Y ± 255*(Co-32) ± 255*(Cg-32)) / 62, rounded half away from zero.
+    int y = 62 * int(r & 0xFFu);
+    int co = 255 * (int((r >> 8) & 63u) - 32);
+    int cg = 255 * (int((r >> 14) & 63u) - 32);
+    ivec3 v = ivec3(y + co - cg, y + cg, y - co - cg);
+    ivec3 q = ivec3(greaterThanEqual(v, ivec3(0))) * 2 - 1; // sign, 0 counts as positive
+    vec3 rgb = vec3(clamp(q * ((2 * abs(v) + 62) / 124), 0, 255));
+    srgb = rgb / 255.0;
+    // Octahedral 6+6 (format::attrib::oct_decode).
+    vec2 p = vec2(float((r >> 20) & 63u), float((r >> 26) & 63u)) * (2.0 / 63.0) - 1.0;
+    float z = 1.0 - abs(p.x) - abs(p.y);
+    if (z < 0.0) p = vec2((1.0 - abs(p.y)) * (p.x >= 0.0 ? 1.0 : -1.0), (1.0 - abs(p.x)) * (p.y >= 0.0 ? 1.0 : -1.0));
+    vec3 n = vec3(p, z);
+    float d = dot(n, n);
+    normal = d > 1e-30 ? n * (1.0 / sqrt(d)) : vec3(0.0, 0.0, 1.0);
+    return true;
+}
+
+// Albedo (linear) and stored normal of a hit; `fallback_normal` and grey when none is stored.
+void fetch_attributes(uint node, uint c, vec3 fallback_normal, out vec3 albedo, out vec3 normal) {
+    albedo = vec3(0.8);
+    normal = fallback_normal;
+    if (frame.mode.y == 0u) {
+        uint colour, raw;
+        if (esvo_palette_lookup(node, c, colour, raw)) {
+            albedo = srgb_to_linear(esvo_decode_colour(colour).rgb);
+            normal = esvo_decode_raw_normal(raw);
+        }
+    } else {
+        vec3 srgb, n;
+        if (esvo_compact_lookup(node, c, srgb, n)) {
+            albedo = srgb_to_linear(srgb);
+            normal = n;
+        }
+    }
+}
+vec3 shading_normal(uint node, uint c, vec3 fallback_normal) {
+    vec3 albedo, normal;
+    fetch_attributes(node, c, fallback_normal, albedo, normal);
+    return normal;
+}
+#endif
