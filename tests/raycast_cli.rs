@@ -95,10 +95,7 @@ fn cast_rejects_bad_input_on_one_line() {
         (vec!["cast", f, "--origin", "0,0,0", "--dir", "1,x,0"], "not a number"),
         (vec!["cast", f, "--origin", "NaN,0,0", "--dir", "1,0,0"], "finite"),
         (vec!["cast", f, "--origin", "0,0", "--dir", "1,0,0"], "X,Y,Z"),
-        (
-            vec!["cast", f, "--origin", "0,0,0", "--dir", "1,0,0", "--device", "gpu"],
-            "GPU cast is not available yet",
-        ),
+        (vec!["cast", f, "--origin", "0,0,0", "--dir", "1,0,0", "--device", "no-such-gpu"], "no-such-gpu"),
         (vec!["cast", m, "--origin", "0,0,0", "--dir", "1,0,0"], "missing.esvo"),
     ] {
         let (code, out, err) = esvo(&args);
@@ -107,5 +104,45 @@ fn cast_rejects_bad_input_on_one_line() {
         assert!(out.is_empty(), "{args:?} printed {out:?}");
         assert!(!err.contains("panicked"), "{args:?} panicked: {err}");
         assert_eq!(err.trim_end().lines().count(), 1, "{args:?}: not one line: {err:?}");
+    }
+}
+
+/// `--device gpu` traces the same ray with the GPU kernel: the JSON agrees with the CPU's.
+#[test]
+fn gpu_cast_agrees_with_the_cpu_cast() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let file = dir.path().join("column.esvo");
+    write_file(&file);
+    let f = file.to_str().expect("utf-8 path");
+    for (origin, direction) in [
+        ("12.5,10,1.5", "0,-3,0"),
+        ("0,1.5,1.5", "1,0,0"),
+        ("12.5,2.5,-10", "0,0.1,1"),
+        ("30,30,30", "-1,-1,-1"),
+        ("12.5,1.5,1.5", "0,1,0"),
+    ] {
+        let args = ["cast", f, "--origin", origin, "--dir", direction, "--json"];
+        let (code, cpu, err) = esvo(&args);
+        assert_eq!(code, 0, "cpu {args:?}: {err}");
+        let mut gpu_args = args.to_vec();
+        gpu_args.extend(["--device", "gpu"]);
+        let (code, gpu, err) = esvo(&gpu_args);
+        assert_eq!(code, 0, "gpu {args:?}: {err}");
+        let (c, g): (serde_json::Value, serde_json::Value) = (
+            serde_json::from_str(cpu.trim()).expect("cpu json"),
+            serde_json::from_str(gpu.trim()).expect("gpu json"),
+        );
+        for key in ["hit", "voxel", "level", "iterations"] {
+            assert_eq!(c[key], g[key], "{key} differs for {args:?}: cpu {c} gpu {g}");
+        }
+        if c["hit"] == true {
+            let dt = (c["t"].as_f64().expect("t") - g["t"].as_f64().expect("t")).abs();
+            assert!(dt <= 1e-4, "t differs by {dt} for {args:?}");
+            for a in 0..3 {
+                let dp =
+                    (c["position"][a].as_f64().expect("p") - g["position"][a].as_f64().expect("p")).abs();
+                assert!(dp <= 1e-4, "position differs by {dp} for {args:?}");
+            }
+        }
     }
 }

@@ -36,8 +36,8 @@ impl FromStr for Vec3 {
 
 #[derive(clap::Args, Debug)]
 #[command(
-    after_help = "Device: no --device, or --device cpu, runs the CPU reference cast; --device gpu (or a \
-Vulkan device name or index) selects the GPU kernel, which is not available yet.\n\
+    after_help = "Device: no --device, or --device cpu, runs the CPU reference cast; --device gpu (the \
+default Vulkan device) or a Vulkan device name or index runs the GPU trace kernel.\n\
 t is the world distance from the origin along the normalised direction."
 )]
 pub struct CastArgs {
@@ -78,19 +78,76 @@ pub fn run(args: &CastArgs, global: &super::Global) -> anyhow::Result<()> {
     if dir.iter().all(|&v| v == 0.0) {
         anyhow::bail!("--dir must not be zero");
     }
-    if cast_device(global) == CastDevice::Gpu {
-        anyhow::bail!("GPU cast is not available yet (use --device cpu)");
-    }
     let octree = esvo::format::file::read(&args.file)?;
-    let hit = octree
-        .cast_world(origin, dir, Footprint::default())
-        .with_context(|| format!("{}: cannot cast this ray", args.file.display()))?;
+    let hit = match cast_device(global) {
+        CastDevice::Cpu => octree.cast_world(origin, dir, Footprint::default()),
+        CastDevice::Gpu => return gpu_cast(&octree, origin, dir, args, global),
+    }
+    .with_context(|| format!("{}: cannot cast this ray", args.file.display()))?;
     if args.json {
         println!("{}", to_json(&hit));
     } else {
         println!("{}", to_text(&hit));
     }
     Ok(())
+}
+
+/// The same ray through the GPU trace kernel; the voxel and position are rebuilt from the
+/// kernel's record (t, node, child, scale, entered face) exactly as the CPU cast reports them.
+fn gpu_cast(
+    octree: &esvo::format::Octree,
+    origin: [f32; 3],
+    dir: [f32; 3],
+    args: &CastArgs,
+    global: &super::Global,
+) -> anyhow::Result<()> {
+    use esvo::format::raycast::{world_ray, CastResult};
+    use esvo::render::{GpuRay, GpuScene, TraceHit, Tracer};
+    let mapping = world_ray(&octree.cube, origin, dir, Footprint::default())
+        .with_context(|| format!("{}: cannot cast this ray", args.file.display()))?;
+    // `--device gpu` means "the default GPU"; any other value names a Vulkan device.
+    let mut global = global.clone();
+    if global.device.as_deref().is_some_and(|d| d.trim().eq_ignore_ascii_case("gpu")) {
+        global.device = None;
+    }
+    let ctx = super::render::gpu_context(&global)?;
+    let scene = GpuScene::upload(&ctx, octree)?;
+    let tracer = Tracer::new(&ctx, &scene)?;
+    let ray = &mapping.ray;
+    let records = tracer.trace(&ctx, &scene, &[GpuRay::new(ray.o, ray.d, ray.orig_sz, ray.dir_sz)])?;
+    let h = TraceHit::from_record(records[0]);
+    let r = CastResult {
+        hit: h.hit(),
+        t: h.t,
+        pos: if h.hit() {
+            position_in_voxel(ray.o, ray.d, h.t, h.scale, h.face_normal())
+        } else {
+            [f32::NAN; 3]
+        },
+        node: h.node,
+        child: h.child,
+        scale: h.scale,
+        iterations: h.iterations,
+        counters: Default::default(),
+    };
+    let hit = octree.world_hit(&mapping, r);
+    println!("{}", if args.json { to_json(&hit).to_string() } else { to_text(&hit) });
+    Ok(())
+}
+
+/// The hit point `o + t·d` clamped strictly inside the scale-`scale` voxel the ray entered
+/// (through the face with outward normal `n`), as spec §7.5 E3 reports it.
+fn position_in_voxel(o: [f32; 3], d: [f32; 3], t: f32, scale: u32, n: [f32; 3]) -> [f32; 3] {
+    let eps = f32::from_bits(0x3400_0000);
+    let edge = f32::from_bits((scale + 127 - 23) << 23);
+    let mask = !((1u32 << scale) - 1);
+    std::array::from_fn(|a| {
+        let p = o[a] + t * d[a];
+        // Half an edge inward from the entered face lies inside the voxel.
+        let inside = p - n[a] * (edge * 0.5);
+        let lo = f32::from_bits(inside.clamp(1.0, 2.0 - eps).to_bits() & mask);
+        p.max(lo + eps).min(lo + edge - eps)
+    })
 }
 
 fn to_json(hit: &WorldHit) -> serde_json::Value {

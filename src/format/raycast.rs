@@ -480,24 +480,30 @@ impl Octree {
     ) -> Result<WorldHit, RaycastError> {
         let mapping = world_ray(&self.cube, origin, dir, footprint)?;
         let r = cast_ray(&self.words, self.root, &mapping.ray, options)?;
+        Ok(self.world_hit(&mapping, r))
+    }
+
+    /// The world-space view of an octree-space result of `mapping.ray` (shared by the CPU
+    /// cast and callers that trace the same ray elsewhere, such as the GPU kernel).
+    pub fn world_hit(&self, mapping: &WorldRayMapping, r: CastResult) -> WorldHit {
         if !r.hit {
-            return Ok(WorldHit {
+            return WorldHit {
                 hit: false,
                 t: f32::INFINITY,
                 position: [f32::NAN; 3],
                 voxel: [0; 3],
                 level: 0,
                 octree: r,
-            });
+            };
         }
-        Ok(WorldHit {
+        WorldHit {
             hit: true,
             t: (r.t as f64 * mapping.world_per_t) as f32,
             position: self.cube.to_world(r.pos),
             voxel: voxel_coords(r.pos, r.scale),
             level: S_MAX - r.scale,
             octree: r,
-        })
+        }
     }
 
     /// [`cast_ray`] on this octree's words (octree-space ray).
