@@ -1,5 +1,6 @@
 #version 460
 // variants: contours=ESVO_CONTOURS
+// variants: profile=ESVO_PROFILE; profile_contours=ESVO_PROFILE,ESVO_CONTOURS; profile_clock=ESVO_PROFILE,ESVO_CLOCK; profile_contours_clock=ESVO_PROFILE,ESVO_CONTOURS,ESVO_CLOCK
 // Trace a buffer of rays through the octree (esvo-format.md §7). Every ray type goes
 // through this kernel; the ray order (binning) is the caller's. The `contours` variant is
 // selected for octrees that carry contours.
@@ -23,6 +24,11 @@ layout(std430, binding = 1) writeonly buffer Hits { uvec4 hits[]; };
 
 uint esvo_word(uint i) { return Words(pc.words_addr).w[i]; }
 
+#ifdef ESVO_PROFILE
+// Profiling variants only (src/profile): divergence counters in binding 2.
+#include "counters.glsl"
+#endif
+
 #include "raycast.glsl"
 
 void main() {
@@ -35,7 +41,13 @@ void main() {
         hits[i] = uvec4(floatBitsToUint(2.0), 0u, (31u << GBUF_SCALE_SHIFT) | (FACE_NONE << GBUF_FACE_SHIFT), 0u);
         return;
     }
+#ifdef ESVO_PROFILE
+    ESVO_CLOCK_BEGIN();
+#endif
     CastResult r = esvo_cast(ray.origin_sz.xyz, ray.dir_sz.xyz, ray.origin_sz.w, ray.dir_sz.w, pc.root);
+#ifdef ESVO_PROFILE
+    ESVO_CLOCK_END();
+#endif
     // The minimal G-buffer record: t, leaf reference (node, child), scale, face, iterations.
     hits[i] = uvec4(floatBitsToUint(r.t), r.node,
                     r.child | (uint(min(r.scale, 31)) << GBUF_SCALE_SHIFT) | (r.face << GBUF_FACE_SHIFT), r.iter);

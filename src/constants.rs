@@ -58,6 +58,35 @@ pub const FACE_NONE: u32 = 6;
 /// Pixel block edge of the beam pre-pass (spec §8.4): one coarse ray per block corner.
 pub const BEAM_BLOCK: u32 = 4;
 
+/// Divergence counter events (esvo-format.md §8.1), the index of each in the counter buffer.
+pub const EVENT_ITERATION: u32 = 0;
+pub const EVENT_PUSH: u32 = 1;
+pub const EVENT_POP: u32 = 2;
+pub const EVENT_ADVANCE: u32 = 3;
+pub const EVENT_NODE_FETCH: u32 = 4;
+pub const EVENT_CONTOUR: u32 = 5;
+pub const EVENT_HIT: u32 = 6;
+pub const EVENT_MISS: u32 = 7;
+/// Number of counted events.
+pub const EVENT_COUNT: u32 = 8;
+/// Counter buffer words: per event (active lanes, subgroup executions), then the subgroup
+/// clock total of the traversal as (low, high) words.
+pub const COUNTER_WORDS: u32 = EVENT_COUNT * 2 + 2;
+/// Word of the counter buffer where the clock total starts.
+pub const COUNTER_CLOCK_WORD: u32 = EVENT_COUNT * 2;
+/// Radix sort digit width in bits, and bins per digit (= invocations of a binning workgroup
+/// and rays per histogram block).
+pub const RADIX_BITS: u32 = 8;
+pub const RADIX_BINS: u32 = 256;
+/// Invocations per workgroup of the binning kernels (one ray each, one block per group).
+pub const BIN_WORKGROUP: u32 = 256;
+/// Rays per screen tile of the `tile` binning mode (four 8x8 pixel tiles in the tiled order).
+pub const BIN_TILE_RAYS: u32 = 256;
+/// Largest octahedral direction resolution (bins per side) of the direction key.
+pub const BIN_MAX_DIR_RES: u32 = 16;
+/// Bits per axis of the origin Morton code of the `sort` key.
+pub const BIN_MORTON_BITS: u32 = 4;
+
 /// Every constant above, by the name the shaders see (`#define NAME VALUEu`).
 pub const SHARED_CONSTANTS: &[(&str, u32)] = &[
     ("S_MAX", S_MAX),
@@ -85,6 +114,23 @@ pub const SHARED_CONSTANTS: &[(&str, u32)] = &[
     ("GBUF_FACE_SHIFT", GBUF_FACE_SHIFT),
     ("FACE_NONE", FACE_NONE),
     ("BEAM_BLOCK", BEAM_BLOCK),
+    ("EVENT_ITERATION", EVENT_ITERATION),
+    ("EVENT_PUSH", EVENT_PUSH),
+    ("EVENT_POP", EVENT_POP),
+    ("EVENT_ADVANCE", EVENT_ADVANCE),
+    ("EVENT_NODE_FETCH", EVENT_NODE_FETCH),
+    ("EVENT_CONTOUR", EVENT_CONTOUR),
+    ("EVENT_HIT", EVENT_HIT),
+    ("EVENT_MISS", EVENT_MISS),
+    ("EVENT_COUNT", EVENT_COUNT),
+    ("COUNTER_WORDS", COUNTER_WORDS),
+    ("COUNTER_CLOCK_WORD", COUNTER_CLOCK_WORD),
+    ("RADIX_BITS", RADIX_BITS),
+    ("RADIX_BINS", RADIX_BINS),
+    ("BIN_WORKGROUP", BIN_WORKGROUP),
+    ("BIN_TILE_RAYS", BIN_TILE_RAYS),
+    ("BIN_MAX_DIR_RES", BIN_MAX_DIR_RES),
+    ("BIN_MORTON_BITS", BIN_MORTON_BITS),
 ];
 
 /// `(name, value)` pairs as GLSL macro definitions (`value` carries the `u` suffix).

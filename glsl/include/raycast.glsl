@@ -8,6 +8,12 @@
 #ifndef ESVO_RAYCAST_GLSL
 #define ESVO_RAYCAST_GLSL
 
+// Divergence counter hooks (esvo-format.md §8.1): the profiling kernels define ESVO_EVENT
+// (glsl/include/counters.glsl); everywhere else the event sites compile to nothing.
+#ifndef ESVO_EVENT
+#define ESVO_EVENT(e, n)
+#endif
+
 struct CastResult {
     float t;      // 2.0 on a miss
     vec3 pos;     // hit position in octree space, strictly inside the hit voxel
@@ -69,10 +75,14 @@ CastResult esvo_cast(vec3 o, vec3 d, float orig_sz, float dir_sz, uint root) {
     while (scale < s_max) {
         // L1: the cap turns a runaway ray into a miss instead of a hung dispatch.
         iter += 1u;
+        ESVO_EVENT(EVENT_ITERATION, 1u);
         if (iter > MAX_RAYCAST_ITERATIONS) break;
 
         // L2
-        if (cached.x == 0u) cached = uvec2(esvo_word(parent), esvo_word(parent + 1u));
+        if (cached.x == 0u) {
+            ESVO_EVENT(EVENT_NODE_FETCH, 1u);
+            cached = uvec2(esvo_word(parent), esvo_word(parent + 1u));
+        }
 
         // L3
         precise float tx_corner = pos.x * tx_coef - tx_bias;
@@ -98,6 +108,7 @@ CastResult esvo_cast(vec3 o, vec3 d, float orig_sz, float dir_sz, uint root) {
             // L4c: shrink the span to the child's contour slab (§6.6).
             uint contour_masks = cached.y << uint(child_shift);
             if ((contour_masks & 0x80u) != 0u) {
+                ESVO_EVENT(EVENT_CONTOUR, 1u);
                 uint w = esvo_word(parent + (cached.y >> 8) + uint(bitCount(contour_masks & 0x7Fu)));
                 precise float cthick = float(w) * scale_exp2 * 0.75;
                 precise float cpos = float(int(w << 7)) * scale_exp2 * 1.5;
@@ -117,6 +128,7 @@ CastResult esvo_cast(vec3 o, vec3 d, float orig_sz, float dir_sz, uint root) {
                 if ((child_masks & 0x80u) == 0u) break; // leaf hit
 
                 // PUSH with the h optimisation.
+                ESVO_EVENT(EVENT_PUSH, 1u);
                 if (tc_max < h) {
                     stack_node[scale] = parent;
                     stack_tmax[scale] = t_max;
@@ -142,6 +154,7 @@ CastResult esvo_cast(vec3 o, vec3 d, float orig_sz, float dir_sz, uint root) {
         }
 
         // L5: ADVANCE
+        ESVO_EVENT(EVENT_ADVANCE, 1u);
         int step_mask = 0;
         if (tx_corner <= tc_max) { step_mask ^= 1; pos.x -= scale_exp2; }
         if (ty_corner <= tc_max) { step_mask ^= 2; pos.y -= scale_exp2; }
@@ -151,6 +164,7 @@ CastResult esvo_cast(vec3 o, vec3 d, float orig_sz, float dir_sz, uint root) {
 
         // L6: POP to the level of the highest differing coordinate bit.
         if ((idx & step_mask) != 0) {
+            ESVO_EVENT(EVENT_POP, 1u);
             uint differing_bits = 0u;
             if ((step_mask & 1) != 0) differing_bits |= floatBitsToUint(pos.x) ^ floatBitsToUint(pos.x + scale_exp2);
             if ((step_mask & 2) != 0) differing_bits |= floatBitsToUint(pos.y) ^ floatBitsToUint(pos.y + scale_exp2);
@@ -176,6 +190,9 @@ CastResult esvo_cast(vec3 o, vec3 d, float orig_sz, float dir_sz, uint root) {
 
     // E1
     if (scale >= s_max || iter > MAX_RAYCAST_ITERATIONS) t_min = 2.0;
+#ifdef ESVO_PROFILE
+    if (t_min > 1.0) { ESVO_EVENT(EVENT_MISS, 1u); } else { ESVO_EVENT(EVENT_HIT, 1u); }
+#endif
 
     // The entered face: the axis whose entry plane (the voxel's upper face in mirrored
     // space) is crossed last; none when t_min lies past every plane (start inside, contour).

@@ -8,6 +8,7 @@
 //! - [`render_to_rgba8`]: the standalone path (own submission, pixels back);
 //! - [`cpu`]: the CPU twin of a frame, the oracle of the image tests.
 
+pub mod binning;
 pub mod camera;
 pub mod cpu;
 pub mod error;

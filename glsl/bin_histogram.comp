@@ -1,0 +1,23 @@
+#version 460
+// Binning stage 2: per block of BIN_WORKGROUP rays, the count of each radix digit
+// ((key >> shift) & (RADIX_BINS - 1)), stored digit-major: hist[digit * blocks + block].
+// CPU twin: esvo::render::binning::histogram.
+layout(local_size_x = BIN_WORKGROUP) in;
+
+layout(push_constant) uniform Push { uint ray_count; uint shift; uint blocks; } pc;
+
+layout(std430, binding = 0) readonly buffer Keys { uint keys[]; };
+layout(std430, binding = 1) writeonly buffer Hist { uint hist[]; };
+
+shared uint counts[RADIX_BINS];
+
+void main() {
+    uint t = gl_LocalInvocationID.x;
+    uint block = gl_WorkGroupID.x;
+    counts[t] = 0u;
+    barrier();
+    uint i = block * BIN_WORKGROUP + t;
+    if (i < pc.ray_count) atomicAdd(counts[(keys[i] >> pc.shift) & (RADIX_BINS - 1u)], 1u);
+    barrier();
+    hist[t * pc.blocks + block] = counts[t];
+}
