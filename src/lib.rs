@@ -9,6 +9,7 @@
 pub mod constants;
 pub mod format;
 pub mod gpu;
+pub mod profile;
 pub mod render;
 pub mod scene;
 pub mod shaders;

@@ -5,6 +5,7 @@ mod build;
 mod cast;
 mod doctor;
 mod info;
+mod profile;
 mod render;
 
 use clap::{Args, Parser, Subcommand};
@@ -48,6 +49,8 @@ pub enum Command {
     Render(render::RenderArgs),
     /// Measure GPU ray throughput and frame time against the CPU reference cast.
     Bench(bench::BenchArgs),
+    /// Measure SIMD divergence of the ray cast per ray type and binning mode.
+    Profile(profile::ProfileArgs),
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<()> {
@@ -58,6 +61,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Doctor(a) => doctor::run(a, &cli.global),
         Command::Render(a) => render::run(a, &cli.global),
         Command::Bench(a) => bench::run(a, &cli.global),
+        Command::Profile(a) => profile::run(a, &cli.global),
     }
 }
 

@@ -1,0 +1,152 @@
+//! `esvo profile [FILE | --scene NAME] --out DIR [--rays TYPES] [--binning MODES]
+//! [--camera-set NAME] [--size WxH] [--depth N]`: the divergence study of docs/PROFILING.md.
+//! Writes DIR/report.json, DIR/report.csv, heatmaps and plots.
+
+use super::render::{gpu_context, load_scene, parse_size, SceneArgs};
+use anyhow::{bail, Context};
+use clap::Args;
+use esvo::profile::plots::{write_heatmaps, write_plots};
+use esvo::profile::report::SceneSection;
+use esvo::profile::{camera_set, ProfileOptions, Profiler, RayType, Report};
+use esvo::render::binning::BinningMode;
+use esvo::render::{GpuScene, Lighting};
+use std::path::PathBuf;
+
+#[derive(Args, Debug)]
+#[command(after_help = "Ray types: primary, shadow, ao, diffuse. Binning modes: none, octant, direction, \
+                  sort, tile (`none` is always measured first: speedups are against it). \
+                  Camera sets: orbit:K (K cameras around the scene's camera target), default.")]
+pub struct ProfileArgs {
+    #[command(flatten)]
+    pub scene: SceneArgs,
+    /// Output folder (created when missing).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Comma-separated ray types.
+    #[arg(long, default_value = "primary,shadow,ao,diffuse")]
+    pub rays: String,
+    /// Comma-separated binning modes.
+    #[arg(long, default_value = "none,octant,direction,sort,tile")]
+    pub binning: String,
+    /// Camera set NAME (orbit:K or default).
+    #[arg(long = "camera-set", default_value = "orbit:10")]
+    pub camera_set: String,
+    /// Image size WxH.
+    #[arg(long, default_value = "320x240")]
+    pub size: String,
+    /// Octahedral direction bins per side of the direction-keyed modes (power of two <= 16).
+    #[arg(long = "dir-res", default_value_t = 8)]
+    pub dir_res: u32,
+    /// Timed repetitions per measurement (the median is reported).
+    #[arg(long, default_value_t = 3)]
+    pub repetitions: u32,
+}
+
+fn parse_list<T: std::str::FromStr>(s: &str, what: &str) -> anyhow::Result<Vec<T>>
+where
+    T::Err: std::fmt::Display,
+{
+    let mut v = Vec::new();
+    for part in s.split(',').map(str::trim).filter(|p| !p.is_empty()) {
+        v.push(part.parse::<T>().map_err(|e| anyhow::anyhow!("--{what}: {e}"))?);
+    }
+    if v.is_empty() {
+        bail!("--{what}: empty list");
+    }
+    Ok(v)
+}
+
+pub fn run(args: &ProfileArgs, global: &super::Global) -> anyhow::Result<()> {
+    let (width, height) = parse_size(&args.size)?;
+    let ray_types: Vec<RayType> = parse_list(&args.rays, "rays")?;
+    let mut modes: Vec<BinningMode> = parse_list(&args.binning, "binning")?;
+    modes.retain(|m| *m != BinningMode::None);
+    modes.insert(0, BinningMode::None);
+    modes.dedup();
+    if args.out.exists() && !args.out.is_dir() {
+        bail!("{}: exists and is not a folder", args.out.display());
+    }
+    let (octree, default_camera) = load_scene(&args.scene)?;
+    let cameras = camera_set(&args.camera_set, &default_camera)?;
+    let ctx = gpu_context(global)?;
+    let scene = GpuScene::upload(&ctx, &octree)?;
+    let opts = ProfileOptions {
+        width,
+        height,
+        ray_types: ray_types.clone(),
+        modes: modes.clone(),
+        dir_res: args.dir_res,
+        camera_set: args.camera_set.clone(),
+        cameras,
+        repetitions: args.repetitions.clamp(1, 100),
+        sun_dir: Lighting::default().sun_dir,
+        seed: 1,
+    };
+    let profiler = Profiler::new(&ctx, &scene, &opts)?;
+    std::fs::create_dir_all(&args.out).with_context(|| format!("{}: cannot create", args.out.display()))?;
+
+    let total = (opts.cameras.len() * ray_types.len() * modes.len()) as u64;
+    let bar = indicatif::ProgressBar::new(total);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{bar:30} {pos}/{len} {msg} ({elapsed}, eta {eta})")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    let measurements = profiler.run(&opts, &mut |m| {
+        bar.set_message(format!("camera {} {} {}", m.camera, m.ray_type, m.binning));
+        bar.inc(1);
+    })?;
+    bar.finish_and_clear();
+
+    let scene_name = match (&args.scene.file, &args.scene.scene) {
+        (Some(f), _) => f.display().to_string(),
+        (None, Some(s)) => s.clone(),
+        (None, None) => "default".to_string(),
+    };
+    let section = SceneSection {
+        name: scene_name,
+        depth: octree.depth,
+        contours: octree.has_contours,
+        words: octree.words.len(),
+    };
+    let report = Report::new(ctx.info(), section, &opts, &measurements, profiler.has_clock());
+    report.write(&args.out)?;
+    let heat = write_heatmaps(&args.out, width, height, &measurements)?;
+    let plots = write_plots(&args.out, &report)?;
+    if plots.is_empty() {
+        eprintln!("note: no chart font found (install fonts-dejavu-core); plots skipped");
+    }
+    let messages = ctx.take_validation_messages();
+    if !messages.is_empty() {
+        eprintln!("{} validation messages; first: {}", messages.len(), messages[0]);
+    }
+
+    println!(
+        "{} measurements at subgroup size {} on {}: {}/report.json, report.csv, {} heatmaps, {} plots",
+        measurements.len(),
+        report.device.subgroup_size,
+        report.device.name,
+        args.out.display(),
+        heat.len(),
+        plots.len()
+    );
+    println!(
+        "{:<8} {:<10} {:>8} {:>10} {:>10} {:>9} {:>9}",
+        "rays", "binning", "SIMD%", "Mrays/s", "e2e Mr/s", "speedup", "match"
+    );
+    for r in &report.aggregate {
+        println!(
+            "{:<8} {:<10} {:>8.1} {:>10.2} {:>10.2} {:>9} {:>9}",
+            r.ray_type.name(),
+            r.binning.name(),
+            report.loop_simd(r.ray_type, r.binning).unwrap_or(0.0),
+            r.mrays_per_s_trace,
+            r.mrays_per_s_end_to_end,
+            r.speedup_vs_none.map_or("-".into(), |s| format!("{s:.2}x")),
+            r.hits_match_none.map_or("-".into(), |m| m.to_string())
+        );
+    }
+    if report.aggregate.iter().any(|r| r.hits_match_none == Some(false) || !r.permutation_ok) {
+        bail!("a binning mode changed some ray's hit or lost a ray (see report.json)");
+    }
+    Ok(())
+}

@@ -1,0 +1,281 @@
+//! PNG heatmaps (iterations per pixel, SIMD efficiency per subgroup) and charts (binning
+//! modes × ray types, iteration histograms) drawn with `plotters`.
+
+use super::error::{ProfileError, ProfileResult};
+use super::rays::RayType;
+use super::report::Report;
+use super::runner::{Measurement, ITER_HIST_BIN};
+use crate::render::binning::BinningMode;
+use plotters::prelude::*;
+use std::path::{Path, PathBuf};
+
+/// Where a TrueType font for chart text is looked for (`fonts-dejavu-core` on Debian).
+pub const FONT_PATHS: &[&str] = &[
+    "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
+    "/usr/share/fonts/TTF/DejaVuSans.ttf",
+    "/usr/share/fonts/dejavu/DejaVuSans.ttf",
+];
+
+fn out_err(path: &Path, e: impl std::fmt::Display) -> ProfileError {
+    ProfileError::Output { path: path.display().to_string(), reason: e.to_string() }
+}
+
+/// Registers the chart font once; false when none of [`FONT_PATHS`] exists.
+pub fn register_font() -> bool {
+    static FONT: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *FONT.get_or_init(|| {
+        for p in FONT_PATHS {
+            if let Ok(bytes) = std::fs::read(p) {
+                let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
+                if plotters::style::register_font("sans-serif", FontStyle::Normal, bytes).is_ok() {
+                    return true;
+                }
+            }
+        }
+        false
+    })
+}
+
+/// A perceptually ordered ramp (dark blue → teal → yellow) for v in [0, 1].
+pub fn ramp(v: f64) -> [u8; 3] {
+    const STOPS: [[f64; 3]; 5] = [
+        [68.0, 1.0, 84.0],
+        [59.0, 82.0, 139.0],
+        [33.0, 145.0, 140.0],
+        [94.0, 201.0, 98.0],
+        [253.0, 231.0, 37.0],
+    ];
+    let x = v.clamp(0.0, 1.0) * (STOPS.len() - 1) as f64;
+    let i = (x.floor() as usize).min(STOPS.len() - 2);
+    let f = x - i as f64;
+    std::array::from_fn(|c| (STOPS[i][c] + (STOPS[i + 1][c] - STOPS[i][c]) * f).round() as u8)
+}
+
+/// Writes an RGB heatmap of `values` (None: black) scaled by `max`.
+pub fn write_heatmap(
+    path: &Path,
+    width: u32,
+    height: u32,
+    values: &[Option<f64>],
+    max: f64,
+) -> ProfileResult<()> {
+    let mut img = image::RgbImage::new(width, height);
+    for (i, p) in img.pixels_mut().enumerate() {
+        if let Some(Some(v)) = values.get(i) {
+            *p = image::Rgb(ramp(if max > 0.0 { v / max } else { 0.0 }));
+        }
+    }
+    img.save(path).map_err(|e| out_err(path, e))
+}
+
+/// Heatmaps of every measurement that has them: `iterations_TYPE_MODE.png` (scaled to
+/// the 99th percentile of that image) and `simd_TYPE_MODE.png` (efficiency 0..1).
+pub fn write_heatmaps(
+    dir: &Path,
+    width: u32,
+    height: u32,
+    ms: &[Measurement],
+) -> ProfileResult<Vec<PathBuf>> {
+    let mut out = Vec::new();
+    for m in ms {
+        let Some(h) = &m.heatmaps else { continue };
+        let iters: Vec<Option<f64>> = h.iterations.iter().map(|v| v.map(|v| v as f64)).collect();
+        let mut sorted: Vec<f64> = iters.iter().flatten().copied().collect();
+        sorted.sort_by(|a, b| a.total_cmp(b));
+        let p99 = sorted.get(sorted.len() * 99 / 100).copied().unwrap_or(1.0).max(1.0);
+        let p = dir.join(format!("iterations_{}_{}.png", m.ray_type, m.binning));
+        write_heatmap(&p, width, height, &iters, p99)?;
+        out.push(p);
+        let p = dir.join(format!("simd_{}_{}.png", m.ray_type, m.binning));
+        write_heatmap(&p, width, height, &h.subgroup_efficiency, 1.0)?;
+        out.push(p);
+    }
+    Ok(out)
+}
+
+/// Chart size in pixels.
+const CHART_W: u32 = 900;
+const CHART_H: u32 = 520;
+
+fn save_rgb(path: &Path, pixels: Vec<u8>) -> ProfileResult<()> {
+    let img = image::RgbImage::from_raw(CHART_W, CHART_H, pixels)
+        .ok_or_else(|| out_err(path, "chart buffer has the wrong size"))?;
+    img.save(path).map_err(|e| out_err(path, e))
+}
+
+const SERIES: [RGBColor; 5] = [
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(44, 160, 44),
+    RGBColor(214, 39, 40),
+    RGBColor(148, 103, 189),
+];
+
+/// A grouped bar chart: one group per binning mode, one bar per ray type.
+fn grouped_bars(
+    path: &Path,
+    title: &str,
+    y_label: &str,
+    modes: &[BinningMode],
+    types: &[RayType],
+    value: &dyn Fn(RayType, BinningMode) -> Option<f64>,
+) -> ProfileResult<()> {
+    let ymax = modes
+        .iter()
+        .flat_map(|&b| types.iter().filter_map(move |&t| value(t, b)))
+        .fold(0.0f64, f64::max)
+        .max(1e-6)
+        * 1.15;
+    let mut pixels = vec![255u8; (CHART_W * CHART_H * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut pixels, (CHART_W, CHART_H)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| out_err(path, e))?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 22))
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(60)
+            .build_cartesian_2d(0.0..modes.len() as f64, 0.0..ymax)
+            .map_err(|e| out_err(path, e))?;
+        let names: Vec<&str> = modes.iter().map(|m| m.name()).collect();
+        chart
+            .configure_mesh()
+            .disable_x_mesh()
+            .x_labels(modes.len() * 2 + 1)
+            .x_label_formatter(&|x| {
+                let f = x - x.floor();
+                if (f - 0.5).abs() < 1e-6 {
+                    names.get(x.floor() as usize).map_or(String::new(), |s| s.to_string())
+                } else {
+                    String::new()
+                }
+            })
+            .y_desc(y_label)
+            .draw()
+            .map_err(|e| out_err(path, e))?;
+        let slot = 0.8 / types.len().max(1) as f64;
+        for (j, &t) in types.iter().enumerate() {
+            let colour = SERIES[j % SERIES.len()];
+            let bars: Vec<Rectangle<(f64, f64)>> = modes
+                .iter()
+                .enumerate()
+                .filter_map(|(i, &b)| {
+                    let v = value(t, b)?;
+                    let x0 = i as f64 + 0.1 + j as f64 * slot;
+                    Some(Rectangle::new([(x0, 0.0), (x0 + slot * 0.9, v)], colour.filled()))
+                })
+                .collect();
+            chart
+                .draw_series(bars)
+                .map_err(|e| out_err(path, e))?
+                .label(t.name())
+                .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 10, y + 5)], colour.filled()));
+        }
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()
+            .map_err(|e| out_err(path, e))?;
+        root.present().map_err(|e| out_err(path, e))?;
+    }
+    save_rgb(path, pixels)
+}
+
+/// Iteration histogram of one ray type, one line per binning mode (fraction of rays).
+fn iteration_histogram(path: &Path, report: &Report, t: RayType) -> ProfileResult<()> {
+    let rows: Vec<_> = report.aggregate.iter().filter(|r| r.ray_type == t).collect();
+    let bins = rows.first().map_or(0, |r| r.iteration_histogram.len());
+    let frac = |r: &super::report::Row, i: usize| {
+        let total: u64 = r.iteration_histogram.iter().sum();
+        if total > 0 {
+            r.iteration_histogram[i] as f64 / total as f64
+        } else {
+            0.0
+        }
+    };
+    let ymax =
+        rows.iter().flat_map(|r| (0..bins).map(move |i| frac(r, i))).fold(0.0f64, f64::max).max(1e-6) * 1.1;
+    let mut pixels = vec![255u8; (CHART_W * CHART_H * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut pixels, (CHART_W, CHART_H)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| out_err(path, e))?;
+        let xmax = (bins as u32 * ITER_HIST_BIN) as f64;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(format!("{t} rays: iterations per ray"), ("sans-serif", 22))
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(60)
+            .build_cartesian_2d(0.0..xmax, 0.0..ymax)
+            .map_err(|e| out_err(path, e))?;
+        chart
+            .configure_mesh()
+            .x_desc(format!("loop iterations (bins of {ITER_HIST_BIN}; last bin: and above)"))
+            .y_desc("fraction of rays")
+            .draw()
+            .map_err(|e| out_err(path, e))?;
+        // Binning does not change a ray's iterations: the lines coincide (a check on sight).
+        for (j, r) in rows.iter().enumerate() {
+            let colour = SERIES[j % SERIES.len()];
+            let pts: Vec<(f64, f64)> = (0..bins)
+                .map(|i| ((i as u32 * ITER_HIST_BIN) as f64 + ITER_HIST_BIN as f64 * 0.5, frac(r, i)))
+                .collect();
+            chart
+                .draw_series(LineSeries::new(pts, colour.stroke_width(2)))
+                .map_err(|e| out_err(path, e))?
+                .label(r.binning.name())
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], colour.stroke_width(2)));
+        }
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()
+            .map_err(|e| out_err(path, e))?;
+        root.present().map_err(|e| out_err(path, e))?;
+    }
+    save_rgb(path, pixels)
+}
+
+/// The charts of a report: `plot_simd.png`, `plot_speedup.png`, `plot_mrays.png` and
+/// `plot_iterations_TYPE.png`. Returns the files written; none without a font.
+pub fn write_plots(dir: &Path, report: &Report) -> ProfileResult<Vec<PathBuf>> {
+    if !register_font() {
+        return Ok(Vec::new());
+    }
+    let modes = &report.settings.binning;
+    let types = &report.settings.ray_types;
+    let w = report.device.subgroup_size;
+    let mut out = Vec::new();
+    let p = dir.join("plot_simd.png");
+    grouped_bars(
+        &p,
+        &format!("Loop SIMD efficiency by binning mode (subgroup size {w})"),
+        "SIMD efficiency of the iteration event (%)",
+        modes,
+        types,
+        &|t, b| report.loop_simd(t, b),
+    )?;
+    out.push(p);
+    let p = dir.join("plot_speedup.png");
+    grouped_bars(
+        &p,
+        "End-to-end speedup over `none` (binning included)",
+        "speedup (x)",
+        modes,
+        types,
+        &|t, b| report.row(t, b)?.speedup_vs_none,
+    )?;
+    out.push(p);
+    let p = dir.join("plot_mrays.png");
+    grouped_bars(&p, "Trace-only throughput", "Mrays/s (trace only)", modes, types, &|t, b| {
+        report.row(t, b).map(|r| r.mrays_per_s_trace)
+    })?;
+    out.push(p);
+    for &t in types {
+        let p = dir.join(format!("plot_iterations_{t}.png"));
+        iteration_histogram(&p, report, t)?;
+        out.push(p);
+    }
+    Ok(out)
+}

@@ -1,0 +1,329 @@
+//! `report.json` and `report.csv` of a study (schema: `docs/report.schema.json`).
+
+use super::counters::{EventCounts, EVENT_NAMES};
+use super::error::{ProfileError, ProfileResult};
+use super::rays::RayType;
+use super::runner::{Measurement, ProfileOptions, ITER_HIST_BIN};
+use crate::constants::{EVENT_COUNT, EVENT_ITERATION, MAX_RAYCAST_ITERATIONS};
+use crate::gpu::{version_string, DeviceInfo};
+use crate::render::binning::BinningMode;
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::path::Path;
+
+/// Version of the report layout (bumped with `docs/report.schema.json`).
+pub const REPORT_VERSION: u32 = 1;
+
+#[derive(Debug, Clone, Serialize)]
+pub struct DeviceSection {
+    pub name: String,
+    pub driver_name: String,
+    pub driver_info: String,
+    pub api_version: String,
+    /// The subgroup width every SIMD figure of the report was measured at.
+    pub subgroup_size: u32,
+    /// Whether the device could be asked for another width (not requested by this run).
+    pub subgroup_size_control: bool,
+    pub shader_clock: bool,
+    pub timestamp_period_ns: f32,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct SceneSection {
+    pub name: String,
+    pub depth: u32,
+    pub contours: bool,
+    pub words: usize,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct SettingsSection {
+    pub width: u32,
+    pub height: u32,
+    pub camera_set: String,
+    pub cameras: usize,
+    pub ray_types: Vec<RayType>,
+    pub binning: Vec<BinningMode>,
+    pub direction_resolution: u32,
+    pub timed_repetitions: u32,
+    pub iteration_cap: u32,
+    pub iteration_histogram_bin: u32,
+}
+
+/// One row: a camera (or the aggregate over all cameras, `camera` = null) × ray type ×
+/// binning mode.
+#[derive(Debug, Clone, Serialize)]
+pub struct Row {
+    pub camera: Option<usize>,
+    pub ray_type: RayType,
+    pub binning: BinningMode,
+    pub rays: u64,
+    pub hits: u64,
+    pub binning_ms: f64,
+    pub trace_ms: f64,
+    pub end_to_end_ms: f64,
+    pub mrays_per_s_trace: f64,
+    pub mrays_per_s_end_to_end: f64,
+    /// End-to-end time of `none` over this mode's, same ray type (and camera).
+    pub speedup_vs_none: Option<f64>,
+    pub iterations_per_ray: f64,
+    /// SIMD efficiency per event, percent (null: the event never ran).
+    pub simd_percent: BTreeMap<String, Option<f64>>,
+    /// Σ active lanes and Σ subgroup executions per event.
+    pub lanes: BTreeMap<String, u64>,
+    pub subgroup_executions: BTreeMap<String, u64>,
+    pub clocks_per_iteration: Option<f64>,
+    pub hits_match_none: Option<bool>,
+    pub permutation_ok: bool,
+    pub iteration_histogram: Vec<u64>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Report {
+    pub report_version: u32,
+    pub tool: String,
+    pub device: DeviceSection,
+    pub scene: SceneSection,
+    pub settings: SettingsSection,
+    pub aggregate: Vec<Row>,
+    pub per_camera: Vec<Row>,
+    pub notes: Vec<String>,
+}
+
+struct Acc {
+    rays: u64,
+    hits: u64,
+    sort_ms: f64,
+    trace_ms: f64,
+    unpermute_ms: f64,
+    iterations: u64,
+    counts: EventCounts,
+    hits_match_none: Option<bool>,
+    permutation_ok: bool,
+    histogram: Vec<u64>,
+}
+
+impl Acc {
+    fn of(m: &Measurement) -> Self {
+        Acc {
+            rays: m.rays,
+            hits: m.hits,
+            sort_ms: m.sort_ms,
+            trace_ms: m.trace_ms,
+            unpermute_ms: m.unpermute_ms,
+            iterations: m.iterations,
+            counts: m.counts,
+            hits_match_none: m.hits_match_none,
+            permutation_ok: m.permutation_ok,
+            histogram: m.iteration_histogram.clone(),
+        }
+    }
+    fn add(&mut self, m: &Measurement) {
+        self.rays += m.rays;
+        self.hits += m.hits;
+        self.sort_ms += m.sort_ms;
+        self.trace_ms += m.trace_ms;
+        self.unpermute_ms += m.unpermute_ms;
+        self.iterations += m.iterations;
+        self.counts.add(&m.counts);
+        self.hits_match_none = match (self.hits_match_none, m.hits_match_none) {
+            (Some(a), Some(b)) => Some(a && b),
+            (a, b) => a.or(b),
+        };
+        self.permutation_ok &= m.permutation_ok;
+        for (a, b) in self.histogram.iter_mut().zip(&m.iteration_histogram) {
+            *a += b;
+        }
+    }
+    fn row(&self, camera: Option<usize>, ray_type: RayType, binning: BinningMode, width: u32) -> Row {
+        let binning_ms = self.sort_ms + self.unpermute_ms;
+        let e2e = binning_ms + self.trace_ms;
+        let mrays = |ms: f64| if ms > 0.0 { self.rays as f64 / ms / 1e3 } else { 0.0 };
+        let key = |e: u32| EVENT_NAMES[e as usize].to_string();
+        Row {
+            camera,
+            ray_type,
+            binning,
+            rays: self.rays,
+            hits: self.hits,
+            binning_ms,
+            trace_ms: self.trace_ms,
+            end_to_end_ms: e2e,
+            mrays_per_s_trace: mrays(self.trace_ms),
+            mrays_per_s_end_to_end: mrays(e2e),
+            speedup_vs_none: None,
+            iterations_per_ray: if self.rays > 0 { self.iterations as f64 / self.rays as f64 } else { 0.0 },
+            simd_percent: (0..EVENT_COUNT)
+                .map(|e| (key(e), self.counts.simd_efficiency(e, width).map(|v| v * 100.0)))
+                .collect(),
+            lanes: (0..EVENT_COUNT).map(|e| (key(e), self.counts.lanes[e as usize])).collect(),
+            subgroup_executions: (0..EVENT_COUNT)
+                .map(|e| (key(e), self.counts.subgroups[e as usize]))
+                .collect(),
+            clocks_per_iteration: self.counts.clocks_per_iteration(),
+            hits_match_none: self.hits_match_none,
+            permutation_ok: self.permutation_ok,
+            iteration_histogram: self.histogram.clone(),
+        }
+    }
+}
+
+fn fill_speedups(rows: &mut [Row]) {
+    let base: Vec<(Option<usize>, RayType, f64)> = rows
+        .iter()
+        .filter(|r| r.binning == BinningMode::None)
+        .map(|r| (r.camera, r.ray_type, r.end_to_end_ms))
+        .collect();
+    for r in rows.iter_mut() {
+        if let Some((_, _, b)) = base.iter().find(|(c, t, _)| *c == r.camera && *t == r.ray_type) {
+            r.speedup_vs_none = (r.end_to_end_ms > 0.0).then(|| b / r.end_to_end_ms);
+        }
+    }
+}
+
+impl Report {
+    pub fn new(
+        info: &DeviceInfo,
+        scene: SceneSection,
+        opts: &ProfileOptions,
+        measurements: &[Measurement],
+        has_clock: bool,
+    ) -> Self {
+        let w = info.subgroup_size;
+        let mut per_camera: Vec<Row> =
+            measurements.iter().map(|m| Acc::of(m).row(Some(m.camera), m.ray_type, m.binning, w)).collect();
+        let mut aggregate = Vec::new();
+        for &t in &opts.ray_types {
+            for &b in &opts.modes {
+                let mut acc: Option<Acc> = None;
+                for m in measurements.iter().filter(|m| m.ray_type == t && m.binning == b) {
+                    match &mut acc {
+                        None => acc = Some(Acc::of(m)),
+                        Some(a) => a.add(m),
+                    }
+                }
+                if let Some(a) = acc {
+                    aggregate.push(a.row(None, t, b, w));
+                }
+            }
+        }
+        fill_speedups(&mut per_camera);
+        fill_speedups(&mut aggregate);
+        let mut notes = vec![
+            format!(
+                "SIMD efficiency measured at subgroup size {w}; it does not carry over to other widths (docs/PROFILING.md)."
+            ),
+            format!("Every ray cast keeps the iteration cap of {MAX_RAYCAST_ITERATIONS} (esvo-format.md §7.4)."),
+            "Times are GPU timestamps (median of the repetitions); end-to-end = binning (key, sort, gather, scatter back) + trace.".into(),
+            "Binning moves empty rays (pixels without a primary hit) to the end of the dispatch.".into(),
+        ];
+        if !has_clock {
+            notes.push("No VK_KHR_shader_clock: clocks_per_iteration is null.".into());
+        }
+        if info.enabled.subgroup_size_control {
+            notes.push("The device offers subgroup size control; this run used its default width.".into());
+        }
+        Report {
+            report_version: REPORT_VERSION,
+            tool: format!("esvo profile {}", env!("CARGO_PKG_VERSION")),
+            device: DeviceSection {
+                name: info.name.clone(),
+                driver_name: info.driver_name.clone(),
+                driver_info: info.driver_info.clone(),
+                api_version: version_string(info.api_version),
+                subgroup_size: w,
+                subgroup_size_control: info.enabled.subgroup_size_control,
+                shader_clock: has_clock,
+                timestamp_period_ns: info.timestamp_period,
+            },
+            scene,
+            settings: SettingsSection {
+                width: opts.width,
+                height: opts.height,
+                camera_set: opts.camera_set.clone(),
+                cameras: opts.cameras.len(),
+                ray_types: opts.ray_types.clone(),
+                binning: opts.modes.clone(),
+                direction_resolution: opts.dir_res,
+                timed_repetitions: opts.repetitions,
+                iteration_cap: MAX_RAYCAST_ITERATIONS,
+                iteration_histogram_bin: ITER_HIST_BIN,
+            },
+            aggregate,
+            per_camera,
+            notes,
+        }
+    }
+
+    /// The aggregate row of a ray type and mode.
+    pub fn row(&self, ray_type: RayType, binning: BinningMode) -> Option<&Row> {
+        self.aggregate.iter().find(|r| r.ray_type == ray_type && r.binning == binning)
+    }
+
+    pub fn to_json(&self) -> ProfileResult<String> {
+        serde_json::to_string_pretty(self)
+            .map_err(|e| ProfileError::Output { path: "report.json".into(), reason: e.to_string() })
+    }
+
+    /// CSV: one line per row, aggregate rows first (camera column `all`).
+    pub fn to_csv(&self) -> String {
+        let mut s = String::from(
+            "camera,ray_type,binning,rays,hits,binning_ms,trace_ms,end_to_end_ms,mrays_per_s_trace,\
+             mrays_per_s_end_to_end,speedup_vs_none,iterations_per_ray",
+        );
+        for e in EVENT_NAMES {
+            s.push_str(&format!(",simd_percent_{e}"));
+        }
+        s.push_str(",clocks_per_iteration,subgroup_size,device,driver\n");
+        let opt = |v: Option<f64>| v.map_or(String::new(), |v| format!("{v:.4}"));
+        let quote = |t: &str| format!("\"{}\"", t.replace('"', "'"));
+        for r in self.aggregate.iter().chain(&self.per_camera) {
+            s.push_str(&format!(
+                "{},{},{},{},{},{:.4},{:.4},{:.4},{:.4},{:.4},{},{:.4}",
+                r.camera.map_or("all".to_string(), |c| c.to_string()),
+                r.ray_type,
+                r.binning,
+                r.rays,
+                r.hits,
+                r.binning_ms,
+                r.trace_ms,
+                r.end_to_end_ms,
+                r.mrays_per_s_trace,
+                r.mrays_per_s_end_to_end,
+                opt(r.speedup_vs_none),
+                r.iterations_per_ray
+            ));
+            for e in EVENT_NAMES {
+                s.push_str(&format!(",{}", opt(r.simd_percent.get(e).copied().flatten())));
+            }
+            s.push_str(&format!(
+                ",{},{},{},{}\n",
+                opt(r.clocks_per_iteration),
+                self.device.subgroup_size,
+                quote(&self.device.name),
+                quote(&self.device.driver_info)
+            ));
+        }
+        s
+    }
+
+    /// Writes `report.json` and `report.csv` into `dir`.
+    pub fn write(&self, dir: &Path) -> ProfileResult<()> {
+        let write = |name: &str, text: &str| {
+            let p = dir.join(name);
+            std::fs::write(&p, text)
+                .map_err(|e| ProfileError::Output { path: p.display().to_string(), reason: e.to_string() })
+        };
+        write("report.json", &self.to_json()?)?;
+        write("report.csv", &self.to_csv())
+    }
+
+    /// SIMD efficiency of the loop (iteration event), percent, of an aggregate row.
+    pub fn loop_simd(&self, ray_type: RayType, binning: BinningMode) -> Option<f64> {
+        self.row(ray_type, binning)?
+            .simd_percent
+            .get(EVENT_NAMES[EVENT_ITERATION as usize])
+            .copied()
+            .flatten()
+    }
+}

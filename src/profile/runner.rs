@@ -1,0 +1,320 @@
+//! The study: for every camera of a set, every ray type × binning mode is binned, traced
+//! with the production kernel under timestamps (median of the repetitions) and once more
+//! with the profiling kernel for the counters.
+
+use super::counters::{subgroup_efficiency, EventCounts};
+use super::error::{to_gpu, ProfileError, ProfileResult};
+use super::rays::{primary_rays, RayType, SecondaryRays};
+use super::tracer::ProfiledTracer;
+use crate::constants::COUNTER_WORDS;
+use crate::gpu::ash::vk;
+use crate::gpu::{Buffer, GpuContext, MemoryKind, QueryKind};
+use crate::render::binning::{is_permutation, Binner, BinningConfig, BinningMode};
+use crate::render::trace::HIT_BYTES;
+use crate::render::{pixel_of_ray, Camera, GpuRay, GpuScene, TraceHit, Tracer};
+use glam::Vec3;
+
+const STORAGE: vk::BufferUsageFlags = vk::BufferUsageFlags::STORAGE_BUFFER;
+
+/// Width of one bin of the per-ray iteration histogram, and the number of bins (the last
+/// one collects everything above).
+pub const ITER_HIST_BIN: u32 = 8;
+pub const ITER_HIST_BINS: usize = 40;
+
+/// What to measure.
+#[derive(Debug, Clone)]
+pub struct ProfileOptions {
+    pub width: u32,
+    pub height: u32,
+    pub ray_types: Vec<RayType>,
+    pub modes: Vec<BinningMode>,
+    /// Octahedral direction bins per side of the direction-keyed modes.
+    pub dir_res: u32,
+    pub camera_set: String,
+    pub cameras: Vec<Camera>,
+    /// Timed repetitions per measurement (the median is reported).
+    pub repetitions: u32,
+    /// Unit vector toward the sun (shadow rays).
+    pub sun_dir: Vec3,
+    /// Seed of the AO and diffuse directions.
+    pub seed: u32,
+}
+
+/// Per-pixel images of one measurement (first camera only).
+#[derive(Debug, Clone)]
+pub struct Heatmaps {
+    /// Loop iterations of each pixel's ray (None: no ray).
+    pub iterations: Vec<Option<u32>>,
+    /// Loop efficiency of the subgroup that traced each pixel's ray.
+    pub subgroup_efficiency: Vec<Option<f64>>,
+}
+
+/// One camera × ray type × binning mode.
+#[derive(Debug, Clone)]
+pub struct Measurement {
+    pub camera: usize,
+    pub ray_type: RayType,
+    pub binning: BinningMode,
+    /// Non-empty rays traced.
+    pub rays: u64,
+    /// Median milliseconds: key + sort + gather, the trace, the scatter of the hits back.
+    pub sort_ms: f64,
+    pub trace_ms: f64,
+    pub unpermute_ms: f64,
+    pub counts: EventCounts,
+    /// Σ per-ray iterations and hits over the non-empty rays.
+    pub iterations: u64,
+    pub hits: u64,
+    /// Whether every ray's record equals the one traced without binning (None for `none`).
+    pub hits_match_none: Option<bool>,
+    /// Whether the GPU permutation held every ray exactly once (true for `none`).
+    pub permutation_ok: bool,
+    pub iteration_histogram: Vec<u64>,
+    pub heatmaps: Option<Heatmaps>,
+}
+
+/// GPU objects of a study.
+pub struct Profiler<'a> {
+    ctx: &'a GpuContext,
+    scene: &'a GpuScene,
+    tracer: Tracer,
+    profiled: ProfiledTracer,
+    secondary: SecondaryRays,
+    binner: Binner,
+    counters: Buffer,
+    subgroup_size: u32,
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(|a, b| a.total_cmp(b));
+    v.get(v.len() / 2).copied().unwrap_or(0.0)
+}
+
+impl<'a> Profiler<'a> {
+    pub fn new(ctx: &'a GpuContext, scene: &'a GpuScene, opts: &ProfileOptions) -> ProfileResult<Self> {
+        if opts.width == 0 || opts.height == 0 {
+            return Err(ProfileError::InvalidArgument("image size must be at least 1x1".into()));
+        }
+        if !ctx.info().has("timestamps") {
+            return Err(ProfileError::InvalidArgument(format!(
+                "device '{}' has no timestamps",
+                ctx.info().name
+            )));
+        }
+        let capacity = crate::render::tiled_ray_count(opts.width, opts.height);
+        Ok(Profiler {
+            ctx,
+            scene,
+            tracer: Tracer::new(ctx, scene)?,
+            profiled: ProfiledTracer::new(ctx, scene)?,
+            secondary: SecondaryRays::new(ctx)?,
+            binner: Binner::new(ctx, capacity)?,
+            counters: ctx.create_buffer(
+                "profile counters",
+                COUNTER_WORDS as u64 * 4,
+                STORAGE,
+                MemoryKind::Readback,
+            )?,
+            subgroup_size: ctx.info().subgroup_size,
+        })
+    }
+
+    pub fn has_clock(&self) -> bool {
+        self.profiled.has_clock()
+    }
+
+    /// Runs the whole study; `progress` is called after each measurement.
+    pub fn run(
+        &self,
+        opts: &ProfileOptions,
+        progress: &mut dyn FnMut(&Measurement),
+    ) -> ProfileResult<Vec<Measurement>> {
+        let mut out = Vec::new();
+        for (ci, camera) in opts.cameras.iter().enumerate() {
+            let prim = primary_rays(camera, &self.scene.cube(), opts.width, opts.height);
+            let n = prim.len() as u32;
+            let prim_buf = self.ctx.upload_buffer("primary rays", &prim, STORAGE)?;
+            let prim_hits = self.hit_buffer("primary hits", n)?;
+            let set = self.tracer.bind(&prim_buf, &prim_hits)?;
+            self.ctx.one_shot("primary G-buffer", |rec| {
+                self.tracer.record(rec, "trace primary", self.scene, &set, n).map_err(to_gpu)?;
+                rec.compute_to_compute_barrier();
+                Ok(())
+            })?;
+            for &kind in &opts.ray_types {
+                let generated;
+                let rays_buf = if kind == RayType::Primary {
+                    &prim_buf
+                } else {
+                    generated = self.ctx.create_buffer(
+                        &format!("{kind} rays"),
+                        n as u64 * crate::render::trace::RAY_BYTES,
+                        STORAGE,
+                        MemoryKind::DeviceLocal,
+                    )?;
+                    let set = self.secondary.bind(&prim_buf, &prim_hits, &generated)?;
+                    self.ctx.one_shot("generate rays", |rec| {
+                        self.secondary
+                            .record(rec, &set, kind, n, opts.sun_dir, opts.seed.wrapping_add(ci as u32))
+                            .map_err(to_gpu)?;
+                        rec.compute_to_compute_barrier();
+                        Ok(())
+                    })?;
+                    &generated
+                };
+                let rays: Vec<GpuRay> = self.ctx.read_buffer(rays_buf)?;
+                let live: Vec<bool> = rays.iter().map(|r| r.dir_sz[..3] != [0.0; 3]).collect();
+                let mut reference: Option<Vec<[u32; 4]>> = None;
+                for &mode in &opts.modes {
+                    let cfg = BinningConfig::new(mode, opts.dir_res)?;
+                    let m = self.measure(opts, ci, kind, &cfg, rays_buf, &live, &mut reference)?;
+                    progress(&m);
+                    out.push(m);
+                }
+            }
+        }
+        Ok(out)
+    }
+
+    fn hit_buffer(&self, name: &str, n: u32) -> ProfileResult<Buffer> {
+        Ok(self.ctx.create_buffer(name, n.max(1) as u64 * HIT_BYTES, STORAGE, MemoryKind::DeviceLocal)?)
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn measure(
+        &self,
+        opts: &ProfileOptions,
+        camera: usize,
+        kind: RayType,
+        cfg: &BinningConfig,
+        rays_buf: &Buffer,
+        live: &[bool],
+        reference: &mut Option<Vec<[u32; 4]>>,
+    ) -> ProfileResult<Measurement> {
+        let ctx = self.ctx;
+        let n = live.len() as u32;
+        let hits_buf = self.hit_buffer(&format!("{kind} hits"), n)?;
+        let binned = cfg.mode != BinningMode::None;
+        let binding = if binned { Some(self.binner.bind(rays_buf, &hits_buf)?) } else { None };
+        let (trace_in, trace_out) = if binned {
+            (self.binner.sorted_rays(), self.binner.sorted_hits())
+        } else {
+            (rays_buf, &hits_buf)
+        };
+        let trace_set = self.tracer.bind(trace_in, trace_out)?;
+        let profiled_set = self.profiled.bind(trace_in, trace_out, &self.counters)?;
+
+        // Timed runs.
+        let reps = opts.repetitions.max(1);
+        let pool = ctx.create_query_pool("profile timestamps", QueryKind::Timestamp, 4 * reps)?;
+        ctx.one_shot("profile timed", |rec| {
+            rec.reset_queries(&pool)?;
+            for r in 0..reps {
+                rec.write_timestamp(&pool, 4 * r)?;
+                if let Some(b) = &binding {
+                    self.binner.record_sort(rec, cfg, b, n).map_err(to_gpu)?;
+                }
+                rec.write_timestamp(&pool, 4 * r + 1)?;
+                self.tracer.record(rec, "trace", self.scene, &trace_set, n).map_err(to_gpu)?;
+                rec.compute_to_compute_barrier();
+                rec.write_timestamp(&pool, 4 * r + 2)?;
+                if let Some(b) = &binding {
+                    self.binner.record_unpermute(rec, cfg, b, n).map_err(to_gpu)?;
+                    rec.compute_to_compute_barrier();
+                }
+                rec.write_timestamp(&pool, 4 * r + 3)?;
+            }
+            Ok(())
+        })?;
+        let ts = pool.read_timestamps_ns()?;
+        let span = |a: usize| -> Vec<f64> {
+            (0..reps as usize).map(|r| (ts[4 * r + a + 1] - ts[4 * r + a]).max(0.0) / 1e6).collect()
+        };
+        let (sort_ms, trace_ms, unpermute_ms) = (median(span(0)), median(span(1)), median(span(2)));
+
+        // Counted run.
+        ctx.one_shot("profile counters", |rec| {
+            rec.fill_buffer(&self.counters, 0)?;
+            rec.transfer_to_compute_barrier();
+            if let Some(b) = &binding {
+                self.binner.record_sort(rec, cfg, b, n).map_err(to_gpu)?;
+            }
+            self.profiled.record(rec, self.scene, &profiled_set, n).map_err(to_gpu)?;
+            rec.compute_to_compute_barrier();
+            if let Some(b) = &binding {
+                self.binner.record_unpermute(rec, cfg, b, n).map_err(to_gpu)?;
+                rec.compute_to_compute_barrier();
+            }
+            rec.to_host_barrier();
+            Ok(())
+        })?;
+        let words: Vec<u32> = self.counters.read()?;
+        let counts = EventCounts::from_words(&words, self.profiled.has_clock());
+        let records: Vec<[u32; 4]> =
+            ctx.read_buffer::<[u32; 4]>(&hits_buf)?.into_iter().take(n as usize).collect();
+        let perm: Vec<u32> = if binned {
+            ctx.read_buffer::<u32>(self.binner.permutation_buffer(cfg))?
+                .into_iter()
+                .take(n as usize)
+                .collect()
+        } else {
+            (0..n).collect()
+        };
+        let permutation_ok = is_permutation(&perm);
+        let hits_match_none = match reference {
+            None => {
+                *reference = Some(records.clone());
+                None
+            }
+            Some(r) if binned => Some(*r == records),
+            Some(_) => None,
+        };
+
+        let hits: Vec<TraceHit> = records.iter().map(|r| TraceHit::from_record(*r)).collect();
+        let mut iterations = 0u64;
+        let mut hit_count = 0u64;
+        let mut histogram = vec![0u64; ITER_HIST_BINS];
+        for (h, &l) in hits.iter().zip(live) {
+            if l {
+                iterations += h.iterations as u64;
+                hit_count += h.hit() as u64;
+                histogram[((h.iterations / ITER_HIST_BIN) as usize).min(ITER_HIST_BINS - 1)] += 1;
+            }
+        }
+        let heatmaps = (camera == 0 && permutation_ok).then(|| {
+            let (w, h) = (opts.width, opts.height);
+            let mut iters = vec![None; (w * h) as usize];
+            let mut eff = vec![None; (w * h) as usize];
+            let sorted: Vec<Option<u32>> =
+                perm.iter().map(|&p| live[p as usize].then(|| hits[p as usize].iterations)).collect();
+            let per_subgroup = subgroup_efficiency(&sorted, self.subgroup_size);
+            for (pos, &orig) in perm.iter().enumerate() {
+                if let Some((x, y)) = pixel_of_ray(orig, w, h) {
+                    let px = (y * w + x) as usize;
+                    if live[orig as usize] {
+                        iters[px] = Some(hits[orig as usize].iterations);
+                        eff[px] =
+                            per_subgroup.get(pos / self.subgroup_size.max(1) as usize).copied().flatten();
+                    }
+                }
+            }
+            Heatmaps { iterations: iters, subgroup_efficiency: eff }
+        });
+        Ok(Measurement {
+            camera,
+            ray_type: kind,
+            binning: cfg.mode,
+            rays: live.iter().filter(|&&l| l).count() as u64,
+            sort_ms,
+            trace_ms,
+            unpermute_ms,
+            counts,
+            iterations,
+            hits: hit_count,
+            hits_match_none,
+            permutation_ok,
+            iteration_histogram: histogram,
+            heatmaps,
+        })
+    }
+}

@@ -1,0 +1,121 @@
+//! A small study end to end on lavapipe (validation and synchronization validation on):
+//! every binning mode gives each ray the same record as `none` through a permutation that
+//! holds every ray once, the counters are consistent, and report.json validates against
+//! docs/report.schema.json. Also the `esvo profile` command line.
+
+mod gpu_common;
+mod render_common;
+
+use esvo::constants::EVENT_ITERATION;
+use esvo::profile::plots::{write_heatmaps, write_plots};
+use esvo::profile::report::SceneSection;
+use esvo::profile::{camera_set, ProfileOptions, Profiler, RayType, Report};
+use esvo::render::binning::BinningMode;
+use esvo::render::GpuScene;
+use std::process::Command;
+
+fn schema_errors(report: &serde_json::Value) -> Vec<String> {
+    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/docs/report.schema.json"))
+        .expect("schema");
+    let schema: serde_json::Value = serde_json::from_str(&text).expect("schema JSON");
+    let validator = jsonschema::validator_for(&schema).expect("valid schema");
+    validator.iter_errors(report).map(|e| format!("{} at {}", e, e.instance_path)).collect()
+}
+
+#[test]
+fn every_mode_keeps_every_hit_and_the_report_validates() {
+    let ctx = gpu_common::context();
+    let (octree, cam) = render_common::build_scene("default", 6);
+    let scene = GpuScene::upload(&ctx, &octree).expect("upload");
+    let opts = ProfileOptions {
+        width: 72,
+        height: 40,
+        ray_types: RayType::ALL.to_vec(),
+        modes: BinningMode::ALL.to_vec(),
+        dir_res: 8,
+        camera_set: "orbit:2".into(),
+        cameras: camera_set("orbit:2", &render_common::camera(&cam)).expect("cameras"),
+        repetitions: 1,
+        sun_dir: glam::Vec3::new(0.45, 0.8, 0.35).normalize(),
+        seed: 1,
+    };
+    let profiler = Profiler::new(&ctx, &scene, &opts).expect("profiler");
+    let ms = profiler.run(&opts, &mut |_| {}).expect("study");
+    assert_eq!(ms.len(), 2 * 4 * 5);
+    let w = ctx.info().subgroup_size;
+    for m in &ms {
+        let what = format!("camera {} {} {}", m.camera, m.ray_type, m.binning);
+        assert!(m.permutation_ok, "{what}: permutation");
+        if m.binning != BinningMode::None {
+            assert_eq!(m.hits_match_none, Some(true), "{what}: hits differ from none");
+        }
+        assert!(m.rays > 0, "{what}: no rays");
+        // Every live ray runs at least one iteration; lanes are the per-ray iteration sum.
+        assert_eq!(m.counts.lanes[EVENT_ITERATION as usize], m.iterations, "{what}: lane total");
+        let eff = m.counts.simd_efficiency(EVENT_ITERATION, w).expect("loop ran");
+        assert!(eff > 0.0 && eff <= 1.0, "{what}: efficiency {eff}");
+    }
+    // Binning compacts the empty secondary rays and groups directions: the sort must not
+    // lower the diffuse loop efficiency.
+    let section =
+        SceneSection { name: "default".into(), depth: 6, contours: false, words: octree.words.len() };
+    let report = Report::new(ctx.info(), section, &opts, &ms, profiler.has_clock());
+    let none = report.loop_simd(RayType::Diffuse, BinningMode::None).expect("none");
+    let sort = report.loop_simd(RayType::Diffuse, BinningMode::Sort).expect("sort");
+    assert!(sort >= none, "diffuse SIMD: sort {sort} < none {none}");
+    let json: serde_json::Value = serde_json::from_str(&report.to_json().expect("json")).expect("parse");
+    let errors = schema_errors(&json);
+    assert!(errors.is_empty(), "schema: {errors:?}");
+    // A broken report must fail the schema (the test can fail).
+    let mut broken = json.clone();
+    broken["device"]["subgroup_size"] = serde_json::json!("eight");
+    assert!(!schema_errors(&broken).is_empty());
+
+    let dir = tempfile::tempdir().expect("tmp");
+    report.write(dir.path()).expect("write");
+    let csv = std::fs::read_to_string(dir.path().join("report.csv")).expect("csv");
+    assert_eq!(csv.lines().count(), 1 + report.aggregate.len() + report.per_camera.len());
+    let heat = write_heatmaps(dir.path(), opts.width, opts.height, &ms).expect("heatmaps");
+    assert_eq!(heat.len(), 2 * 4 * 5);
+    let img = image::open(&heat[0]).expect("png").to_rgb8();
+    assert_eq!((img.width(), img.height()), (72, 40));
+    let plots = write_plots(dir.path(), &report).expect("plots");
+    if esvo::profile::plots::register_font() {
+        assert_eq!(plots.len(), 3 + 4);
+    }
+    gpu_common::assert_clean(&ctx);
+}
+
+#[test]
+fn cli_writes_a_valid_report_and_rejects_bad_options() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let out = dir.path().join("study");
+    let run = Command::new(env!("CARGO_BIN_EXE_esvo"))
+        .args(["profile", "--scene", "default", "--depth", "5", "--size", "48x32", "--camera-set", "orbit:1"])
+        .args(["--rays", "primary,diffuse", "--binning", "sort,tile", "--repetitions", "1", "--out"])
+        .arg(&out)
+        .output()
+        .expect("run esvo");
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).expect("report"))
+            .expect("json");
+    assert!(schema_errors(&json).is_empty());
+    // `none` is always measured, first.
+    assert_eq!(json["settings"]["binning"], serde_json::json!(["none", "sort", "tile"]));
+    assert!(out.join("report.csv").is_file());
+    assert!(out.join("iterations_diffuse_sort.png").is_file());
+    for bad in [["--rays", "laser"], ["--binning", "diagonal"], ["--camera-set", "orbit:0"]] {
+        let run = Command::new(env!("CARGO_BIN_EXE_esvo"))
+            .args(["profile", "--scene", "default", "--depth", "4", "--size", "16x16"])
+            .args(bad)
+            .arg("--out")
+            .arg(dir.path().join("bad"))
+            .output()
+            .expect("run esvo");
+        assert!(!run.status.success(), "{bad:?} accepted");
+        let err = String::from_utf8_lossy(&run.stderr);
+        assert!(!err.contains("panicked"), "{err}");
+        assert_eq!(err.trim().lines().count(), 1, "{err}");
+    }
+}
