@@ -1,8 +1,8 @@
 #version 460
-// Binning stage 2: per block of BIN_WORKGROUP rays, the count of each radix digit
+// Binning stage 2: per block of BIN_BLOCK rays, the count of each radix digit
 // ((key >> shift) & (RADIX_BINS - 1)), stored digit-major: hist[digit * blocks + block].
 // CPU twin: esvo::render::binning::histogram.
-layout(local_size_x = BIN_WORKGROUP) in;
+layout(local_size_x = BIN_BLOCK) in;
 
 layout(push_constant) uniform Push { uint ray_count; uint shift; uint blocks; } pc;
 
@@ -14,10 +14,10 @@ shared uint counts[RADIX_BINS];
 void main() {
     uint t = gl_LocalInvocationID.x;
     uint block = gl_WorkGroupID.x;
-    counts[t] = 0u;
+    for (uint d = t; d < RADIX_BINS; d += BIN_BLOCK) counts[d] = 0u;
     barrier();
-    uint i = block * BIN_WORKGROUP + t;
+    uint i = block * BIN_BLOCK + t;
     if (i < pc.ray_count) atomicAdd(counts[(keys[i] >> pc.shift) & (RADIX_BINS - 1u)], 1u);
     barrier();
-    hist[t * pc.blocks + block] = counts[t];
+    for (uint d = t; d < RADIX_BINS; d += BIN_BLOCK) hist[d * pc.blocks + block] = counts[d];
 }

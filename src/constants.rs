@@ -78,14 +78,17 @@ pub const COUNTER_CLOCK_WORD: u32 = EVENT_COUNT * 2;
 /// and rays per histogram block).
 pub const RADIX_BITS: u32 = 8;
 pub const RADIX_BINS: u32 = 256;
-/// Invocations per workgroup of the binning kernels (one ray each, one block per group).
+/// Invocations per workgroup of the one-ray-per-invocation binning kernels (key, gather,
+/// scatter back) and of the prefix sum.
 pub const BIN_WORKGROUP: u32 = 256;
-/// Rays per screen tile of the `tile` binning mode (four 8x8 pixel tiles in the tiled order).
-pub const BIN_TILE_RAYS: u32 = 256;
+/// Rays per radix block (histogram and scatter workgroups, one ray per invocation).
+pub const BIN_BLOCK: u32 = 64;
+/// Rays per screen tile of the `tile` binning mode (one 8x8 pixel tile in the tiled order).
+pub const BIN_TILE_RAYS: u32 = 64;
 /// Largest octahedral direction resolution (bins per side) of the direction key.
 pub const BIN_MAX_DIR_RES: u32 = 16;
 /// Bits per axis of the origin Morton code of the `sort` key.
-pub const BIN_MORTON_BITS: u32 = 4;
+pub const BIN_MORTON_BITS: u32 = 3;
 
 /// Every constant above, by the name the shaders see (`#define NAME VALUEu`).
 pub const SHARED_CONSTANTS: &[(&str, u32)] = &[
@@ -128,6 +131,7 @@ pub const SHARED_CONSTANTS: &[(&str, u32)] = &[
     ("RADIX_BITS", RADIX_BITS),
     ("RADIX_BINS", RADIX_BINS),
     ("BIN_WORKGROUP", BIN_WORKGROUP),
+    ("BIN_BLOCK", BIN_BLOCK),
     ("BIN_TILE_RAYS", BIN_TILE_RAYS),
     ("BIN_MAX_DIR_RES", BIN_MAX_DIR_RES),
     ("BIN_MORTON_BITS", BIN_MORTON_BITS),

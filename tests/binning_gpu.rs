@@ -44,7 +44,7 @@ fn gpu_stages_equal_cpu_twins() {
         (BinningMode::Direction, 8),
         (BinningMode::Direction, 16),
         (BinningMode::Sort, 8),
-        (BinningMode::Sort, 4),
+        (BinningMode::Sort, 16),
         (BinningMode::Tile, 4),
     ] {
         let cfg = BinningConfig::new(mode, res).expect("config");

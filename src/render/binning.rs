@@ -15,7 +15,7 @@
 use super::error::{RenderError, RenderResult};
 use super::trace::{GpuRay, HIT_BYTES, RAY_BYTES};
 use crate::constants::{
-    BIN_MAX_DIR_RES, BIN_MORTON_BITS, BIN_TILE_RAYS, BIN_WORKGROUP, RADIX_BINS, RADIX_BITS,
+    BIN_BLOCK, BIN_MAX_DIR_RES, BIN_MORTON_BITS, BIN_TILE_RAYS, BIN_WORKGROUP, RADIX_BINS, RADIX_BITS,
 };
 use crate::gpu::ash::vk;
 use crate::gpu::{
@@ -186,7 +186,7 @@ pub fn keys(rays: &[GpuRay], cfg: &BinningConfig) -> Vec<u32> {
 
 /// Histogram blocks of `count` rays.
 pub fn blocks(count: usize) -> usize {
-    count.div_ceil(BIN_WORKGROUP as usize).max(1)
+    count.div_ceil(BIN_BLOCK as usize).max(1)
 }
 
 fn digit(key: u32, shift: u32) -> usize {
@@ -199,7 +199,7 @@ pub fn histogram(keys: &[u32], shift: u32) -> Vec<u32> {
     let nb = blocks(keys.len());
     let mut h = vec![0u32; RADIX_BINS as usize * nb];
     for (i, &k) in keys.iter().enumerate() {
-        h[digit(k, shift) * nb + i / BIN_WORKGROUP as usize] += 1;
+        h[digit(k, shift) * nb + i / BIN_BLOCK as usize] += 1;
     }
     h
 }
@@ -225,7 +225,7 @@ pub fn scatter(keys: &[u32], indices: &[u32], offsets: &[u32], shift: u32) -> (V
     let mut out_k = vec![0u32; keys.len()];
     let mut out_i = vec![0u32; keys.len()];
     for (i, (&k, &ix)) in keys.iter().zip(indices).enumerate() {
-        let slot = &mut next[digit(k, shift) * nb + i / BIN_WORKGROUP as usize];
+        let slot = &mut next[digit(k, shift) * nb + i / BIN_BLOCK as usize];
         out_k[*slot as usize] = k;
         out_i[*slot as usize] = ix;
         *slot += 1;
@@ -324,7 +324,7 @@ const STORAGE: vk::BufferUsageFlags = vk::BufferUsageFlags::STORAGE_BUFFER;
 
 impl Binner {
     pub fn new(ctx: &GpuContext, capacity: u32) -> RenderResult<Self> {
-        let max = ctx.info().max_compute_work_group_count[0] as u64 * BIN_WORKGROUP as u64;
+        let max = ctx.info().max_compute_work_group_count[0] as u64 * BIN_BLOCK as u64;
         if capacity == 0 || capacity as u64 > max {
             return Err(RenderError::InvalidArgument(format!(
                 "binning capacity {capacity}: expected 1..={max}"
@@ -636,7 +636,7 @@ mod tests {
         // Octahedral bins: +z hemisphere centre and the -z corners.
         assert_eq!(direction_bin([0.0, 0.0, 1.0], 8), 4 * 8 + 4);
         assert_eq!(direction_bin([0.0, 0.0, -1.0], 8), 7 * 8 + 7);
-        assert_eq!(direction_bin([-1.0, -1.0, 0.0], 8), 0);
+        assert_eq!(direction_bin([-1.0, -1.0, 0.0], 8), 2 * 8 + 2);
         assert_eq!(origin_morton([1.0; 3]), 0);
         assert_eq!(origin_morton([1.99; 3]), (1 << (3 * BIN_MORTON_BITS)) - 1);
         assert_eq!(exclusive_scan(&[3, 0, 2, 5]), vec![0, 3, 3, 5]);
