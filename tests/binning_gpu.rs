@@ -53,15 +53,15 @@ fn gpu_stages_equal_cpu_twins() {
         assert_eq!(gpu.keys, cpu_keys, "{mode}/{res}: keys");
         assert_eq!(gpu.passes.len() as u32, cfg.radix_passes(), "{mode}/{res}: passes");
         let mut state = (cpu_keys, (0..rays.len() as u32).collect::<Vec<u32>>());
-        for (p, (hist, offsets, out_keys, out_idx)) in gpu.passes.iter().enumerate() {
+        for (p, pass) in gpu.passes.iter().enumerate() {
             let shift = p as u32 * 8;
             let h = histogram(&state.0, shift);
-            assert_eq!(*hist, h, "{mode}/{res} pass {p}: histogram");
+            assert_eq!(pass.histogram, h, "{mode}/{res} pass {p}: histogram");
             let o = exclusive_scan(&h);
-            assert_eq!(*offsets, o, "{mode}/{res} pass {p}: prefix sum");
+            assert_eq!(pass.offsets, o, "{mode}/{res} pass {p}: prefix sum");
             state = scatter(&state.0, &state.1, &o, shift);
-            assert_eq!(*out_keys, state.0, "{mode}/{res} pass {p}: scattered keys");
-            assert_eq!(*out_idx, state.1, "{mode}/{res} pass {p}: scattered indices");
+            assert_eq!(pass.keys, state.0, "{mode}/{res} pass {p}: scattered keys");
+            assert_eq!(pass.indices, state.1, "{mode}/{res} pass {p}: scattered indices");
         }
         assert!(is_permutation(&gpu.permutation), "{mode}/{res}: not a permutation");
         assert_eq!(gpu.permutation, permutation(&rays, &cfg), "{mode}/{res}: permutation");

@@ -125,7 +125,7 @@ fn grouped_bars(
         .flat_map(|&b| types.iter().filter_map(move |&t| value(t, b)))
         .fold(0.0f64, f64::max)
         .max(1e-6)
-        * 1.15;
+        * 1.3;
     let mut pixels = vec![255u8; (CHART_W * CHART_H * 3) as usize];
     {
         let root = BitMapBackend::with_buffer(&mut pixels, (CHART_W, CHART_H)).into_drawing_area();

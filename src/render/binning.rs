@@ -277,14 +277,25 @@ pub fn is_permutation(perm: &[u32]) -> bool {
 // GPU
 // ---------------------------------------------------------------------------------------
 
+/// What one radix pass wrote on the GPU.
+#[derive(Debug, Clone, Default)]
+pub struct PassTrace {
+    pub histogram: Vec<u32>,
+    /// The scanned histogram.
+    pub offsets: Vec<u32>,
+    /// Keys and indices after the scatter.
+    pub keys: Vec<u32>,
+    pub indices: Vec<u32>,
+}
+
 /// Intermediate buffers of one GPU binning run, read back (tests compare them with the
 /// CPU twins).
 #[derive(Debug, Clone, Default)]
 pub struct StageTrace {
     /// Output of `bin_key`.
     pub keys: Vec<u32>,
-    /// Per radix pass: (histogram, scanned offsets, keys after scatter, indices after scatter).
-    pub passes: Vec<(Vec<u32>, Vec<u32>, Vec<u32>, Vec<u32>)>,
+    /// Per radix pass.
+    pub passes: Vec<PassTrace>,
     /// The final permutation.
     pub permutation: Vec<u32>,
 }
@@ -602,12 +613,12 @@ impl Binner {
             for pass in 0..cfg.radix_passes() {
                 ctx.one_shot("bin pass", |rec| self.record_pass(rec, pass, count).map_err(gpu))?;
                 let dst = ((pass + 1) % 2) as usize;
-                trace.passes.push((
-                    ctx.read_buffer::<u32>(&self.histogram)?[..hist_words].to_vec(),
-                    ctx.read_buffer::<u32>(&self.offsets)?[..hist_words].to_vec(),
-                    ctx.read_buffer::<u32>(&self.keys[dst])?[..n].to_vec(),
-                    ctx.read_buffer::<u32>(&self.indices[dst])?[..n].to_vec(),
-                ));
+                trace.passes.push(PassTrace {
+                    histogram: ctx.read_buffer::<u32>(&self.histogram)?[..hist_words].to_vec(),
+                    offsets: ctx.read_buffer::<u32>(&self.offsets)?[..hist_words].to_vec(),
+                    keys: ctx.read_buffer::<u32>(&self.keys[dst])?[..n].to_vec(),
+                    indices: ctx.read_buffer::<u32>(&self.indices[dst])?[..n].to_vec(),
+                });
             }
         }
         trace.permutation = ctx.read_buffer::<u32>(self.permutation_buffer(cfg))?[..n].to_vec();
