@@ -37,7 +37,7 @@ pub struct ProfileArgs {
     /// Octahedral direction bins per side of the direction-keyed modes (power of two <= 16).
     #[arg(long = "dir-res", default_value_t = 8)]
     pub dir_res: u32,
-    /// Timed repetitions per measurement (the median is reported).
+    /// Timed repetitions per measurement (the minimum is reported).
     #[arg(long, default_value_t = 3)]
     pub repetitions: u32,
 }

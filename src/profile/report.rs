@@ -60,6 +60,9 @@ pub struct Row {
     pub rays: u64,
     pub hits: u64,
     pub binning_ms: f64,
+    /// Where the binning time goes: key, sort (radix passes / tile sort), gather of the
+    /// rays, scatter of the hits back.
+    pub binning_breakdown_ms: BTreeMap<String, f64>,
     pub trace_ms: f64,
     pub end_to_end_ms: f64,
     pub mrays_per_s_trace: f64,
@@ -93,7 +96,9 @@ pub struct Report {
 struct Acc {
     rays: u64,
     hits: u64,
-    sort_ms: f64,
+    key_ms: f64,
+    radix_ms: f64,
+    gather_ms: f64,
     trace_ms: f64,
     unpermute_ms: f64,
     iterations: u64,
@@ -108,7 +113,9 @@ impl Acc {
         Acc {
             rays: m.rays,
             hits: m.hits,
-            sort_ms: m.sort_ms,
+            key_ms: m.key_ms,
+            radix_ms: m.radix_ms,
+            gather_ms: m.gather_ms,
             trace_ms: m.trace_ms,
             unpermute_ms: m.unpermute_ms,
             iterations: m.iterations,
@@ -121,7 +128,9 @@ impl Acc {
     fn add(&mut self, m: &Measurement) {
         self.rays += m.rays;
         self.hits += m.hits;
-        self.sort_ms += m.sort_ms;
+        self.key_ms += m.key_ms;
+        self.radix_ms += m.radix_ms;
+        self.gather_ms += m.gather_ms;
         self.trace_ms += m.trace_ms;
         self.unpermute_ms += m.unpermute_ms;
         self.iterations += m.iterations;
@@ -136,7 +145,7 @@ impl Acc {
         }
     }
     fn row(&self, camera: Option<usize>, ray_type: RayType, binning: BinningMode, width: u32) -> Row {
-        let binning_ms = self.sort_ms + self.unpermute_ms;
+        let binning_ms = self.key_ms + self.radix_ms + self.gather_ms + self.unpermute_ms;
         let e2e = binning_ms + self.trace_ms;
         let mrays = |ms: f64| if ms > 0.0 { self.rays as f64 / ms / 1e3 } else { 0.0 };
         let key = |e: u32| EVENT_NAMES[e as usize].to_string();
@@ -147,6 +156,15 @@ impl Acc {
             rays: self.rays,
             hits: self.hits,
             binning_ms,
+            binning_breakdown_ms: [
+                ("key", self.key_ms),
+                ("sort", self.radix_ms),
+                ("gather", self.gather_ms),
+                ("scatter_back", self.unpermute_ms),
+            ]
+            .into_iter()
+            .map(|(k, v)| (k.to_string(), v))
+            .collect(),
             trace_ms: self.trace_ms,
             end_to_end_ms: e2e,
             mrays_per_s_trace: mrays(self.trace_ms),
@@ -214,7 +232,7 @@ impl Report {
                 "SIMD efficiency measured at subgroup size {w}; it does not carry over to other widths (docs/PROFILING.md)."
             ),
             format!("Every ray cast keeps the iteration cap of {MAX_RAYCAST_ITERATIONS} (esvo-format.md §7.4)."),
-            "Times are GPU timestamps (median of the repetitions); end-to-end = binning (key, sort, gather, scatter back) + trace.".into(),
+            "Times are GPU timestamps (minimum over the repetitions); end-to-end = binning (key, sort, gather, scatter back) + trace.".into(),
             "Binning moves empty rays (pixels without a primary hit) to the end of the dispatch.".into(),
         ];
         if !has_clock {

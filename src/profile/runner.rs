@@ -9,7 +9,7 @@ use super::tracer::ProfiledTracer;
 use crate::constants::COUNTER_WORDS;
 use crate::gpu::ash::vk;
 use crate::gpu::{Buffer, GpuContext, MemoryKind, QueryKind};
-use crate::render::binning::{is_permutation, Binner, BinningConfig, BinningMode};
+use crate::render::binning::{is_permutation, Binner, BinningConfig, BinningMode, SortStage};
 use crate::render::trace::HIT_BYTES;
 use crate::render::{pixel_of_ray, Camera, GpuRay, GpuScene, TraceHit, Tracer};
 use glam::Vec3;
@@ -32,7 +32,7 @@ pub struct ProfileOptions {
     pub dir_res: u32,
     pub camera_set: String,
     pub cameras: Vec<Camera>,
-    /// Timed repetitions per measurement (the median is reported).
+    /// Timed repetitions per measurement (the minimum is reported).
     pub repetitions: u32,
     /// Unit vector toward the sun (shadow rays).
     pub sun_dir: Vec3,
@@ -57,7 +57,11 @@ pub struct Measurement {
     pub binning: BinningMode,
     /// Non-empty rays traced.
     pub rays: u64,
-    /// Median milliseconds: key + sort + gather, the trace, the scatter of the hits back.
+    /// Milliseconds (minimum over the repetitions): key, sort (radix passes or tile sort),
+    /// gather, the trace, the scatter of the hits back; `sort_ms` = key + sort + gather.
+    pub key_ms: f64,
+    pub radix_ms: f64,
+    pub gather_ms: f64,
     pub sort_ms: f64,
     pub trace_ms: f64,
     pub unpermute_ms: f64,
@@ -83,11 +87,6 @@ pub struct Profiler<'a> {
     binner: Binner,
     counters: Buffer,
     subgroup_size: u32,
-}
-
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(|a, b| a.total_cmp(b));
-    v.get(v.len() / 2).copied().unwrap_or(0.0)
 }
 
 impl<'a> Profiler<'a> {
@@ -206,31 +205,52 @@ impl<'a> Profiler<'a> {
 
         // Timed runs.
         let reps = opts.repetitions.max(1);
-        let pool = ctx.create_query_pool("profile timestamps", QueryKind::Timestamp, 4 * reps)?;
+        const SLOTS: u32 = 6;
+        let pool = ctx.create_query_pool("profile timestamps", QueryKind::Timestamp, SLOTS * reps)?;
         ctx.one_shot("profile timed", |rec| {
             rec.reset_queries(&pool)?;
             for r in 0..reps {
-                rec.write_timestamp(&pool, 4 * r)?;
-                if let Some(b) = &binding {
-                    self.binner.record_sort(rec, cfg, b, n).map_err(to_gpu)?;
+                let base = SLOTS * r;
+                rec.write_timestamp(&pool, base)?;
+                match &binding {
+                    Some(b) => self
+                        .binner
+                        .record_sort_marked(rec, cfg, b, n, &mut |rec, stage| {
+                            let slot = match stage {
+                                SortStage::Key => 1,
+                                SortStage::Sort => 2,
+                                SortStage::Gather => 3,
+                            };
+                            Ok(rec.write_timestamp(&pool, base + slot)?)
+                        })
+                        .map_err(to_gpu)?,
+                    None => {
+                        for slot in 1..4 {
+                            rec.write_timestamp(&pool, base + slot)?;
+                        }
+                    }
                 }
-                rec.write_timestamp(&pool, 4 * r + 1)?;
                 self.tracer.record(rec, "trace", self.scene, &trace_set, n).map_err(to_gpu)?;
                 rec.compute_to_compute_barrier();
-                rec.write_timestamp(&pool, 4 * r + 2)?;
+                rec.write_timestamp(&pool, base + 4)?;
                 if let Some(b) = &binding {
                     self.binner.record_unpermute(rec, cfg, b, n).map_err(to_gpu)?;
                     rec.compute_to_compute_barrier();
                 }
-                rec.write_timestamp(&pool, 4 * r + 3)?;
+                rec.write_timestamp(&pool, base + 5)?;
             }
             Ok(())
         })?;
         let ts = pool.read_timestamps_ns()?;
-        let span = |a: usize| -> Vec<f64> {
-            (0..reps as usize).map(|r| (ts[4 * r + a + 1] - ts[4 * r + a]).max(0.0) / 1e6).collect()
+        // The minimum over the repetitions: the least disturbed run on a shared machine.
+        let span = |a: usize| -> f64 {
+            (0..reps as usize)
+                .map(|r| (ts[SLOTS as usize * r + a + 1] - ts[SLOTS as usize * r + a]).max(0.0) / 1e6)
+                .fold(f64::INFINITY, f64::min)
         };
-        let (sort_ms, trace_ms, unpermute_ms) = (median(span(0)), median(span(1)), median(span(2)));
+        let (key_ms, radix_ms, gather_ms, trace_ms, unpermute_ms) =
+            (span(0), span(1), span(2), span(3), span(4));
+        let sort_ms = key_ms + radix_ms + gather_ms;
 
         // Counted run.
         ctx.one_shot("profile counters", |rec| {
@@ -305,6 +325,9 @@ impl<'a> Profiler<'a> {
             ray_type: kind,
             binning: cfg.mode,
             rays: live.iter().filter(|&&l| l).count() as u64,
+            key_ms,
+            radix_ms,
+            gather_ms,
             sort_ms,
             trace_ms,
             unpermute_ms,

@@ -300,6 +300,17 @@ pub struct StageTrace {
     pub permutation: Vec<u32>,
 }
 
+/// The stages of [`Binner::record_sort_marked`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SortStage {
+    /// `bin_key` done.
+    Key,
+    /// The radix passes (or the tile sort) done: the permutation is ready.
+    Sort,
+    /// The rays gathered into sorted order.
+    Gather,
+}
+
 /// The descriptor sets binding one caller's ray and hit buffers to a [`Binner`].
 pub struct BinningBinding {
     key: DescriptorSet,
@@ -528,27 +539,46 @@ impl Binner {
         binding: &BinningBinding,
         count: u32,
     ) -> RenderResult<()> {
+        self.record_sort_marked(rec, cfg, binding, count, &mut |_, _| Ok(()))
+    }
+
+    /// [`Binner::record_sort`] with `mark(rec, stage)` called after each of its three
+    /// stages ([`SortStage`]), e.g. to write timestamps.
+    pub fn record_sort_marked(
+        &self,
+        rec: &mut Recorder<'_>,
+        cfg: &BinningConfig,
+        binding: &BinningBinding,
+        count: u32,
+        mark: &mut dyn FnMut(&mut Recorder<'_>, SortStage) -> RenderResult<()>,
+    ) -> RenderResult<()> {
         self.check(cfg, count)?;
-        if count == 0 {
-            return Ok(());
+        if count > 0 {
+            self.record_keys(rec, cfg, &binding.key, count)?;
         }
-        self.record_keys(rec, cfg, &binding.key, count)?;
-        if cfg.mode == BinningMode::Tile {
-            self.record_tile(rec, count)?;
-        } else {
-            for pass in 0..cfg.radix_passes() {
-                self.record_pass(rec, pass, count)?;
+        mark(rec, SortStage::Key)?;
+        if count > 0 {
+            if cfg.mode == BinningMode::Tile {
+                self.record_tile(rec, count)?;
+            } else {
+                for pass in 0..cfg.radix_passes() {
+                    self.record_pass(rec, pass, count)?;
+                }
             }
         }
-        let push = [count, 2];
-        rec.dispatch_pass(
-            "bin gather rays",
-            &self.gather.pipeline,
-            &[&binding.gather[Self::perm_slot(cfg)]],
-            bytemuck::bytes_of(&push),
-            groups(count),
-        )?;
-        rec.compute_to_compute_barrier();
+        mark(rec, SortStage::Sort)?;
+        if count > 0 {
+            let push = [count, 2];
+            rec.dispatch_pass(
+                "bin gather rays",
+                &self.gather.pipeline,
+                &[&binding.gather[Self::perm_slot(cfg)]],
+                bytemuck::bytes_of(&push),
+                groups(count),
+            )?;
+            rec.compute_to_compute_barrier();
+        }
+        mark(rec, SortStage::Gather)?;
         Ok(())
     }
 
