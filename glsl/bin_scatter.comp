@@ -8,7 +8,7 @@
 #extension GL_KHR_shader_subgroup_ballot : require
 layout(local_size_x = BIN_BLOCK) in;
 
-layout(push_constant) uniform Push { uint ray_count; uint shift; uint blocks; } pc;
+layout(push_constant) uniform Push { uint ray_count; uint shift; uint blocks; uint bins; } pc;
 
 layout(std430, binding = 0) readonly buffer KeysIn { uint keys_in[]; };
 layout(std430, binding = 1) readonly buffer IndicesIn { uint indices_in[]; };
@@ -29,11 +29,12 @@ void main() {
     uint digit = (key >> pc.shift) & (RADIX_BINS - 1u);
     uint sg = gl_SubgroupID;
     uint nsg = min(gl_NumSubgroups, MAX_SUBGROUPS);
-    for (uint k = t; k < nsg * RADIX_BINS; k += BIN_BLOCK) sg_counts[k] = 0u;
+    uint bins = min(pc.bins, RADIX_BINS);
+    for (uint k = t; k < nsg * bins; k += BIN_BLOCK) sg_counts[(k / bins) * RADIX_BINS + k % bins] = 0u;
     barrier();
 
     uvec4 peers = subgroupBallot(live);
-    for (uint b = 0u; b < RADIX_BITS; b++) {
+    for (uint b = 0u; b < RADIX_BITS && (1u << b) < bins; b++) {
         bool bit = ((digit >> b) & 1u) != 0u;
         uvec4 vote = subgroupBallot(bit);
         peers &= bit ? vote : ~vote;

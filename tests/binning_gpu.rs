@@ -55,7 +55,7 @@ fn gpu_stages_equal_cpu_twins() {
         let mut state = (cpu_keys, (0..rays.len() as u32).collect::<Vec<u32>>());
         for (p, pass) in gpu.passes.iter().enumerate() {
             let shift = p as u32 * 8;
-            let h = histogram(&state.0, shift);
+            let h = histogram(&state.0, shift, cfg.pass_bins(p as u32));
             assert_eq!(pass.histogram, h, "{mode}/{res} pass {p}: histogram");
             let o = exclusive_scan(&h);
             assert_eq!(pass.offsets, o, "{mode}/{res} pass {p}: prefix sum");

@@ -112,6 +112,11 @@ impl BinningConfig {
         }
     }
 
+    /// Digit bins of radix pass `pass`: 2^(bits left), at most [`RADIX_BINS`].
+    pub fn pass_bins(&self, pass: u32) -> u32 {
+        1 << self.key_bits().saturating_sub(pass * RADIX_BITS).min(RADIX_BITS)
+    }
+
     /// Radix passes of the sort (0 for `none` and `tile`).
     pub fn radix_passes(&self) -> u32 {
         match self.mode {
@@ -193,11 +198,11 @@ fn digit(key: u32, shift: u32) -> usize {
     ((key >> shift) & (RADIX_BINS - 1)) as usize
 }
 
-/// Per-block digit counts, digit-major: `h[digit * blocks + block]` (twin of
-/// `bin_histogram.comp`).
-pub fn histogram(keys: &[u32], shift: u32) -> Vec<u32> {
+/// Per-block digit counts of the `bins` digit values, digit-major: `h[digit * blocks +
+/// block]` (twin of `bin_histogram.comp`). Keys must have no digit at or above `bins`.
+pub fn histogram(keys: &[u32], shift: u32, bins: u32) -> Vec<u32> {
     let nb = blocks(keys.len());
-    let mut h = vec![0u32; RADIX_BINS as usize * nb];
+    let mut h = vec![0u32; bins as usize * nb];
     for (i, &k) in keys.iter().enumerate() {
         h[digit(k, shift) * nb + i / BIN_BLOCK as usize] += 1;
     }
@@ -253,7 +258,7 @@ pub fn permutation(rays: &[GpuRay], cfg: &BinningConfig) -> Vec<u32> {
             let mut state = (k, (0..rays.len() as u32).collect::<Vec<u32>>());
             for pass in 0..cfg.radix_passes() {
                 let shift = pass * RADIX_BITS;
-                let offsets = exclusive_scan(&histogram(&state.0, shift));
+                let offsets = exclusive_scan(&histogram(&state.0, shift, cfg.pass_bins(pass)));
                 state = scatter(&state.0, &state.1, &offsets, shift);
             }
             state.1
@@ -354,9 +359,9 @@ impl Binner {
         }
         let sb = BindingKind::StorageBuffer;
         let key = ctx.create_kernel("bin_key", &[sb; 3], 16)?;
-        let hist = ctx.create_kernel("bin_histogram", &[sb; 2], 12)?;
+        let hist = ctx.create_kernel("bin_histogram", &[sb; 2], 16)?;
         let scan = ctx.create_kernel("bin_scan", &[sb; 2], 4)?;
-        let scatter = ctx.create_kernel("bin_scatter", &[sb; 5], 12)?;
+        let scatter = ctx.create_kernel("bin_scatter", &[sb; 5], 16)?;
         let tile = ctx.create_kernel("bin_tile", &[sb; 2], 4)?;
         let gather = ctx.create_kernel("bin_permute", &[sb; 3], 8)?;
         let unpermute = ctx.create_kernel("bin_permute.scatter", &[sb; 3], 8)?;
@@ -484,10 +489,17 @@ impl Binner {
         Ok(())
     }
 
-    fn record_pass(&self, rec: &mut Recorder<'_>, pass: u32, count: u32) -> RenderResult<()> {
+    fn record_pass(
+        &self,
+        rec: &mut Recorder<'_>,
+        cfg: &BinningConfig,
+        pass: u32,
+        count: u32,
+    ) -> RenderResult<()> {
         let nb = blocks(count as usize) as u32;
         let src = (pass % 2) as usize;
-        let push = [count, pass * RADIX_BITS, nb];
+        let bins = cfg.pass_bins(pass);
+        let push = [count, pass * RADIX_BITS, nb, bins];
         rec.dispatch_pass(
             "bin histogram",
             &self.hist.pipeline,
@@ -496,7 +508,7 @@ impl Binner {
             [nb, 1, 1],
         )?;
         rec.compute_to_compute_barrier();
-        let scan_push = [nb * RADIX_BINS];
+        let scan_push = [nb * bins];
         rec.dispatch_pass(
             "bin scan",
             &self.scan.pipeline,
@@ -562,7 +574,7 @@ impl Binner {
                 self.record_tile(rec, count)?;
             } else {
                 for pass in 0..cfg.radix_passes() {
-                    self.record_pass(rec, pass, count)?;
+                    self.record_pass(rec, cfg, pass, count)?;
                 }
             }
         }
@@ -639,9 +651,9 @@ impl Binner {
         if cfg.mode == BinningMode::Tile {
             ctx.one_shot("bin tile", |rec| self.record_tile(rec, count).map_err(gpu))?;
         } else {
-            let hist_words = blocks(n) * RADIX_BINS as usize;
             for pass in 0..cfg.radix_passes() {
-                ctx.one_shot("bin pass", |rec| self.record_pass(rec, pass, count).map_err(gpu))?;
+                let hist_words = blocks(n) * cfg.pass_bins(pass) as usize;
+                ctx.one_shot("bin pass", |rec| self.record_pass(rec, cfg, pass, count).map_err(gpu))?;
                 let dst = ((pass + 1) % 2) as usize;
                 trace.passes.push(PassTrace {
                     histogram: ctx.read_buffer::<u32>(&self.histogram)?[..hist_words].to_vec(),
