@@ -81,7 +81,7 @@ fn every_mode_keeps_every_hit_and_the_report_validates() {
     assert_eq!((img.width(), img.height()), (72, 40));
     let plots = write_plots(dir.path(), &report).expect("plots");
     if esvo::profile::plots::register_font() {
-        assert_eq!(plots.len(), 3 + 4);
+        assert_eq!(plots.len(), 3 + 2 * 4);
     }
     gpu_common::assert_clean(&ctx);
 }

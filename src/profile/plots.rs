@@ -237,8 +237,78 @@ fn iteration_histogram(path: &Path, report: &Report, t: RayType) -> ProfileResul
     save_rgb(path, pixels)
 }
 
+/// Where the time goes for one ray type: per binning mode, stacked milliseconds per camera
+/// of key, sort, gather, trace and scatter back.
+fn time_breakdown(path: &Path, report: &Report, t: RayType) -> ProfileResult<()> {
+    let rows: Vec<_> = report.aggregate.iter().filter(|r| r.ray_type == t).collect();
+    let cams = report.settings.cameras.max(1) as f64;
+    let part = |r: &super::report::Row, k: &str| r.binning_breakdown_ms.get(k).copied().unwrap_or(0.0) / cams;
+    let stages: [(&str, RGBColor); 5] = [
+        ("key", SERIES[4]),
+        ("sort", SERIES[3]),
+        ("gather", SERIES[1]),
+        ("trace", SERIES[0]),
+        ("scatter_back", SERIES[2]),
+    ];
+    let value = |r: &super::report::Row, k: &str| if k == "trace" { r.trace_ms / cams } else { part(r, k) };
+    let ymax = rows.iter().map(|r| r.end_to_end_ms / cams).fold(0.0f64, f64::max).max(1e-6) * 1.3;
+    let mut pixels = vec![255u8; (CHART_W * CHART_H * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut pixels, (CHART_W, CHART_H)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| out_err(path, e))?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(format!("{t} rays: where the time goes (ms per camera)"), ("sans-serif", 22))
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(60)
+            .build_cartesian_2d(0.0..rows.len() as f64, 0.0..ymax)
+            .map_err(|e| out_err(path, e))?;
+        let names: Vec<&str> = rows.iter().map(|r| r.binning.name()).collect();
+        chart
+            .configure_mesh()
+            .disable_x_mesh()
+            .x_labels(rows.len() * 2 + 1)
+            .x_label_formatter(&|x| {
+                let f = x - x.floor();
+                if (f - 0.5).abs() < 1e-6 {
+                    names.get(x.floor() as usize).map_or(String::new(), |s| s.to_string())
+                } else {
+                    String::new()
+                }
+            })
+            .y_desc("GPU time per camera (ms)")
+            .draw()
+            .map_err(|e| out_err(path, e))?;
+        for (si, &(stage, colour)) in stages.iter().enumerate() {
+            let bars: Vec<Rectangle<(f64, f64)>> = rows
+                .iter()
+                .enumerate()
+                .map(|(i, r)| {
+                    let below: f64 = stages[..si].iter().map(|(k, _)| value(r, k)).sum();
+                    let x0 = i as f64 + 0.2;
+                    Rectangle::new([(x0, below), (x0 + 0.6, below + value(r, stage))], colour.filled())
+                })
+                .collect();
+            chart
+                .draw_series(bars)
+                .map_err(|e| out_err(path, e))?
+                .label(stage)
+                .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 10, y + 5)], colour.filled()));
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperRight)
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()
+            .map_err(|e| out_err(path, e))?;
+        root.present().map_err(|e| out_err(path, e))?;
+    }
+    save_rgb(path, pixels)
+}
+
 /// The charts of a report: `plot_simd.png`, `plot_speedup.png`, `plot_mrays.png` and
-/// `plot_iterations_TYPE.png`. Returns the files written; none without a font.
+/// `plot_iterations_TYPE.png`, `plot_time_TYPE.png`. Returns the files written; none without a font.
 pub fn write_plots(dir: &Path, report: &Report) -> ProfileResult<Vec<PathBuf>> {
     if !register_font() {
         return Ok(Vec::new());
@@ -275,6 +345,9 @@ pub fn write_plots(dir: &Path, report: &Report) -> ProfileResult<Vec<PathBuf>> {
     for &t in types {
         let p = dir.join(format!("plot_iterations_{t}.png"));
         iteration_histogram(&p, report, t)?;
+        out.push(p);
+        let p = dir.join(format!("plot_time_{t}.png"));
+        time_breakdown(&p, report, t)?;
         out.push(p);
     }
     Ok(out)
