@@ -5,6 +5,7 @@
 //! - [`scene`]: built-in procedural scenes;
 //! - [`gpu`]: a thin ownership layer over `ash` (owned or borrowed devices);
 //! - [`shaders`]: the GLSL kernels, compiled at build time or from disk.
+//! - [`voxelize`]: glTF meshes and MagicaVoxel models to voxel streams.
 
 pub mod constants;
 pub mod format;
@@ -12,3 +13,4 @@ pub mod gpu;
 pub mod render;
 pub mod scene;
 pub mod shaders;
+pub mod voxelize;

@@ -1,0 +1,363 @@
+//! Out-of-core voxelisation: triangles binned into octree cells ("chunks") of the upper
+//! levels; chunks are voxelised independently (in parallel) and emitted in Morton order.
+//!
+//! A chunk is the octree cell at level `depth - chunk_log2`, so its voxels form one
+//! contiguous Morton range and concatenating the sorted chunks in chunk Morton order is
+//! the globally sorted stream: no merge. Memory is the mesh, the bins (one entry per
+//! triangle/chunk overlap) and at most `2 × threads` voxelised chunks in flight, so it
+//! does not grow with the final resolution beyond the bins.
+
+use super::mesh::{Mesh, Tri};
+use super::overlap::{cross, sub};
+use super::raster::raster;
+use super::texture::linear_to_srgb;
+use crate::format::{morton_decode, morton_encode, Attributes, BuildError, Cube, LeafVoxel, VoxelSource};
+use std::collections::BTreeMap;
+use std::sync::atomic::{AtomicU32, AtomicUsize, Ordering};
+use std::sync::{Condvar, Mutex};
+
+/// Options of [`MeshVoxels::new`].
+#[derive(Clone, Debug)]
+pub struct VoxelizeOptions {
+    /// Levels below the root (voxels per axis: `2^depth`).
+    pub depth: u32,
+    /// Chunk side is `2^chunk_log2` voxels (clamped to `depth`).
+    pub chunk_log2: u32,
+    /// Worker threads; 0 = all available cores.
+    pub threads: usize,
+    /// The first [`VoxelSource::visit`] yields default attributes: the builder's first
+    /// pass reads only the structure, so the attribute work is done once.
+    pub structure_first: bool,
+    /// Progress display (hidden by default).
+    pub progress: Option<indicatif::ProgressBar>,
+}
+
+impl Default for VoxelizeOptions {
+    fn default() -> Self {
+        Self { depth: 8, chunk_log2: 7, threads: 0, structure_first: false, progress: None }
+    }
+}
+
+/// A triangle in grid units (one voxel = 1) with its face data.
+#[derive(Clone, Copy, Debug)]
+struct GridTri {
+    v: [[f64; 3]; 3],
+    /// Unit face normal, zero for a degenerate triangle.
+    face: [f32; 3],
+    /// Area in voxel faces.
+    area: f64,
+}
+
+struct Chunk {
+    code: u64,
+    tris: std::ops::Range<usize>,
+}
+
+/// A mesh seen as a Morton-ordered voxel source (see the module notes).
+pub struct MeshVoxels<'a> {
+    mesh: &'a Mesh,
+    cube: Cube,
+    depth: u32,
+    shift: u32,
+    grid: Vec<GridTri>,
+    chunks: Vec<Chunk>,
+    bins: Vec<u32>,
+    threads: usize,
+    structure_first: bool,
+    visits: AtomicU32,
+    progress: Option<indicatif::ProgressBar>,
+}
+
+impl<'a> MeshVoxels<'a> {
+    /// Bin the mesh's triangles into chunks of the given cube at `options.depth`.
+    pub fn new(mesh: &'a Mesh, cube: Cube, options: &VoxelizeOptions) -> Self {
+        let depth = options.depth;
+        let shift = options.chunk_log2.min(depth);
+        let scale = (1u64 << depth) as f64 / cube.size as f64;
+        let origin = cube.origin.map(|o| o as f64);
+        let grid: Vec<GridTri> = mesh.tris.iter().map(|t| grid_tri(t, origin, scale)).collect();
+
+        // Bin: raster each triangle at chunk resolution (scaling by 2^-shift is exact).
+        let k = depth - shift;
+        let inv = 1.0 / (1u64 << shift) as f64;
+        let n = 1i64 << k;
+        let mut pairs: Vec<(u64, u32)> = Vec::with_capacity(grid.len());
+        for (i, g) in grid.iter().enumerate() {
+            let v = g.v.map(|p| p.map(|c| c * inv));
+            raster(&v, [0; 3], [n; 3], &mut |c| {
+                pairs.push((morton_encode(c[0] as u32, c[1] as u32, c[2] as u32), i as u32))
+            });
+        }
+        pairs.sort_unstable();
+        let mut chunks = Vec::new();
+        let mut start = 0;
+        while start < pairs.len() {
+            let code = pairs[start].0;
+            let mut end = start;
+            while end < pairs.len() && pairs[end].0 == code {
+                end += 1;
+            }
+            chunks.push(Chunk { code, tris: start..end });
+            start = end;
+        }
+        let bins = pairs.into_iter().map(|p| p.1).collect();
+        let threads = if options.threads == 0 {
+            std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
+        } else {
+            options.threads
+        };
+        Self {
+            mesh,
+            cube,
+            depth,
+            shift,
+            grid,
+            chunks,
+            bins,
+            threads,
+            structure_first: options.structure_first,
+            visits: AtomicU32::new(0),
+            progress: options.progress.clone(),
+        }
+    }
+
+    pub fn cube(&self) -> Cube {
+        self.cube
+    }
+
+    /// Number of non-empty chunks.
+    pub fn chunk_count(&self) -> usize {
+        self.chunks.len()
+    }
+
+    /// Triangle/chunk overlaps held in the bins.
+    pub fn bin_entries(&self) -> usize {
+        self.bins.len()
+    }
+
+    /// Voxelise one chunk: its voxels in increasing Morton order.
+    fn chunk_voxels(&self, index: usize, attributes: bool) -> Vec<LeafVoxel> {
+        let chunk = &self.chunks[index];
+        let side = 1i64 << self.shift;
+        let base = morton_decode(chunk.code).map(|c| c as i64 * side);
+        let hi = base.map(|b| b + side);
+        let mut pairs: Vec<(u64, u32)> = Vec::new();
+        for &t in &self.bins[chunk.tris.clone()] {
+            raster(&self.grid[t as usize].v, base, hi, &mut |c| {
+                pairs.push((morton_encode(c[0] as u32, c[1] as u32, c[2] as u32), t))
+            });
+        }
+        pairs.sort_unstable();
+        let mut out = Vec::new();
+        let mut i = 0;
+        while i < pairs.len() {
+            let code = pairs[i].0;
+            let mut j = i;
+            while j < pairs.len() && pairs[j].0 == code {
+                j += 1;
+            }
+            let attr = if attributes { self.attributes(code, &pairs[i..j]) } else { Attributes::default() };
+            out.push(LeafVoxel { morton: code, attr });
+            i = j;
+        }
+        out
+    }
+
+    /// Area-weighted attributes of one voxel from the triangles that overlap it.
+    ///
+    /// Each triangle contributes with weight `min(area, 1)` in voxel faces (its area,
+    /// capped at what one triangle can cover of one voxel's cross-section; the area
+    /// clipped to the voxel would be exact). Its colour and normal are taken at the point
+    /// of the triangle nearest to the voxel centre's projection on its plane (barycentric
+    /// coordinates clamped). The material is that of the heaviest contributor.
+    fn attributes(&self, code: u64, pairs: &[(u64, u32)]) -> Attributes {
+        let c = morton_decode(code).map(|v| v as f64 + 0.5);
+        let mut rgba = [0.0f32; 4];
+        let mut normal = [0.0f32; 3];
+        let mut wsum = 0.0f32;
+        let (mut best, mut best_w) = (0u32, -1.0f32);
+        for &(_, t) in pairs {
+            let g = &self.grid[t as usize];
+            let tri = &self.mesh.tris[t as usize];
+            let w = g.area.min(1.0).max(1e-12) as f32;
+            let b = barycentric(&g.v, c);
+            let col = surface_colour(self.mesh, tri, b);
+            for k in 0..4 {
+                rgba[k] += col[k] * w;
+            }
+            let mut n = [0.0f32; 3];
+            for (corner, bk) in tri.n.iter().zip(b) {
+                for a in 0..3 {
+                    n[a] += corner[a] * bk;
+                }
+            }
+            let len = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
+            let n = if len > 1e-12 && len.is_finite() { n.map(|x| x / len) } else { g.face };
+            for a in 0..3 {
+                normal[a] += n[a] * w;
+            }
+            wsum += w;
+            if w > best_w {
+                best_w = w;
+                best = tri.material;
+            }
+        }
+        let rgba = rgba.map(|x| x / wsum);
+        let len = (normal[0] * normal[0] + normal[1] * normal[1] + normal[2] * normal[2]).sqrt();
+        let normal = if len > 1e-12 && len.is_finite() { normal.map(|x| x / len) } else { [0.0; 3] };
+        Attributes {
+            rgba: [
+                linear_to_srgb(rgba[0]),
+                linear_to_srgb(rgba[1]),
+                linear_to_srgb(rgba[2]),
+                (rgba[3].clamp(0.0, 1.0) * 255.0 + 0.5) as u8,
+            ],
+            normal,
+            material: best.min(255) as u8,
+        }
+    }
+}
+
+/// Base colour of a triangle at barycentric `b`: material factor × texture × vertex colour
+/// (all linear).
+pub fn surface_colour(mesh: &Mesh, tri: &Tri, b: [f32; 3]) -> [f32; 4] {
+    let mut col = [0.0f32; 4];
+    let mut uv = [0.0f32; 2];
+    for k in 0..3 {
+        for a in 0..4 {
+            col[a] += tri.color[k][a] * b[k];
+        }
+        uv[0] += tri.uv[k][0] * b[k];
+        uv[1] += tri.uv[k][1] * b[k];
+    }
+    if let Some(m) = mesh.materials.get(tri.material as usize) {
+        let tex = m.texture.as_ref().map(|t| t.sample(uv)).unwrap_or([1.0; 4]);
+        for a in 0..4 {
+            col[a] *= m.base_color[a] * tex[a];
+        }
+    }
+    col
+}
+
+fn grid_tri(t: &Tri, origin: [f64; 3], scale: f64) -> GridTri {
+    let v = t.p.map(|p| std::array::from_fn(|a| (p[a] as f64 - origin[a]) * scale));
+    let n = cross(sub(v[1], v[0]), sub(v[2], v[0]));
+    let len = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
+    let face = if len > 0.0 && len.is_finite() { n.map(|x| (x / len) as f32) } else { [0.0; 3] };
+    GridTri { v, face, area: 0.5 * len }
+}
+
+/// Barycentric coordinates of the projection of `p` onto the triangle's plane, clamped
+/// into the triangle (negative weights zeroed, renormalised); the centroid for a
+/// degenerate triangle.
+fn barycentric(v: &[[f64; 3]; 3], p: [f64; 3]) -> [f32; 3] {
+    let e0 = sub(v[1], v[0]);
+    let e1 = sub(v[2], v[0]);
+    let ep = sub(p, v[0]);
+    let d00 = e0[0] * e0[0] + e0[1] * e0[1] + e0[2] * e0[2];
+    let d01 = e0[0] * e1[0] + e0[1] * e1[1] + e0[2] * e1[2];
+    let d11 = e1[0] * e1[0] + e1[1] * e1[1] + e1[2] * e1[2];
+    let d20 = ep[0] * e0[0] + ep[1] * e0[1] + ep[2] * e0[2];
+    let d21 = ep[0] * e1[0] + ep[1] * e1[1] + ep[2] * e1[2];
+    let den = d00 * d11 - d01 * d01;
+    if den.abs() <= 1e-18 * (d00 * d11).max(1e-300) || !den.is_finite() {
+        return [1.0 / 3.0; 3];
+    }
+    let b1 = ((d11 * d20 - d01 * d21) / den).max(0.0);
+    let b2 = ((d00 * d21 - d01 * d20) / den).max(0.0);
+    let b0 = (1.0 - b1 - b2).max(0.0);
+    let s = b0 + b1 + b2;
+    [(b0 / s) as f32, (b1 / s) as f32, (b2 / s) as f32]
+}
+
+impl VoxelSource for MeshVoxels<'_> {
+    fn depth(&self) -> u32 {
+        self.depth
+    }
+
+    fn visit(&self, sink: &mut dyn FnMut(LeafVoxel) -> Result<(), BuildError>) -> Result<(), BuildError> {
+        let pass = self.visits.fetch_add(1, Ordering::Relaxed);
+        let attributes = !(self.structure_first && pass == 0);
+        let n = self.chunks.len();
+        if let Some(bar) = &self.progress {
+            bar.set_length(n as u64);
+            bar.set_position(0);
+            bar.set_message(if attributes { "voxelising (attributes)" } else { "voxelising (structure)" });
+        }
+        let tick = |i: usize| {
+            if let Some(bar) = &self.progress {
+                bar.set_position(i as u64 + 1);
+            }
+        };
+        if self.threads <= 1 || n <= 1 {
+            for i in 0..n {
+                for v in self.chunk_voxels(i, attributes) {
+                    sink(v)?;
+                }
+                tick(i);
+            }
+            return Ok(());
+        }
+
+        struct Shared {
+            next_emit: usize,
+            done: BTreeMap<usize, Vec<LeafVoxel>>,
+            abort: bool,
+        }
+        let window = self.threads * 2;
+        let state = Mutex::new(Shared { next_emit: 0, done: BTreeMap::new(), abort: false });
+        let cv = Condvar::new();
+        let next_take = AtomicUsize::new(0);
+        let lock = || state.lock().unwrap_or_else(|e| e.into_inner());
+        std::thread::scope(|s| {
+            for _ in 0..self.threads {
+                s.spawn(|| loop {
+                    let i = next_take.fetch_add(1, Ordering::Relaxed);
+                    if i >= n {
+                        break;
+                    }
+                    {
+                        let mut g = lock();
+                        while !g.abort && i >= g.next_emit + window {
+                            g = cv.wait(g).unwrap_or_else(|e| e.into_inner());
+                        }
+                        if g.abort {
+                            break;
+                        }
+                    }
+                    let r = self.chunk_voxels(i, attributes);
+                    lock().done.insert(i, r);
+                    cv.notify_all();
+                });
+            }
+            let mut result = Ok(());
+            for i in 0..n {
+                let voxels = {
+                    let mut g = lock();
+                    loop {
+                        if let Some(r) = g.done.remove(&i) {
+                            break r;
+                        }
+                        g = cv.wait(g).unwrap_or_else(|e| e.into_inner());
+                    }
+                };
+                for v in voxels {
+                    if let Err(e) = sink(v) {
+                        result = Err(e);
+                        break;
+                    }
+                }
+                let mut g = lock();
+                g.next_emit = i + 1;
+                g.abort = result.is_err();
+                drop(g);
+                cv.notify_all();
+                tick(i);
+                if result.is_err() {
+                    break;
+                }
+            }
+            result
+        })
+    }
+}
