@@ -31,8 +31,16 @@ pub fn load(path: &Path) -> Result<Mesh, VoxelizeError> {
 
 fn load_inner(path: &Path) -> Result<Mesh, VoxelizeError> {
     let err = |msg: String| VoxelizeError::input(path, msg);
-    let (doc, buffers, images) =
-        gltf::import(path).map_err(|e| err(format!("glTF: {}", e.to_string().replace('\n', "; "))))?;
+    let (doc, buffers, images) = gltf::import(path).map_err(|e| {
+        let what = match &e {
+            gltf::Error::Io(_) => {
+                missing_files(path).map(|m| format!("cannot read {m}: ")).unwrap_or_default()
+            }
+            _ => String::new(),
+        };
+        let msg = e.to_string().replace('\n', " ");
+        err(format!("glTF: {what}{}", msg.trim().trim_end_matches(';')))
+    })?;
 
     let mut materials: Vec<Material> = Vec::new();
     let mut textures: Vec<Option<Arc<Texture>>> = vec![None; doc.textures().len()];
@@ -94,6 +102,26 @@ fn load_inner(path: &Path) -> Result<Mesh, VoxelizeError> {
     }
     let tris = ctx.tris;
     Ok(Mesh { tris, materials })
+}
+
+/// External buffer and image files a `.gltf` names that do not exist (for the message).
+fn missing_files(path: &Path) -> Option<String> {
+    let g = gltf::Gltf::open(path).ok()?;
+    let dir = path.parent().unwrap_or(Path::new("."));
+    let mut uris: Vec<String> = Vec::new();
+    for b in g.buffers() {
+        if let gltf::buffer::Source::Uri(u) = b.source() {
+            uris.push(u.to_string());
+        }
+    }
+    for i in g.images() {
+        if let gltf::image::Source::Uri { uri, .. } = i.source() {
+            uris.push(uri.to_string());
+        }
+    }
+    let missing: Vec<String> =
+        uris.into_iter().filter(|u| !u.starts_with("data:") && !dir.join(u).exists()).collect();
+    (!missing.is_empty()).then(|| missing.join(", "))
 }
 
 type Mat4 = [[f64; 4]; 4];
