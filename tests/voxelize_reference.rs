@@ -64,13 +64,24 @@ fn brute_force(tris: &[[IV; 3]], depth: u32) -> BTreeSet<[u32; 3]> {
 }
 
 fn voxelize(tris: &[[IV; 3]], depth: u32, chunk_log2: u32, threads: usize) -> BTreeSet<[u32; 3]> {
+    voxelize_with(tris, depth, chunk_log2, threads, false)
+}
+
+/// `structure_first`: the first visit takes the occupancy-only path (bitmap, no sort).
+fn voxelize_with(
+    tris: &[[IV; 3]],
+    depth: u32,
+    chunk_log2: u32,
+    threads: usize,
+    structure_first: bool,
+) -> BTreeSet<[u32; 3]> {
     let mesh = Mesh {
         tris: tris.iter().map(|t| Tri::flat(t.map(|v| v.map(|c| c as f32 / S as f32)))).collect(),
         materials: vec![Default::default()],
     };
     // One world unit per voxel: grid coordinates equal world coordinates exactly.
     let cube = Cube { origin: [0.0; 3], size: (1u32 << depth) as f32 };
-    let opts = VoxelizeOptions { depth, chunk_log2, threads, ..Default::default() };
+    let opts = VoxelizeOptions { depth, chunk_log2, threads, structure_first, ..Default::default() };
     let src = MeshVoxels::new(&mesh, cube, &opts);
     let mut out = BTreeSet::new();
     let mut prev = None;
@@ -86,8 +97,10 @@ fn voxelize(tris: &[[IV; 3]], depth: u32, chunk_log2: u32, threads: usize) -> BT
 
 fn check(tris: &[[IV; 3]], depth: u32) {
     let expected = brute_force(tris, depth);
-    for (chunk_log2, threads) in [(depth, 1), (1, 2), (2, 1)] {
-        let got = voxelize(tris, depth, chunk_log2, threads);
+    for (chunk_log2, threads, structure_first) in
+        [(depth, 1, false), (1, 2, false), (2, 1, true), (depth, 2, true)]
+    {
+        let got = voxelize_with(tris, depth, chunk_log2, threads, structure_first);
         assert_eq!(
             got.symmetric_difference(&expected).take(10).collect::<Vec<_>>(),
             Vec::<&[u32; 3]>::new(),

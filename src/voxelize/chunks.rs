@@ -136,28 +136,52 @@ impl<'a> MeshVoxels<'a> {
     }
 
     /// Voxelise one chunk: its voxels in increasing Morton order.
+    ///
+    /// Occupancy goes into a bitmap indexed by the chunk-local Morton code (at most
+    /// `8^chunk_log2` bits), so the structure pass needs no sort. With attributes, the
+    /// (local code, triangle) pairs are sorted as single `u64` keys and reduced per voxel.
     fn chunk_voxels(&self, index: usize, attributes: bool) -> Vec<LeafVoxel> {
         let chunk = &self.chunks[index];
         let side = 1i64 << self.shift;
         let base = morton_decode(chunk.code).map(|c| c as i64 * side);
         let hi = base.map(|b| b + side);
-        let mut pairs: Vec<(u64, u32)> = Vec::new();
-        for &t in &self.bins[chunk.tris.clone()] {
-            raster(&self.grid[t as usize].v, base, hi, &mut |c| {
-                pairs.push((morton_encode(c[0] as u32, c[1] as u32, c[2] as u32), t))
-            });
-        }
-        pairs.sort_unstable();
+        let high = chunk.code << (3 * self.shift);
+        let local = |c: [i64; 3]| {
+            morton_encode((c[0] - base[0]) as u32, (c[1] - base[1]) as u32, (c[2] - base[2]) as u32)
+        };
         let mut out = Vec::new();
+        if !attributes {
+            let mut bits = vec![0u64; ((1usize << (3 * self.shift)) + 63) / 64];
+            for &t in &self.bins[chunk.tris.clone()] {
+                raster(&self.grid[t as usize].v, base, hi, &mut |c| {
+                    let m = local(c) as usize;
+                    bits[m >> 6] |= 1 << (m & 63);
+                });
+            }
+            for (w, &word) in bits.iter().enumerate() {
+                let mut word = word;
+                while word != 0 {
+                    let b = word.trailing_zeros() as u64;
+                    word &= word - 1;
+                    out.push(LeafVoxel { morton: high | ((w as u64) << 6 | b), attr: Attributes::default() });
+                }
+            }
+            return out;
+        }
+        let mut keys: Vec<u64> = Vec::new();
+        for &t in &self.bins[chunk.tris.clone()] {
+            raster(&self.grid[t as usize].v, base, hi, &mut |c| keys.push(local(c) << 32 | t as u64));
+        }
+        keys.sort_unstable();
         let mut i = 0;
-        while i < pairs.len() {
-            let code = pairs[i].0;
+        while i < keys.len() {
+            let code = keys[i] >> 32;
             let mut j = i;
-            while j < pairs.len() && pairs[j].0 == code {
+            while j < keys.len() && keys[j] >> 32 == code {
                 j += 1;
             }
-            let attr = if attributes { self.attributes(code, &pairs[i..j]) } else { Attributes::default() };
-            out.push(LeafVoxel { morton: code, attr });
+            let morton = high | code;
+            out.push(LeafVoxel { morton, attr: self.attributes(morton, &keys[i..j]) });
             i = j;
         }
         out
@@ -170,13 +194,14 @@ impl<'a> MeshVoxels<'a> {
     /// clipped to the voxel would be exact). Its colour and normal are taken at the point
     /// of the triangle nearest to the voxel centre's projection on its plane (barycentric
     /// coordinates clamped). The material is that of the heaviest contributor.
-    fn attributes(&self, code: u64, pairs: &[(u64, u32)]) -> Attributes {
+    fn attributes(&self, code: u64, keys: &[u64]) -> Attributes {
         let c = morton_decode(code).map(|v| v as f64 + 0.5);
         let mut rgba = [0.0f32; 4];
         let mut normal = [0.0f32; 3];
         let mut wsum = 0.0f32;
         let (mut best, mut best_w) = (0u32, -1.0f32);
-        for &(_, t) in pairs {
+        for &key in keys {
+            let t = key as u32;
             let g = &self.grid[t as usize];
             let tri = &self.mesh.tris[t as usize];
             let w = g.area.min(1.0).max(1e-12) as f32;

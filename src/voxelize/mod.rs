@@ -1,10 +1,12 @@
-//! Meshes and voxel models to ESVO: glTF 2.0 (`.gltf`, `.glb`) and MagicaVoxel (`.vox`).
+//! Meshes and voxel models to ESVO: glTF 2.0 (`.gltf`, `.glb`), Wavefront `.obj` and
+//! MagicaVoxel (`.vox`).
 //!
 //! - [`gltf`]: glTF scenes (node hierarchy, triangle modes, textures, factors, vertex
 //!   colours) to a world-space [`Mesh`];
 //! - [`overlap`]/[`raster`]: the conservative closed-cube triangle/voxel rule;
 //! - [`chunks`]: out-of-core, multi-threaded voxelisation as a Morton-ordered
 //!   [`crate::format::VoxelSource`];
+//! - [`obj`]: Wavefront OBJ + MTL (flat colours) to a [`Mesh`];
 //! - [`vox`]: MagicaVoxel models with their scene graph and palette;
 //! - [`assets`]: where the fetched third-party models live (`scripts/fetch-assets`).
 
@@ -12,6 +14,7 @@ pub mod assets;
 pub mod chunks;
 pub mod gltf;
 pub mod mesh;
+pub mod obj;
 pub mod overlap;
 pub mod raster;
 pub mod texture;
@@ -28,7 +31,7 @@ use std::path::{Path, PathBuf};
 pub enum VoxelizeError {
     #[error("{path}: {msg}")]
     Input { path: PathBuf, msg: String },
-    #[error("{path}: unsupported input type (expected .gltf, .glb or .vox)")]
+    #[error("{path}: unsupported input type (expected .gltf, .glb, .obj or .vox)")]
     Unsupported { path: PathBuf },
     #[error("{path}: no triangles or voxels to build from")]
     Empty { path: PathBuf },
@@ -54,18 +57,19 @@ pub enum Input {
 
 /// Kinds of input file this module reads, by extension.
 pub fn is_supported(path: &Path) -> bool {
-    matches!(extension(path).as_deref(), Some("gltf" | "glb" | "vox"))
+    matches!(extension(path).as_deref(), Some("gltf" | "glb" | "obj" | "vox"))
 }
 
 fn extension(path: &Path) -> Option<String> {
     path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase)
 }
 
-/// Load a `.gltf`/`.glb`/`.vox` file. Non-fatal problems (skipped primitives, …) are
+/// Load a `.gltf`/`.glb`/`.obj`/`.vox` file. Non-fatal problems (skipped primitives, …) are
 /// logged as warnings with `log::warn!`.
 pub fn load(path: &Path) -> Result<Input, VoxelizeError> {
     match extension(path).as_deref() {
         Some("gltf" | "glb") => Ok(Input::Mesh(gltf::load(path)?)),
+        Some("obj") => Ok(Input::Mesh(obj::load(path)?)),
         Some("vox") => {
             let (set, cube) = vox::load(path)?;
             Ok(Input::Voxels { set, cube })

@@ -99,3 +99,69 @@ mod tests {
         assert!(!tri_box_overlap(&p, [2.5, 1.5, 1.5], 0.5));
     }
 }
+
+/// One triangle prepared for many unit-cell tests: the 13 axes with the triangle's
+/// projection interval on each and the box's projection radius, so a test is one dot
+/// product and two comparisons per axis. Same rule and axes as [`tri_box_overlap`].
+#[derive(Clone, Debug)]
+pub struct Prepared {
+    /// Axes: 0..3 box normals, 3 the triangle normal, 4.. the 9 edge × box-axis products.
+    axes: [[f64; 3]; 13],
+    lo: [f64; 13],
+    hi: [f64; 13],
+    r: [f64; 13],
+}
+
+impl Prepared {
+    /// For cells of edge 1 (half-size 0.5).
+    pub fn new(v: &[[f64; 3]; 3]) -> Self {
+        let e = [sub(v[1], v[0]), sub(v[2], v[1]), sub(v[0], v[2])];
+        let mut axes = [[0.0; 3]; 13];
+        axes[0] = [1.0, 0.0, 0.0];
+        axes[1] = [0.0, 1.0, 0.0];
+        axes[2] = [0.0, 0.0, 1.0];
+        axes[3] = cross(e[0], e[1]);
+        for (i, ei) in e.iter().enumerate() {
+            for a in 0..3 {
+                axes[4 + 3 * i + a] = cross_unit(a, *ei);
+            }
+        }
+        let mut lo = [0.0; 13];
+        let mut hi = [0.0; 13];
+        let mut r = [0.0; 13];
+        for k in 0..13 {
+            let ax = axes[k];
+            let d = [dot(ax, v[0]), dot(ax, v[1]), dot(ax, v[2])];
+            lo[k] = d[0].min(d[1]).min(d[2]);
+            hi[k] = d[0].max(d[1]).max(d[2]);
+            r[k] = 0.5 * (ax[0].abs() + ax[1].abs() + ax[2].abs());
+        }
+        Self { axes, lo, hi, r }
+    }
+
+    #[inline]
+    fn axis_ok(&self, k: usize, c: [f64; 3]) -> bool {
+        let p = dot(self.axes[k], c);
+        self.lo[k] - p <= self.r[k] && p - self.hi[k] <= self.r[k]
+    }
+
+    /// Is any cell of the column along axis `w` through cell centre `c` (the `w`
+    /// coordinate of `c` ignored) possibly overlapped? Tests the axes that do not depend
+    /// on `w`: the two other box normals and the three edge × `w` products.
+    #[inline]
+    pub fn column_ok(&self, w: usize, c: [f64; 3]) -> bool {
+        let mut c = c;
+        c[w] = 0.0;
+        (0..3).filter(|&a| a != w).all(|a| self.axis_ok(a, c))
+            && (0..3).all(|i| self.axis_ok(4 + 3 * i + w, c))
+    }
+
+    /// The closed unit cell with centre `c`: the remaining axes (a column must have
+    /// passed [`Prepared::column_ok`] for the same `w`).
+    #[inline]
+    pub fn cell_ok(&self, w: usize, c: [f64; 3]) -> bool {
+        self.axis_ok(w, c)
+            && self.axis_ok(3, c)
+            && (0..3).all(|i| (0..3).filter(|&a| a != w).all(|a| self.axis_ok(4 + 3 * i + a, c)))
+    }
+}

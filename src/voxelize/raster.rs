@@ -3,12 +3,13 @@
 //! Candidates come from columns along the dominant axis of the triangle's normal: for
 //! each cell of the other two axes, the plane's extent over that square gives a short
 //! run of candidate cells, widened slightly against rounding; every candidate is then
-//! decided by the exact closed-box test of [`super::overlap`]. The work is thus
+//! decided by the closed-box separating-axis test of [`super::overlap`] (axes
+//! independent of the column's axis are tested once per column). The work is thus
 //! proportional to the triangle's area in cells, not to its bounding box volume, so huge
 //! tilted triangles are cheap. A degenerate triangle (zero normal) falls back to its
 //! bounding box, column by column.
 
-use super::overlap::{cross, dot, sub, tri_box_overlap};
+use super::overlap::{cross, dot, sub, Prepared};
 
 /// Cells per axis are `lo[a]..hi[a]`. Calls `f([x, y, z])` for every cell whose closed
 /// unit cube `[x, x+1] × [y, y+1] × [z, z+1]` overlaps the triangle `v` (grid units).
@@ -38,9 +39,16 @@ pub fn raster(v: &[[f64; 3]; 3], lo: [i64; 3], hi: [i64; 3], f: &mut dyn FnMut([
     let plane = n[w] != 0.0 && n[w].is_finite() && d.is_finite();
     // Relative slack for the plane evaluation; the exact test decides afterwards.
     let slack = 1e-9 * (1.0 + v.iter().flat_map(|p| p.iter()).fold(0.0f64, |m, c| m.max(c.abs())));
+    let prep = Prepared::new(v);
     let mut cell = [0i64; 3];
     for a in clo[u]..=chi[u] {
         for b in clo[t]..=chi[t] {
+            let mut centre = [0.0; 3];
+            centre[u] = a as f64 + 0.5;
+            centre[t] = b as f64 + 0.5;
+            if !prep.column_ok(w, centre) {
+                continue;
+            }
             let (wlo, whi) = if plane {
                 let mut mn = f64::INFINITY;
                 let mut mx = f64::NEG_INFINITY;
@@ -59,8 +67,8 @@ pub fn raster(v: &[[f64; 3]; 3], lo: [i64; 3], hi: [i64; 3], f: &mut dyn FnMut([
                 cell[u] = a;
                 cell[t] = b;
                 cell[w] = c;
-                let centre = [cell[0] as f64 + 0.5, cell[1] as f64 + 0.5, cell[2] as f64 + 0.5];
-                if tri_box_overlap(v, centre, 0.5) {
+                centre[w] = c as f64 + 0.5;
+                if prep.cell_ok(w, centre) {
                     f(cell);
                 }
             }
