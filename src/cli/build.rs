@@ -9,7 +9,7 @@ use std::time::Instant;
 #[derive(clap::Args, Debug)]
 pub struct BuildArgs {
     /// A built-in scene (default, one-voxel, full-cube, checkerboard, wall, sphere,
-    /// far-pointers) or, in a later release, a .gltf/.glb/.vox mesh.
+    /// far-pointers) or a .gltf/.glb/.obj mesh (default depth 10) or a .vox model.
     pub input: String,
     /// Output file; written atomically (nothing is left behind on failure).
     #[arg(short = 'o', long = "output", value_name = "OUT.esvo")]
@@ -57,7 +57,7 @@ impl VoxelSource for Counting<'_> {
 
 fn is_mesh_path(input: &str) -> bool {
     let ext = Path::new(input).extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase);
-    matches!(ext.as_deref(), Some("gltf" | "glb" | "vox")) || Path::new(input).is_file()
+    matches!(ext.as_deref(), Some("gltf" | "glb" | "obj" | "vox")) || Path::new(input).is_file()
 }
 
 pub fn run(args: &BuildArgs) -> anyhow::Result<()> {
@@ -70,11 +70,7 @@ pub fn run(args: &BuildArgs) -> anyhow::Result<()> {
     // A scene name wins over a file of the same name in the current folder.
     let entry = match scene::entry(&args.input) {
         Ok(e) => e,
-        Err(_) if is_mesh_path(&args.input) => bail!(
-            "{}: mesh input is not available yet (built-in scenes: {})",
-            args.input,
-            scene::names().join(", ")
-        ),
+        Err(_) if is_mesh_path(&args.input) => return mesh::run(args),
         Err(e) => return Err(e.into()),
     };
     let depth = args.depth.unwrap_or(entry.default_depth);
@@ -127,6 +123,85 @@ pub fn run(args: &BuildArgs) -> anyhow::Result<()> {
         t_write.as_secs_f64(),
     );
     Ok(())
+}
+
+/// Mesh and voxel-model input through `esvo::voxelize`.
+mod mesh {
+    use super::{check_output, BuildArgs};
+    use anyhow::{bail, Context};
+    use esvo::format::{self, BuildOptions};
+    use esvo::voxelize::{self, Input, VoxelizeOptions};
+    use std::path::Path;
+    use std::time::Instant;
+
+    /// Default depth of a mesh build (1024³).
+    const MESH_DEPTH: u32 = 10;
+
+    pub fn run(args: &BuildArgs) -> anyhow::Result<()> {
+        let path = Path::new(&args.input);
+        if !voxelize::is_supported(path) {
+            bail!("{}: unsupported input type (expected .gltf, .glb, .obj or .vox, or a built-in scene)", args.input);
+        }
+        check_output(&args.output)?;
+        if let Some(n) = args.block_dwords {
+            let range = format::builder::MIN_BLOCK_DWORDS..=format::builder::MAX_BLOCK_DWORDS;
+            if !range.contains(&n) {
+                bail!("--block-dwords {n} is out of range ({}..={})", range.start(), range.end());
+            }
+        }
+        let t0 = Instant::now();
+        let spinner = indicatif::ProgressBar::new_spinner();
+        spinner.set_message(format!("loading {}", args.input));
+        spinner.enable_steady_tick(std::time::Duration::from_millis(120));
+        let loaded = voxelize::load(path);
+        spinner.finish_and_clear();
+        let (octree, depth, what) = match loaded? {
+            Input::Mesh(mesh) => {
+                let depth = args.depth.unwrap_or(MESH_DEPTH);
+                if !(1..=format::MAX_DEPTH).contains(&depth) {
+                    bail!("--depth {depth} is out of range (1..={})", format::MAX_DEPTH);
+                }
+                let bar = indicatif::ProgressBar::new(0);
+                bar.set_style(
+                    indicatif::ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} chunks ({elapsed}, eta {eta})")
+                        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+                );
+                let opts = VoxelizeOptions { depth, progress: Some(bar.clone()), ..Default::default() };
+                let built = voxelize::build_mesh(&mesh, path, &opts, args.attributes, args.block_dwords);
+                bar.finish_and_clear();
+                (built?, depth, format!("{} triangles", mesh.tris.len()))
+            }
+            Input::Voxels { set, cube } => {
+                let depth = format::VoxelSource::depth(&set);
+                if let Some(d) = args.depth.filter(|&d| d != depth) {
+                    bail!("{}: a .vox model builds at its own depth {depth} (--depth {d} given)", args.input);
+                }
+                let mut options =
+                    BuildOptions { attributes: args.attributes, cube, source_name: args.input.clone(), ..Default::default() };
+                if let Some(n) = args.block_dwords {
+                    options.block_dwords = n;
+                }
+                let octree = format::build(&set, &options).with_context(|| format!("{}: build failed", args.input))?;
+                (octree, depth, format!("{} voxels", set.len()))
+            }
+        };
+        let t_build = t0.elapsed();
+        format::file::write(&octree, &args.output)?;
+        let bytes = std::fs::metadata(&args.output).map(|m| m.len()).unwrap_or(0);
+        let s = &octree.stats;
+        println!(
+            "wrote {}: '{}' ({what}), depth {depth}, {} leaves, {} nodes, {} far pointers, {} blocks, {bytes} bytes in {:.2} s (voxelize+build {:.2} s)",
+            args.output.display(),
+            args.input,
+            s.leaves,
+            s.nodes,
+            s.far_pointers,
+            octree.blocks.len(),
+            t0.elapsed().as_secs_f64(),
+            t_build.as_secs_f64(),
+        );
+        Ok(())
+    }
 }
 
 fn build_options(args: &BuildArgs, scene: &dyn Scene) -> anyhow::Result<BuildOptions> {

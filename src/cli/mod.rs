@@ -34,7 +34,7 @@ pub struct Global {
 
 #[derive(Subcommand, Debug)]
 pub enum Command {
-    /// Build an .esvo file from a built-in scene (or, later, a mesh).
+    /// Build an .esvo file from a built-in scene, a .gltf/.glb/.obj mesh or a .vox model.
     Build(build::BuildArgs),
     /// Describe an .esvo file.
     Info(info::InfoArgs),
