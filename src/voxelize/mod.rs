@@ -16,6 +16,7 @@ pub mod gltf;
 pub mod mesh;
 pub mod obj;
 pub mod overlap;
+pub mod preview;
 pub mod raster;
 pub mod texture;
 pub mod vox;
