@@ -81,11 +81,9 @@ fn write_gltf(
 ) -> PathBuf {
     let mut bin: Vec<u8> = positions.iter().flatten().flat_map(|v| v.to_le_bytes()).collect();
     let pos_len = bin.len();
-    let mut idx_json = String::new();
+    let idx_json = if indices.is_some() { r#","indices":1"# } else { "" };
     if let Some(idx) = indices {
         bin.extend(idx.iter().flat_map(|i| i.to_le_bytes()));
-        idx_json = format!(r#","indices":1"#);
-        let _ = idx_json.len();
     }
     let b64 = base64_encode(&bin);
     let idx_acc = indices.map_or(String::new(), |idx| {

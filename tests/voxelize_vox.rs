@@ -29,7 +29,7 @@ fn single_model_counts_and_palette() {
         let m = &data.models[0];
         let distinct: HashSet<(u8, u8, u8)> = m.voxels.iter().map(|v| (v.x, v.y, v.z)).collect();
         assert_eq!(set.len(), distinct.len(), "{name}: voxel count");
-        assert!(set.len() > 0);
+        assert!(!set.is_empty());
         // The palette entries used are exactly the model's, colour by colour.
         let mut used: Vec<u8> = m.voxels.iter().map(|v| v.i).collect();
         used.sort();

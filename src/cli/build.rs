@@ -140,7 +140,10 @@ mod mesh {
     pub fn run(args: &BuildArgs) -> anyhow::Result<()> {
         let path = Path::new(&args.input);
         if !voxelize::is_supported(path) {
-            bail!("{}: unsupported input type (expected .gltf, .glb, .obj or .vox, or a built-in scene)", args.input);
+            bail!(
+                "{}: unsupported input type (expected .gltf, .glb, .obj or .vox, or a built-in scene)",
+                args.input
+            );
         }
         check_output(&args.output)?;
         if let Some(n) = args.block_dwords {
@@ -163,8 +166,10 @@ mod mesh {
                 }
                 let bar = indicatif::ProgressBar::new(0);
                 bar.set_style(
-                    indicatif::ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} chunks ({elapsed}, eta {eta})")
-                        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+                    indicatif::ProgressStyle::with_template(
+                        "{msg} [{bar:30}] {pos}/{len} chunks ({elapsed}, eta {eta})",
+                    )
+                    .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
                 );
                 let opts = VoxelizeOptions { depth, progress: Some(bar.clone()), ..Default::default() };
                 let built = voxelize::build_mesh(&mesh, path, &opts, args.attributes, args.block_dwords);
@@ -176,12 +181,17 @@ mod mesh {
                 if let Some(d) = args.depth.filter(|&d| d != depth) {
                     bail!("{}: a .vox model builds at its own depth {depth} (--depth {d} given)", args.input);
                 }
-                let mut options =
-                    BuildOptions { attributes: args.attributes, cube, source_name: args.input.clone(), ..Default::default() };
+                let mut options = BuildOptions {
+                    attributes: args.attributes,
+                    cube,
+                    source_name: args.input.clone(),
+                    ..Default::default()
+                };
                 if let Some(n) = args.block_dwords {
                     options.block_dwords = n;
                 }
-                let octree = format::build(&set, &options).with_context(|| format!("{}: build failed", args.input))?;
+                let octree =
+                    format::build(&set, &options).with_context(|| format!("{}: build failed", args.input))?;
                 (octree, depth, format!("{} voxels", set.len()))
             }
         };

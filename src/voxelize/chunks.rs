@@ -151,7 +151,7 @@ impl<'a> MeshVoxels<'a> {
         };
         let mut out = Vec::new();
         if !attributes {
-            let mut bits = vec![0u64; ((1usize << (3 * self.shift)) + 63) / 64];
+            let mut bits = vec![0u64; (1usize << (3 * self.shift)).div_ceil(64)];
             for &t in &self.bins[chunk.tris.clone()] {
                 raster(&self.grid[t as usize].v, base, hi, &mut |c| {
                     let m = local(c) as usize;
@@ -204,7 +204,7 @@ impl<'a> MeshVoxels<'a> {
             let t = key as u32;
             let g = &self.grid[t as usize];
             let tri = &self.mesh.tris[t as usize];
-            let w = g.area.min(1.0).max(1e-12) as f32;
+            let w = g.area.clamp(1e-12, 1.0) as f32;
             let b = barycentric(&g.v, c);
             let col = surface_colour(self.mesh, tri, b);
             for k in 0..4 {

@@ -10,6 +10,9 @@
 //! - [`vox`]: MagicaVoxel models with their scene graph and palette;
 //! - [`assets`]: where the fetched third-party models live (`scripts/fetch-assets`).
 
+// Axis loops (`for a in 0..3`) index several per-axis arrays at once; clearer than zips.
+#![allow(clippy::needless_range_loop)]
+
 pub mod assets;
 pub mod chunks;
 pub mod gltf;
