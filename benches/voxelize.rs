@@ -6,9 +6,10 @@
 //! attributes (triangles/s and voxels/s over that pass, both cores); the full build
 //! (structure pass + attribute pass + ESVO builder) and its peak memory.
 //!
-//! Environment: `ESVO_VOXBENCH_DEPTHS` (default `8,10,11,12,13`, depth 13 for the samurai
-//! monastery only; depth 8 is the 256³ grid of the trimesh comparison), `ESVO_VOXBENCH_MODELS` (default the samurai monastery and
-//! 2CylinderEngine), `ESVO_VOXBENCH_FULL=0` to skip the full build. Models come from
+//! Environment: `ESVO_VOXBENCH_DEPTHS` (default `8,10,11,12`, a run of about 3 minutes;
+//! depth 8 is the 256³ grid of the trimesh comparison; depth 13 takes 3–5 minutes per model:
+//! `ESVO_VOXBENCH_DEPTHS=13 ESVO_VOXBENCH_MODELS=samurai_monastry.obj`),
+//! `ESVO_VOXBENCH_MODELS` (default the samurai monastery and 2CylinderEngine), `ESVO_VOXBENCH_FULL=0` to skip the full build. Models come from
 //! `scripts/fetch-assets`; a missing one is skipped with a message (a failure under CI).
 //! Results also go to `target/voxelize-bench.json` for `scripts/trimesh-compare`.
 
@@ -122,8 +123,17 @@ fn main() {
     if std::env::args().any(|a| a == "--list") {
         return;
     }
+    // `cargo bench` passes `--bench`; under `cargo test --all-targets` run a smoke test only.
+    if !std::env::args().any(|a| a == "--bench") && std::env::var("ESVO_VOXBENCH_DEPTHS").is_err() {
+        if voxelize::assets::path("Duck.glb").is_some() {
+            child("Duck.glb:6");
+        } else {
+            println!("voxelize bench (test mode): Duck.glb not fetched, nothing to run");
+        }
+        return;
+    }
     let depths: Vec<u32> = std::env::var("ESVO_VOXBENCH_DEPTHS")
-        .unwrap_or_else(|_| "8,10,11,12,13".into())
+        .unwrap_or_else(|_| "8,10,11,12".into())
         .split(',')
         .filter_map(|d| d.trim().parse().ok())
         .collect();
@@ -156,10 +166,6 @@ fn main() {
             continue;
         }
         for &d in &depths {
-            // Default run ≲ 5 minutes: depth 13 only for the first model unless asked for.
-            if d == 13 && std::env::var("ESVO_VOXBENCH_DEPTHS").is_err() && !name.starts_with("samurai") {
-                continue;
-            }
             let out = std::process::Command::new(&exe)
                 .env("ESVO_VOXBENCH_CHILD", format!("{name}:{d}"))
                 .output()

@@ -72,7 +72,8 @@ impl<'a> MeshVoxels<'a> {
     /// Bin the mesh's triangles into chunks of the given cube at `options.depth`.
     pub fn new(mesh: &'a Mesh, cube: Cube, options: &VoxelizeOptions) -> Self {
         let depth = options.depth;
-        let shift = options.chunk_log2.min(depth);
+        // At least 8 chunks per axis (when the depth allows) so both cores get work at small depths.
+        let shift = options.chunk_log2.min(depth.saturating_sub(3));
         let scale = (1u64 << depth) as f64 / cube.size as f64;
         let origin = cube.origin.map(|o| o as f64);
         let grid: Vec<GridTri> = mesh.tris.iter().map(|t| grid_tri(t, origin, scale)).collect();
