@@ -196,7 +196,12 @@ mod mesh {
             }
         };
         let t_build = t0.elapsed();
-        format::file::write(&octree, &args.output)?;
+        let spinner = indicatif::ProgressBar::new_spinner();
+        spinner.set_message(format!("writing {}", args.output.display()));
+        spinner.enable_steady_tick(std::time::Duration::from_millis(120));
+        let written = format::file::write(&octree, &args.output);
+        spinner.finish_and_clear();
+        written?;
         let bytes = std::fs::metadata(&args.output).map(|m| m.len()).unwrap_or(0);
         let s = &octree.stats;
         println!(
