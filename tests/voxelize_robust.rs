@@ -138,6 +138,30 @@ fn generated_hostile_files() {
     let inf =
         write_gltf(d, "inf.gltf", &[[f32::INFINITY, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]], None, "");
     assert!(try_file(&inf).unwrap_err().contains("inf.gltf"));
+    // One NaN triangle beside a good one: skipped with a warning, the other builds.
+    let mixed = write_gltf(
+        d,
+        "mixed.gltf",
+        &[
+            [0.0, f32::NAN, 0.0],
+            [1.0, 0.0, 0.0],
+            [0.0, 1.0, 0.0],
+            [0.0, 0.0, 0.0],
+            [1.0, 0.0, 0.0],
+            [0.0, 1.0, 0.0],
+        ],
+        None,
+        "",
+    );
+    assert_eq!(try_file(&mixed), Ok(1));
+    // An accessor reaching past its buffer view.
+    let oob = write_gltf(d, "oob.gltf", &ok, None, "");
+    let text = std::fs::read_to_string(&oob)
+        .unwrap()
+        .replace(r#""count":3,"type":"VEC3""#, r#""count":300,"type":"VEC3""#);
+    std::fs::write(&oob, text).unwrap();
+    let e = try_file(&oob).unwrap_err();
+    assert!(e.contains("oob.gltf") && !e.contains('\n'), "{e}");
     // Index out of range.
     let oor = write_gltf(d, "oor.gltf", &ok, Some(&[0, 1, 7]), "");
     let e = try_file(&oor).unwrap_err();
