@@ -7,6 +7,7 @@
 //! - [`render`]: the GPU ray cast and deferred shading (`Renderer`, `GpuScene`), their CPU
 //!   twins, image and AOV output (embedding: `docs/EMBEDDING.md`);
 //! - [`shaders`]: the GLSL kernels, compiled at build time or from disk.
+//! - [`voxelize`]: glTF meshes and MagicaVoxel models to voxel streams.
 
 pub mod constants;
 pub mod format;
@@ -15,3 +16,4 @@ pub mod profile;
 pub mod render;
 pub mod scene;
 pub mod shaders;
+pub mod voxelize;

@@ -1,0 +1,167 @@
+//! Exact-as-f64 triangle/box overlap by the separating axis theorem (Akenine-Möller).
+//!
+//! The box is **closed**: a triangle that only touches a face, an edge or a corner of the
+//! box overlaps it. The 13 candidate axes are the 3 box normals, the triangle normal and
+//! the 9 cross products of the triangle edges with the box axes. For a degenerate
+//! triangle (a segment or a point) some of these axes are zero; a zero axis never
+//! separates (both projections are the single value 0), and the remaining axes are
+//! exactly the separating axes of a segment (box normals and edge × box axes) or of a
+//! point (box normals), so the same test is exact for degenerate input too.
+//!
+//! All arithmetic is in f64 on coordinates relative to the box centre. It is exact
+//! whenever the products involved are representable (e.g. coordinates on a dyadic grid
+//! of modest range, as in the tests); otherwise it is correct to within f64 rounding.
+
+/// Does the triangle `v` overlap the closed axis-aligned cube with centre `c` and
+/// half-size `h`?
+#[inline]
+pub fn tri_box_overlap(v: &[[f64; 3]; 3], c: [f64; 3], h: f64) -> bool {
+    let p: [[f64; 3]; 3] = std::array::from_fn(|i| std::array::from_fn(|a| v[i][a] - c[a]));
+    // Box normals: the triangle's bounding box against the box.
+    for a in 0..3 {
+        let lo = p[0][a].min(p[1][a]).min(p[2][a]);
+        let hi = p[0][a].max(p[1][a]).max(p[2][a]);
+        if lo > h || hi < -h {
+            return false;
+        }
+    }
+    let e = [sub(p[1], p[0]), sub(p[2], p[1]), sub(p[0], p[2])];
+    // Edge × box axis: axis = unit_a × e.
+    for ei in &e {
+        for a in 0..3 {
+            let axis = cross_unit(a, *ei);
+            if separates(&p, axis, h) {
+                return false;
+            }
+        }
+    }
+    // Triangle normal.
+    let n = cross(e[0], e[1]);
+    let d = dot(n, p[0]);
+    let r = h * (n[0].abs() + n[1].abs() + n[2].abs());
+    d.abs() <= r
+}
+
+#[inline]
+fn separates(p: &[[f64; 3]; 3], axis: [f64; 3], h: f64) -> bool {
+    let d0 = dot(axis, p[0]);
+    let d1 = dot(axis, p[1]);
+    let d2 = dot(axis, p[2]);
+    let r = h * (axis[0].abs() + axis[1].abs() + axis[2].abs());
+    d0.min(d1).min(d2) > r || d0.max(d1).max(d2) < -r
+}
+
+/// `unit(a) × e` without multiplications by zero.
+#[inline]
+fn cross_unit(a: usize, e: [f64; 3]) -> [f64; 3] {
+    match a {
+        0 => [0.0, -e[2], e[1]],
+        1 => [e[2], 0.0, -e[0]],
+        _ => [-e[1], e[0], 0.0],
+    }
+}
+
+#[inline]
+pub(crate) fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+}
+
+#[inline]
+pub(crate) fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+}
+
+#[inline]
+pub(crate) fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn touching_counts_and_gaps_do_not() {
+        // A triangle in the plane x = 1 touches the unit box [0,1]^3 (centre 0.5).
+        let t = [[1.0, 0.2, 0.2], [1.0, 0.8, 0.2], [1.0, 0.2, 0.8]];
+        assert!(tri_box_overlap(&t, [0.5; 3], 0.5));
+        assert!(tri_box_overlap(&t, [1.5, 0.5, 0.5], 0.5));
+        assert!(!tri_box_overlap(&t, [2.5, 0.5, 0.5], 0.5));
+        // Tilted triangle passing near but not through a corner.
+        let t = [[1.1, 0.0, 0.0], [0.0, 1.1, 0.0], [0.0, 0.0, 1.1]];
+        assert!(!tri_box_overlap(&t, [-0.5, -0.5, -0.5], 0.5));
+        assert!(tri_box_overlap(&t, [0.5, 0.5, 0.5], 0.5));
+        assert!(!tri_box_overlap(&t, [1.5, 1.5, 1.5], 0.5));
+        // A point exactly on a corner.
+        let p = [[1.0, 1.0, 1.0]; 3];
+        assert!(tri_box_overlap(&p, [0.5; 3], 0.5));
+        assert!(tri_box_overlap(&p, [1.5; 3], 0.5));
+        assert!(!tri_box_overlap(&p, [2.5, 1.5, 1.5], 0.5));
+    }
+}
+
+/// One triangle prepared for many unit-cell tests: the 13 axes with the triangle's
+/// projection interval on each and the box's projection radius, so a test is one dot
+/// product and two comparisons per axis. Same rule and axes as [`tri_box_overlap`].
+#[derive(Clone, Debug)]
+pub struct Prepared {
+    /// Axes: 0..3 box normals, 3 the triangle normal, 4.. the 9 edge × box-axis products.
+    axes: [[f64; 3]; 13],
+    lo: [f64; 13],
+    hi: [f64; 13],
+    r: [f64; 13],
+}
+
+impl Prepared {
+    /// For cells of edge 1 (half-size 0.5).
+    pub fn new(v: &[[f64; 3]; 3]) -> Self {
+        let e = [sub(v[1], v[0]), sub(v[2], v[1]), sub(v[0], v[2])];
+        let mut axes = [[0.0; 3]; 13];
+        axes[0] = [1.0, 0.0, 0.0];
+        axes[1] = [0.0, 1.0, 0.0];
+        axes[2] = [0.0, 0.0, 1.0];
+        axes[3] = cross(e[0], e[1]);
+        for (i, ei) in e.iter().enumerate() {
+            for a in 0..3 {
+                axes[4 + 3 * i + a] = cross_unit(a, *ei);
+            }
+        }
+        let mut lo = [0.0; 13];
+        let mut hi = [0.0; 13];
+        let mut r = [0.0; 13];
+        for k in 0..13 {
+            let ax = axes[k];
+            let d = [dot(ax, v[0]), dot(ax, v[1]), dot(ax, v[2])];
+            lo[k] = d[0].min(d[1]).min(d[2]);
+            hi[k] = d[0].max(d[1]).max(d[2]);
+            r[k] = 0.5 * (ax[0].abs() + ax[1].abs() + ax[2].abs());
+        }
+        Self { axes, lo, hi, r }
+    }
+
+    #[inline]
+    fn axis_ok(&self, k: usize, c: [f64; 3]) -> bool {
+        let p = dot(self.axes[k], c);
+        self.lo[k] - p <= self.r[k] && p - self.hi[k] <= self.r[k]
+    }
+
+    /// Is any cell of the column along axis `w` through cell centre `c` (the `w`
+    /// coordinate of `c` ignored) possibly overlapped? Tests the axes that do not depend
+    /// on `w`: the two other box normals and the three edge × `w` products.
+    #[inline]
+    pub fn column_ok(&self, w: usize, c: [f64; 3]) -> bool {
+        let mut c = c;
+        c[w] = 0.0;
+        (0..3).filter(|&a| a != w).all(|a| self.axis_ok(a, c))
+            && (0..3).all(|i| self.axis_ok(4 + 3 * i + w, c))
+    }
+
+    /// The closed unit cell with centre `c`: the remaining axes (a column must have
+    /// passed [`Prepared::column_ok`] for the same `w`).
+    #[inline]
+    pub fn cell_ok(&self, w: usize, c: [f64; 3]) -> bool {
+        self.axis_ok(w, c)
+            && self.axis_ok(3, c)
+            && (0..3).all(|i| (0..3).filter(|&a| a != w).all(|a| self.axis_ok(4 + 3 * i + a, c)))
+    }
+}
