@@ -12,6 +12,10 @@ layout(local_size_x = WORKGROUP_SIZE) in;
 // Start offsets in edges of the hit voxel (CPU twin: render::cpu).
 const float SECONDARY_OFFSET_LEAF = 0.05;
 const float SECONDARY_OFFSET_INTERNAL = 1.0;
+// A further step along the shading normal: a sloped surface is a staircase of voxels, and
+// rays that start one face away from the hit still meet the next stair and darken it in
+// speckles (shadow acne).
+const float SECONDARY_OFFSET_NORMAL = 1.5;
 
 layout(std430, binding = 1) readonly buffer Primary { Ray primary_rays[]; };
 layout(std430, binding = 2) readonly buffer PrimaryHits { uvec4 primary_hits[]; };
@@ -38,6 +42,7 @@ void main() {
     float edge = uintBitsToFloat((h.scale + 127u - S_MAX) << 23);
     bool internal = ((esvo_word(h.node) >> h.child) & 1u) != 0u;
     vec3 p = r.origin_sz.xyz + h.t * r.dir_sz.xyz + n_face * (edge * (internal ? SECONDARY_OFFSET_INTERNAL : SECONDARY_OFFSET_LEAF) + 1e-6);
+    if (dot(n, n_face) > 0.0) p += n * (edge * SECONDARY_OFFSET_NORMAL);
 
     // Shadow ray toward the sun; length 3 leaves the unit cube from anywhere inside.
     shadow_rays[i] = Ray(vec4(p, 0.0), vec4(frame.sun_dir.xyz * 3.0, 0.0));

@@ -12,6 +12,9 @@ use crate::constants::{FACE_NONE, S_MAX};
 /// literals of `glsl/secondary.comp`).
 const SECONDARY_OFFSET_LEAF: f32 = 0.05;
 const SECONDARY_OFFSET_INTERNAL: f32 = 1.0;
+/// The further step along the shading normal that keeps secondary rays off the next stair
+/// of a sloped voxel surface.
+const SECONDARY_OFFSET_NORMAL: f32 = 1.5;
 use crate::format::attrib::decode_compact;
 use crate::format::block::lookup_palette_decoded;
 use crate::format::raycast::{cast_ray, CastOptions, CastResult, Ray, RaycastError};
@@ -183,7 +186,10 @@ fn secondary(
     let edge = f32::from_bits((p.hit.scale + 127 - S_MAX) << 23);
     let internal = (octree.words.get(p.hit.node as usize).copied().unwrap_or(0) >> p.hit.child) & 1 != 0;
     let k = if internal { SECONDARY_OFFSET_INTERNAL } else { SECONDARY_OFFSET_LEAF };
-    let o = Vec3::from(p.ray.o) + p.hit.t * Vec3::from(p.ray.d) + n_face * (edge * k + 1e-6);
+    let mut o = Vec3::from(p.ray.o) + p.hit.t * Vec3::from(p.ray.d) + n_face * (edge * k + 1e-6);
+    if n.dot(n_face) > 0.0 {
+        o += n * (edge * SECONDARY_OFFSET_NORMAL);
+    }
     let shadow = cast(octree, &Ray::new(o.to_array(), (l.sun_dir * 3.0).to_array()))?;
     let visible = if shadow.t > 1.0 { 1.0 } else { 0.0 };
     if l.ao_rays == 0 {
