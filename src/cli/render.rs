@@ -145,7 +145,11 @@ pub fn load_scene(args: &SceneArgs) -> anyhow::Result<(Octree, Camera)> {
             bail!("give either FILE or --scene, not both");
         }
         let octree = format::file::read(file)?;
-        let cam = esvo::scene::Camera::overview(octree.cube);
+        // A file built from a built-in scene keeps that scene's framing; others get an overview.
+        let cam = match esvo::scene::by_name(&octree.source, octree.depth) {
+            Ok(scene) if scene.cube() == octree.cube => scene.camera(),
+            _ => esvo::scene::Camera::overview(octree.cube),
+        };
         return Ok((octree, to_camera(&cam)));
     }
     let name = args.scene.as_deref().unwrap_or("default");
