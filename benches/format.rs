@@ -31,56 +31,11 @@ use esvo::format::{
     build, morton_encode, AttributeMode, Attributes, BuildError, BuildOptions, LeafVoxel, VoxelSet,
     VoxelSource,
 };
-use std::alloc::{GlobalAlloc, Layout, System};
 use std::process::Command;
-use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
-/// System allocator that tracks live bytes and their high-water mark.
-struct Counting;
-
-static LIVE: AtomicUsize = AtomicUsize::new(0);
-static PEAK: AtomicUsize = AtomicUsize::new(0);
-
-fn grow(n: usize) {
-    let live = LIVE.fetch_add(n, Ordering::Relaxed) + n;
-    PEAK.fetch_max(live, Ordering::Relaxed);
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        let p = System.alloc(l);
-        if !p.is_null() {
-            grow(l.size());
-        }
-        p
-    }
-    unsafe fn alloc_zeroed(&self, l: Layout) -> *mut u8 {
-        let p = System.alloc_zeroed(l);
-        if !p.is_null() {
-            grow(l.size());
-        }
-        p
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        System.dealloc(p, l);
-        LIVE.fetch_sub(l.size(), Ordering::Relaxed);
-    }
-    unsafe fn realloc(&self, p: *mut u8, l: Layout, new: usize) -> *mut u8 {
-        let q = System.realloc(p, l, new);
-        if !q.is_null() {
-            if new >= l.size() {
-                grow(new - l.size());
-            } else {
-                LIVE.fetch_sub(l.size() - new, Ordering::Relaxed);
-            }
-        }
-        q
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
+#[path = "support/heap.rs"]
+mod heap;
 
 /// Default half thickness of the shell in voxels (`ESVO_BENCH_HALF_THICKNESS`).
 const HALF_THICKNESS: f64 = 0.5;
@@ -184,17 +139,6 @@ fn cpu_seconds() -> f64 {
     (tick(11) + tick(12)) / 100.0
 }
 
-/// Peak live heap bytes since the last reset.
-fn heap_peak() -> u64 {
-    PEAK.load(Ordering::Relaxed) as u64
-}
-
-fn reset_peak() -> u64 {
-    let live = LIVE.load(Ordering::Relaxed);
-    PEAK.store(live, Ordering::Relaxed);
-    live as u64
-}
-
 fn child(depth: u32, mode: &str, max_voxels: u64, scene: Option<&str>) -> Result<(), String> {
     let attributes = if mode == "compact" { AttributeMode::Compact } else { AttributeMode::Palette };
     let options = BuildOptions { attributes, ..Default::default() };
@@ -211,12 +155,12 @@ fn child(depth: u32, mode: &str, max_voxels: u64, scene: Option<&str>) -> Result
                 .map_err(|e| e.to_string())?;
             let t_source = t.elapsed().as_secs_f64();
             let set = VoxelSet::new(depth, voxels);
-            let base = reset_peak();
+            let base = heap::reset_peak();
             let cpu0 = cpu_seconds();
             let t = Instant::now();
             let tree = build(&set, &options).map_err(|e| e.to_string())?;
             let t_build = t.elapsed().as_secs_f64();
-            (tree, t_source, t_build, cpu_seconds() - cpu0, heap_peak() - base, base)
+            (tree, t_source, t_build, cpu_seconds() - cpu0, heap::peak() - base, base)
         }
         Some(name) => {
             let scene = esvo::scene::by_name(name, depth).map_err(|e| e.to_string())?;
@@ -224,7 +168,7 @@ fn child(depth: u32, mode: &str, max_voxels: u64, scene: Option<&str>) -> Result
             let (t, cpu0) = (Instant::now(), cpu_seconds());
             scene.visit(&mut |_| Ok(())).map_err(|e| e.to_string())?;
             let (t_source, cpu_source) = (t.elapsed().as_secs_f64(), cpu_seconds() - cpu0);
-            let base = reset_peak();
+            let base = heap::reset_peak();
             let cpu0 = cpu_seconds();
             let t = Instant::now();
             let tree = build(scene.as_ref(), &BuildOptions { cube: scene.cube(), ..options })
@@ -232,7 +176,7 @@ fn child(depth: u32, mode: &str, max_voxels: u64, scene: Option<&str>) -> Result
             // The builder visits the source twice; what remains is the builder's own time.
             let t_build = (t.elapsed().as_secs_f64() - 2.0 * t_source).max(1e-3);
             let cpu_build = (cpu_seconds() - cpu0 - 2.0 * cpu_source).max(1e-2);
-            (tree, t_source, t_build, cpu_build, heap_peak() - base, base)
+            (tree, t_source, t_build, cpu_build, heap::peak() - base, base)
         }
     };
     let s = &tree.stats;

@@ -1,7 +1,7 @@
 //! `esvo build`: a built-in scene (later: a mesh) to an `.esvo` file.
 
 use anyhow::{bail, Context};
-use esvo::format::{self, AttributeMode, BuildError, BuildOptions, LeafVoxel, VoxelSource};
+use esvo::format::{self, AttributeMode, BuildOptions};
 use esvo::scene::{self, Scene};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -29,30 +29,6 @@ pub struct BuildArgs {
     /// Target node-area size of a block in dwords (the builder's default otherwise).
     #[arg(long, value_name = "N")]
     pub block_dwords: Option<u32>,
-}
-
-/// Counts voxels as the builder pulls them, for the progress display.
-struct Counting<'a> {
-    inner: &'a dyn Scene,
-    bar: &'a indicatif::ProgressBar,
-}
-
-impl VoxelSource for Counting<'_> {
-    fn depth(&self) -> u32 {
-        self.inner.depth()
-    }
-    fn visit(&self, sink: &mut dyn FnMut(LeafVoxel) -> Result<(), BuildError>) -> Result<(), BuildError> {
-        let mut n = 0u64;
-        let res = self.inner.visit(&mut |v| {
-            n += 1;
-            if n % 65536 == 0 {
-                self.bar.set_position(n);
-            }
-            sink(v)
-        });
-        self.bar.set_position(n);
-        res
-    }
 }
 
 fn is_mesh_path(input: &str) -> bool {
@@ -87,7 +63,7 @@ pub fn run(args: &BuildArgs) -> anyhow::Result<()> {
     bar.enable_steady_tick(std::time::Duration::from_millis(120));
 
     let t0 = Instant::now();
-    let built = format::build(&Counting { inner: scene.as_ref(), bar: &bar }, &options);
+    let built = format::build(&super::WithProgress { inner: scene.as_ref(), bar: &bar }, &options);
     let t_build = t0.elapsed();
     let octree = match built {
         Ok(o) => o,

@@ -76,3 +76,31 @@ pub fn one_line(err: &anyhow::Error) -> String {
     }
     parts.join(": ")
 }
+
+/// A voxel source that advances a progress bar as the builder pulls voxels from it.
+pub struct WithProgress<'a> {
+    pub inner: &'a dyn esvo::format::VoxelSource,
+    pub bar: &'a indicatif::ProgressBar,
+}
+
+impl esvo::format::VoxelSource for WithProgress<'_> {
+    fn depth(&self) -> u32 {
+        self.inner.depth()
+    }
+    fn visit(
+        &self,
+        sink: &mut dyn FnMut(esvo::format::LeafVoxel) -> Result<(), esvo::format::BuildError>,
+    ) -> Result<(), esvo::format::BuildError> {
+        let mut n = 0u64;
+        let res = self.inner.visit(&mut |v| {
+            n += 1;
+            // Updating the bar per voxel would cost more than the build step itself.
+            if n % 65536 == 0 {
+                self.bar.set_position(n);
+            }
+            sink(v)
+        });
+        self.bar.set_position(n);
+        res
+    }
+}

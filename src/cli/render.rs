@@ -4,7 +4,7 @@
 
 use anyhow::{bail, Context};
 use clap::Args;
-use esvo::format::{self, AttributeMode, BuildError, BuildOptions, LeafVoxel, Octree, VoxelSource};
+use esvo::format::{self, AttributeMode, BuildOptions, Octree};
 use esvo::gpu::{ContextOptions, GpuContext};
 use esvo::render::{image_io, Camera, FrameSettings, GpuScene, Renderer, ShadingMode};
 use esvo::shaders::ShaderLibrary;
@@ -114,30 +114,6 @@ pub fn check_output(out: &Path) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// A voxel source that advances a progress spinner.
-struct Counting<'a> {
-    inner: &'a dyn VoxelSource,
-    bar: &'a indicatif::ProgressBar,
-}
-
-impl VoxelSource for Counting<'_> {
-    fn depth(&self) -> u32 {
-        self.inner.depth()
-    }
-    fn visit(&self, sink: &mut dyn FnMut(LeafVoxel) -> Result<(), BuildError>) -> Result<(), BuildError> {
-        let mut n = 0u64;
-        let res = self.inner.visit(&mut |v| {
-            n += 1;
-            if n % 65536 == 0 {
-                self.bar.set_position(n);
-            }
-            sink(v)
-        });
-        self.bar.set_position(n);
-        res
-    }
-}
-
 /// The octree and the camera to use when none is given.
 pub fn load_scene(args: &SceneArgs) -> anyhow::Result<(Octree, Camera)> {
     if let Some(file) = &args.file {
@@ -169,7 +145,7 @@ pub fn load_scene(args: &SceneArgs) -> anyhow::Result<(Octree, Camera)> {
     );
     bar.set_message(format!("building '{name}' at depth {depth}"));
     bar.enable_steady_tick(std::time::Duration::from_millis(120));
-    let built = format::build(&Counting { inner: scene.as_ref(), bar: &bar }, &options);
+    let built = format::build(&super::WithProgress { inner: scene.as_ref(), bar: &bar }, &options);
     bar.finish_and_clear();
     let octree = built.with_context(|| format!("scene '{name}': build failed"))?;
     Ok((octree, to_camera(&scene.camera())))
