@@ -184,3 +184,24 @@ fn beam_pre_pass_keeps_the_hits() {
         }
     }
 }
+
+/// Binning reorders the rays of every trace dispatch and scatters the hits back: the frame
+/// is the same in every mode, pixel for pixel and hit for hit, validation-clean.
+#[test]
+fn binned_frames_equal_the_unbinned_frame() {
+    use esvo::render::binning::{BinningConfig, BinningMode};
+    let ctx = gpu_common::context();
+    let (octree, cam) = render_common::build_scene("default", 7);
+    let scene = GpuScene::upload(&ctx, &octree).expect("upload");
+    let mut settings = FrameSettings::new(render_common::camera(&cam));
+    let (w, h) = (72, 48);
+    let reference = render_to_rgba8(&ctx, &scene, &settings, w, h).expect("render");
+    assert!(reference.hits.iter().any(|h| h.hit()), "the frame shows the scene");
+    for mode in [BinningMode::Octant, BinningMode::Direction, BinningMode::Sort, BinningMode::Tile] {
+        settings.binning = Some(BinningConfig::new(mode, 8).expect("config"));
+        let binned = render_to_rgba8(&ctx, &scene, &settings, w, h).expect("render");
+        assert_eq!(binned.hits, reference.hits, "{mode:?}: primary hits differ");
+        assert_eq!(binned.rgba, reference.rgba, "{mode:?}: pixels differ");
+    }
+    gpu_common::assert_clean(&ctx);
+}

@@ -61,9 +61,12 @@ pub struct RenderArgs {
     /// reference does.
     #[arg(long = "no-beam")]
     pub no_beam: bool,
-    /// Ray binning mode (not available yet).
+    /// Ray binning before every trace dispatch: none, octant, direction, sort or tile.
     #[arg(long)]
     pub binning: Option<String>,
+    /// Octahedral direction bins per side for the direction, sort and tile modes.
+    #[arg(long = "dir-res", default_value_t = 8)]
+    pub dir_res: u32,
 }
 
 pub fn parse_size(s: &str) -> anyhow::Result<(u32, u32)> {
@@ -166,9 +169,12 @@ pub fn run(args: &RenderArgs, global: &super::Global) -> anyhow::Result<()> {
     if args.camera_set.is_some() {
         bail!("--camera-set is not available yet (camera sets come with `esvo profile`)");
     }
-    if args.binning.is_some() {
-        bail!("--binning is not available yet (ray binning is a later part)");
-    }
+    let binning = match args.binning.as_deref() {
+        Some(mode) => Some(
+            esvo::render::binning::BinningConfig::new(mode.parse()?, args.dir_res).context("--dir-res")?,
+        ),
+        None => None,
+    };
     if args.scene.file.is_some() && args.scene.depth.is_some() {
         bail!("--depth applies to built-in scenes only (FILE has its own depth)");
     }
@@ -194,6 +200,7 @@ pub fn run(args: &RenderArgs, global: &super::Global) -> anyhow::Result<()> {
     settings.shading = args.shading;
     settings.lighting.ao_rays = args.ao_rays;
     settings.beam = !args.no_beam;
+    settings.binning = binning;
     let mut renderer = Renderer::new(&ctx, &scene, w, h, args.ao_rays)?;
     let t0 = std::time::Instant::now();
     let out = renderer.render(&scene, &settings)?;

@@ -5,6 +5,7 @@
 //! Synchronisation inside the frame is esvo's; what the host provides around it is in
 //! `docs/EMBEDDING.md`.
 
+use super::binning::{Binner, BinningBinding, BinningConfig, BinningMode};
 use super::camera::{pixel_of_ray, tiled_ray_count, Camera, RayGen};
 use super::error::{RenderError, RenderResult};
 use super::gpu_scene::GpuScene;
@@ -31,6 +32,10 @@ pub struct FrameSettings {
     /// pass over 4x4 pixel blocks. On by default (it measures faster on lavapipe); turn it
     /// off to trace exactly the rays of the CPU reference.
     pub beam: bool,
+    /// Ray binning before every trace dispatch (`None` or mode `none`: rays are traced in
+    /// the order they were generated). Hits are scattered back to the original order, so
+    /// the image does not depend on it.
+    pub binning: Option<BinningConfig>,
 }
 
 impl FrameSettings {
@@ -41,6 +46,7 @@ impl FrameSettings {
             lighting: Lighting::default(),
             seed: 0,
             beam: false,
+            binning: None,
         }
     }
 }
@@ -106,6 +112,24 @@ pub struct RenderOutput {
     pub hits: Vec<TraceHit>,
 }
 
+/// The binning kernels bound to the renderer's three ray/hit buffer pairs, and the trace
+/// set over the binned rays.
+struct BinningPasses {
+    binner: Binner,
+    sorted_set: DescriptorSet,
+    primary: BinningBinding,
+    shadow: BinningBinding,
+    ao: BinningBinding,
+}
+
+/// Which ray buffers a trace dispatch reads.
+#[derive(Clone, Copy)]
+enum RayBatch {
+    Primary,
+    Shadow,
+    Ao,
+}
+
 /// Storage buffer usage of the per-frame buffers.
 const STORAGE: vk::BufferUsageFlags = vk::BufferUsageFlags::STORAGE_BUFFER;
 
@@ -133,10 +157,12 @@ pub struct Renderer {
     ao_set: DescriptorSet,
     /// Shade sets per target view (the image binding differs).
     shade_sets: Vec<(vk::ImageView, DescriptorSet)>,
-    // Kept alive for the sets above.
-    _shadow_rays: Buffer,
-    _ao_rays: Buffer,
+    shadow_rays: Buffer,
+    ao_rays: Buffer,
+    // Kept alive for the beam sets.
     _coarse: Buffer,
+    /// Created on the first frame that bins its rays.
+    binning: Option<BinningPasses>,
     width: u32,
     height: u32,
     ray_count: u32,
@@ -226,9 +252,10 @@ impl Renderer {
             shadow_set,
             ao_set,
             shade_sets: Vec::new(),
-            _shadow_rays: shadow_rays,
-            _ao_rays: ao_rays,
+            shadow_rays,
+            ao_rays,
             _coarse: coarse,
+            binning: None,
             width,
             height,
             ray_count,
@@ -295,6 +322,45 @@ impl Renderer {
         Ok(p)
     }
 
+    fn ensure_binning(&mut self) -> RenderResult<()> {
+        if self.binning.is_none() {
+            let capacity = self.ray_count.max(self.ray_count * self.ao_capacity);
+            let binner = Binner::new(&self.ctx, capacity)?;
+            let sorted_set = self.tracer.bind(binner.sorted_rays(), binner.sorted_hits())?;
+            let primary = binner.bind(&self.primary_rays, &self.primary_hits)?;
+            let shadow = binner.bind(&self.shadow_rays, &self.shadow_hits)?;
+            let ao = binner.bind(&self.ao_rays, &self.ao_hits)?;
+            self.binning = Some(BinningPasses { binner, sorted_set, primary, shadow, ao });
+        }
+        Ok(())
+    }
+
+    /// One trace dispatch of `count` rays, binned first when `cfg` asks for it.
+    fn record_trace(
+        &self,
+        rec: &mut Recorder<'_>,
+        label: &str,
+        scene: &GpuScene,
+        batch: RayBatch,
+        count: u32,
+        cfg: Option<&BinningConfig>,
+    ) -> RenderResult<()> {
+        let (set, binned) = match batch {
+            RayBatch::Primary => (&self.primary_set, self.binning.as_ref().map(|b| &b.primary)),
+            RayBatch::Shadow => (&self.shadow_set, self.binning.as_ref().map(|b| &b.shadow)),
+            RayBatch::Ao => (&self.ao_set, self.binning.as_ref().map(|b| &b.ao)),
+        };
+        match (cfg, &self.binning, binned) {
+            (Some(cfg), Some(passes), Some(binding)) => {
+                passes.binner.record_sort(rec, cfg, binding, count)?;
+                self.tracer.record(rec, label, scene, &passes.sorted_set, count)?;
+                rec.compute_to_compute_barrier();
+                passes.binner.record_unpermute(rec, cfg, binding, count)
+            }
+            _ => self.tracer.record(rec, label, scene, set, count),
+        }
+    }
+
     /// Records one frame into `rec`. The target must be in `GENERAL` layout when the
     /// commands execute; the host orders earlier and later uses of it (EMBEDDING.md).
     pub fn record(
@@ -320,6 +386,11 @@ impl Renderer {
     ) -> RenderResult<()> {
         let params = self.frame_params(scene, settings)?;
         let shade_index = self.shade_set(target)?;
+        let binning = settings.binning.filter(|b| b.mode != BinningMode::None);
+        if binning.is_some() {
+            self.ensure_binning()?;
+        }
+        let cfg = binning.as_ref();
         let stamp = |rec: &mut Recorder<'_>, k: u32| -> RenderResult<()> {
             if let Some((pool, first)) = timestamps {
                 rec.write_timestamp(pool, first + k)?;
@@ -359,7 +430,7 @@ impl Renderer {
         rec.dispatch_pass("esvo raygen", &self.raygen.pipeline, &[&self.raygen_set], &[], groups)?;
         rec.compute_to_compute_barrier();
         stamp(rec, 2)?;
-        self.tracer.record(rec, "esvo trace primary", scene, &self.primary_set, self.ray_count)?;
+        self.record_trace(rec, "esvo trace primary", scene, RayBatch::Primary, self.ray_count, cfg)?;
         rec.compute_to_compute_barrier();
         stamp(rec, 3)?;
         let full = settings.shading == ShadingMode::Full;
@@ -376,11 +447,15 @@ impl Renderer {
         }
         stamp(rec, 4)?;
         if full {
-            self.tracer.record(rec, "esvo trace shadow", scene, &self.shadow_set, self.ray_count)?;
+            self.record_trace(rec, "esvo trace shadow", scene, RayBatch::Shadow, self.ray_count, cfg)?;
+            if cfg.is_some() {
+                // The binned AO pass below reuses the binner's scratch buffers.
+                rec.compute_to_compute_barrier();
+            }
         }
         stamp(rec, 5)?;
         if full && ao > 0 {
-            self.tracer.record(rec, "esvo trace ao", scene, &self.ao_set, self.ray_count * ao)?;
+            self.record_trace(rec, "esvo trace ao", scene, RayBatch::Ao, self.ray_count * ao, cfg)?;
         }
         rec.compute_to_compute_barrier();
         stamp(rec, 6)?;
