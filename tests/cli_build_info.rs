@@ -123,3 +123,26 @@ fn bad_inputs_give_one_line_errors_and_no_output() {
     std::fs::write(&bad, b"").expect("write");
     assert_one_line_error(&esvo(&["info", bad.to_str().unwrap()]), "empty file");
 }
+
+/// Output to a device is written in place: renaming a temporary file over `/dev/null`
+/// would replace the device node with a regular file.
+#[cfg(unix)]
+#[test]
+fn output_to_dev_null_leaves_the_device_alone() {
+    use std::os::unix::fs::FileTypeExt;
+    let null = std::path::Path::new("/dev/null");
+    if !std::fs::metadata(null).is_ok_and(|m| m.file_type().is_char_device()) {
+        panic!("/dev/null is not a character device before the test: the machine needs `mknod -m 666 /dev/null c 1 3`");
+    }
+    for args in [
+        vec!["build", "one-voxel", "-o", "/dev/null", "--depth", "2"],
+        vec!["render", "--scene", "one-voxel", "--depth", "2", "-o", "/dev/null", "--size", "8x8"],
+        vec!["doctor", "--out", "/dev/null", "--size", "8x8"],
+    ] {
+        let out =
+            std::process::Command::new(env!("CARGO_BIN_EXE_esvo")).args(&args).output().expect("run esvo");
+        assert!(out.status.success(), "{args:?}: {}", String::from_utf8_lossy(&out.stderr));
+        let m = std::fs::metadata(null).expect("/dev/null");
+        assert!(m.file_type().is_char_device(), "{args:?} replaced /dev/null");
+    }
+}

@@ -104,27 +104,12 @@ pub fn run(args: &DoctorArgs, global: &super::Global) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Writes through a temporary file in the same folder and renames it, so no half-written
-/// PNG is left behind.
+/// Writes the PNG through the renderer's atomic writer (no half-written file is left
+/// behind), creating the folder first.
 fn write_png(path: &Path, width: u32, height: u32, pixels: Vec<u8>) -> anyhow::Result<()> {
-    let dir = match path.parent() {
-        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
-        _ => PathBuf::from("."),
-    };
-    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
-    let file_name =
-        path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "image.png".into());
-    let tmp = dir.join(format!(".{file_name}.tmp-{}", std::process::id()));
-    let Some(image) = image::RgbaImage::from_raw(width, height, pixels) else {
-        bail!("first-light pixels do not fill a {width}x{height} image");
-    };
-    let written = image
-        .save_with_format(&tmp, image::ImageFormat::Png)
-        .map_err(anyhow::Error::from)
-        .and_then(|()| std::fs::rename(&tmp, path).map_err(anyhow::Error::from));
-    if let Err(e) = written {
-        let _ = std::fs::remove_file(&tmp);
-        return Err(e.context(format!("writing {}", path.display())));
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
+    esvo::render::image_io::write_png(path, width, height, &pixels)?;
     Ok(())
 }

@@ -198,12 +198,21 @@ struct Metadata {
 pub fn write(octree: &Octree, path: &Path) -> Result<(), FileError> {
     let err = |kind| FileError::at(Some(path), kind);
     validate(octree).map_err(|m| err(FileErrorKind::Invalid(m)))?;
+    let io = |op| move |source| err(FileErrorKind::Io { op, source });
+    // A device or pipe (`/dev/null`) is written as it is: renaming over it would replace
+    // the device node with a regular file.
+    if std::fs::metadata(path).is_ok_and(|m| !m.is_file() && !m.is_dir()) {
+        let mut w = std::io::BufWriter::new(
+            std::fs::OpenOptions::new().write(true).open(path).map_err(io("cannot open"))?,
+        );
+        write_to(octree, &[], &mut w).map_err(io("write failed"))?;
+        return w.flush().map_err(io("write failed"));
+    }
     let dir = match path.parent() {
         Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
         _ => PathBuf::from("."),
     };
     let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "esvo".into());
-    let io = |op| move |source| err(FileErrorKind::Io { op, source });
     let prefix = format!(".{name}.");
     let mut builder = tempfile::Builder::new();
     builder.prefix(&prefix).suffix(".tmp");

@@ -13,6 +13,11 @@ fn output_err(path: &Path, reason: impl std::fmt::Display) -> RenderError {
 
 /// Writes `bytes` to `path` through a temporary file in the same folder.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> RenderResult<()> {
+    // A device or pipe (`/dev/null`, `/dev/stdout`) is written as it is: renaming over it
+    // would replace the device node with a regular file.
+    if std::fs::metadata(path).is_ok_and(|m| !m.is_file() && !m.is_dir()) {
+        return std::fs::write(path, bytes).map_err(|e| output_err(path, e));
+    }
     let dir = match path.parent() {
         Some(d) if !d.as_os_str().is_empty() => d,
         _ => Path::new("."),
