@@ -72,28 +72,42 @@ pub fn run(args: &BuildArgs) -> anyhow::Result<()> {
             return Err(e).with_context(|| format!("{}: build failed", args.input));
         }
     };
-    bar.set_message(format!("writing {}", args.output.display()));
-    let t1 = Instant::now();
-    let written = format::file::write(&octree, &args.output);
     bar.finish_and_clear();
+    write_and_report(args, &octree, &format!("scene '{}'", args.input), t0, t_build)
+}
+
+/// Writes the octree (no half-written file on failure) and prints one summary line.
+fn write_and_report(
+    args: &BuildArgs,
+    octree: &format::Octree,
+    source: &str,
+    t0: Instant,
+    t_build: std::time::Duration,
+) -> anyhow::Result<()> {
+    let spinner = indicatif::ProgressBar::new_spinner();
+    spinner.set_message(format!("writing {}", args.output.display()));
+    spinner.enable_steady_tick(std::time::Duration::from_millis(120));
+    let t1 = Instant::now();
+    let written = format::file::write(octree, &args.output);
+    spinner.finish_and_clear();
     written?;
     let t_write = t1.elapsed();
     let bytes = std::fs::metadata(&args.output).map(|m| m.len()).unwrap_or(0);
     let s = &octree.stats;
+    let attributes = match octree.attributes {
+        AttributeMode::Palette => "palette",
+        AttributeMode::Compact => "compact",
+    };
     println!(
-        "wrote {}: scene '{}', depth {depth}, {} leaves, {} nodes, {} far pointers, {} pages, {} blocks, {} bytes ({} attributes) in {:.2} s (build {:.2} s, write {:.2} s)",
+        "wrote {}: {source}, depth {}, {} leaves, {} nodes, {} far pointers, {} pages, {} blocks, {bytes} bytes \
+         ({attributes} attributes) in {:.2} s (build {:.2} s, write {:.2} s)",
         args.output.display(),
-        args.input,
+        octree.depth,
         s.leaves,
         s.nodes,
         s.far_pointers,
         s.pages,
         octree.blocks.len(),
-        bytes,
-        match octree.attributes {
-            AttributeMode::Palette => "palette",
-            AttributeMode::Compact => "compact",
-        },
         t0.elapsed().as_secs_f64(),
         t_build.as_secs_f64(),
         t_write.as_secs_f64(),
@@ -134,7 +148,7 @@ mod mesh {
         spinner.enable_steady_tick(std::time::Duration::from_millis(120));
         let loaded = voxelize::load(path);
         spinner.finish_and_clear();
-        let (octree, depth, what) = match loaded? {
+        let (octree, what) = match loaded? {
             Input::Mesh(mesh) => {
                 let depth = args.depth.unwrap_or(MESH_DEPTH);
                 if !(1..=format::MAX_DEPTH).contains(&depth) {
@@ -150,7 +164,7 @@ mod mesh {
                 let opts = VoxelizeOptions { depth, progress: Some(bar.clone()), ..Default::default() };
                 let built = voxelize::build_mesh(&mesh, path, &opts, args.attributes, args.block_dwords);
                 bar.finish_and_clear();
-                (built?, depth, format!("{} triangles", mesh.tris.len()))
+                (built?, format!("{} triangles", mesh.tris.len()))
             }
             Input::Voxels { set, cube } => {
                 let depth = format::VoxelSource::depth(&set);
@@ -168,30 +182,11 @@ mod mesh {
                 }
                 let octree =
                     format::build(&set, &options).with_context(|| format!("{}: build failed", args.input))?;
-                (octree, depth, format!("{} voxels", set.len()))
+                (octree, format!("{} voxels", set.len()))
             }
         };
         let t_build = t0.elapsed();
-        let spinner = indicatif::ProgressBar::new_spinner();
-        spinner.set_message(format!("writing {}", args.output.display()));
-        spinner.enable_steady_tick(std::time::Duration::from_millis(120));
-        let written = format::file::write(&octree, &args.output);
-        spinner.finish_and_clear();
-        written?;
-        let bytes = std::fs::metadata(&args.output).map(|m| m.len()).unwrap_or(0);
-        let s = &octree.stats;
-        println!(
-            "wrote {}: '{}' ({what}), depth {depth}, {} leaves, {} nodes, {} far pointers, {} blocks, {bytes} bytes in {:.2} s (voxelize+build {:.2} s)",
-            args.output.display(),
-            args.input,
-            s.leaves,
-            s.nodes,
-            s.far_pointers,
-            octree.blocks.len(),
-            t0.elapsed().as_secs_f64(),
-            t_build.as_secs_f64(),
-        );
-        Ok(())
+        super::write_and_report(args, &octree, &format!("'{}' ({what})", args.input), t0, t_build)
     }
 }
 
