@@ -3,7 +3,7 @@
 
 pub mod voxel;
 
-pub use voxel::{morton_decode, morton_encode, Attributes, LeafVoxel, VoxelSet, VoxelSource};
+pub use voxel::{morton_decode, morton_encode, Attributes, LeafVoxel, SourceNode, VoxelSet, VoxelSource};
 
 use serde::{Deserialize, Serialize};
 

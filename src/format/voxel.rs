@@ -56,6 +56,35 @@ pub fn morton_decode(m: u64) -> [u32; 3] {
     [compact(m), compact(m >> 1), compact(m >> 2)]
 }
 
+/// One node of an adaptive voxel source: a leaf at any level, or an internal node that
+/// carries a contour (spec §6).
+///
+/// A source yields nodes in depth-first pre-order, children in ascending child index,
+/// i.e. sorted by `(code << 3·(depth − level), level)`, each at most once. Leaves may sit
+/// at any level `1..=depth`; nothing may lie inside a leaf. An internal node needs at
+/// least one descendant leaf and appears only to give its contour: internal nodes
+/// without one are implied by their descendants and may be left out.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SourceNode {
+    /// Levels below the root, `1..=depth` (the root carries no contour: contours are
+    /// stored with the parent).
+    pub level: u32,
+    /// Morton code of the node at its level (`3·level` bits).
+    pub code: u64,
+    /// The attributes of a leaf; `None` for an internal node, whose stored value the
+    /// builder filters from its children.
+    pub leaf: Option<Attributes>,
+    /// The node's contour word (§6.1), or `None`.
+    pub contour: Option<u32>,
+}
+
+impl SourceNode {
+    /// A leaf at the source's full depth, without contour.
+    pub fn from_leaf(depth: u32, v: LeafVoxel) -> Self {
+        Self { level: depth, code: v.morton, leaf: Some(v.attr), contour: None }
+    }
+}
+
 /// Anything that yields occupied voxels at a fixed depth.
 pub trait VoxelSource {
     /// Levels below the root; voxels have integer coordinates in `0..2^depth`.
@@ -63,6 +92,17 @@ pub trait VoxelSource {
     /// Visit every occupied voxel exactly once, in strictly increasing Morton order.
     /// The builder checks the order and fails with [`BuildError::Unsorted`] otherwise.
     fn visit(&self, sink: &mut dyn FnMut(LeafVoxel) -> Result<(), BuildError>) -> Result<(), BuildError>;
+    /// Visit the source as adaptive nodes ([`SourceNode`], pre-order); what the builder
+    /// reads. By default every voxel of [`VoxelSource::visit`] is a leaf at full depth.
+    /// Sources with leaves above full depth or with contours override this; their
+    /// [`VoxelSource::visit`] then yields the full-depth leaves only (or nothing).
+    fn visit_nodes(
+        &self,
+        sink: &mut dyn FnMut(SourceNode) -> Result<(), BuildError>,
+    ) -> Result<(), BuildError> {
+        let depth = self.depth();
+        self.visit(&mut |v| sink(SourceNode::from_leaf(depth, v)))
+    }
 }
 
 /// A voxel set held in memory; sorts and de-duplicates (last write wins) on creation.
