@@ -2,13 +2,17 @@
 //!
 //! # Passes
 //!
-//! The source is visited **twice**; it must yield the same voxels both times (checked:
-//! [`BuildError::Source`]). Buffer an expensive source in a [`super::VoxelSet`] if needed.
+//! The source is read through [`VoxelSource::visit_nodes`]: leaves at any level and
+//! internal nodes that carry a contour, in pre-order. It is visited **twice**; it must
+//! yield the same nodes both times (checked: [`BuildError::Source`]). Buffer an expensive
+//! source in a [`super::VoxelSet`] if needed.
 //!
-//! 1. **Topology** (streaming, bottom-up): the sorted leaf stream is folded level by level
-//!    with one open node per level. Closing a node appends it to its level's arrays
-//!    (valid mask, index of its first child in the level below, number of internal
-//!    descendants). Children of a node are therefore contiguous in the level below.
+//! 1. **Topology** (streaming, bottom-up): the sorted node stream is folded level by level
+//!    with one open node per level; a node arriving at level L first closes the open
+//!    nodes at L and below (earlier subtrees). Closing a node appends it to its level's
+//!    arrays (valid, non-leaf and contour masks, index of its first internal child in the
+//!    level below, number of internal descendants). Internal children of a node are
+//!    therefore contiguous in the level below.
 //! 2. **Layout**: sibling groups are placed with the page padding rule (§4.4) into the
 //!    node areas of blocks; descriptors are written and pointers patched when the child
 //!    group is placed. Every descriptor's absolute dword index is remembered per node.
@@ -18,7 +22,16 @@
 //! 4. **Attributes** (second pass over the source): the same bottom-up fold, now with
 //!    attributes and only O(depth) state. When a node closes, its children's values
 //!    (leaves from the source, internal children filtered) are written straight into the
-//!    output at the place its PaletteNode (or compact base) names.
+//!    output at the place its PaletteNode (or compact base) names, and its children's
+//!    contour words where its y word points.
+//!
+//! # Contours
+//!
+//! A node's contourMask goes into its y word during layout; assembly appends each
+//! block's contour words in slot 0 (type 6) right after the AttachInfos, in address
+//! order of their descriptors, sets `y = ((first word − n) << 8) | contourMask` (§4.5)
+//! and puts the attribute data (slot 1) after them, at an even dword. Without any
+//! contour, slot 0 is void and every y is 0.
 //!
 //! # Layout rule
 //!
@@ -63,12 +76,15 @@ use super::block::{
     block_info_words, chain, place_group, round_up, write_page_headers, ATTACH_DATA_OFS, NODE_ALIGN,
 };
 use super::descriptor::{encode_x, pointer_kind, PointerKind};
-use super::voxel::{Attributes, LeafVoxel};
+use super::voxel::{Attributes, SourceNode};
 use super::{
     AttributeMode, BlockRange, BuildError, CompactAttributes, Cube, Octree, OctreeStats, VoxelSource,
     MAX_DEPTH,
 };
-use crate::constants::{ATTACH_SLOT_ATTRIB, ATTACH_TYPE_PALETTE, ATTACH_TYPE_VOID, PAGE_DWORDS};
+use crate::constants::{
+    ATTACH_SLOT_ATTRIB, ATTACH_TYPE_CONTOUR, ATTACH_TYPE_PALETTE, ATTACH_TYPE_VOID, DESC_CONTOUR_PTR_SHIFT,
+    PAGE_DWORDS,
+};
 use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
 
@@ -143,7 +159,10 @@ pub fn build(source: &dyn VoxelSource, options: &BuildOptions) -> Result<Octree,
 #[derive(Default)]
 struct Level {
     valid: Vec<u8>,
-    /// Index of the first child in the level below (or among the leaves).
+    non_leaf: Vec<u8>,
+    /// Children with a contour word (the descriptor's contourMask).
+    contour: Vec<u8>,
+    /// Index of the first internal child in the level below (0 when there is none).
     first: Vec<u32>,
     /// Number of internal descendants (saturating).
     desc: Vec<u32>,
@@ -154,23 +173,69 @@ struct Topology {
     /// Levels 0 (root) ..= depth − 1.
     levels: Vec<Level>,
     leaves: u64,
+    contours: u64,
 }
+
+/// No internal child yet.
+const NO_FIRST: u32 = u32::MAX;
 
 /// The bottom-up fold shared by both passes: one open node per level.
 #[derive(Clone, Copy)]
 struct Open<R> {
     code: u64,
     valid: u8,
+    non_leaf: u8,
+    contour_mask: u8,
     count: u8,
+    /// Opened by an internal [`SourceNode`] before any child arrived.
+    header: bool,
+    /// The node's own contour (from its header), passed to its parent on closing.
+    own_contour: Option<u32>,
     first: u32,
     desc: u32,
     recs: [R; 8],
+    /// Contour words of the children with one, in child order.
+    contours: [u32; 8],
 }
 
 impl<R: Copy + Default> Open<R> {
     fn empty() -> Self {
-        Self { code: 0, valid: 0, count: 0, first: 0, desc: 0, recs: [R::default(); 8] }
+        Self {
+            code: 0,
+            valid: 0,
+            non_leaf: 0,
+            contour_mask: 0,
+            count: 0,
+            header: false,
+            own_contour: None,
+            first: NO_FIRST,
+            desc: 0,
+            recs: [R::default(); 8],
+            contours: [0; 8],
+        }
     }
+    fn is_open(&self) -> bool {
+        self.count > 0 || self.header
+    }
+    /// The contour words of the children, in child order.
+    fn contour_words(&self) -> &[u32] {
+        &self.contours[..self.contour_mask.count_ones() as usize]
+    }
+}
+
+/// One child as the fold adds it to its parent.
+#[derive(Clone, Copy)]
+struct Child<R> {
+    /// Level of the child and its Morton code at that level.
+    level: usize,
+    code: u64,
+    rec: R,
+    /// Internal descendants of the child, itself included (0 for a leaf).
+    desc: u32,
+    /// Index of an internal child within its level.
+    index: u32,
+    internal: bool,
+    contour: Option<u32>,
 }
 
 /// What happens when a node closes, per pass.
@@ -191,80 +256,150 @@ impl<F: Fold> Folder<F> {
         Self { fold, open: vec![Open::empty(); depth] }
     }
 
-    /// Add a child (at level `level`, code `code`, index `index` in its level) to its
-    /// parent at `level − 1`, closing the previous parent when the code changes.
-    fn push_child(
-        &mut self,
-        level: usize,
-        code: u64,
-        rec: F::Rec,
-        desc: u32,
-        index: u32,
-    ) -> Result<(), BuildError> {
-        let p = level - 1;
-        let pcode = code >> 3;
-        if self.open[p].count > 0 && self.open[p].code != pcode {
+    /// Feed one source node: close the open nodes of earlier subtrees at its level and
+    /// below, then open it (internal) or add it to its parent (leaf).
+    fn node(&mut self, n: &SourceNode, rec: F::Rec) -> Result<(), BuildError> {
+        let level = n.level as usize;
+        self.close_from(level)?;
+        match n.leaf {
+            Some(_) => self.push_child(Child {
+                level,
+                code: n.code,
+                rec,
+                desc: 0,
+                index: 0,
+                internal: false,
+                contour: n.contour,
+            }),
+            None => {
+                // Internal: its children arrive next and find it open at its level.
+                let o = &mut self.open[level];
+                o.code = n.code;
+                o.header = true;
+                o.own_contour = n.contour;
+                Ok(())
+            }
+        }
+    }
+
+    /// Add a child to its parent at `level − 1`, closing the previous parent when the
+    /// code changes.
+    fn push_child(&mut self, ch: Child<F::Rec>) -> Result<(), BuildError> {
+        let p = ch.level - 1;
+        let pcode = ch.code >> 3;
+        if self.open[p].is_open() && self.open[p].code != pcode {
             self.close(p)?;
         }
         let o = &mut self.open[p];
-        if o.count == 0 {
-            o.code = pcode;
-            o.first = index;
-            o.valid = 0;
-            o.desc = 0;
+        o.code = pcode;
+        let bit = 1u8 << (ch.code & 7);
+        if o.valid & bit != 0 {
+            return Err(BuildError::Source(format!(
+                "voxel {:#x} at level {} is given twice (a node lies inside a leaf)",
+                ch.code, ch.level
+            )));
         }
-        o.valid |= 1 << (code & 7);
-        o.recs[o.count as usize] = rec;
+        o.valid |= bit;
+        if ch.internal {
+            o.non_leaf |= bit;
+            if o.first == NO_FIRST {
+                o.first = ch.index;
+            }
+        }
+        if let Some(w) = ch.contour {
+            o.contours[o.contour_mask.count_ones() as usize] = w;
+            o.contour_mask |= bit;
+        }
+        o.recs[o.count as usize] = ch.rec;
         o.count += 1;
-        o.desc = o.desc.saturating_add(desc);
+        o.desc = o.desc.saturating_add(ch.desc);
         Ok(())
     }
 
     fn close(&mut self, p: usize) -> Result<(), BuildError> {
         let o = std::mem::replace(&mut self.open[p], Open::empty());
+        if o.count == 0 {
+            return Err(BuildError::Source(format!(
+                "internal node {:#x} at level {p} has no descendant leaf",
+                o.code
+            )));
+        }
         let (rec, index) = self.fold.close(p, &o)?;
         if p > 0 {
-            self.push_child(p, o.code, rec, o.desc.saturating_add(1), index)?;
+            self.push_child(Child {
+                level: p,
+                code: o.code,
+                rec,
+                desc: o.desc.saturating_add(1),
+                index,
+                internal: true,
+                contour: o.own_contour,
+            })?;
+        }
+        Ok(())
+    }
+
+    /// Close the open nodes at levels `from` and deeper, deepest first.
+    fn close_from(&mut self, from: usize) -> Result<(), BuildError> {
+        for p in (from..self.open.len()).rev() {
+            if self.open[p].is_open() {
+                self.close(p)?;
+            }
         }
         Ok(())
     }
 
     /// Close every open node, deepest first.
     fn finish(&mut self) -> Result<(), BuildError> {
-        for p in (0..self.open.len()).rev() {
-            if self.open[p].count > 0 {
-                self.close(p)?;
-            }
-        }
-        Ok(())
+        self.close_from(0)
     }
 }
 
-/// Streams the source with the order and range checks of both passes.
+/// Counts of a source pass.
+#[derive(Clone, Copy, Default, PartialEq)]
+struct Streamed {
+    leaves: u64,
+    contours: u64,
+}
+
+/// Streams the source's nodes with the order and range checks of both passes. Nodes are
+/// ordered by `(code << 3·(depth − level), level)`; an internal node at full depth is
+/// rejected.
 fn stream(
     source: &dyn VoxelSource,
     depth: u32,
-    f: &mut dyn FnMut(LeafVoxel, u32) -> Result<(), BuildError>,
-) -> Result<u64, BuildError> {
-    let limit = 1u64 << (3 * depth);
-    let mut prev: Option<u64> = None;
-    let mut count = 0u64;
-    source.visit(&mut |v: LeafVoxel| {
+    f: &mut dyn FnMut(&SourceNode) -> Result<(), BuildError>,
+) -> Result<Streamed, BuildError> {
+    let mut prev: Option<(u64, u32)> = None;
+    let mut counts = Streamed::default();
+    source.visit_nodes(&mut |n: SourceNode| {
+        if n.level == 0 || n.level > depth || (n.leaf.is_none() && n.level == depth) {
+            return Err(BuildError::Source(format!(
+                "node {:#x} at level {} of a depth-{depth} source ({})",
+                n.code,
+                n.level,
+                if n.leaf.is_some() { "leaf" } else { "internal" }
+            )));
+        }
+        if n.code >> (3 * n.level) != 0 {
+            return Err(BuildError::OutOfRange(n.code, n.level));
+        }
+        let key = (n.code << (3 * (depth - n.level)), n.level);
         if let Some(p) = prev {
-            if v.morton <= p {
-                return Err(BuildError::Unsorted(v.morton, p));
+            if key <= p {
+                return Err(BuildError::Unsorted(key.0, p.0));
             }
         }
-        if v.morton >= limit {
-            return Err(BuildError::OutOfRange(v.morton, depth));
+        prev = Some(key);
+        if n.leaf.is_some() {
+            counts.leaves += 1;
         }
-        prev = Some(v.morton);
-        let index =
-            u32::try_from(count).map_err(|_| BuildError::Limit("more than 2^32 leaf voxels".into()))?;
-        count += 1;
-        f(v, index)
+        if n.contour.is_some() {
+            counts.contours += 1;
+        }
+        f(&n)
     })?;
-    Ok(count)
+    Ok(counts)
 }
 
 struct TopoFold {
@@ -275,9 +410,12 @@ impl Fold for TopoFold {
     type Rec = ();
     fn close(&mut self, p: usize, o: &Open<()>) -> Result<((), u32), BuildError> {
         let lvl = &mut self.levels[p];
-        let index = lvl.valid.len() as u32;
+        let index = u32::try_from(lvl.valid.len())
+            .map_err(|_| BuildError::Limit(format!("more than 2^32 nodes at level {p}")))?;
         lvl.valid.push(o.valid);
-        lvl.first.push(o.first);
+        lvl.non_leaf.push(o.non_leaf);
+        lvl.contour.push(o.contour_mask);
+        lvl.first.push(if o.first == NO_FIRST { 0 } else { o.first });
         lvl.desc.push(o.desc);
         Ok(((), index))
     }
@@ -286,12 +424,12 @@ impl Fold for TopoFold {
 fn gather_topology(source: &dyn VoxelSource, depth: u32) -> Result<Topology, BuildError> {
     let d = depth as usize;
     let mut folder = Folder::new(TopoFold { levels: (0..d).map(|_| Level::default()).collect() }, d);
-    let leaves = stream(source, depth, &mut |v, index| folder.push_child(d, v.morton, (), 0, index))?;
-    if leaves == 0 {
+    let counts = stream(source, depth, &mut |n| folder.node(n, ()))?;
+    if counts.leaves == 0 {
         return Err(BuildError::Empty);
     }
     folder.finish()?;
-    Ok(Topology { depth, levels: folder.fold.levels, leaves })
+    Ok(Topology { depth, levels: folder.fold.levels, leaves: counts.leaves, contours: counts.contours })
 }
 
 // ---------------------------------------------------------------------------------------
@@ -328,6 +466,8 @@ struct Area {
     is_desc: Vec<u64>,
     /// Palette value dwords (2 per valid child of every descriptor).
     values: u64,
+    /// Contour words (one per contourMask bit of every descriptor).
+    contours: u64,
 }
 
 impl Area {
@@ -352,6 +492,7 @@ struct Layout {
     pos: Vec<Vec<u32>>,
     stats: OctreeStats,
     palette: bool,
+    contours: bool,
 }
 
 struct Writer<'a> {
@@ -393,17 +534,20 @@ impl Writer<'_> {
     fn place(&mut self, it: Item, out: &mut Vec<(Item, bool)>) -> Result<(), BuildError> {
         let topo = self.topo;
         let lvl = &topo.levels[it.level as usize];
-        let leaf_parents = it.level + 1 == topo.depth;
         let num = it.num as usize;
         let first = it.first as usize;
 
-        // Decide which members keep their subtree here, and which need a far slot.
+        // Decide which members keep their subtree here, and which need a far slot
+        // (members whose children are all leaves need neither).
         let mut stays = [true; 8];
         let mut reserve = [false; 8];
-        if !leaf_parents {
+        {
             let mut used = self.o as u64 + 2 * num as u64 + 2;
             let mut prefix = 0u64;
             for k in 0..num {
+                if lvl.non_leaf[first + k] == 0 {
+                    continue;
+                }
                 let desc = lvl.desc[first + k];
                 let soft = soft_estimate(desc);
                 stays[k] = it.whole || used + soft <= self.budget as u64;
@@ -433,15 +577,18 @@ impl Writer<'_> {
         let mut slot = start + 2 * it.num;
         for k in 0..num {
             let j = first + k;
-            let valid = lvl.valid[j];
+            let (valid, non_leaf, contour) = (lvl.valid[j], lvl.non_leaf[j], lvl.contour[j]);
             let pos = start + 2 * k as u32;
-            self.cur.node[pos as usize] = encode_x(0, valid, if leaf_parents { 0 } else { valid });
+            self.cur.node[pos as usize] = encode_x(0, valid, non_leaf);
+            // y holds the contourMask now; assembly adds the contour pointer.
+            self.cur.node[pos as usize + 1] = contour as u32;
             self.cur.mark(pos / 2);
             self.cur.values += 2 * valid.count_ones() as u64;
+            self.cur.contours += contour.count_ones() as u64;
             let abs = self.cur.start as u64 + pos as u64;
             self.pos[it.level as usize][j] = u32::try_from(abs).map_err(|_| limit("the octree"))?;
             self.stats.nodes += 1;
-            if !leaf_parents {
+            if non_leaf != 0 {
                 let my_slot = reserve[k].then(|| {
                     slot += 2;
                     slot - 2
@@ -449,7 +596,7 @@ impl Writer<'_> {
                 let child = Item {
                     level: it.level + 1,
                     first: lvl.first[j],
-                    num: valid.count_ones(),
+                    num: non_leaf.count_ones(),
                     parent: Some(ParentRef { block: self.cur_block(), n: pos, slot: my_slot }),
                     whole: stays[k],
                 };
@@ -509,7 +656,9 @@ impl Writer<'_> {
         self.stats.topology_bytes += 4 * bio as u64;
         let attr = if self.palette { round_up_u64(bio as u64 / 2 + area.values, 2) } else { 0 };
         self.stats.attribute_bytes += 4 * attr;
-        let len = bio as u64 + ATTACH_DATA_OFS as u64 + attr;
+        self.stats.contours += area.contours;
+        self.stats.contour_bytes += 4 * area.contours;
+        let len = bio as u64 + ATTACH_DATA_OFS as u64 + round_up_u64(area.contours, 2) + attr;
         self.total = area.start as u64 + len;
         self.areas.push(area);
         let next = round_up_u64(self.total, PAGE_DWORDS as u64);
@@ -525,6 +674,7 @@ fn round_up_u64(v: u64, a: u64) -> u64 {
 
 fn layout(topo: Topology, budget: u32, palette: bool) -> Result<Layout, BuildError> {
     let pos = topo.levels.iter().map(|l| vec![0u32; l.valid.len()]).collect();
+    let contours = topo.contours > 0;
     let mut w = Writer {
         topo: &topo,
         budget,
@@ -565,7 +715,15 @@ fn layout(topo: Topology, budget: u32, palette: bool) -> Result<Layout, BuildErr
         w.finish_block()?;
     }
     w.stats.blocks = w.areas.len() as u64;
-    Ok(Layout { depth: topo.depth, areas: w.areas, total: w.total, pos: w.pos, stats: w.stats, palette })
+    Ok(Layout {
+        depth: topo.depth,
+        areas: w.areas,
+        total: w.total,
+        pos: w.pos,
+        stats: w.stats,
+        palette,
+        contours,
+    })
 }
 
 // ---------------------------------------------------------------------------------------
@@ -596,20 +754,36 @@ fn assemble(laid: Layout, options: &BuildOptions) -> Result<Building, BuildError
         let bi = s + bio;
         words[bi..bi + 4].copy_from_slice(&block_info_words(bio as u32));
         let q = bio as u64 / 2;
-        let data = ATTACH_DATA_OFS;
+        // Slot 0: contour words (§4.5), then slot 1: attributes; slot 2 (AO) is void.
+        let cdata = ATTACH_DATA_OFS;
+        let clen = round_up_u64(area.contours, 2) as u32;
+        let data = cdata + clen;
         let attr_len = if laid.palette { round_up_u64(q + area.values, 2) as u32 } else { 0 };
         let attr_kind = if laid.palette { ATTACH_TYPE_PALETTE } else { ATTACH_TYPE_VOID };
-        // Slot 0 (contour) and slot 2 (AO) are void; their pointers name empty ranges.
-        let infos = [ATTACH_TYPE_VOID, data, attr_kind, data, ATTACH_TYPE_VOID, data + attr_len];
+        let contour_kind = if laid.contours { ATTACH_TYPE_CONTOUR } else { ATTACH_TYPE_VOID };
+        let infos = [contour_kind, cdata, attr_kind, data, ATTACH_TYPE_VOID, data + attr_len];
         words[bi + 4..bi + 10].copy_from_slice(&infos);
         let ad = bi + data as usize;
-        // Values follow the PaletteNodes in address order of their descriptors.
+        // Values follow the PaletteNodes, and contour words follow each other, in address
+        // order of their descriptors.
         let mut voff = q;
+        let mut coff = bio as u64 + cdata as u64;
         for slot in 0..q as u32 {
             if !area.is_desc(slot) {
                 continue;
             }
             let valid = (area.node[2 * slot as usize] >> 8) as u8;
+            let cmask = area.node[2 * slot as usize + 1] as u8;
+            if cmask != 0 {
+                let rel = coff - 2 * slot as u64;
+                if rel > 0xFF_FFFF {
+                    return Err(BuildError::Limit(format!(
+                        "contour pointer {rel} exceeds 24 bits; use a smaller block_dwords"
+                    )));
+                }
+                words[s + 2 * slot as usize + 1] = (rel as u32) << DESC_CONTOUR_PTR_SHIFT | cmask as u32;
+                coff += cmask.count_ones() as u64;
+            }
             if laid.palette {
                 if voff > MAX_PALETTE_PTR as u64 {
                     return Err(BuildError::Limit(format!(
@@ -625,6 +799,7 @@ fn assemble(laid: Layout, options: &BuildOptions) -> Result<Building, BuildError
             }
         }
         let len = (bio + data as usize + attr_len as usize) as u32;
+        debug_assert_eq!(coff, bio as u64 + cdata as u64 + area.contours);
         blocks.push(BlockRange { start: area.start, len });
     }
     let mut stats = laid.stats;
@@ -643,7 +818,7 @@ fn assemble(laid: Layout, options: &BuildOptions) -> Result<Building, BuildError
         cube: options.cube,
         attributes: options.attributes,
         compact,
-        has_contours: false,
+        has_contours: laid.contours,
         stats,
         source: options.source_name.clone(),
         build_options: String::new(),
@@ -737,9 +912,15 @@ impl<R: Record> Fold for AttrFold<'_, R> {
         let index = self.next[p];
         self.next[p] += 1;
         let n = *self.b.pos[p].get(index as usize).ok_or_else(changed)?;
-        if (self.b.tree.words[n as usize] >> 8) as u8 != o.valid {
+        let words = &mut self.b.tree.words;
+        let (x, y) = (words[n as usize], words[n as usize + 1]);
+        if (x >> 8) as u8 != o.valid || x as u8 != o.non_leaf || y as u8 != o.contour_mask {
             return Err(changed());
         }
+        // The contour words of the children, where the descriptor's y points (§2.3).
+        let c0 = n as usize + (y >> DESC_CONTOUR_PTR_SHIFT) as usize;
+        let cw = o.contour_words();
+        words[c0..c0 + cw.len()].copy_from_slice(cw);
         let children = &o.recs[..o.count as usize];
         R::write(children, &mut self.b.tree, n)?;
         Ok((R::filter(children), index))
@@ -751,12 +932,14 @@ fn fill_attributes<R: Record>(source: &dyn VoxelSource, b: &mut Building) -> Res
     let d = depth as usize;
     let fold: AttrFold<R> = AttrFold { b, next: vec![0; d], _rec: std::marker::PhantomData };
     let mut folder = Folder::new(fold, d);
-    let leaves = stream(source, depth, &mut |v, index| {
-        folder.push_child(d, v.morton, R::from_source(&v.attr), 0, index)
+    let counts = stream(source, depth, &mut |n| {
+        let rec = n.leaf.as_ref().map(R::from_source).unwrap_or_default();
+        folder.node(n, rec)
     })?;
     folder.finish()?;
     let fold = folder.fold;
-    if leaves != fold.b.tree.stats.leaves
+    if counts.leaves != fold.b.tree.stats.leaves
+        || counts.contours != fold.b.tree.stats.contours
         || fold.next.iter().zip(&fold.b.pos).any(|(&n, p)| n as usize != p.len())
     {
         return Err(changed());

@@ -96,11 +96,15 @@ pub enum ValidateError {
     Garbage(u32),
     #[error("attribute of child {1} of the descriptor at dword {0}: {2}")]
     Attribute(u32, u32, &'static str),
+    #[error("contour words of the descriptor at dword {0} lie outside its block's contour data")]
+    Contour(u32),
 }
 
 struct BlockGeom {
     start: u32,
     bio: u32,
+    /// Absolute dword range of the contour data (slot 0), empty when void.
+    contours: std::ops::Range<u32>,
 }
 
 impl Octree {
@@ -129,8 +133,7 @@ impl Octree {
 
     /// The contour word of child `c` of the descriptor at dword `n` (§2.3):
     /// `words[n + (y >> 8) + popc(contourMask & ((1 << c) − 1))]`, read through the
-    /// shifted y as the ray cast does. `None` when the child has no contour. The builder
-    /// writes no contours yet (y = 0), so this returns `None` on its trees.
+    /// shifted y as the ray cast does. `None` when the child has no contour.
     pub fn contour_word(&self, n: u32, c: u32) -> Result<Option<u32>, WalkError> {
         let y = *self.words.get(n as usize + 1).ok_or(WalkError::OutOfBounds(n))?;
         let m = y << (7 - (c & 7));
@@ -286,6 +289,7 @@ impl Octree {
             },
             &[ATTACH_TYPE_VOID, ATTACH_TYPE_AO],
         ];
+        let mut ptrs = [0u32; 3];
         for (s, kinds) in allowed.iter().enumerate() {
             let kind = words[bi + 4 + 2 * s];
             let ptr = words[bi + 5 + 2 * s] as i32;
@@ -295,8 +299,19 @@ impl Octree {
             if ptr < ATTACH_DATA_OFS as i32 || ptr % 2 != 0 || bio as i64 + ptr as i64 > len as i64 {
                 return Err(bad(format!("slot {s} data pointer {ptr} is outside the block or odd")));
             }
+            ptrs[s] = ptr as u32;
         }
-        Ok(BlockGeom { start, bio })
+        // Contour data runs from its pointer to the next slot's data (slot order, §4.5).
+        let contour = words[bi + 4] == ATTACH_TYPE_CONTOUR;
+        if contour != self.has_contours {
+            return Err(bad(format!("slot 0 has type {} but has_contours is {}", words[bi + 4], self.has_contours)));
+        }
+        let c0 = start + bio + ptrs[0];
+        let c1 = if contour { start + bio + ptrs[1] } else { c0 };
+        if c1 < c0 {
+            return Err(bad("contour data ends before it starts".into()));
+        }
+        Ok(BlockGeom { start, bio, contours: c0..c1 })
     }
 
     fn check_descriptor(
@@ -346,6 +361,17 @@ impl Octree {
         }
         if !self.has_contours && y != 0 {
             return Err(inv("y is not 0 without contours"));
+        }
+        let cmask = y as u8;
+        if cmask == 0 && y != 0 {
+            return Err(inv("a contour pointer without contourMask"));
+        }
+        if cmask != 0 {
+            let first = n as u64 + (y >> 8) as u64;
+            let end = first + cmask.count_ones() as u64;
+            if first < g.contours.start as u64 || end > g.contours.end as u64 {
+                return Err(ValidateError::Contour(n));
+            }
         }
         if non_leaf == 0 {
             if x >> 16 != 0 {
