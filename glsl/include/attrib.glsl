@@ -93,7 +93,20 @@ bool esvo_compact_lookup(uint node, uint c, out vec3 srgb, out vec3 normal) {
     return true;
 }
 
-// Albedo (linear) and stored normal of a hit; `fallback_normal` and grey when none is stored.
+// Unnormalised normal of child c's contour (§6.2: shift the whole word), or vec3(0) when
+// the child has none. Only called when the octree has contours (y is 0 otherwise, but
+// readers must not rely on that, §2.2).
+vec3 esvo_contour_normal(uint node, uint c) {
+    uint y = esvo_word(node + 1u);
+    uint m = y << (7u - c);
+    if ((m & 0x80u) == 0u) return vec3(0.0);
+    uint w = esvo_word(node + (y >> DESC_CONTOUR_PTR_SHIFT) + uint(bitCount(m & 0x7Fu)));
+    return vec3(float(int(w << 14u)), float(int(w << 20u)), float(int(w << 26u)));
+}
+
+// Albedo (linear) and normal of a hit: the contour's normal where the voxel has a contour
+// (the surface the hit lies on), else the stored one; `fallback_normal` and grey when
+// nothing is stored.
 void fetch_attributes(uint node, uint c, vec3 fallback_normal, out vec3 albedo, out vec3 normal) {
     albedo = vec3(0.8);
     normal = fallback_normal;
@@ -109,6 +122,10 @@ void fetch_attributes(uint node, uint c, vec3 fallback_normal, out vec3 albedo, 
             albedo = srgb_to_linear(srgb);
             normal = n;
         }
+    }
+    if (frame.records_addr.w != 0u) {
+        vec3 cn = esvo_contour_normal(node, c);
+        if (cn != vec3(0.0)) normal = normalize(cn);
     }
 }
 vec3 shading_normal(uint node, uint c, vec3 fallback_normal) {

@@ -17,7 +17,7 @@ layout(std140, binding = 0) uniform Frame {
     uvec4 size;         // x: width, y: height, z: primary ray count, w: AO rays per pixel
     uvec4 mode;         // x: shading mode, y: attribute mode, z: frame seed, w: root dword
     uvec4 words_addr;   // xy: node buffer address; zw: compact base array address
-    uvec4 records_addr; // xy: compact record array address; z: beam pass on (1) / off (0)
+    uvec4 records_addr; // xy: compact record array address; z: beam pass on (1) / off (0); w: contours on (1)
 } frame;
 
 #define SHADING_FULL 0u

@@ -16,6 +16,7 @@ const SECONDARY_OFFSET_INTERNAL: f32 = 1.0;
 /// of a sloped voxel surface.
 const SECONDARY_OFFSET_NORMAL: f32 = 1.5;
 use crate::format::attrib::decode_compact;
+use crate::format::contour::decode_contour;
 use crate::format::block::lookup_palette_decoded;
 use crate::format::raycast::{cast_ray, CastOptions, CastResult, Ray, RaycastError};
 use crate::format::{AttributeMode, Octree};
@@ -59,8 +60,22 @@ pub fn entered_face(ray: &Ray, r: &CastResult) -> u32 {
     (a * 2 + u32::from(d[a as usize] > 0.0)) as u32
 }
 
-/// Albedo (linear) and unit normal of a hit, as `fetch_attributes` in `attrib.glsl`.
+/// Albedo (linear) and unit normal of a hit, as `fetch_attributes` in `attrib.glsl`: the
+/// contour's normal where the hit voxel has a contour, else the stored normal.
 pub fn attributes(octree: &Octree, node: u32, child: u32, fallback: Vec3) -> (Vec3, Vec3) {
+    let (albedo, normal) = stored_attributes(octree, node, child, fallback);
+    if octree.has_contours {
+        if let Ok(Some(w)) = octree.contour_word(node, child) {
+            let n = Vec3::from(decode_contour(w).normal);
+            if n != Vec3::ZERO {
+                return (albedo, n.normalize());
+            }
+        }
+    }
+    (albedo, normal)
+}
+
+fn stored_attributes(octree: &Octree, node: u32, child: u32, fallback: Vec3) -> (Vec3, Vec3) {
     let grey = (Vec3::splat(0.8), fallback);
     match octree.attributes {
         AttributeMode::Palette => match lookup_palette_decoded(&octree.words, node, child) {

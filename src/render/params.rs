@@ -28,7 +28,8 @@ pub struct FrameParams {
     pub mode: [u32; 4],
     /// xy: node buffer device address; zw: compact base array address.
     pub words_addr: [u32; 4],
-    /// xy: compact record array address.
+    /// xy: compact record array address; z: beam pass on (1) / off (0); w: the octree
+    /// has contours (1): shading uses their normals.
     pub records_addr: [u32; 4],
 }
 

@@ -318,7 +318,7 @@ impl Renderer {
         let [c, d] = address_words(base);
         let [e, f] = address_words(records);
         p.words_addr = [a, b, c, d];
-        p.records_addr = [e, f, u32::from(settings.beam), 0];
+        p.records_addr = [e, f, u32::from(settings.beam), u32::from(scene.has_contours())];
         Ok(p)
     }
 

@@ -10,6 +10,7 @@
 pub mod descent;
 pub mod scenes;
 pub mod shape;
+pub mod tessellate;
 
 use crate::format::{Cube, VoxelSource, MAX_DEPTH};
 
@@ -54,6 +55,11 @@ pub trait Scene: VoxelSource + Send + Sync {
     /// A camera from which the scene looks as intended.
     fn camera(&self) -> Camera {
         Camera::overview(self.cube())
+    }
+    /// The scene as a world-space triangle mesh (a fixed model: features sized for this
+    /// scene's depth, see [`tessellate`]); `None` for scenes defined voxel by voxel.
+    fn mesh(&self) -> Option<crate::voxelize::Mesh> {
+        None
     }
 }
 

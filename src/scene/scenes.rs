@@ -38,6 +38,13 @@ impl Scene for SurfaceScene {
     fn camera(&self) -> Camera {
         self.camera.unwrap_or_else(|| Camera::overview(self.cube))
     }
+    fn mesh(&self) -> Option<crate::voxelize::Mesh> {
+        let mut tris = Vec::new();
+        for s in &self.union.shapes {
+            s.tessellate(&mut tris);
+        }
+        Some(super::tessellate::to_world(tris, self.cube))
+    }
 }
 
 // ---------------------------------------------------------------------------------------
@@ -276,6 +283,9 @@ impl Scene for DefaultScene {
     }
     fn camera(&self) -> Camera {
         self.inner.camera()
+    }
+    fn mesh(&self) -> Option<crate::voxelize::Mesh> {
+        self.inner.mesh()
     }
 }
 

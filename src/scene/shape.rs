@@ -10,8 +10,8 @@ use crate::format::Attributes;
 /// A point or vector in grid-normalised coordinates.
 pub type V3 = [f64; 3];
 
-/// A solid shape of a scene.
-pub trait Shape: Send + Sync {
+/// A solid shape of a scene; it can also give its surface as triangles.
+pub trait Shape: Send + Sync + super::tessellate::Tessellate {
     /// `(meets_inside, meets_outside)` for the box `[lo, hi]`.
     fn classify(&self, lo: V3, hi: V3) -> (bool, bool);
     /// Attributes of the surface voxel centred at `p` with edge `e`.
