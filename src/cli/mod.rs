@@ -103,4 +103,19 @@ impl esvo::format::VoxelSource for WithProgress<'_> {
         self.bar.set_position(n);
         res
     }
+    fn visit_nodes(
+        &self,
+        sink: &mut dyn FnMut(esvo::format::SourceNode) -> Result<(), esvo::format::BuildError>,
+    ) -> Result<(), esvo::format::BuildError> {
+        let mut n = 0u64;
+        let res = self.inner.visit_nodes(&mut |v| {
+            n += 1;
+            if n % 65536 == 0 {
+                self.bar.set_position(n);
+            }
+            sink(v)
+        });
+        self.bar.set_position(n);
+        res
+    }
 }

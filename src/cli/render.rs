@@ -129,7 +129,7 @@ pub fn load_scene(args: &SceneArgs) -> anyhow::Result<(Octree, Camera)> {
             Ok(scene) if scene.cube() == octree.cube => scene.camera(),
             _ => esvo::scene::Camera::overview(octree.cube),
         };
-        return Ok((octree, to_camera(&cam)));
+        return Ok((octree, cam.into()));
     }
     let name = args.scene.as_deref().unwrap_or("default");
     let entry = esvo::scene::entry(name)?;
@@ -151,11 +151,7 @@ pub fn load_scene(args: &SceneArgs) -> anyhow::Result<(Octree, Camera)> {
     let built = format::build(&super::WithProgress { inner: scene.as_ref(), bar: &bar }, &options);
     bar.finish_and_clear();
     let octree = built.with_context(|| format!("scene '{name}': build failed"))?;
-    Ok((octree, to_camera(&scene.camera())))
-}
-
-fn to_camera(c: &esvo::scene::Camera) -> Camera {
-    Camera { eye: c.eye.into(), target: c.target.into(), up: c.up.into(), fov_deg: c.fov_deg }
+    Ok((octree, scene.camera().into()))
 }
 
 pub fn gpu_context(global: &super::Global) -> anyhow::Result<GpuContext> {

@@ -27,6 +27,12 @@ pub struct Camera {
     pub fov_deg: f32,
 }
 
+impl From<crate::scene::Camera> for Camera {
+    fn from(c: crate::scene::Camera) -> Self {
+        Camera { eye: c.eye.into(), target: c.target.into(), up: c.up.into(), fov_deg: c.fov_deg }
+    }
+}
+
 impl Camera {
     pub fn new(eye: Vec3, target: Vec3) -> Self {
         Self { eye, target, up: Vec3::Y, fov_deg: 60.0 }
