@@ -40,12 +40,12 @@ impl Default for VoxelizeOptions {
 
 /// A triangle in grid units (one voxel = 1) with its face data.
 #[derive(Clone, Copy, Debug)]
-struct GridTri {
-    v: [[f64; 3]; 3],
+pub(crate) struct GridTri {
+    pub(crate) v: [[f64; 3]; 3],
     /// Unit face normal, zero for a degenerate triangle.
-    face: [f32; 3],
+    pub(crate) face: [f32; 3],
     /// Area in voxel faces.
-    area: f64,
+    pub(crate) area: f64,
 }
 
 struct Chunk {
@@ -182,65 +182,82 @@ impl<'a> MeshVoxels<'a> {
                 j += 1;
             }
             let morton = high | code;
-            out.push(LeafVoxel { morton, attr: self.attributes(morton, &keys[i..j]) });
+            out.push(LeafVoxel {
+                morton,
+                attr: blend_attributes(
+                    self.mesh,
+                    &self.grid,
+                    keys[i..j].iter().map(|&k| k as u32),
+                    morton_decode(morton).map(|v| v as f64 + 0.5),
+                    1.0,
+                ),
+            });
             i = j;
         }
         out
     }
+}
 
-    /// Area-weighted attributes of one voxel from the triangles that overlap it.
-    ///
-    /// Each triangle contributes with weight `min(area, 1)` in voxel faces (its area,
-    /// capped at what one triangle can cover of one voxel's cross-section; the area
-    /// clipped to the voxel would be exact). Its colour and normal are taken at the point
-    /// of the triangle nearest to the voxel centre's projection on its plane (barycentric
-    /// coordinates clamped). The material is that of the heaviest contributor.
-    fn attributes(&self, code: u64, keys: &[u64]) -> Attributes {
-        let c = morton_decode(code).map(|v| v as f64 + 0.5);
-        let mut rgba = [0.0f32; 4];
-        let mut normal = [0.0f32; 3];
-        let mut wsum = 0.0f32;
-        let (mut best, mut best_w) = (0u32, -1.0f32);
-        for &key in keys {
-            let t = key as u32;
-            let g = &self.grid[t as usize];
-            let tri = &self.mesh.tris[t as usize];
-            let w = g.area.clamp(1e-12, 1.0) as f32;
-            let b = barycentric(&g.v, c);
-            let col = surface_colour(self.mesh, tri, b);
-            for k in 0..4 {
-                rgba[k] += col[k] * w;
-            }
-            let mut n = [0.0f32; 3];
-            for (corner, bk) in tri.n.iter().zip(b) {
-                for a in 0..3 {
-                    n[a] += corner[a] * bk;
-                }
-            }
-            let len = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
-            let n = if len > 1e-12 && len.is_finite() { n.map(|x| x / len) } else { g.face };
+/// Area-weighted attributes of one voxel from the triangles that overlap it.
+///
+/// `grid` holds the triangles in the units of some grid, `centre` is the voxel centre in
+/// those units and `area_scale` converts an area of that grid to faces of the voxel's
+/// own level (1 when the grid is the voxel's level). Each triangle contributes with weight
+/// `min(area, 1)` in voxel faces (its area, capped at what one triangle can cover of one
+/// voxel's cross-section; the area clipped to the voxel would be exact). Its colour and
+/// normal are taken at the point of the triangle nearest to the voxel centre's projection
+/// on its plane (barycentric coordinates clamped). The material is that of the heaviest
+/// contributor.
+pub(crate) fn blend_attributes(
+    mesh: &Mesh,
+    grid: &[GridTri],
+    tris: impl IntoIterator<Item = u32>,
+    centre: [f64; 3],
+    area_scale: f64,
+) -> Attributes {
+    let c = centre;
+    let mut rgba = [0.0f32; 4];
+    let mut normal = [0.0f32; 3];
+    let mut wsum = 0.0f32;
+    let (mut best, mut best_w) = (0u32, -1.0f32);
+    for t in tris {
+        let g = &grid[t as usize];
+        let tri = &mesh.tris[t as usize];
+        let w = (g.area * area_scale).clamp(1e-12, 1.0) as f32;
+        let b = barycentric(&g.v, c);
+        let col = surface_colour(mesh, tri, b);
+        for k in 0..4 {
+            rgba[k] += col[k] * w;
+        }
+        let mut n = [0.0f32; 3];
+        for (corner, bk) in tri.n.iter().zip(b) {
             for a in 0..3 {
-                normal[a] += n[a] * w;
-            }
-            wsum += w;
-            if w > best_w {
-                best_w = w;
-                best = tri.material;
+                n[a] += corner[a] * bk;
             }
         }
-        let rgba = rgba.map(|x| x / wsum);
-        let len = (normal[0] * normal[0] + normal[1] * normal[1] + normal[2] * normal[2]).sqrt();
-        let normal = if len > 1e-12 && len.is_finite() { normal.map(|x| x / len) } else { [0.0; 3] };
-        Attributes {
-            rgba: [
-                linear_to_srgb(rgba[0]),
-                linear_to_srgb(rgba[1]),
-                linear_to_srgb(rgba[2]),
-                (rgba[3].clamp(0.0, 1.0) * 255.0 + 0.5) as u8,
-            ],
-            normal,
-            material: best.min(255) as u8,
+        let len = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
+        let n = if len > 1e-12 && len.is_finite() { n.map(|x| x / len) } else { g.face };
+        for a in 0..3 {
+            normal[a] += n[a] * w;
         }
+        wsum += w;
+        if w > best_w {
+            best_w = w;
+            best = tri.material;
+        }
+    }
+    let rgba = rgba.map(|x| x / wsum);
+    let len = (normal[0] * normal[0] + normal[1] * normal[1] + normal[2] * normal[2]).sqrt();
+    let normal = if len > 1e-12 && len.is_finite() { normal.map(|x| x / len) } else { [0.0; 3] };
+    Attributes {
+        rgba: [
+            linear_to_srgb(rgba[0]),
+            linear_to_srgb(rgba[1]),
+            linear_to_srgb(rgba[2]),
+            (rgba[3].clamp(0.0, 1.0) * 255.0 + 0.5) as u8,
+        ],
+        normal,
+        material: best.min(255) as u8,
     }
 }
 
@@ -265,7 +282,7 @@ pub fn surface_colour(mesh: &Mesh, tri: &Tri, b: [f32; 3]) -> [f32; 4] {
     col
 }
 
-fn grid_tri(t: &Tri, origin: [f64; 3], scale: f64) -> GridTri {
+pub(crate) fn grid_tri(t: &Tri, origin: [f64; 3], scale: f64) -> GridTri {
     let v = t.p.map(|p| std::array::from_fn(|a| (p[a] as f64 - origin[a]) * scale));
     let n = cross(sub(v[1], v[0]), sub(v[2], v[0]));
     let len = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
