@@ -6,6 +6,7 @@
 //! - [`overlap`]/[`raster`]: the conservative closed-cube triangle/voxel rule;
 //! - [`chunks`]: out-of-core, multi-threaded voxelisation as a Morton-ordered
 //!   [`crate::format::VoxelSource`];
+//! - [`contours`]: adaptive octrees with contours built from triangles (spec §6.7);
 //! - [`obj`]: Wavefront OBJ + MTL (flat colours) to a [`Mesh`];
 //! - [`vox`]: MagicaVoxel models with their scene graph and palette;
 //! - [`assets`]: where the fetched third-party models live (`scripts/fetch-assets`).
@@ -15,6 +16,7 @@
 
 pub mod assets;
 pub mod chunks;
+pub mod contours;
 pub mod gltf;
 pub mod mesh;
 pub mod obj;

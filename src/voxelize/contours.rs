@@ -1,0 +1,960 @@
+//! Contour construction from triangles (spec §6.7): an adaptive, in-memory node source.
+//!
+//! The octree is built top-down from the eight children of the root, depth-first, children
+//! in ascending child index. A voxel holds the triangles that overlap its **closed** cube
+//! (the voxelizer's rule, [`tri_box_overlap`]) and the constraint half-spaces its
+//! ancestors' contours left (in its voxel-local frame, §6.3). For each voxel:
+//!
+//! 1. the polyhedron P is the cube [−½,½]³ cut by the ancestor half-spaces; an empty P
+//!    drops the voxel (the ray cast intersects all ancestor slabs, so it can never be hit);
+//! 2. candidate planes are the geometric normals of every `step`-th triangle
+//!    (`step = max(n >> 4, 1)`, weight 1) and `normal × edge` for their mesh-boundary edges
+//!    that touch the cube (weight ½), de-duplicated at `|cos| ≥ 0.98`;
+//! 3. each candidate is measured with its *decoded* normal: the bounds are the extremes of
+//!    `n·x` over all triangles clipped to the cube; the score is how much of P the slab
+//!    cuts away on its worse side (per unit normal, times the weight); the best wins (later
+//!    wins ties) unless it cuts nothing;
+//! 4. P is cut by both planes of the decoded slab, exactly what the ray cast applies;
+//! 5. the voxel is subdivided iff it is above full depth and some vertex of P lies farther
+//!    than the deviation from every triangle of the voxel; otherwise it is a leaf;
+//! 6. the children receive the planes that still bound a face of P (cube faces excluded).
+//!
+//! Internal nodes are emitted only when they carry a contour (the others are implied by
+//! their descendants, see [`SourceNode`]). A voxel whose children are all dropped becomes a
+//! leaf. The root itself never gets a contour (contours are stored with the parent).
+//!
+//! Work is split at level 2 (level 3 with more than 8 threads): the levels above are done
+//! on the calling thread, the subtrees below are built by the workers and concatenated in
+//! order.
+
+use super::chunks::{blend_attributes, grid_tri, GridTri};
+use super::mesh::Mesh;
+use super::overlap::{cross, dot, sub, tri_box_overlap};
+use crate::format::contour::{decode_contour, encode_contour_bounds, encode_contour_normal};
+use crate::format::{morton_encode, BuildError, Cube, LeafVoxel, SourceNode, VoxelSource, MAX_DEPTH};
+use std::ops::Range;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Mutex;
+
+/// Options of [`ContourNodes::build`].
+#[derive(Clone, Debug)]
+pub struct ContourOptions {
+    /// Levels below the root (full depth: `2^depth` voxels per axis).
+    pub depth: u32,
+    /// Tolerance as a level: a voxel stops refining once its polyhedron lies within the
+    /// diagonal of a voxel of this level from the surface (see [`deviation`]).
+    pub error_level: f32,
+    /// Worker threads; 0 = all available cores.
+    pub threads: usize,
+    /// Progress display (hidden by default): one step per parallel subtree.
+    pub progress: Option<indicatif::ProgressBar>,
+}
+
+impl Default for ContourOptions {
+    fn default() -> Self {
+        Self { depth: 10, error_level: 15.0, threads: 0, progress: None }
+    }
+}
+
+/// What a build produced.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct ContourStats {
+    /// Nodes emitted (internal nodes with a contour plus leaves).
+    pub nodes: usize,
+    /// Leaves per level, indexed by level (`0..=depth`; level 0 is always 0).
+    pub leaves: Vec<usize>,
+    /// Nodes with a contour (internal nodes and leaves).
+    pub contours: usize,
+    /// Leaves above full depth: voxels that stopped refining early.
+    pub early_leaves: usize,
+    /// Voxels with triangles that were dropped because the ancestors' slabs left nothing
+    /// of them.
+    pub dropped: usize,
+}
+
+/// An adaptive node source with contours, built from a mesh (see the module notes).
+#[derive(Clone, Debug)]
+pub struct ContourNodes {
+    depth: u32,
+    nodes: Vec<SourceNode>,
+    stats: ContourStats,
+}
+
+/// The refinement tolerance of an error level, in octree-cube units (cube size 1):
+/// `√3·2^−L`, the diagonal of a level-L voxel.
+pub fn deviation(error_level: f32) -> f64 {
+    3f64.sqrt() * 2f64.powf(-(error_level as f64))
+}
+
+impl ContourNodes {
+    /// Build the nodes of `mesh` in `cube` (see the module notes).
+    ///
+    /// Fails with [`BuildError::BadDepth`] for a depth outside `1..=MAX_DEPTH` and with
+    /// [`BuildError::Source`] for a non-finite error level or a degenerate cube. A mesh
+    /// that misses the cube gives an empty node list (the builder then reports
+    /// [`BuildError::Empty`]).
+    pub fn build(mesh: &Mesh, cube: Cube, options: &ContourOptions) -> Result<Self, BuildError> {
+        let depth = options.depth;
+        if !(1..=MAX_DEPTH).contains(&depth) {
+            return Err(BuildError::BadDepth(depth));
+        }
+        if !options.error_level.is_finite() {
+            return Err(BuildError::Source(format!(
+                "contour error level {} is not finite",
+                options.error_level
+            )));
+        }
+        if !(cube.size.is_finite() && cube.size > 0.0) || cube.origin.iter().any(|o| !o.is_finite()) {
+            return Err(BuildError::Source(format!("invalid octree cube {cube:?}")));
+        }
+        if mesh.tris.len() > u32::MAX as usize {
+            return Err(BuildError::Limit(format!(
+                "{} triangles exceed the u32 index range",
+                mesh.tris.len()
+            )));
+        }
+        let threads = if options.threads == 0 {
+            std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
+        } else {
+            options.threads
+        };
+        let scale = (1u64 << depth) as f64 / cube.size as f64;
+        let origin = cube.origin.map(|o| o as f64);
+        let ctx = Ctx {
+            mesh,
+            grid: mesh.tris.iter().map(|t| grid_tri(t, origin, scale)).collect(),
+            boundary: boundary_edges(mesh),
+            depth,
+            dev: deviation(options.error_level),
+            split: if threads <= 1 {
+                u32::MAX
+            } else if threads > 8 {
+                depth.min(3)
+            } else {
+                depth.min(2)
+            },
+        };
+
+        // Levels above the split, on this thread; subtrees at the split become tasks.
+        let mut s = Scratch::default();
+        let mut tasks = Vec::new();
+        let mut top = Vec::new();
+        let all: Vec<u32> = (0..mesh.tris.len() as u32).collect();
+        let root_size = (1u64 << depth) as f64;
+        for c in 0..8u32 {
+            let xyz = [c & 1, (c >> 1) & 1, (c >> 2) & 1];
+            let centre = xyz.map(|v| (v as f64 + 0.5) * root_size * 0.5);
+            let start = s.tris.len();
+            for &t in &all {
+                if tri_box_overlap(&ctx.grid[t as usize].v, centre, root_size * 0.25) {
+                    s.tris.push(t);
+                }
+            }
+            let end = s.tris.len();
+            if end > start {
+                ctx.voxel(&mut s, 1, xyz, start..end, 0..0, &mut top, Some(&mut tasks));
+            }
+            s.tris.truncate(start);
+        }
+        drop(all);
+        let mut dropped = s.dropped;
+
+        // The subtrees, in parallel.
+        let mut results: Vec<Vec<SourceNode>> = Vec::new();
+        if !tasks.is_empty() {
+            if let Some(bar) = &options.progress {
+                bar.set_length(tasks.len() as u64);
+                bar.set_position(0);
+                bar.set_message("contours");
+            }
+            let next = AtomicUsize::new(0);
+            let done: Mutex<Vec<(usize, Vec<SourceNode>)>> = Mutex::new(Vec::with_capacity(tasks.len()));
+            let dropped_total = AtomicUsize::new(0);
+            let workers = threads.min(tasks.len()).max(1);
+            std::thread::scope(|scope| {
+                for _ in 0..workers {
+                    scope.spawn(|| {
+                        let mut s = Scratch::default();
+                        loop {
+                            let i = next.fetch_add(1, Ordering::Relaxed);
+                            let Some(task) = tasks.get(i) else { break };
+                            s.tris.clear();
+                            s.planes.clear();
+                            s.tris.extend_from_slice(&task.tris);
+                            s.planes.extend_from_slice(&task.planes);
+                            let mut out = Vec::new();
+                            let (nt, np) = (s.tris.len(), s.planes.len());
+                            ctx.voxel(&mut s, ctx.split, task.xyz, 0..nt, 0..np, &mut out, None);
+                            done.lock().unwrap_or_else(|e| e.into_inner()).push((i, out));
+                            if let Some(bar) = &options.progress {
+                                bar.inc(1);
+                            }
+                        }
+                        dropped_total.fetch_add(s.dropped, Ordering::Relaxed);
+                    });
+                }
+            });
+            dropped += dropped_total.into_inner();
+            let mut done = done.into_inner().unwrap_or_else(|e| e.into_inner());
+            done.sort_unstable_by_key(|d| d.0);
+            results = done.into_iter().map(|d| d.1).collect();
+        }
+
+        // Concatenate: each task marker is replaced by its subtree.
+        let total = top.len() + results.iter().map(Vec::len).sum::<usize>();
+        let mut nodes = Vec::with_capacity(total);
+        for n in top {
+            if n.level == TASK_MARK {
+                nodes.append(&mut results[n.code as usize]);
+            } else {
+                nodes.push(n);
+            }
+        }
+
+        let mut stats = ContourStats { leaves: vec![0; depth as usize + 1], dropped, ..Default::default() };
+        stats.nodes = nodes.len();
+        for n in &nodes {
+            if n.leaf.is_some() {
+                stats.leaves[n.level as usize] += 1;
+                if n.level < depth {
+                    stats.early_leaves += 1;
+                }
+            }
+            if n.contour.is_some() {
+                stats.contours += 1;
+            }
+        }
+        Ok(Self { depth, nodes, stats })
+    }
+
+    /// The nodes in pre-order (see [`SourceNode`]).
+    pub fn nodes(&self) -> &[SourceNode] {
+        &self.nodes
+    }
+
+    pub fn stats(&self) -> &ContourStats {
+        &self.stats
+    }
+}
+
+impl VoxelSource for ContourNodes {
+    fn depth(&self) -> u32 {
+        self.depth
+    }
+
+    fn visit(&self, _sink: &mut dyn FnMut(LeafVoxel) -> Result<(), BuildError>) -> Result<(), BuildError> {
+        Err(BuildError::Source("an adaptive source has no fixed-depth view; read it with visit_nodes".into()))
+    }
+
+    fn visit_nodes(
+        &self,
+        sink: &mut dyn FnMut(SourceNode) -> Result<(), BuildError>,
+    ) -> Result<(), BuildError> {
+        self.nodes.iter().try_for_each(|n| sink(*n))
+    }
+}
+
+/// Level of the placeholder that stands for a parallel subtree (its code is the task).
+const TASK_MARK: u32 = u32::MAX;
+
+/// Tolerance of the polyhedron clipper (voxel-local units).
+const EPS: f64 = 1e-9;
+
+/// A polyhedron of less volume than this is empty.
+const MIN_VOLUME: f64 = 1e-15;
+
+/// A best score at or below this cuts nothing: no contour.
+const MIN_SCORE: f64 = 1e-6;
+
+struct Ctx<'a> {
+    mesh: &'a Mesh,
+    /// Triangles in full-depth grid units (the voxelizer's grid).
+    grid: Vec<GridTri>,
+    /// Bit e: edge (v_e, v_{e+1}) is used by this triangle only.
+    boundary: Vec<u8>,
+    depth: u32,
+    /// Deviation in octree-cube units.
+    dev: f64,
+    /// Level whose voxels become parallel tasks.
+    split: u32,
+}
+
+/// A subtree at the split level.
+struct Task {
+    xyz: [u32; 3],
+    tris: Vec<u32>,
+    planes: Vec<Plane>,
+}
+
+#[derive(Clone, Copy, Debug)]
+struct Cand {
+    n: [f64; 3],
+    weight: f64,
+}
+
+/// Per-thread buffers, reused from voxel to voxel.
+#[derive(Default)]
+struct Scratch {
+    /// Stack of triangle lists (a voxel's list, then its current child's, ...).
+    tris: Vec<u32>,
+    /// Stack of constraint lists.
+    planes: Vec<Plane>,
+    poly: Polyhedron,
+    local: Vec<[[f64; 3]; 3]>,
+    pts: Vec<[f64; 3]>,
+    clip_a: Vec<[f64; 3]>,
+    clip_b: Vec<[f64; 3]>,
+    cands: Vec<Cand>,
+    pverts: Vec<[f64; 3]>,
+    dropped: usize,
+}
+
+impl Ctx<'_> {
+    /// Build voxel `xyz` at `level` with the triangles `s.tris[tris]` and the constraints
+    /// `s.planes[cons]`; returns whether anything was emitted.
+    #[allow(clippy::too_many_arguments)]
+    fn voxel(
+        &self,
+        s: &mut Scratch,
+        level: u32,
+        xyz: [u32; 3],
+        tris: Range<usize>,
+        cons: Range<usize>,
+        out: &mut Vec<SourceNode>,
+        mut tasks: Option<&mut Vec<Task>>,
+    ) -> bool {
+        // 1. P = cube ∩ ancestor half-spaces.
+        s.poly.reset_cube();
+        for i in cons.clone() {
+            let p = s.planes[i];
+            s.poly.clip(p);
+        }
+        if s.poly.is_empty() || s.poly.volume() <= MIN_VOLUME {
+            s.dropped += 1;
+            return false;
+        }
+        if level == self.split {
+            if let Some(tasks) = tasks {
+                out.push(SourceNode {
+                    level: TASK_MARK,
+                    code: tasks.len() as u64,
+                    leaf: None,
+                    contour: None,
+                });
+                tasks.push(Task { xyz, tris: s.tris[tris].to_vec(), planes: s.planes[cons].to_vec() });
+                return true;
+            }
+        }
+        let size = (1u64 << (self.depth - level)) as f64;
+        let inv = 1.0 / size;
+        let centre = xyz.map(|v| (v as f64 + 0.5) * size);
+        let code = morton_encode(xyz[0], xyz[1], xyz[2]);
+
+        // Triangles in voxel-local coordinates, and their parts inside the cube.
+        s.local.clear();
+        s.pts.clear();
+        for i in tris.clone() {
+            let g = &self.grid[s.tris[i] as usize];
+            let l = g.v.map(|p| std::array::from_fn(|a| (p[a] - centre[a]) * inv));
+            s.local.push(l);
+            clip_to_cube(&l, &mut s.pts, &mut s.clip_a, &mut s.clip_b);
+        }
+
+        // 2–3. Candidate planes.
+        let n = tris.len();
+        let step = (n >> 4).max(1);
+        s.cands.clear();
+        for k in (0..n).step_by(step) {
+            let t = s.tris[tris.start + k] as usize;
+            let f = self.grid[t].face.map(f64::from);
+            if f == [0.0; 3] {
+                continue;
+            }
+            add_candidate(&mut s.cands, f, 1.0);
+            let mask = self.boundary[t];
+            for e in 0..3 {
+                if mask & (1 << e) == 0 {
+                    continue;
+                }
+                let (p, q) = (s.local[k][e], s.local[k][(e + 1) % 3]);
+                if segment_touches_cube(p, q) {
+                    add_candidate(&mut s.cands, cross(f, sub(q, p)), 0.5);
+                }
+            }
+        }
+
+        // 4–5. Bounds with the decoded normal, scores against P; cut P by the winner.
+        s.poly.vertices(&mut s.pverts);
+        let mut best: Option<(f64, u32, f64, f64)> = None;
+        if !s.pts.is_empty() {
+            for cand in &s.cands {
+                let w0 = encode_contour_normal(cand.n.map(|x| x as f32));
+                let nd = decode_contour(w0).normal.map(f64::from);
+                let (lo, hi) = extent(&s.pts, nd);
+                let (lo, hi) = (lo.clamp(-48.0, 48.0), hi.clamp(-48.0, 48.0));
+                let (plo, phi) = extent(&s.pverts, nd);
+                let score = (phi - hi).max(lo - plo) / norm(nd) * cand.weight;
+                let better = match best {
+                    None => true,
+                    Some(b) => score >= b.0,
+                };
+                if better {
+                    best = Some((score, w0, lo, hi));
+                }
+            }
+        }
+        let contour = match best {
+            Some((score, w0, lo, hi)) if score > MIN_SCORE => {
+                // Round outwards to f32 so the encoder's ceiling covers the f64 bounds.
+                let lo32 = (lo as f32 - 1e-5).max(-48.0);
+                let hi32 = (hi as f32 + 1e-5).min(48.0);
+                Some(encode_contour_bounds(w0, lo32, hi32))
+            }
+            _ => None,
+        };
+        if let Some(w) = contour {
+            for p in slab_planes(w) {
+                s.poly.clip(p);
+            }
+        }
+
+        // 6. Refinement.
+        let refine = level < self.depth && {
+            s.poly.vertices(&mut s.pverts);
+            let dev = self.dev * (1u64 << level) as f64;
+            needs_refine(&s.pverts, &s.local, dev)
+        };
+        let leaf = |s: &Scratch| {
+            let ids = s.tris[tris.clone()].iter().copied();
+            blend_attributes(self.mesh, &self.grid, ids, centre, inv * inv)
+        };
+        if !refine {
+            out.push(SourceNode { level, code, leaf: Some(leaf(s)), contour });
+            return true;
+        }
+
+        // 7. Children with the planes that still bound a face of P.
+        let cons_start = s.planes.len();
+        s.poly.bounding_planes(&mut s.planes);
+        let cons_end = s.planes.len();
+        let index = out.len();
+        if contour.is_some() {
+            out.push(SourceNode { level, code, leaf: None, contour });
+        }
+        let child_size = size * 0.5;
+        let mut any = false;
+        for c in 0..8u32 {
+            let bits = [c & 1, (c >> 1) & 1, (c >> 2) & 1];
+            let cxyz: [u32; 3] = std::array::from_fn(|a| 2 * xyz[a] + bits[a]);
+            let ccentre = cxyz.map(|v| (v as f64 + 0.5) * child_size);
+            let ts = s.tris.len();
+            for i in tris.clone() {
+                let t = s.tris[i];
+                if tri_box_overlap(&self.grid[t as usize].v, ccentre, child_size * 0.5) {
+                    s.tris.push(t);
+                }
+            }
+            let te = s.tris.len();
+            if te > ts {
+                let ps = s.planes.len();
+                for i in cons_start..cons_end {
+                    let p = s.planes[i].to_child(c);
+                    s.planes.push(p);
+                }
+                let pe = s.planes.len();
+                any |= self.voxel(s, level + 1, cxyz, ts..te, ps..pe, out, tasks.as_deref_mut());
+                s.planes.truncate(ps);
+            }
+            s.tris.truncate(ts);
+        }
+        s.planes.truncate(cons_start);
+        if !any {
+            let attr = leaf(s);
+            if contour.is_some() {
+                out[index].leaf = Some(attr);
+            } else {
+                out.push(SourceNode { level, code, leaf: Some(attr), contour });
+            }
+        }
+        true
+    }
+}
+
+/// Add a candidate plane unless a similar one (|cos| ≥ 0.98) exists; a heavier one replaces it.
+fn add_candidate(cands: &mut Vec<Cand>, n: [f64; 3], weight: f64) {
+    let len = norm(n);
+    if !(len > 1e-300 && len.is_finite()) {
+        return;
+    }
+    let n = n.map(|x| x / len);
+    if n.iter().any(|x| !x.is_finite()) || norm(n) < 0.5 {
+        return;
+    }
+    for c in cands.iter_mut() {
+        if dot(n, c.n).abs() >= 0.98 {
+            if weight > c.weight {
+                *c = Cand { n, weight };
+            }
+            return;
+        }
+    }
+    cands.push(Cand { n, weight });
+}
+
+/// The two half-spaces of a contour's decoded slab `|n·x − pos| ≤ thick/2`.
+fn slab_planes(w: u32) -> impl Iterator<Item = Plane> {
+    let d = decode_contour(w);
+    let n = d.normal.map(f64::from);
+    let (pos, half) = (d.pos as f64, d.thick as f64 * 0.5);
+    [Plane::new(n, pos + half), Plane::new(n.map(|x| -x), -(pos - half))].into_iter().flatten()
+}
+
+/// Min and max of `n·p` over the points.
+fn extent(pts: &[[f64; 3]], n: [f64; 3]) -> (f64, f64) {
+    let mut lo = f64::INFINITY;
+    let mut hi = f64::NEG_INFINITY;
+    for &p in pts {
+        let d = dot(n, p);
+        lo = lo.min(d);
+        hi = hi.max(d);
+    }
+    (lo, hi)
+}
+
+fn norm(a: [f64; 3]) -> f64 {
+    dot(a, a).sqrt()
+}
+
+/// Does some point lie farther than `dev` from every triangle?
+fn needs_refine(verts: &[[f64; 3]], tris: &[[[f64; 3]; 3]], dev: f64) -> bool {
+    let dev2 = dev * dev;
+    verts.iter().any(|&p| {
+        !tris.iter().any(|t| {
+            // Cheap rejection: the point is farther than dev from the triangle's box.
+            for a in 0..3 {
+                let lo = t[0][a].min(t[1][a]).min(t[2][a]);
+                let hi = t[0][a].max(t[1][a]).max(t[2][a]);
+                if p[a] < lo - dev || p[a] > hi + dev {
+                    return false;
+                }
+            }
+            point_triangle_dist2(p, t) <= dev2
+        })
+    })
+}
+
+/// Squared distance from `p` to the closed triangle `t` (Ericson, closest point on a
+/// triangle); a degenerate triangle falls back to its edges.
+fn point_triangle_dist2(p: [f64; 3], t: &[[f64; 3]; 3]) -> f64 {
+    let [a, b, c] = *t;
+    let ab = sub(b, a);
+    let ac = sub(c, a);
+    let n = cross(ab, ac);
+    let closest = |q: [f64; 3]| {
+        let d = sub(p, q);
+        dot(d, d)
+    };
+    if dot(n, n) <= 1e-30 * dot(ab, ab).max(dot(ac, ac)).max(1e-300) {
+        return segment_dist2(p, a, b).min(segment_dist2(p, b, c)).min(segment_dist2(p, c, a));
+    }
+    let ap = sub(p, a);
+    let d1 = dot(ab, ap);
+    let d2 = dot(ac, ap);
+    if d1 <= 0.0 && d2 <= 0.0 {
+        return closest(a);
+    }
+    let bp = sub(p, b);
+    let d3 = dot(ab, bp);
+    let d4 = dot(ac, bp);
+    if d3 >= 0.0 && d4 <= d3 {
+        return closest(b);
+    }
+    let vc = d1 * d4 - d3 * d2;
+    if vc <= 0.0 && d1 >= 0.0 && d3 <= 0.0 {
+        let v = d1 / (d1 - d3);
+        return closest(add_scaled(a, ab, v));
+    }
+    let cp = sub(p, c);
+    let d5 = dot(ab, cp);
+    let d6 = dot(ac, cp);
+    if d6 >= 0.0 && d5 <= d6 {
+        return closest(c);
+    }
+    let vb = d5 * d2 - d1 * d6;
+    if vb <= 0.0 && d2 >= 0.0 && d6 <= 0.0 {
+        let w = d2 / (d2 - d6);
+        return closest(add_scaled(a, ac, w));
+    }
+    let va = d3 * d6 - d5 * d4;
+    if va <= 0.0 && (d4 - d3) >= 0.0 && (d5 - d6) >= 0.0 {
+        let w = (d4 - d3) / ((d4 - d3) + (d5 - d6));
+        return closest(add_scaled(b, sub(c, b), w));
+    }
+    let den = 1.0 / (va + vb + vc);
+    let v = vb * den;
+    let w = vc * den;
+    closest(add_scaled(add_scaled(a, ab, v), ac, w))
+}
+
+fn segment_dist2(p: [f64; 3], a: [f64; 3], b: [f64; 3]) -> f64 {
+    let ab = sub(b, a);
+    let l2 = dot(ab, ab);
+    let t = if l2 > 0.0 { (dot(sub(p, a), ab) / l2).clamp(0.0, 1.0) } else { 0.0 };
+    let d = sub(p, add_scaled(a, ab, t));
+    dot(d, d)
+}
+
+fn add_scaled(a: [f64; 3], d: [f64; 3], t: f64) -> [f64; 3] {
+    [a[0] + d[0] * t, a[1] + d[1] * t, a[2] + d[2] * t]
+}
+
+/// Does the segment `pq` touch the closed cube [−½,½]³?
+fn segment_touches_cube(p: [f64; 3], q: [f64; 3]) -> bool {
+    let (mut t0, mut t1) = (0.0f64, 1.0f64);
+    for a in 0..3 {
+        let d = q[a] - p[a];
+        if d == 0.0 {
+            if p[a] < -0.5 || p[a] > 0.5 {
+                return false;
+            }
+        } else {
+            let (mut ta, mut tb) = ((-0.5 - p[a]) / d, (0.5 - p[a]) / d);
+            if ta > tb {
+                std::mem::swap(&mut ta, &mut tb);
+            }
+            t0 = t0.max(ta);
+            t1 = t1.min(tb);
+            if t0 > t1 {
+                return false;
+            }
+        }
+    }
+    true
+}
+
+/// Append the corners of triangle `t` clipped to the closed cube [−½,½]³ (Sutherland–Hodgman,
+/// points on the boundary kept) to `out`.
+fn clip_to_cube(t: &[[f64; 3]; 3], out: &mut Vec<[f64; 3]>, a: &mut Vec<[f64; 3]>, b: &mut Vec<[f64; 3]>) {
+    if t.iter().all(|p| p.iter().all(|c| c.abs() <= 0.5)) {
+        out.extend_from_slice(t);
+        return;
+    }
+    a.clear();
+    a.extend_from_slice(t);
+    for axis in 0..3 {
+        for sign in [-1.0f64, 1.0] {
+            // Keep sign·x_axis ≤ ½.
+            b.clear();
+            let len = a.len();
+            for i in 0..len {
+                let p = a[i];
+                let q = a[(i + 1) % len];
+                let dp = sign * p[axis] - 0.5;
+                let dq = sign * q[axis] - 0.5;
+                if dp <= 0.0 {
+                    b.push(p);
+                }
+                if (dp < 0.0 && dq > 0.0) || (dp > 0.0 && dq < 0.0) {
+                    let t = dp / (dp - dq);
+                    let mut x = add_scaled(p, sub(q, p), t);
+                    x[axis] = sign * 0.5;
+                    b.push(x);
+                }
+            }
+            std::mem::swap(a, b);
+            if a.is_empty() {
+                return;
+            }
+        }
+    }
+    out.extend_from_slice(a);
+}
+
+/// The half-space `n·x ≤ d` with a unit normal.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Plane {
+    n: [f64; 3],
+    d: f64,
+}
+
+impl Plane {
+    /// Normalised; `None` for a zero or non-finite normal.
+    fn new(n: [f64; 3], d: f64) -> Option<Self> {
+        let len = norm(n);
+        if !(len > 1e-300 && len.is_finite() && d.is_finite()) {
+            return None;
+        }
+        Some(Self { n: n.map(|x| x / len), d: d / len })
+    }
+
+    /// The same half-space in child `c`'s frame: parent x = x'/2 + o with
+    /// o_a = (bit_a(c) − ½)/2, so `n·x' ≤ 2(d − n·o)`.
+    fn to_child(self, c: u32) -> Self {
+        let o: [f64; 3] = std::array::from_fn(|a| (((c >> a) & 1) as f64 - 0.5) * 0.5);
+        Self { n: self.n, d: 2.0 * (self.d - dot(self.n, o)) }
+    }
+}
+
+#[derive(Clone, Copy, Debug)]
+struct Face {
+    start: usize,
+    len: usize,
+    /// Index into [`Polyhedron::planes`]; 0..6 are the cube's faces.
+    plane: usize,
+}
+
+/// Planes 0..6 of every polyhedron are the faces of the cube [−½,½]³.
+const CUBE_PLANES: usize = 6;
+
+/// A convex polyhedron as a list of convex faces, each a cyclic polygon with the plane
+/// that made it; clipped by half-spaces face by face (Sutherland–Hodgman) plus a cap
+/// polygon from the cut points.
+#[derive(Clone, Debug, Default)]
+struct Polyhedron {
+    verts: Vec<[f64; 3]>,
+    faces: Vec<Face>,
+    planes: Vec<Plane>,
+    next_verts: Vec<[f64; 3]>,
+    next_faces: Vec<Face>,
+    cap: Vec<[f64; 3]>,
+    dist: Vec<f64>,
+}
+
+impl Polyhedron {
+    #[cfg(test)]
+    fn cube() -> Self {
+        let mut p = Self::default();
+        p.reset_cube();
+        p
+    }
+
+    /// Reset to the cube [−½,½]³.
+    fn reset_cube(&mut self) {
+        self.verts.clear();
+        self.faces.clear();
+        self.planes.clear();
+        for a in 0..3 {
+            let (u, v) = ((a + 1) % 3, (a + 2) % 3);
+            for sign in [-1.0f64, 1.0] {
+                let mut n = [0.0; 3];
+                n[a] = sign;
+                let start = self.verts.len();
+                for (su, sv) in [(-0.5, -0.5), (0.5, -0.5), (0.5, 0.5), (-0.5, 0.5)] {
+                    let mut p = [0.0; 3];
+                    p[a] = sign * 0.5;
+                    p[u] = su;
+                    p[v] = sv;
+                    self.verts.push(p);
+                }
+                self.faces.push(Face { start, len: 4, plane: self.planes.len() });
+                self.planes.push(Plane { n, d: 0.5 });
+            }
+        }
+    }
+
+    fn is_empty(&self) -> bool {
+        self.faces.is_empty()
+    }
+
+    /// Keep the part with `n·x ≤ d` (within [`EPS`]).
+    fn clip(&mut self, pl: Plane) {
+        if self.faces.is_empty() {
+            return;
+        }
+        self.dist.clear();
+        let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+        for &v in &self.verts {
+            let d = dot(pl.n, v) - pl.d;
+            lo = lo.min(d);
+            hi = hi.max(d);
+            self.dist.push(d);
+        }
+        if hi <= EPS {
+            return; // nothing outside
+        }
+        if lo >= -EPS {
+            self.verts.clear(); // nothing strictly inside
+            self.faces.clear();
+            return;
+        }
+        let id = self.planes.len();
+        self.planes.push(pl);
+        self.next_verts.clear();
+        self.next_faces.clear();
+        self.cap.clear();
+        for f in &self.faces {
+            let start = self.next_verts.len();
+            for i in 0..f.len {
+                let j = (i + 1) % f.len;
+                let (p, q) = (self.verts[f.start + i], self.verts[f.start + j]);
+                let (dp, dq) = (self.dist[f.start + i], self.dist[f.start + j]);
+                if dp <= EPS {
+                    push_distinct(&mut self.next_verts, start, p);
+                    if dp >= -EPS {
+                        self.cap.push(p);
+                    }
+                }
+                if (dp < -EPS && dq > EPS) || (dp > EPS && dq < -EPS) {
+                    let x = add_scaled(p, sub(q, p), dp / (dp - dq));
+                    push_distinct(&mut self.next_verts, start, x);
+                    self.cap.push(x);
+                }
+            }
+            // The polygon is cyclic: drop a last vertex equal to the first.
+            let mut len = self.next_verts.len() - start;
+            if len >= 2 && close(self.next_verts[start], self.next_verts[start + len - 1]) {
+                self.next_verts.pop();
+                len -= 1;
+            }
+            if len >= 3 {
+                self.next_faces.push(Face { start, len, plane: f.plane });
+            } else {
+                self.next_verts.truncate(start);
+            }
+        }
+        // The cap: the distinct cut points in angular order around their centroid.
+        let mut k = 0;
+        while k < self.cap.len() {
+            let p = self.cap[k];
+            if self.cap[..k].iter().any(|&q| close(p, q)) {
+                self.cap.swap_remove(k);
+            } else {
+                k += 1;
+            }
+        }
+        if self.cap.len() >= 3 {
+            let m = self.cap.len() as f64;
+            let c =
+                self.cap.iter().fold([0.0; 3], |s, p| [s[0] + p[0], s[1] + p[1], s[2] + p[2]]).map(|x| x / m);
+            let helper = if pl.n[0].abs() < 0.6 { [1.0, 0.0, 0.0] } else { [0.0, 1.0, 0.0] };
+            let u = cross(pl.n, helper);
+            let v = cross(pl.n, u);
+            let angle = |p: &[f64; 3]| {
+                let d = sub(*p, c);
+                dot(d, v).atan2(dot(d, u))
+            };
+            self.cap.sort_by(|a, b| angle(a).total_cmp(&angle(b)));
+            let start = self.next_verts.len();
+            self.next_verts.extend_from_slice(&self.cap);
+            self.next_faces.push(Face { start, len: self.cap.len(), plane: id });
+        }
+        std::mem::swap(&mut self.verts, &mut self.next_verts);
+        std::mem::swap(&mut self.faces, &mut self.next_faces);
+        if self.faces.len() < 4 {
+            self.verts.clear();
+            self.faces.clear();
+        }
+    }
+
+    /// Volume, from the faces' areas and their distances to an interior point.
+    fn volume(&self) -> f64 {
+        if self.faces.is_empty() {
+            return 0.0;
+        }
+        let m = self.verts.len() as f64;
+        let c =
+            self.verts.iter().fold([0.0; 3], |s, p| [s[0] + p[0], s[1] + p[1], s[2] + p[2]]).map(|x| x / m);
+        let mut vol = 0.0;
+        for f in &self.faces {
+            let pl = self.planes[f.plane];
+            let h = (pl.d - dot(pl.n, c)).max(0.0);
+            vol += self.face_area(f) * h / 3.0;
+        }
+        vol
+    }
+
+    fn face_area(&self, f: &Face) -> f64 {
+        let v0 = self.verts[f.start];
+        let mut a = [0.0; 3];
+        for i in 1..f.len.saturating_sub(1) {
+            let x = cross(sub(self.verts[f.start + i], v0), sub(self.verts[f.start + i + 1], v0));
+            a = [a[0] + x[0], a[1] + x[1], a[2] + x[2]];
+        }
+        0.5 * norm(a)
+    }
+
+    /// The distinct vertices.
+    fn vertices(&self, out: &mut Vec<[f64; 3]>) {
+        out.clear();
+        for &v in &self.verts {
+            if !out.iter().any(|&q| close(v, q)) {
+                out.push(v);
+            }
+        }
+    }
+
+    /// Append the planes, other than the cube's, that bound a face of non-zero area.
+    fn bounding_planes(&self, out: &mut Vec<Plane>) {
+        for f in &self.faces {
+            if f.plane >= CUBE_PLANES && self.face_area(f) > 1e-12 {
+                out.push(self.planes[f.plane]);
+            }
+        }
+    }
+}
+
+fn close(a: [f64; 3], b: [f64; 3]) -> bool {
+    let d = sub(a, b);
+    dot(d, d) <= 1e-20
+}
+
+/// Push `p` unless it equals the last vertex pushed since `start`.
+fn push_distinct(v: &mut Vec<[f64; 3]>, start: usize, p: [f64; 3]) {
+    if v.len() > start && close(v[v.len() - 1], p) {
+        return;
+    }
+    v.push(p);
+}
+
+/// Per triangle, bit e set when edge (v_e, v_{e+1}) is a mesh-boundary edge: used by this
+/// triangle only, matched by exact endpoint positions (−0 = +0). Zero-length edges are
+/// never boundary edges.
+fn boundary_edges(mesh: &Mesh) -> Vec<u8> {
+    let key = |p: [f32; 3]| p.map(|c| (c + 0.0).to_bits());
+    let edge = |t: usize, e: usize| {
+        let tri = &mesh.tris[t];
+        let (a, b) = (key(tri.p[e]), key(tri.p[(e + 1) % 3]));
+        if a <= b {
+            (a, b)
+        } else {
+            (b, a)
+        }
+    };
+    let hash = |(a, b): ([u32; 3], [u32; 3])| {
+        let mut h = 0x9E37_79B9_7F4A_7C15u64;
+        for w in a.iter().chain(b.iter()) {
+            h = (h ^ *w as u64).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+            h ^= h >> 31;
+        }
+        h
+    };
+    let mut edges: Vec<(u64, u64)> = Vec::with_capacity(mesh.tris.len() * 3);
+    for t in 0..mesh.tris.len() {
+        for e in 0..3 {
+            let k = edge(t, e);
+            if k.0 != k.1 {
+                edges.push((hash(k), (t * 3 + e) as u64));
+            }
+        }
+    }
+    edges.sort_unstable();
+    let mut mask = vec![0u8; mesh.tris.len()];
+    let mut i = 0;
+    while i < edges.len() {
+        let mut j = i + 1;
+        while j < edges.len() && edges[j].0 == edges[i].0 {
+            j += 1;
+        }
+        for k in i..j {
+            let (t, e) = ((edges[k].1 / 3) as usize, (edges[k].1 % 3) as usize);
+            let me = edge(t, e);
+            let uses =
+                edges[i..j].iter().filter(|o| edge((o.1 / 3) as usize, (o.1 % 3) as usize) == me).count();
+            if uses == 1 {
+                mask[t] |= 1 << e;
+            }
+        }
+        i = j;
+    }
+    mask
+}
