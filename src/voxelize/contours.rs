@@ -958,3 +958,182 @@ fn boundary_edges(mesh: &Mesh) -> Vec<u8> {
     }
     mask
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::format::morton_decode;
+    use crate::voxelize::chunks::{MeshVoxels, VoxelizeOptions};
+    use crate::voxelize::mesh::Tri;
+    use std::collections::{BTreeMap, HashMap};
+
+    const UNIT: Cube = Cube { origin: [0.0; 3], size: 1.0 };
+
+    fn mesh(tris: Vec<[[f32; 3]; 3]>) -> Mesh {
+        Mesh { tris: tris.into_iter().map(Tri::flat).collect(), materials: vec![Default::default()] }
+    }
+
+    fn options(depth: u32, error_level: f32) -> ContourOptions {
+        ContourOptions { depth, error_level, threads: 2, progress: None }
+    }
+
+    /// Is `b` strictly inside `a`?
+    fn inside(a: &SourceNode, b: &SourceNode) -> bool {
+        b.level > a.level && b.code >> (3 * (b.level - a.level)) == a.code
+    }
+
+    /// Strict pre-order by `(code << 3·(depth − level), level)`, nothing inside a leaf,
+    /// every internal node carries a contour and is followed by a descendant.
+    fn check_order(nodes: &[SourceNode], depth: u32) {
+        let key = |n: &SourceNode| (n.code << (3 * (depth - n.level)), n.level);
+        for (i, n) in nodes.iter().enumerate() {
+            assert!((1..=depth).contains(&n.level), "node {i}: {n:?}");
+            assert!(n.code < 1u64 << (3 * n.level), "node {i}: {n:?}");
+            let next = nodes.get(i + 1);
+            if let Some(m) = next {
+                assert!(key(n) < key(m), "node {i}: {n:?} then {m:?}");
+            }
+            if n.leaf.is_some() {
+                assert!(next.is_none_or(|m| !inside(n, m)), "node {i}: something inside a leaf");
+            } else {
+                assert!(n.contour.is_some(), "node {i}: internal node without contour");
+                assert!(next.is_some_and(|m| inside(n, m)), "node {i}: internal node without descendants");
+            }
+        }
+    }
+
+    /// The corners of all mesh triangles clipped to a node's cube, in its local frame.
+    fn voxel_points(grid: &[GridTri], depth: u32, n: &SourceNode) -> Vec<[f64; 3]> {
+        let size = (1u64 << (depth - n.level)) as f64;
+        let centre = morton_decode(n.code).map(|v| (v as f64 + 0.5) * size);
+        let (mut pts, mut a, mut b) = (Vec::new(), Vec::new(), Vec::new());
+        for g in grid {
+            if tri_box_overlap(&g.v, centre, size * 0.5) {
+                let l = g.v.map(|p| std::array::from_fn(|k| (p[k] - centre[k]) / size));
+                clip_to_cube(&l, &mut pts, &mut a, &mut b);
+            }
+        }
+        pts
+    }
+
+    /// Every leaf with its polyhedron as the ray cast sees it: its cube cut by the slabs
+    /// of all its ancestors' contours (moved into its frame) and its own.
+    fn leaf_polyhedra(nodes: &[SourceNode], mut f: impl FnMut(&SourceNode, &Polyhedron)) {
+        let mut stack: Vec<&SourceNode> = Vec::new();
+        for n in nodes {
+            while stack.last().is_some_and(|top| !inside(top, n)) {
+                stack.pop();
+            }
+            if n.leaf.is_none() {
+                stack.push(n);
+                continue;
+            }
+            let mut p = Polyhedron::cube();
+            for a in &stack {
+                for mut pl in slab_planes(a.contour.unwrap_or(0)) {
+                    for j in a.level + 1..=n.level {
+                        pl = pl.to_child(((n.code >> (3 * (n.level - j))) & 7) as u32);
+                    }
+                    p.clip(pl);
+                }
+            }
+            if let Some(w) = n.contour {
+                for pl in slab_planes(w) {
+                    p.clip(pl);
+                }
+            }
+            f(n, &p);
+        }
+    }
+
+    fn grid(mesh: &Mesh, depth: u32) -> Vec<GridTri> {
+        mesh.tris.iter().map(|t| grid_tri(t, [0.0; 3], (1u64 << depth) as f64)).collect()
+    }
+
+    /// A quad of the plane z = 0.45 + 0.2x + 0.1y over x, y ∈ [lo, hi].
+    fn tilted_quad(lo: f32, hi: f32) -> Mesh {
+        let z = |x: f32, y: f32| 0.45 + 0.2 * x + 0.1 * y;
+        let c = [[lo, lo], [hi, lo], [hi, hi], [lo, hi]].map(|[x, y]| [x, y, z(x, y)]);
+        mesh(vec![[c[0], c[1], c[2]], [c[0], c[2], c[3]]])
+    }
+
+    fn plane_distance(p: [f64; 3]) -> f64 {
+        (p[2] - 0.45 - 0.2 * p[0] - 0.1 * p[1]).abs() / (1.0f64 + 0.04 + 0.01).sqrt()
+    }
+
+    /// Checks (a)–(d) on the quad over x, y ∈ [lo, hi] (within or beyond the cube).
+    fn check_planar_quad(depth: u32, error_level: f32, lo: f32, hi: f32) -> ContourStats {
+        let m = tilted_quad(lo, hi);
+        let built = ContourNodes::build(&m, UNIT, &options(depth, error_level)).expect("build");
+        let nodes = built.nodes();
+        // (a) order.
+        check_order(nodes, depth);
+        // (b) every slab covers its voxel's clipped triangle points (decoded normal).
+        let g = grid(&m, depth);
+        let mut checked = 0;
+        for n in nodes {
+            let Some(w) = n.contour else { continue };
+            let d = decode_contour(w);
+            let nd = d.normal.map(f64::from);
+            let (lo, hi) = ((d.pos - d.thick / 2.0) as f64, (d.pos + d.thick / 2.0) as f64);
+            let pts = voxel_points(&g, depth, n);
+            assert!(!pts.is_empty());
+            for p in pts {
+                let x = dot(nd, p);
+                assert!(x >= lo - 1e-4 && x <= hi + 1e-4, "{n:?}: {x} outside [{lo}, {hi}]");
+            }
+            checked += 1;
+        }
+        assert!(checked > 0);
+        // (c) early stops, far fewer nodes than the fixed-depth voxels: the quad covers
+        // every grid column over its square, so a fixed-depth voxelisation has at least
+        // one voxel per column.
+        let stats = built.stats();
+        let side = ((hi.min(1.0) - lo.max(0.0)) as f64 * (1u64 << depth) as f64).floor() as usize;
+        assert!(stats.early_leaves > 0, "{stats:?}");
+        assert!(stats.nodes * 8 < side * side, "{stats:?} vs {side}² columns");
+        assert_eq!(stats.nodes, nodes.len());
+        // (d) an early leaf's polyhedron lies within the deviation of the plane.
+        let dev = deviation(error_level);
+        let mut early = 0;
+        leaf_polyhedra(nodes, |n, p| {
+            if n.level == depth {
+                return;
+            }
+            early += 1;
+            assert!(!p.is_empty(), "{n:?}");
+            let size = 1.0 / (1u64 << n.level) as f64;
+            let centre = morton_decode(n.code).map(|v| (v as f64 + 0.5) * size);
+            let mut verts = Vec::new();
+            p.vertices(&mut verts);
+            for v in verts {
+                let world = std::array::from_fn(|a| centre[a] + v[a] * size);
+                let dist = plane_distance(world);
+                assert!(dist <= dev * (1.0 + 1e-6), "{n:?}: vertex {v:?} at {dist} > {dev}");
+            }
+        });
+        assert_eq!(early, stats.early_leaves);
+        stats.clone()
+    }
+
+    /// A quad spanning the cube. With error level 11 at depth 8 the tree stops at levels
+    /// 4–6. (At the default level 15 a plane cannot stop above level 9: the thinnest slab
+    /// is 0.75/31 of a voxel, while the deviation is √3·2^(ℓ−15) voxels at level ℓ; see
+    /// the next test.)
+    #[test]
+    fn planar_quad_stops_early() {
+        let stats = check_planar_quad(8, 11.0, -0.1, 1.1);
+        assert_eq!(stats.contours, stats.nodes, "{stats:?}");
+        assert!(stats.leaves[..4].iter().all(|&n| n == 0) && stats.leaves[8] == 0, "{stats:?}");
+    }
+
+    /// The default error level at depth 12 on a patch of the plane (its boundary edges
+    /// inside the cube): the interior stops at levels 9–10, only voxels along the rim go
+    /// deeper.
+    #[test]
+    fn planar_patch_default_error() {
+        let stats = check_planar_quad(12, ContourOptions::default().error_level, 0.3, 0.4);
+        assert!(stats.leaves[9] + stats.leaves[10] > 0, "{stats:?}");
+        assert!((stats.leaves[11] + stats.leaves[12]) * 8 < stats.leaves[10], "{stats:?}");
+    }
+}
