@@ -962,7 +962,7 @@ fn boundary_edges(mesh: &Mesh) -> Vec<u8> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::format::morton_decode;
+    use crate::format::{morton_decode, Attributes};
     use crate::voxelize::chunks::{MeshVoxels, VoxelizeOptions};
     use crate::voxelize::mesh::Tri;
     use std::collections::{BTreeMap, HashMap};
@@ -1135,5 +1135,220 @@ mod tests {
         let stats = check_planar_quad(12, ContourOptions::default().error_level, 0.3, 0.4);
         assert!(stats.leaves[9] + stats.leaves[10] > 0, "{stats:?}");
         assert!((stats.leaves[11] + stats.leaves[12]) * 8 < stats.leaves[10], "{stats:?}");
+    }
+
+    /// An icosphere: the icosahedron subdivided `subdiv` times, vertices shared exactly.
+    fn icosphere(subdiv: u32, centre: [f64; 3], r: f64) -> Mesh {
+        let t = (1.0 + 5f64.sqrt()) / 2.0;
+        let mut v: Vec<[f64; 3]> = [
+            [-1.0, t, 0.0],
+            [1.0, t, 0.0],
+            [-1.0, -t, 0.0],
+            [1.0, -t, 0.0],
+            [0.0, -1.0, t],
+            [0.0, 1.0, t],
+            [0.0, -1.0, -t],
+            [0.0, 1.0, -t],
+            [t, 0.0, -1.0],
+            [t, 0.0, 1.0],
+            [-t, 0.0, -1.0],
+            [-t, 0.0, 1.0],
+        ]
+        .iter()
+        .map(|p| p.map(|c| c / norm(*p)))
+        .collect();
+        let mut f: Vec<[usize; 3]> = vec![
+            [0, 11, 5],
+            [0, 5, 1],
+            [0, 1, 7],
+            [0, 7, 10],
+            [0, 10, 11],
+            [1, 5, 9],
+            [5, 11, 4],
+            [11, 10, 2],
+            [10, 7, 6],
+            [7, 1, 8],
+            [3, 9, 4],
+            [3, 4, 2],
+            [3, 2, 6],
+            [3, 6, 8],
+            [3, 8, 9],
+            [4, 9, 5],
+            [2, 4, 11],
+            [6, 2, 10],
+            [8, 6, 7],
+            [9, 8, 1],
+        ];
+        for _ in 0..subdiv {
+            let mut mid: HashMap<(usize, usize), usize> = HashMap::new();
+            let mut m = |a: usize, b: usize, v: &mut Vec<[f64; 3]>| {
+                *mid.entry((a.min(b), a.max(b))).or_insert_with(|| {
+                    let p: [f64; 3] = std::array::from_fn(|k| v[a][k] + v[b][k]);
+                    v.push(p.map(|c| c / norm(p)));
+                    v.len() - 1
+                })
+            };
+            let mut next = Vec::with_capacity(f.len() * 4);
+            for [a, b, c] in f {
+                let (ab, bc, ca) = (m(a, b, &mut v), m(b, c, &mut v), m(c, a, &mut v));
+                next.extend([[a, ab, ca], [b, bc, ab], [c, ca, bc], [ab, bc, ca]]);
+            }
+            f = next;
+        }
+        let p = |i: usize| std::array::from_fn(|k| (centre[k] + r * v[i][k]) as f32);
+        mesh(f.iter().map(|t| t.map(p)).collect())
+    }
+
+    fn sphere() -> Mesh {
+        icosphere(4, [0.5, 0.49, 0.51], 0.4)
+    }
+
+    /// The fixed-depth voxelizer's voxels of the unit cube.
+    fn voxelized(m: &Mesh, depth: u32) -> BTreeMap<u64, Attributes> {
+        let src = MeshVoxels::new(m, UNIT, &VoxelizeOptions { depth, threads: 2, ..Default::default() });
+        let mut out = BTreeMap::new();
+        src.visit(&mut |v| {
+            out.insert(v.morton, v.attr);
+            Ok(())
+        })
+        .expect("voxelize");
+        out
+    }
+
+    #[test]
+    fn sphere_default_error() {
+        let m = sphere();
+        assert_eq!(m.tris.len(), 5120);
+        assert!(boundary_edges(&m).iter().all(|&b| b == 0), "a closed mesh has no boundary edges");
+        let depth = 7;
+        let built = ContourNodes::build(&m, UNIT, &options(depth, 15.0)).expect("build");
+        check_order(built.nodes(), depth);
+        let fixed = voxelized(&m, depth);
+        let leaves: Vec<&SourceNode> = built.nodes().iter().filter(|n| n.leaf.is_some()).collect();
+        let full = leaves.iter().filter(|n| n.level == depth).count();
+        assert!(full * 10 >= fixed.len() * 9, "{full} of {} voxels", fixed.len());
+        for n in leaves.iter().filter(|n| n.level == depth) {
+            assert!(fixed.contains_key(&n.code), "{n:?} is not a voxel of the voxelizer");
+        }
+        let with = leaves.iter().filter(|n| n.contour.is_some()).count();
+        assert!(with * 10 >= leaves.len() * 9, "{with} of {} leaves with contours", leaves.len());
+        // Slabs cover their voxels' triangles.
+        let g = grid(&m, depth);
+        for n in built.nodes().iter().step_by(7) {
+            let Some(w) = n.contour else { continue };
+            let d = decode_contour(w);
+            let nd = d.normal.map(f64::from);
+            for p in voxel_points(&g, depth, n) {
+                let x = dot(nd, p) as f32;
+                assert!((x - d.pos).abs() <= d.thick / 2.0 + 1e-4, "{n:?}: {x} vs {d:?}");
+            }
+        }
+    }
+
+    /// Without early stops (error level 40) the leaves are exactly the voxelizer's voxels,
+    /// with the same attributes.
+    #[test]
+    fn sphere_full_depth_equals_voxelizer() {
+        let m = sphere();
+        let depth = 6;
+        let built = ContourNodes::build(&m, UNIT, &options(depth, 40.0)).expect("build");
+        check_order(built.nodes(), depth);
+        let stats = built.stats();
+        assert_eq!(stats.early_leaves, 0, "{stats:?}");
+        let fixed = voxelized(&m, depth);
+        let leaves: BTreeMap<u64, Attributes> =
+            built.nodes().iter().filter_map(|n| Some((n.code, n.leaf?))).collect();
+        assert_eq!(leaves.len(), fixed.len());
+        assert!(leaves.keys().eq(fixed.keys()), "occupied sets differ");
+        assert!(leaves == fixed, "attributes differ");
+        // The same with one thread (no parallel split).
+        let single = ContourNodes::build(&m, UNIT, &ContourOptions { threads: 1, ..options(depth, 40.0) });
+        assert_eq!(single.expect("build").nodes(), built.nodes());
+    }
+
+    /// A single triangle: all three edges are mesh-boundary edges, and along them an edge
+    /// plane (normal × edge, perpendicular to the face) wins over the face plane.
+    #[test]
+    fn open_edge_candidate_wins() {
+        let m = mesh(vec![[[0.2, 0.3, 0.4], [0.8, 0.35, 0.5], [0.4, 0.8, 0.6]]]);
+        assert_eq!(boundary_edges(&m), vec![0b111]);
+        let depth = 7;
+        let built = ContourNodes::build(&m, UNIT, &options(depth, 15.0)).expect("build");
+        check_order(built.nodes(), depth);
+        let g = grid(&m, depth);
+        let face = g[0].face.map(f64::from);
+        let mut edge_wins = 0;
+        for n in built.nodes() {
+            let Some(w) = n.contour else { continue };
+            let nd = decode_contour(w).normal.map(f64::from);
+            let cos = dot(nd, face).abs() / norm(nd);
+            if cos < 0.05 {
+                edge_wins += 1;
+            }
+        }
+        assert!(edge_wins > 0, "no edge plane won");
+        // Face planes win in the other voxels.
+        assert!(edge_wins < built.stats().contours);
+    }
+
+    #[test]
+    fn polyhedron_cube_and_cuts() {
+        let count = |p: &Polyhedron| {
+            let mut v = Vec::new();
+            p.vertices(&mut v);
+            v.len()
+        };
+        let close = |a: f64, b: f64| (a - b).abs() < 1e-12;
+        let p = Polyhedron::cube();
+        assert!(close(p.volume(), 1.0) && count(&p) == 8);
+        // Half-space through the centre along an axis: a box.
+        let mut p = Polyhedron::cube();
+        p.clip(Plane::new([1.0, 0.0, 0.0], 0.0).expect("plane"));
+        assert!(close(p.volume(), 0.5) && count(&p) == 8 && p.faces.len() == 6);
+        let mut planes = Vec::new();
+        p.bounding_planes(&mut planes);
+        assert_eq!(planes.len(), 1);
+        // Through the centre along the diagonal: 4 corners and a hexagon.
+        let mut p = Polyhedron::cube();
+        p.clip(Plane::new([1.0, 1.0, 1.0], 0.0).expect("plane"));
+        assert!(close(p.volume(), 0.5) && count(&p) == 10 && p.faces.len() == 7, "{}", p.volume());
+        // Cutting off one corner: a tetrahedron of legs ½.
+        let mut p = Polyhedron::cube();
+        p.clip(Plane::new([1.0, 1.0, 1.0], 1.0).expect("plane"));
+        assert!(close(p.volume(), 1.0 - 1.0 / 48.0) && count(&p) == 10);
+        // A slab: two planes.
+        let mut p = Polyhedron::cube();
+        p.clip(Plane::new([0.0, 1.0, 0.0], 0.1).expect("plane"));
+        p.clip(Plane::new([0.0, -1.0, 0.0], 0.1).expect("plane"));
+        assert!(close(p.volume(), 0.2) && count(&p) == 8);
+        let mut planes = Vec::new();
+        p.bounding_planes(&mut planes);
+        assert_eq!(planes.len(), 2);
+        // A plane that cuts nothing changes nothing.
+        p.clip(Plane::new([1.0, 0.0, 0.0], 0.7).expect("plane"));
+        assert!(close(p.volume(), 0.2) && p.planes.len() == 8);
+    }
+
+    #[test]
+    fn polyhedron_cut_to_empty() {
+        for (n, d) in [([1.0, 0.0, 0.0], -0.6), ([1.0, 0.0, 0.0], -0.5), ([1.0, 1.0, 1.0], -1.5)] {
+            let mut p = Polyhedron::cube();
+            p.clip(Plane::new(n, d * norm(n)).expect("plane"));
+            assert!(p.is_empty() && p.volume() == 0.0, "{n:?} {d}");
+        }
+        // Two disjoint half-spaces.
+        let mut p = Polyhedron::cube();
+        p.clip(Plane::new([0.0, 0.0, 1.0], 0.1).expect("plane"));
+        assert!(!p.is_empty());
+        p.clip(Plane::new([0.0, 0.0, -1.0], -0.2).expect("plane"));
+        assert!(p.is_empty());
+        // The child transform: x ≤ 0 leaves nothing of the upper child, all of the lower.
+        let pl = Plane::new([1.0, 0.0, 0.0], 0.0).expect("plane");
+        let mut upper = Polyhedron::cube();
+        upper.clip(pl.to_child(1));
+        assert!(upper.is_empty());
+        let mut lower = Polyhedron::cube();
+        lower.clip(pl.to_child(6));
+        assert!((lower.volume() - 1.0).abs() < 1e-12);
     }
 }
