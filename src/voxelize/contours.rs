@@ -994,7 +994,7 @@ mod tests {
                 assert!(key(n) < key(m), "node {i}: {n:?} then {m:?}");
             }
             if n.leaf.is_some() {
-                assert!(next.is_none_or(|m| !inside(n, m)), "node {i}: something inside a leaf");
+                assert!(!next.is_some_and(|m| inside(n, m)), "node {i}: something inside a leaf");
             } else {
                 assert!(n.contour.is_some(), "node {i}: internal node without contour");
                 assert!(next.is_some_and(|m| inside(n, m)), "node {i}: internal node without descendants");
@@ -1350,5 +1350,21 @@ mod tests {
         let mut lower = Polyhedron::cube();
         lower.clip(pl.to_child(6));
         assert!((lower.volume() - 1.0).abs() < 1e-12);
+    }
+
+    /// Timing on a large closed mesh (about 1.3M triangles): `cargo test --lib
+    /// voxelize::contours::tests::large_sphere -- --ignored --nocapture`.
+    #[test]
+    #[ignore]
+    fn large_sphere_timing() {
+        let t = std::time::Instant::now();
+        let m = icosphere(8, [0.5, 0.49, 0.51], 0.4);
+        eprintln!("{} triangles in {:?}", m.tris.len(), t.elapsed());
+        for depth in [11, 12] {
+            let t = std::time::Instant::now();
+            let built = ContourNodes::build(&m, UNIT, &options(depth, 15.0)).expect("build");
+            eprintln!("depth {depth}: {:?} in {:?}", built.stats(), t.elapsed());
+            check_order(built.nodes(), depth);
+        }
     }
 }
