@@ -306,6 +306,8 @@ struct Scratch {
     clip_b: Vec<[f64; 3]>,
     cands: Vec<Cand>,
     pverts: Vec<[f64; 3]>,
+    /// Stack of per-triangle masks: the children a triangle's bounding box reaches.
+    octants: Vec<u8>,
     dropped: usize,
 }
 
@@ -442,15 +444,42 @@ impl Ctx<'_> {
             out.push(SourceNode { level, code, leaf: None, contour });
         }
         let child_size = size * 0.5;
+        // Which children each triangle's bounding box reaches (a little generously: the
+        // exact test decides).
+        let oct = s.octants.len();
+        for i in tris.clone() {
+            let v = &self.grid[s.tris[i] as usize].v;
+            let mut lower = 0u32;
+            let mut upper = 0u32;
+            for a in 0..3 {
+                let mid = centre[a];
+                let slack = mid.abs() * 1e-12;
+                if v[0][a].min(v[1][a]).min(v[2][a]) <= mid + slack {
+                    lower |= 1 << a;
+                }
+                if v[0][a].max(v[1][a]).max(v[2][a]) >= mid - slack {
+                    upper |= 1 << a;
+                }
+            }
+            let mut mask = 0u8;
+            for c in 0..8u32 {
+                if (0..3).all(|a| if (c >> a) & 1 == 1 { upper >> a & 1 == 1 } else { lower >> a & 1 == 1 }) {
+                    mask |= 1 << c;
+                }
+            }
+            s.octants.push(mask);
+        }
         let mut any = false;
         for c in 0..8u32 {
             let bits = [c & 1, (c >> 1) & 1, (c >> 2) & 1];
             let cxyz: [u32; 3] = std::array::from_fn(|a| 2 * xyz[a] + bits[a]);
             let ccentre = cxyz.map(|v| (v as f64 + 0.5) * child_size);
             let ts = s.tris.len();
-            for i in tris.clone() {
+            for (k, i) in tris.clone().enumerate() {
                 let t = s.tris[i];
-                if tri_box_overlap(&self.grid[t as usize].v, ccentre, child_size * 0.5) {
+                if s.octants[oct + k] & (1 << c) != 0
+                    && tri_box_overlap(&self.grid[t as usize].v, ccentre, child_size * 0.5)
+                {
                     s.tris.push(t);
                 }
             }
@@ -468,6 +497,7 @@ impl Ctx<'_> {
             s.tris.truncate(ts);
         }
         s.planes.truncate(cons_start);
+        s.octants.truncate(oct);
         if !any {
             let attr = leaf(s);
             if contour.is_some() {
@@ -644,6 +674,9 @@ fn clip_to_cube(t: &[[f64; 3]; 3], out: &mut Vec<[f64; 3]>, a: &mut Vec<[f64; 3]
     for axis in 0..3 {
         for sign in [-1.0f64, 1.0] {
             // Keep sign·x_axis ≤ ½.
+            if a.iter().all(|p| sign * p[axis] <= 0.5) {
+                continue;
+            }
             b.clear();
             let len = a.len();
             for i in 0..len {
@@ -831,7 +864,7 @@ impl Polyhedron {
             let v = cross(pl.n, u);
             let angle = |p: &[f64; 3]| {
                 let d = sub(*p, c);
-                dot(d, v).atan2(dot(d, u))
+                pseudo_angle(dot(d, u), dot(d, v))
             };
             self.cap.sort_by(|a, b| angle(a).total_cmp(&angle(b)));
             let start = self.next_verts.len();
@@ -890,6 +923,21 @@ impl Polyhedron {
                 out.push(self.planes[f.plane]);
             }
         }
+    }
+}
+
+/// A monotone stand-in for `atan2(y, x)` on [0, 4): the position along the diamond
+/// `|x| + |y| = 1`, counter-clockwise from +x.
+fn pseudo_angle(x: f64, y: f64) -> f64 {
+    let s = x.abs() + y.abs();
+    if s == 0.0 {
+        return 0.0;
+    }
+    let (x, y) = (x / s, y / s);
+    if y >= 0.0 {
+        1.0 - x
+    } else {
+        3.0 + x
     }
 }
 
