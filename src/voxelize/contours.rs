@@ -1298,7 +1298,7 @@ mod tests {
     #[test]
     fn sphere_full_depth_equals_voxelizer() {
         let m = sphere();
-        let depth = 6;
+        let depth = 7;
         let built = ContourNodes::build(&m, UNIT, &options(depth, 40.0)).expect("build");
         check_order(built.nodes(), depth);
         let stats = built.stats();
@@ -1337,6 +1337,37 @@ mod tests {
         assert!(edge_wins > 0, "no edge plane won");
         // Face planes win in the other voxels.
         assert!(edge_wins < built.stats().contours);
+    }
+
+    #[test]
+    fn source_interface_and_errors() {
+        let m = tilted_quad(0.2, 0.7);
+        let built = ContourNodes::build(&m, UNIT, &options(5, 12.0)).expect("build");
+        assert_eq!(built.depth(), 5);
+        assert!(matches!(built.visit(&mut |_| Ok(())), Err(BuildError::Source(_))));
+        let mut seen = Vec::new();
+        built
+            .visit_nodes(&mut |n| {
+                seen.push(n);
+                Ok(())
+            })
+            .expect("visit_nodes");
+        assert_eq!(seen, built.nodes());
+        assert!(!seen.is_empty());
+        for depth in [0, MAX_DEPTH + 1] {
+            assert!(matches!(
+                ContourNodes::build(&m, UNIT, &options(depth, 15.0)),
+                Err(BuildError::BadDepth(d)) if d == depth
+            ));
+        }
+        assert!(matches!(ContourNodes::build(&m, UNIT, &options(5, f32::NAN)), Err(BuildError::Source(_))));
+        let bad = Cube { origin: [0.0; 3], size: 0.0 };
+        assert!(matches!(ContourNodes::build(&m, bad, &options(5, 15.0)), Err(BuildError::Source(_))));
+        // A mesh outside the cube: no nodes.
+        let away = Cube { origin: [5.0; 3], size: 1.0 };
+        let none = ContourNodes::build(&m, away, &options(5, 15.0)).expect("build");
+        assert!(none.nodes().is_empty() && none.stats().nodes == 0);
+        assert!((deviation(15.0) - 3f64.sqrt() / 32768.0).abs() < 1e-18);
     }
 
     #[test]
@@ -1405,6 +1436,17 @@ mod tests {
     #[test]
     #[ignore]
     fn large_sphere_timing() {
+        let small = [
+            ("quad, depth 8, error 11", tilted_quad(-0.1, 1.1), 8, 11.0),
+            ("patch, depth 12, error 15", tilted_quad(0.3, 0.4), 12, 15.0),
+            ("sphere 5120, depth 7, error 15", sphere(), 7, 15.0),
+            ("sphere 5120, depth 7, error 40", sphere(), 7, 40.0),
+        ];
+        for (name, m, depth, error_level) in small {
+            let t = std::time::Instant::now();
+            let built = ContourNodes::build(&m, UNIT, &options(depth, error_level)).expect("build");
+            eprintln!("{name}: {} nodes in {:?}", built.stats().nodes, t.elapsed());
+        }
         let t = std::time::Instant::now();
         let m = icosphere(8, [0.5, 0.49, 0.51], 0.4);
         eprintln!("{} triangles in {:?}", m.tris.len(), t.elapsed());
