@@ -56,7 +56,13 @@ fn random_contour(rng: &mut Pcg64) -> u32 {
 /// probability `p_leaf` (always at full depth), else it gets a random non-empty set of
 /// children. Every internal node is listed (with or without a contour) when `all_internal`,
 /// else only those with a contour.
-fn random_tree(rng: &mut Pcg64, depth: u32, p_leaf: f64, p_contour: f64, all_internal: bool) -> Vec<SourceNode> {
+fn random_tree(
+    rng: &mut Pcg64,
+    depth: u32,
+    p_leaf: f64,
+    p_contour: f64,
+    all_internal: bool,
+) -> Vec<SourceNode> {
     fn rec(
         rng: &mut Pcg64,
         out: &mut Vec<SourceNode>,
@@ -158,8 +164,9 @@ fn adaptive_leaves_cast_like_their_full_depth_expansion() {
         let mut rng = Pcg64::seed_from_u64(100 + case);
         let depth = 4 + (case % 2) as u32;
         let nodes = random_tree(&mut rng, depth, 0.35, 0.0, false);
-        let adaptive = build(&Nodes { depth, nodes: nodes.clone() }, &options(AttributeMode::Palette, 1 << 18))
-            .expect("build adaptive");
+        let adaptive =
+            build(&Nodes { depth, nodes: nodes.clone() }, &options(AttributeMode::Palette, 1 << 18))
+                .expect("build adaptive");
         let mut cells = Vec::new();
         for n in nodes.iter().filter(|n| n.leaf.is_some()) {
             let s = depth - n.level;

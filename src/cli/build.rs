@@ -1,4 +1,5 @@
-//! `esvo build`: a built-in scene (later: a mesh) to an `.esvo` file.
+//! `esvo build`: a built-in scene, a mesh or a voxel model to an `.esvo` file, with
+//! contours built from the triangles on request.
 
 use anyhow::{bail, Context};
 use esvo::format::{self, AttributeMode, BuildOptions};
@@ -20,9 +21,15 @@ pub struct BuildArgs {
     /// Attribute storage.
     #[arg(long, value_enum, default_value_t = AttributeMode::Palette)]
     pub attributes: AttributeMode,
-    /// Build contours (not available yet).
+    /// Build contours from the triangles (spec §6.7): a mesh, or a built-in scene's mesh
+    /// (`Scene::mesh`). Leaves stop refining where the contoured voxel lies within the
+    /// tolerance of `--contour-error`.
     #[arg(long)]
     pub contours: bool,
+    /// Contour tolerance as a level L: the diagonal of a level-L voxel of the cube,
+    /// √3·2^−L (ESVO's `--contour-error`, default 15).
+    #[arg(long, value_name = "L", default_value_t = 15.0, requires = "contours")]
+    pub contour_error: f32,
     /// Deduplicate identical subtrees into a DAG (not available yet).
     #[arg(long)]
     pub dag: bool,
@@ -37,8 +44,8 @@ fn is_mesh_path(input: &str) -> bool {
 }
 
 pub fn run(args: &BuildArgs) -> anyhow::Result<()> {
-    if args.contours {
-        bail!("--contours is not available yet (contour construction comes with mesh input)");
+    if args.contours && !(args.contour_error.is_finite() && (1.0..=30.0).contains(&args.contour_error)) {
+        bail!("--contour-error {} is out of range (a level in 1..=30)", args.contour_error);
     }
     if args.dag {
         bail!("--dag is not available yet (DAG deduplication is a later part)");
@@ -54,6 +61,15 @@ pub fn run(args: &BuildArgs) -> anyhow::Result<()> {
     check_output(&args.output)?;
 
     let options = build_options(args, scene.as_ref())?;
+    if args.contours {
+        let Some(model) = scene.mesh() else {
+            bail!("scene '{}' has no triangle model; --contours needs triangles", args.input);
+        };
+        let t0 = Instant::now();
+        let octree = mesh::contours(args, &model, scene.cube(), depth, Path::new(&args.input))?;
+        let what = format!("scene '{}' with contours ({} triangles)", args.input, model.tris.len());
+        return write_and_report(args, &octree, &what, t0, t0.elapsed());
+    }
     let bar = indicatif::ProgressBar::new_spinner();
     bar.set_style(
         indicatif::ProgressStyle::with_template("{spinner} {msg} {human_pos} voxels ({per_sec}, {elapsed})")
@@ -99,12 +115,13 @@ fn write_and_report(
         AttributeMode::Compact => "compact",
     };
     println!(
-        "wrote {}: {source}, depth {}, {} leaves, {} nodes, {} far pointers, {} pages, {} blocks, {bytes} bytes \
-         ({attributes} attributes) in {:.2} s (build {:.2} s, write {:.2} s)",
+        "wrote {}: {source}, depth {}, {} leaves, {} nodes, {} contours, {} far pointers, {} pages, {} blocks, \
+         {bytes} bytes ({attributes} attributes) in {:.2} s (build {:.2} s, write {:.2} s)",
         args.output.display(),
         octree.depth,
         s.leaves,
         s.nodes,
+        s.contours,
         s.far_pointers,
         s.pages,
         octree.blocks.len(),
@@ -120,9 +137,36 @@ mod mesh {
     use super::{check_output, BuildArgs};
     use anyhow::{bail, Context};
     use esvo::format::{self, BuildOptions};
-    use esvo::voxelize::{self, Input, VoxelizeOptions};
+    use esvo::format::{Cube, Octree};
+    use esvo::voxelize::{self, contours::ContourOptions, Input, Mesh, VoxelizeOptions};
     use std::path::Path;
     use std::time::Instant;
+
+    /// Contour construction and build, with a progress bar over the subtrees.
+    pub fn contours(
+        args: &BuildArgs,
+        mesh: &Mesh,
+        cube: Cube,
+        depth: u32,
+        name: &Path,
+    ) -> anyhow::Result<Octree> {
+        let bar = indicatif::ProgressBar::new(0);
+        bar.set_style(
+            indicatif::ProgressStyle::with_template(
+                "contours [{bar:30}] {pos}/{len} subtrees ({elapsed}, eta {eta})",
+            )
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        let opts = ContourOptions {
+            depth,
+            error_level: args.contour_error,
+            progress: Some(bar.clone()),
+            ..Default::default()
+        };
+        let built = voxelize::build_contours(mesh, name, cube, &opts, args.attributes, args.block_dwords);
+        bar.finish_and_clear();
+        Ok(built?)
+    }
 
     /// Default depth of a mesh build (1024³).
     const MESH_DEPTH: u32 = 10;
@@ -154,6 +198,20 @@ mod mesh {
                 if !(1..=format::MAX_DEPTH).contains(&depth) {
                     bail!("--depth {depth} is out of range (1..={})", format::MAX_DEPTH);
                 }
+                if args.contours {
+                    let cube = mesh
+                        .world_cube()
+                        .ok_or_else(|| anyhow::anyhow!("{}: no triangles to build from", args.input))?;
+                    let octree = contours(args, &mesh, cube, depth, path)?;
+                    let what = format!("{} triangles, with contours", mesh.tris.len());
+                    return super::write_and_report(
+                        args,
+                        &octree,
+                        &format!("'{}' ({what})", args.input),
+                        t0,
+                        t0.elapsed(),
+                    );
+                }
                 let bar = indicatif::ProgressBar::new(0);
                 bar.set_style(
                     indicatif::ProgressStyle::with_template(
@@ -167,6 +225,9 @@ mod mesh {
                 (built?, format!("{} triangles", mesh.tris.len()))
             }
             Input::Voxels { set, cube } => {
+                if args.contours {
+                    bail!("{}: a voxel model has no triangles; --contours needs a mesh", args.input);
+                }
                 let depth = format::VoxelSource::depth(&set);
                 if let Some(d) = args.depth.filter(|&d| d != depth) {
                     bail!("{}: a .vox model builds at its own depth {depth} (--depth {d} given)", args.input);

@@ -304,7 +304,11 @@ impl Octree {
         // Contour data runs from its pointer to the next slot's data (slot order, §4.5).
         let contour = words[bi + 4] == ATTACH_TYPE_CONTOUR;
         if contour != self.has_contours {
-            return Err(bad(format!("slot 0 has type {} but has_contours is {}", words[bi + 4], self.has_contours)));
+            return Err(bad(format!(
+                "slot 0 has type {} but has_contours is {}",
+                words[bi + 4],
+                self.has_contours
+            )));
         }
         let c0 = start + bio + ptrs[0];
         let c1 = if contour { start + bio + ptrs[1] } else { c0 };

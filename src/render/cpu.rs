@@ -16,8 +16,8 @@ const SECONDARY_OFFSET_INTERNAL: f32 = 1.0;
 /// of a sloped voxel surface.
 const SECONDARY_OFFSET_NORMAL: f32 = 1.5;
 use crate::format::attrib::decode_compact;
-use crate::format::contour::decode_contour;
 use crate::format::block::lookup_palette_decoded;
+use crate::format::contour::decode_contour;
 use crate::format::raycast::{cast_ray, CastOptions, CastResult, Ray, RaycastError};
 use crate::format::{AttributeMode, Octree};
 use glam::Vec3;
@@ -61,14 +61,15 @@ pub fn entered_face(ray: &Ray, r: &CastResult) -> u32 {
 }
 
 /// Albedo (linear) and unit normal of a hit, as `fetch_attributes` in `attrib.glsl`: the
-/// contour's normal where the hit voxel has a contour, else the stored normal.
+/// contour's normal (turned to agree with the stored one: a slab has two sides) where the
+/// hit voxel has a contour, else the stored normal.
 pub fn attributes(octree: &Octree, node: u32, child: u32, fallback: Vec3) -> (Vec3, Vec3) {
     let (albedo, normal) = stored_attributes(octree, node, child, fallback);
     if octree.has_contours {
         if let Ok(Some(w)) = octree.contour_word(node, child) {
             let n = Vec3::from(decode_contour(w).normal);
             if n != Vec3::ZERO {
-                return (albedo, n.normalize());
+                return (albedo, if n.dot(normal) < 0.0 { -n } else { n }.normalize());
             }
         }
     }
@@ -202,7 +203,11 @@ fn secondary(
     let internal = (octree.words.get(p.hit.node as usize).copied().unwrap_or(0) >> p.hit.child) & 1 != 0;
     let k = if internal { SECONDARY_OFFSET_INTERNAL } else { SECONDARY_OFFSET_LEAF };
     let mut o = Vec3::from(p.ray.o) + p.hit.t * Vec3::from(p.ray.d) + n_face * (edge * k + 1e-6);
-    if n.dot(n_face) > 0.0 {
+    // A hit on a contour lies inside its slab, possibly below the surface even where it
+    // entered through a face: step off along the contour normal.
+    let on_contour =
+        octree.has_contours && matches!(octree.contour_word(p.hit.node, p.hit.child), Ok(Some(_)));
+    if n.dot(n_face) > 0.0 || on_contour {
         o += n * (edge * SECONDARY_OFFSET_NORMAL);
     }
     let shadow = cast(octree, &Ray::new(o.to_array(), (l.sun_dir * 3.0).to_array()))?;

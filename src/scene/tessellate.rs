@@ -40,13 +40,7 @@ fn push(out: &mut Vec<Tri>, p: [V3; 3], n: [[f32; 3]; 3], paint: Paint, material
     let c: V3 = std::array::from_fn(|a| (p[0][a] + p[1][a] + p[2][a]) / 3.0);
     let nc = unit(std::array::from_fn(|a| (n[0][a] + n[1][a] + n[2][a]) as f64));
     let colour = linear(paint(c, nc));
-    out.push(Tri {
-        p: pf,
-        n,
-        uv: [[0.0; 2]; 3],
-        color: [colour; 3],
-        material: material as u32,
-    });
+    out.push(Tri { p: pf, n, uv: [[0.0; 2]; 3], color: [colour; 3], material: material as u32 });
 }
 
 /// Push the quad `a b c d` (counter-clockwise seen from outside) as two triangles.
@@ -103,7 +97,8 @@ fn box_faces(out: &mut Vec<Tri>, lo: V3, hi: V3, paint: Paint, material: u8, fac
             };
             let mut n = [0.0f32; 3];
             n[a] = if side == 1 { 1.0 } else { -1.0 };
-            let mut q = [corner(lo[u], lo[v]), corner(hi[u], lo[v]), corner(hi[u], hi[v]), corner(lo[u], hi[v])];
+            let mut q =
+                [corner(lo[u], lo[v]), corner(hi[u], lo[v]), corner(hi[u], hi[v]), corner(lo[u], hi[v])];
             if side == 0 {
                 q.reverse();
             }
@@ -186,7 +181,8 @@ mod tests {
             // The winding faces outwards.
             let e1: [f64; 3] = std::array::from_fn(|a| (t.p[1][a] - t.p[0][a]) as f64);
             let e2: [f64; 3] = std::array::from_fn(|a| (t.p[2][a] - t.p[0][a]) as f64);
-            let n = [e1[1] * e2[2] - e1[2] * e2[1], e1[2] * e2[0] - e1[0] * e2[2], e1[0] * e2[1] - e1[1] * e2[0]];
+            let n =
+                [e1[1] * e2[2] - e1[2] * e2[1], e1[2] * e2[0] - e1[0] * e2[2], e1[0] * e2[1] - e1[1] * e2[0]];
             let out: f64 = (0..3).map(|a| n[a] * (t.p[0][a] as f64 - 0.5)).sum();
             assert!(out > 0.0, "inward triangle");
             assert_eq!(t.material, 2);
@@ -205,8 +201,11 @@ mod tests {
             .map(|t| {
                 let e1: [f64; 3] = std::array::from_fn(|a| (t.p[1][a] - t.p[0][a]) as f64);
                 let e2: [f64; 3] = std::array::from_fn(|a| (t.p[2][a] - t.p[0][a]) as f64);
-                let n =
-                    [e1[1] * e2[2] - e1[2] * e2[1], e1[2] * e2[0] - e1[0] * e2[2], e1[0] * e2[1] - e1[1] * e2[0]];
+                let n = [
+                    e1[1] * e2[2] - e1[2] * e2[1],
+                    e1[2] * e2[0] - e1[0] * e2[2],
+                    e1[0] * e2[1] - e1[1] * e2[0],
+                ];
                 // Geometric normal agrees with the stored one (outward winding).
                 let d: f64 = (0..3).map(|a| n[a] * t.n[0][a] as f64).sum();
                 assert!(d > 0.0);

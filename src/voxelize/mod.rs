@@ -84,6 +84,29 @@ pub fn load(path: &Path) -> Result<Input, VoxelizeError> {
     }
 }
 
+/// Build an octree with contours (spec §6.7) from a mesh in `cube`: leaves stop refining
+/// where the contoured voxel lies within the tolerance of `options.error_level`.
+pub fn build_contours(
+    mesh: &Mesh,
+    name: &Path,
+    cube: Cube,
+    options: &contours::ContourOptions,
+    attributes: AttributeMode,
+    block_dwords: Option<u32>,
+) -> Result<Octree, VoxelizeError> {
+    let wrap = |e: BuildError| match e {
+        BuildError::Empty => VoxelizeError::Empty { path: name.to_path_buf() },
+        e => VoxelizeError::Build { path: name.to_path_buf(), source: e },
+    };
+    let nodes = contours::ContourNodes::build(mesh, cube, options).map_err(wrap)?;
+    let mut build =
+        BuildOptions { attributes, cube, source_name: name.display().to_string(), ..Default::default() };
+    if let Some(b) = block_dwords {
+        build.block_dwords = b;
+    }
+    format::build(&nodes, &build).map_err(wrap)
+}
+
 /// Voxelise a mesh at `options.depth` in its [`Mesh::world_cube`] and build the octree.
 pub fn build_mesh(
     mesh: &Mesh,
