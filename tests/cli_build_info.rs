@@ -97,8 +97,16 @@ fn bad_inputs_give_one_line_errors_and_no_output() {
     );
     assert_one_line_error(&esvo(&["build", "model.glb", "-o", o]), "model.glb: glTF: No such file");
     assert_one_line_error(
-        &esvo(&["build", "sphere", "-o", o, "--contours"]),
-        "--contours is not available yet",
+        &esvo(&["build", "one-voxel", "-o", o, "--contours"]),
+        "scene 'one-voxel' has no triangle model",
+    );
+    assert_one_line_error(
+        &esvo(&["build", "sphere", "-o", o, "--contours", "--contour-error", "0"]),
+        "--contour-error 0 is out of range",
+    );
+    assert_one_line_error(
+        &esvo(&["build", "sphere", "-o", o, "--contours", "--contour-error", "NaN"]),
+        "--contour-error NaN is out of range",
     );
     assert_one_line_error(&esvo(&["build", "sphere", "-o", o, "--dag"]), "--dag is not available yet");
     assert_one_line_error(&esvo(&["build", "sphere", "-o", o, "--block-dwords", "1"]), "--block-dwords 1");
@@ -145,4 +153,42 @@ fn output_to_dev_null_leaves_the_device_alone() {
         let m = std::fs::metadata(null).expect("/dev/null");
         assert!(m.file_type().is_char_device(), "{args:?} replaced /dev/null");
     }
+}
+
+#[test]
+fn build_with_contours_then_info() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let with = dir.path().join("c.esvo");
+    let without = dir.path().join("p.esvo");
+    let (c, p) = (with.to_str().expect("utf-8"), without.to_str().expect("utf-8"));
+    let b = esvo(&["build", "sphere", "--depth", "6", "--contours", "-o", c]);
+    assert!(b.status.success(), "build failed: {}", String::from_utf8_lossy(&b.stderr));
+    assert!(String::from_utf8_lossy(&b.stdout).contains("with contours"));
+    assert!(esvo(&["build", "sphere", "--depth", "6", "-o", p]).status.success());
+    let info = |f: &str| -> serde_json::Value {
+        serde_json::from_slice(&esvo(&["info", "--json", f]).stdout).expect("info --json is JSON")
+    };
+    let (vc, vp) = (info(c), info(p));
+    assert_eq!(vc["has_contours"], true);
+    assert_eq!(vp["has_contours"], false);
+    let n = vc["contours"].as_u64().expect("contour count");
+    assert!(n > 1000, "{n} contours");
+    assert_eq!(vc["bytes"]["contours"].as_u64(), Some(4 * n));
+    assert_eq!(vp["contours"], 0);
+    let text = String::from_utf8_lossy(&esvo(&["info", c]).stdout).into_owned();
+    assert!(text.contains(&format!("contours      {n}")), "{text}");
+    // The tolerance is an option of the build: a coarse one stops refining earlier.
+    let coarse = dir.path().join("coarse.esvo");
+    let b = esvo(
+        &["build", "sphere", "--depth", "8", "--contours", "--contour-error", "6", "-o"]
+            .into_iter()
+            .chain([coarse.to_str().expect("utf-8")])
+            .collect::<Vec<_>>(),
+    );
+    assert!(b.status.success(), "{}", String::from_utf8_lossy(&b.stderr));
+    let fine = dir.path().join("fine.esvo");
+    let b = esvo(&["build", "sphere", "--depth", "8", "--contours", "-o", fine.to_str().expect("utf-8")]);
+    assert!(b.status.success());
+    let leaves = |f: &Path| info(f.to_str().expect("utf-8"))["leaves"].as_u64().expect("leaves");
+    assert!(leaves(&coarse) * 2 < leaves(&fine), "{} vs {}", leaves(&coarse), leaves(&fine));
 }

@@ -46,13 +46,51 @@ fn diff(a: &[u8], b: &[u8], tol: u8) -> Diff {
 }
 
 fn check_modes(ctx: &esvo::gpu::GpuContext, name: &str, attributes: AttributeMode, modes: &[ShadingMode]) {
+    check_build(ctx, name, attributes, false, modes)
+}
+
+/// [`check_modes`] on a contour build of the scene's mesh: contour hits, contour normals
+/// and the secondary-ray offset along them.
+fn check_contour_modes(
+    ctx: &esvo::gpu::GpuContext,
+    name: &str,
+    attributes: AttributeMode,
+    modes: &[ShadingMode],
+) {
+    check_build(ctx, name, attributes, true, modes)
+}
+
+fn check_build(
+    ctx: &esvo::gpu::GpuContext,
+    name: &str,
+    attributes: AttributeMode,
+    contours: bool,
+    modes: &[ShadingMode],
+) {
     let depth = match name {
         "checkerboard" | "full-cube" => 3,
         _ => 5,
     };
     let scene = esvo::scene::by_name(name, depth).expect("scene");
-    let options = BuildOptions { cube: scene.cube(), attributes, ..Default::default() };
-    let octree = build(scene.as_ref(), &options).expect("build");
+    let octree = if contours {
+        let mesh = scene.mesh().expect("a scene with a mesh");
+        let opts = esvo::voxelize::contours::ContourOptions { depth: depth + 1, ..Default::default() };
+        let o = esvo::voxelize::build_contours(
+            &mesh,
+            std::path::Path::new(name),
+            scene.cube(),
+            &opts,
+            attributes,
+            None,
+        )
+        .expect("contour build");
+        assert!(o.has_contours);
+        o
+    } else {
+        let options = BuildOptions { cube: scene.cube(), attributes, ..Default::default() };
+        build(scene.as_ref(), &options).expect("build")
+    };
+    let name = &format!("{name}{}", if contours { " with contours" } else { "" });
     let gpu_scene = GpuScene::upload(ctx, &octree).expect("upload");
     let (w, h) = (48, 36);
     for &mode in modes {
@@ -115,6 +153,10 @@ fn tiny_scenes_match_the_cpu_twin_in_every_mode() {
     // The compact 5-byte records: GLSL decode against format::attrib::decode_compact.
     check_modes(&ctx, "sphere", AttributeMode::Compact, &[ShadingMode::Albedo, ShadingMode::Normal]);
     check_modes(&ctx, "default", AttributeMode::Compact, &[ShadingMode::Albedo, ShadingMode::Full]);
+    // Contour builds: contour normals (Normal, Full) and secondary rays stepping off them.
+    check_contour_modes(&ctx, "sphere", AttributeMode::Palette, &all);
+    check_contour_modes(&ctx, "default", AttributeMode::Palette, &[ShadingMode::Normal, ShadingMode::Full]);
+    check_contour_modes(&ctx, "default", AttributeMode::Compact, &[ShadingMode::Full]);
 }
 
 #[test]

@@ -111,6 +111,65 @@ fn to_gpu(r: &Ray) -> GpuRay {
     GpuRay::new(r.o, r.d, r.orig_sz, r.dir_sz)
 }
 
+/// Rays of the comparison for one octree: random ones around and inside the cube,
+/// axis-aligned ones, rays aimed at points inside sampled leaves (any level) and the
+/// camera's rays with the pixel footprint (LOD cut-off).
+fn test_rays(
+    octree: &esvo::format::Octree,
+    cam: &esvo::scene::Camera,
+    rng: &mut rand_pcg::Pcg64,
+) -> Vec<Ray> {
+    // Random rays: origins around and inside the cube, any direction and length.
+    let mut rays: Vec<Ray> = (0..2500)
+        .map(|_| {
+            let o: [f32; 3] = std::array::from_fn(|_| rng.gen_range(0.3f32..2.7));
+            let d: [f32; 3] = std::array::from_fn(|_| rng.gen_range(-1.0f32..1.0));
+            let len = rng.gen_range(1.0f32..3.5) / (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt().max(1e-3);
+            Ray::new(o, d.map(|v| v * len))
+        })
+        .collect();
+    // Axis-aligned rays from random origins (exercise the ε fix and exact plane ties).
+    for k in 0..300 {
+        let o: [f32; 3] = std::array::from_fn(|_| rng.gen_range(0.5f32..2.5));
+        let mut d = [0.0f32; 3];
+        d[k % 3] = if k % 2 == 0 { 2.0 } else { -2.0 };
+        rays.push(Ray::new(o, d));
+    }
+    // Rays aimed at points inside leaves, from random origins outside the cube.
+    let leaves = sample_leaves(octree, 600);
+    for &(level, v) in leaves.iter().cycle().take(600) {
+        let cell = 1.0 / (1u32 << level) as f32;
+        let target: [f32; 3] =
+            std::array::from_fn(|a| 1.0 + (v[a] as f32 + rng.gen_range(0.05f32..0.95)) * cell);
+        let o: [f32; 3] = std::array::from_fn(|_| {
+            if rng.gen::<bool>() {
+                rng.gen_range(-0.5f32..0.9)
+            } else {
+                rng.gen_range(2.1f32..3.5)
+            }
+        });
+        let d: [f32; 3] = std::array::from_fn(|a| (target[a] - o[a]) * 1.7);
+        rays.push(Ray::new(o, d));
+    }
+    // Camera rays of the scene's own camera with the pixel footprint (LOD cut-off).
+    let gen = RayGen::new(&render_common::camera(&cam), &octree.cube, 64, 48);
+    for j in 0..48 {
+        for i in 0..64 {
+            let (o, d) = gen.ray(i, j);
+            rays.push(Ray { o, d, orig_sz: 0.0, dir_sz: gen.dir_sz });
+        }
+    }
+    rays
+}
+
+/// Up to `max` leaves of the octree as (level, coordinates), spread over all of them.
+fn sample_leaves(octree: &esvo::format::Octree, max: usize) -> Vec<(u32, [u32; 3])> {
+    let mut all = Vec::new();
+    octree.for_each_leaf(|v| all.push((v.level, esvo::format::morton_decode(v.morton)))).expect("walk");
+    let step = all.len().div_ceil(max).max(1);
+    all.into_iter().step_by(step).collect()
+}
+
 #[test]
 fn gpu_trace_matches_the_cpu_reference_on_every_scene() {
     let ctx = gpu_common::context();
@@ -123,47 +182,7 @@ fn gpu_trace_matches_the_cpu_reference_on_every_scene() {
         let tracer = Tracer::new(&ctx, &scene).expect("tracer");
         let options = CastOptions { contours: octree.has_contours, ..CastOptions::default() };
 
-        // Random rays: origins around and inside the cube, any direction and length.
-        let mut rays: Vec<Ray> = (0..2500)
-            .map(|_| {
-                let o: [f32; 3] = std::array::from_fn(|_| rng.gen_range(0.3f32..2.7));
-                let d: [f32; 3] = std::array::from_fn(|_| rng.gen_range(-1.0f32..1.0));
-                let len =
-                    rng.gen_range(1.0f32..3.5) / (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt().max(1e-3);
-                Ray::new(o, d.map(|v| v * len))
-            })
-            .collect();
-        // Axis-aligned rays from random origins (exercise the ε fix and exact plane ties).
-        for k in 0..300 {
-            let o: [f32; 3] = std::array::from_fn(|_| rng.gen_range(0.5f32..2.5));
-            let mut d = [0.0f32; 3];
-            d[k % 3] = if k % 2 == 0 { 2.0 } else { -2.0 };
-            rays.push(Ray::new(o, d));
-        }
-        // Rays aimed at points inside leaves, from random origins outside the cube.
-        let cell = 1.0 / (1u32 << depth) as f32;
-        let leaves = render_common::sample_leaves(entry.name, depth, 600);
-        for v in leaves.iter().cycle().take(600) {
-            let target: [f32; 3] =
-                std::array::from_fn(|a| 1.0 + (v[a] as f32 + rng.gen_range(0.05f32..0.95)) * cell);
-            let o: [f32; 3] = std::array::from_fn(|_| {
-                if rng.gen::<bool>() {
-                    rng.gen_range(-0.5f32..0.9)
-                } else {
-                    rng.gen_range(2.1f32..3.5)
-                }
-            });
-            let d: [f32; 3] = std::array::from_fn(|a| (target[a] - o[a]) * 1.7);
-            rays.push(Ray::new(o, d));
-        }
-        // Camera rays of the scene's own camera with the pixel footprint (LOD cut-off).
-        let gen = RayGen::new(&render_common::camera(&cam), &octree.cube, 64, 48);
-        for j in 0..48 {
-            for i in 0..64 {
-                let (o, d) = gen.ray(i, j);
-                rays.push(Ray { o, d, orig_sz: 0.0, dir_sz: gen.dir_sz });
-            }
-        }
+        let rays = test_rays(&octree, &cam, &mut rng);
         let gpu_rays: Vec<GpuRay> = rays.iter().map(to_gpu).collect();
         let records = tracer.trace(&ctx, &scene, &gpu_rays).expect("trace");
         let gpu: Vec<TraceHit> = records.into_iter().map(TraceHit::from_record).collect();
@@ -185,6 +204,74 @@ fn gpu_trace_matches_the_cpu_reference_on_every_scene() {
         total.max_dt = total.max_dt.max(tally.max_dt);
     }
     eprintln!("all scenes: {total:?}");
+    gpu_common::assert_clean(&ctx);
+}
+
+/// Contour builds from triangles (`esvo build --contours`): a tilted plane, the sphere
+/// and the default scene as meshes, through the `trace.contours` kernel under the same
+/// rules as the fixed-depth scenes.
+#[test]
+fn gpu_trace_matches_the_cpu_reference_on_contour_builds() {
+    use esvo::format::{AttributeMode, Cube};
+    use esvo::voxelize::{contours::ContourOptions, Mesh, Tri};
+    let ctx = gpu_common::context();
+    let mut rng = rand_pcg::Pcg64::seed_from_u64(0xC0_7002);
+    let plane = {
+        let p = |x: f32, z: f32| [x, 0.45 + 0.3 * x - 0.2 * z, z];
+        let (a, b, c, d) = (p(-0.2, -0.2), p(1.2, -0.2), p(1.2, 1.2), p(-0.2, 1.2));
+        Mesh { tris: vec![Tri::flat([a, d, c]), Tri::flat([a, c, b])], ..Default::default() }
+    };
+    let unit = Cube { origin: [0.0; 3], size: 1.0 };
+    let overview = esvo::scene::Camera::overview(unit);
+    let sphere = esvo::scene::by_name("sphere", 7).expect("scene");
+    let default = esvo::scene::by_name("default", 7).expect("scene");
+    let models: Vec<(&str, Mesh, Cube, esvo::scene::Camera, u32)> = vec![
+        ("plane", plane, unit, overview, 8),
+        ("sphere", sphere.mesh().expect("mesh"), sphere.cube(), sphere.camera(), 7),
+        ("default", default.mesh().expect("mesh"), default.cube(), default.camera(), 7),
+    ];
+    for (name, mesh, cube, cam, depth) in models {
+        let opts = ContourOptions { depth, ..Default::default() };
+        let octree = esvo::voxelize::build_contours(
+            &mesh,
+            std::path::Path::new(name),
+            cube,
+            &opts,
+            AttributeMode::Palette,
+            None,
+        )
+        .expect("contour build");
+        assert!(octree.has_contours && octree.stats.contours > 100, "{name}: no contours");
+        let scene = GpuScene::upload(&ctx, &octree).expect("upload");
+        let tracer = Tracer::new(&ctx, &scene).expect("tracer");
+        assert!(tracer.contours(), "{name}: the contour kernel variant");
+        let rays = test_rays(&octree, &cam, &mut rng);
+        let gpu_rays: Vec<GpuRay> = rays.iter().map(to_gpu).collect();
+        let records = tracer.trace(&ctx, &scene, &gpu_rays).expect("trace");
+        let gpu: Vec<TraceHit> = records.into_iter().map(TraceHit::from_record).collect();
+        let cpu: Vec<CastResult> = rays
+            .iter()
+            .map(|r| cast_ray(&octree.words, octree.root, r, &CastOptions::default()).expect("cast"))
+            .collect();
+        let mut tally = Tally::default();
+        compare(&octree.words, octree.root, &rays, &cpu, &gpu, &mut tally, name);
+        // Contours must matter on these rays: the cast without them differs.
+        let changed = rays
+            .iter()
+            .zip(&cpu)
+            .filter(|(r, c)| {
+                let plain = CastOptions { contours: false, ..CastOptions::default() };
+                cast_ray(&octree.words, octree.root, r, &plain).expect("cast").t != c.t
+            })
+            .count();
+        let hits = cpu.iter().filter(|c| c.hit).count();
+        eprintln!(
+            "{name} with contours (depth {depth}): {tally:?}, {hits} hits, {changed} changed by contours"
+        );
+        assert!(hits > 500 && changed > 300, "{name}: too little exercised ({hits} hits, {changed} changed)");
+        assert!(tally.same as f64 >= 0.999 * tally.rays as f64, "{name}: {tally:?}");
+        assert!(tally.iter_ok as f64 >= 0.999 * tally.rays as f64, "{name}: {tally:?}");
+    }
     gpu_common::assert_clean(&ctx);
 }
 
