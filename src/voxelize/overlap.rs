@@ -11,17 +11,30 @@
 //! All arithmetic is in f64 on coordinates relative to the box centre. It is exact
 //! whenever the products involved are representable (e.g. coordinates on a dyadic grid
 //! of modest range, as in the tests); otherwise it is correct to within f64 rounding.
+//! Every comparison allows a relative [`SLACK`] so that rounding never turns a touching
+//! contact into a gap: without it, a face lying exactly on a grid plane (a box top at
+//! y = 0.375 of a 20 m cube, say) could round to "separated" from the cells on both
+//! sides and vanish.
+
+/// Relative tolerance of every separating-axis comparison (many ulps of f64, far below
+/// any gap that matters).
+pub const SLACK: f64 = 1e-12;
 
 /// Does the triangle `v` overlap the closed axis-aligned cube with centre `c` and
 /// half-size `h`?
 #[inline]
 pub fn tri_box_overlap(v: &[[f64; 3]; 3], c: [f64; 3], h: f64) -> bool {
     let p: [[f64; 3]; 3] = std::array::from_fn(|i| std::array::from_fn(|a| v[i][a] - c[a]));
+    // Magnitude of the coordinates before centring: the rounding of every product scales with it.
+    let mag = v.iter().flat_map(|q| q.iter()).fold(0.0f64, |m, x| m.max(x.abs()))
+        + c.iter().fold(0.0f64, |m, x| m.max(x.abs()))
+        + h;
     // Box normals: the triangle's bounding box against the box.
     for a in 0..3 {
         let lo = p[0][a].min(p[1][a]).min(p[2][a]);
         let hi = p[0][a].max(p[1][a]).max(p[2][a]);
-        if lo > h || hi < -h {
+        let r = h + SLACK * mag;
+        if lo > r || hi < -r {
             return false;
         }
     }
@@ -30,7 +43,7 @@ pub fn tri_box_overlap(v: &[[f64; 3]; 3], c: [f64; 3], h: f64) -> bool {
     for ei in &e {
         for a in 0..3 {
             let axis = cross_unit(a, *ei);
-            if separates(&p, axis, h) {
+            if separates(&p, axis, h, mag) {
                 return false;
             }
         }
@@ -39,15 +52,16 @@ pub fn tri_box_overlap(v: &[[f64; 3]; 3], c: [f64; 3], h: f64) -> bool {
     let n = cross(e[0], e[1]);
     let d = dot(n, p[0]);
     let r = h * (n[0].abs() + n[1].abs() + n[2].abs());
-    d.abs() <= r
+    d.abs() <= r + SLACK * mag * (n[0].abs() + n[1].abs() + n[2].abs())
 }
 
 #[inline]
-fn separates(p: &[[f64; 3]; 3], axis: [f64; 3], h: f64) -> bool {
+fn separates(p: &[[f64; 3]; 3], axis: [f64; 3], h: f64, mag: f64) -> bool {
     let d0 = dot(axis, p[0]);
     let d1 = dot(axis, p[1]);
     let d2 = dot(axis, p[2]);
-    let r = h * (axis[0].abs() + axis[1].abs() + axis[2].abs());
+    let len = axis[0].abs() + axis[1].abs() + axis[2].abs();
+    let r = h * len + SLACK * mag * len;
     d0.min(d1).min(d2) > r || d0.max(d1).max(d2) < -r
 }
 
@@ -98,6 +112,26 @@ mod tests {
         assert!(tri_box_overlap(&p, [1.5; 3], 0.5));
         assert!(!tri_box_overlap(&p, [2.5, 1.5, 1.5], 0.5));
     }
+
+    #[test]
+    fn a_face_on_a_grid_plane_touches_both_sides_despite_rounding() {
+        // World y = 2.5 in a cube from -5 of size 20 at 256 cells: exactly the grid plane
+        // y = 96, with x and z off the dyadic grid, as a mesh loader gives them. Rounding
+        // of the products once left it separated from the cells on both sides.
+        let s = 256.0 / 20.0;
+        let g = |x: f64, z: f64| [(x + 10.0) * s, (2.5f64 + 5.0) * s, (z + 10.0) * s];
+        let t = [g(-4.6, 3.8000002), g(-4.6, 5.0), g(-3.3999996, 5.0)];
+        let prep = Prepared::new(&t);
+        for cy in [95.5, 96.5] {
+            let c = [(-4.2 + 10.0) * s, cy, (4.7 + 10.0) * s]
+                .map(|v: f64| v.floor() + if v == cy { 0.0 } else { 0.5 });
+            let c = [c[0], cy, c[2]];
+            assert!(tri_box_overlap(&t, c, 0.5), "cell at y {cy}");
+            assert!(prep.column_ok(1, c) && prep.cell_ok(1, c), "prepared, cell at y {cy}");
+        }
+        // A real gap stays a gap.
+        assert!(!tri_box_overlap(&t, [(-4.2 + 10.0) * s, 97.5, (4.7 + 10.0) * s], 0.5));
+    }
 }
 
 /// One triangle prepared for many unit-cell tests: the 13 axes with the triangle's
@@ -109,6 +143,7 @@ pub struct Prepared {
     axes: [[f64; 3]; 13],
     lo: [f64; 13],
     hi: [f64; 13],
+    /// The cell's projection radius plus the rounding slack.
     r: [f64; 13],
 }
 
@@ -134,7 +169,8 @@ impl Prepared {
             let d = [dot(ax, v[0]), dot(ax, v[1]), dot(ax, v[2])];
             lo[k] = d[0].min(d[1]).min(d[2]);
             hi[k] = d[0].max(d[1]).max(d[2]);
-            r[k] = 0.5 * (ax[0].abs() + ax[1].abs() + ax[2].abs());
+            let radius = 0.5 * (ax[0].abs() + ax[1].abs() + ax[2].abs());
+            r[k] = radius + SLACK * (lo[k].abs().max(hi[k].abs()) + 2.0 * radius);
         }
         Self { axes, lo, hi, r }
     }
