@@ -6,14 +6,21 @@
 //! For each model and depth d in DEPTHS: a plain build (the mesh voxelizer) and a contour
 //! build (`esvo build --contours`, default `--contour-error`), both palette attributes,
 //! rendered on the CPU reference renderer with sun and shadows (no AO: its noise would
-//! swamp the differences) at SIZE from the model's camera; the reference is the plain
-//! build at REF (default: the deepest depth + 2).
+//! swamp the differences) at SIZE from the model's camera. Errors are measured against
+//! two references at REF (default: the deepest depth + 2): the plain build and the
+//! contour build there. A plain build's hits lie on the outside of its voxel shell, up to
+//! a voxel in front of the true surface, so the plain reference is biased against any
+//! build that puts hits on the surface; the contour reference puts them on slabs a small
+//! fraction of a voxel around it.
 //!
 //! Metrics (per build, over all pixels of the frame):
 //! - `bytes`: the octree's runtime buffer (descriptors, pages, attachments incl. contours);
-//! - `rmse`: root-mean-square difference of the 8-bit sRGB images (all channels);
-//! - `depth`: mean |Δ depth| over pixels both frames hit, in reference voxels;
-//! - `coverage`: share of pixels hit in one frame and missed in the other.
+//! - `rmse`: root-mean-square difference of the 8-bit sRGB images (all channels): the
+//!   image error, colour and geometry together;
+//! - `depth`: median |Δ depth| (distance from the eye) over pixels both frames hit, in
+//!   reference voxels: how far the surface is off where it is the same surface;
+//! - `mismatch`: share of pixels hit in one frame and missed in the other, or whose depths
+//!   differ by more than 4 reference voxels (another surface: silhouettes, thin parts).
 //!
 //! Then, for every plain depth p, the shallowest contour depth whose `rmse` is no larger,
 //! and the memory ratio of the two: the target is a contour build two levels shallower at
@@ -25,7 +32,7 @@
 use esvo::format::{self, AttributeMode, BuildOptions, Cube, Octree};
 use esvo::render::cpu::render_cpu;
 use esvo::render::{FrameSettings, RenderOutput};
-use esvo::scene::{self, Camera, Scene};
+use esvo::scene::{self, Camera};
 use esvo::voxelize::{self, contours::ContourOptions, Mesh, MeshVoxels, VoxelizeOptions};
 use serde_json::json;
 use std::time::Instant;
@@ -78,6 +85,17 @@ fn front_camera(cube: Cube) -> Camera {
     }
 }
 
+/// The two kinds of build compared.
+const KINDS: [&str; 2] = ["plain", "contours"];
+
+fn build(m: &Model, kind: &str, depth: u32) -> Octree {
+    if kind == "plain" {
+        plain(m, depth)
+    } else {
+        contoured(m, depth)
+    }
+}
+
 fn plain(m: &Model, depth: u32) -> Octree {
     let opts = VoxelizeOptions { depth, structure_first: true, ..Default::default() };
     let source = MeshVoxels::new(&m.mesh, m.cube, &opts);
@@ -107,7 +125,7 @@ fn render(o: &Octree, camera: Camera, w: u32, h: u32) -> RenderOutput {
 struct Errors {
     rmse: f64,
     depth: f64,
-    coverage: f64,
+    mismatch: f64,
 }
 
 fn errors(a: &RenderOutput, r: &RenderOutput, voxel: f64) -> Errors {
@@ -118,21 +136,24 @@ fn errors(a: &RenderOutput, r: &RenderOutput, voxel: f64) -> Errors {
         .zip(r.rgba.chunks(4))
         .map(|(p, q)| (0..3).map(|k| (p[k] as f64 - q[k] as f64).powi(2)).sum::<f64>())
         .sum();
-    let (mut dsum, mut both, mut differ) = (0.0, 0usize, 0usize);
+    let mut both = Vec::new();
+    let mut differ = 0usize;
     for (&da, &dr) in a.depth.iter().zip(&r.depth) {
         match (da.is_finite(), dr.is_finite()) {
             (true, true) => {
-                dsum += (da as f64 - dr as f64).abs();
-                both += 1;
+                let d = (da as f64 - dr as f64).abs() / voxel;
+                differ += (d > 4.0) as usize;
+                both.push(d);
             }
             (false, false) => {}
             _ => differ += 1,
         }
     }
+    both.sort_by(f64::total_cmp);
     Errors {
         rmse: (se / (3 * n) as f64).sqrt(),
-        depth: dsum / both.max(1) as f64 / voxel,
-        coverage: differ as f64 / n as f64,
+        depth: both.get(both.len() / 2).copied().unwrap_or(0.0),
+        mismatch: differ as f64 / n as f64,
     }
 }
 
@@ -161,70 +182,95 @@ fn main() {
     let mut report = Vec::new();
     for m in models(&names) {
         println!(
-            "\n## {} ({} triangles), reference: plain depth {reference}, {w}x{h}",
+            "\n## {} ({} triangles), references at depth {reference}, {w}x{h}",
             m.name,
             m.mesh.tris.len()
         );
-        let t0 = Instant::now();
-        let ref_tree = plain(&m, reference);
-        let ref_img = render(&ref_tree, m.camera, w, h);
+        // Two references at the same depth: without contours (voxel shells: their hits
+        // lie up to a voxel in front of the surface) and with contours (hits on slabs
+        // around the surface).
         let voxel = m.cube.size as f64 / (1u64 << reference) as f64;
+        let mut refs = Vec::new();
+        for kind in KINDS {
+            let t0 = Instant::now();
+            let tree = build(&m, kind, reference);
+            refs.push(render(&tree, m.camera, w, h));
+            println!(
+                "reference ({kind}): {} leaves, {:.1} MiB, built and rendered in {:.1} s",
+                tree.stats.leaves,
+                bytes(&tree) as f64 / (1 << 20) as f64,
+                t0.elapsed().as_secs_f64()
+            );
+        }
         println!(
-            "reference: {} leaves, {:.1} MiB, built and rendered in {:.1} s",
-            ref_tree.stats.leaves,
-            bytes(&ref_tree) as f64 / (1 << 20) as f64,
-            t0.elapsed().as_secs_f64()
+            "\n| depth | build | leaves | contours | MiB | build s | RMSE vs plain ref | vs contour ref \
+             | median depth err vs plain ref (ref voxels) | vs contour ref | mismatch vs plain ref | vs contour ref |"
         );
-        drop(ref_tree);
-        println!("| depth | build | leaves | contours | MiB | build s | RMSE (8-bit) | depth err (ref voxels) | coverage diff |");
-        println!("| --- | --- | --- | --- | --- | --- | --- | --- | --- |");
+        println!("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |");
         let mut rows = Vec::new();
         for &d in &depths {
-            for kind in ["plain", "contours"] {
+            for kind in KINDS {
                 let t = Instant::now();
-                let o = if kind == "plain" { plain(&m, d) } else { contoured(&m, d) };
+                let o = build(&m, kind, d);
                 let secs = t.elapsed().as_secs_f64();
-                let e = errors(&render(&o, m.camera, w, h), &ref_img, voxel);
+                let img = render(&o, m.camera, w, h);
+                let e: Vec<Errors> = refs.iter().map(|r| errors(&img, r, voxel)).collect();
                 println!(
-                    "| {d} | {kind} | {} | {} | {:.2} | {secs:.1} | {:.2} | {:.2} | {:.4} |",
+                    "| {d} | {kind} | {} | {} | {:.2} | {secs:.1} | {:.2} | {:.2} | {:.2} | {:.2} | {:.4} | {:.4} |",
                     o.stats.leaves,
                     o.stats.contours,
                     bytes(&o) as f64 / (1 << 20) as f64,
-                    e.rmse,
-                    e.depth,
-                    e.coverage
+                    e[0].rmse,
+                    e[1].rmse,
+                    e[0].depth,
+                    e[1].depth,
+                    e[0].mismatch,
+                    e[1].mismatch
                 );
-                rows.push(json!({
+                let mut row = json!({
                     "depth": d, "kind": kind, "leaves": o.stats.leaves, "nodes": o.stats.nodes,
                     "contours": o.stats.contours, "bytes": bytes(&o), "build_s": secs,
-                    "rmse": e.rmse, "depth_error_voxels": e.depth, "coverage": e.coverage,
-                }));
+                });
+                for (r, e) in KINDS.iter().zip(&e) {
+                    row[format!("vs_{r}")] =
+                        json!({"rmse": e.rmse, "median_depth_error_voxels": e.depth, "mismatch": e.mismatch});
+                }
+                rows.push(row);
             }
         }
-        // The shallowest contour build that matches each plain build's error.
-        println!("\n| plain depth | matched by contours at depth | memory ratio | target met (≤ depth − 2, ≤ 0.5) |");
-        println!("| --- | --- | --- | --- |");
-        let get = |kind: &str, d: u32, key: &str| {
-            rows.iter()
-                .find(|r| r["kind"] == kind && r["depth"] == d)
-                .and_then(|r| r[key].as_f64())
-                .expect("row")
+        // The shallowest contour build that matches each plain build's error, per
+        // reference, by image error and by surface (depth) error.
+        let get = |kind: &str, d: u32, key: &[&str]| {
+            let row = rows.iter().find(|r| r["kind"] == kind && r["depth"] == d).expect("row");
+            key.iter().fold(row, |v, k| &v[*k]).as_f64().expect("a number")
         };
         let mut matches = Vec::new();
-        for &p in &depths {
-            let (pe, pb) = (get("plain", p, "rmse"), get("plain", p, "bytes"));
-            let found = depths.iter().copied().filter(|&c| get("contours", c, "rmse") <= pe).min();
-            match found {
-                Some(c) => {
-                    let ratio = get("contours", c, "bytes") / pb;
-                    let met = c + 2 <= p && ratio <= 0.5;
-                    println!("| {p} | {c} | {ratio:.3} | {} |", if met { "yes" } else { "no" });
-                    matches
-                        .push(json!({"plain": p, "contours": c, "memory_ratio": ratio, "target_met": met}));
-                }
-                None => {
-                    println!("| {p} | none of {depths:?} | – | no |");
-                    matches.push(json!({"plain": p, "contours": null, "target_met": false}));
+        for r in KINDS {
+            let vs = format!("vs_{r}");
+            for key in ["rmse", "median_depth_error_voxels"] {
+                println!("\nmatched by {key} against the {r} reference:\n");
+                println!(
+                    "| plain depth | contours at depth | memory ratio | target met (≤ depth − 2, ≤ 0.5) |"
+                );
+                println!("| --- | --- | --- | --- |");
+                for &p in &depths {
+                    let (pe, pb) = (get("plain", p, &[&vs, key]), get("plain", p, &["bytes"]));
+                    let found =
+                        depths.iter().copied().filter(|&c| get("contours", c, &[&vs, key]) <= pe).min();
+                    match found {
+                        Some(c) => {
+                            let ratio = get("contours", c, &["bytes"]) / pb;
+                            let met = c + 2 <= p && ratio <= 0.5;
+                            println!("| {p} | {c} | {ratio:.3} | {} |", if met { "yes" } else { "no" });
+                            matches.push(json!({"reference": r, "metric": key, "plain": p, "contours": c,
+                                "memory_ratio": ratio, "target_met": met}));
+                        }
+                        None => {
+                            println!("| {p} | none of {depths:?} | – | no |");
+                            matches.push(json!({"reference": r, "metric": key, "plain": p, "contours": null,
+                                "target_met": false}));
+                        }
+                    }
                 }
             }
         }
