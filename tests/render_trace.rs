@@ -162,6 +162,25 @@ fn test_rays(
     rays
 }
 
+/// The rays through the GPU trace kernel (the variant the octree needs: `trace.contours`
+/// when it has contours) and through the CPU reference cast.
+fn trace_and_cast(
+    ctx: &esvo::gpu::GpuContext,
+    octree: &esvo::format::Octree,
+    rays: &[Ray],
+) -> (Vec<CastResult>, Vec<TraceHit>) {
+    let scene = GpuScene::upload(ctx, octree).expect("upload");
+    let tracer = Tracer::new(ctx, &scene).expect("tracer");
+    assert_eq!(tracer.contours(), octree.has_contours, "the kernel variant");
+    let gpu_rays: Vec<GpuRay> = rays.iter().map(to_gpu).collect();
+    let records = tracer.trace(ctx, &scene, &gpu_rays).expect("trace");
+    let gpu = records.into_iter().map(TraceHit::from_record).collect();
+    let options = CastOptions { contours: octree.has_contours, ..CastOptions::default() };
+    let cpu =
+        rays.iter().map(|r| cast_ray(&octree.words, octree.root, r, &options).expect("cpu cast")).collect();
+    (cpu, gpu)
+}
+
 /// Up to `max` leaves of the octree as (level, coordinates), spread over all of them.
 fn sample_leaves(octree: &esvo::format::Octree, max: usize) -> Vec<(u32, [u32; 3])> {
     let mut all = Vec::new();
@@ -178,18 +197,8 @@ fn gpu_trace_matches_the_cpu_reference_on_every_scene() {
     for entry in esvo::scene::entries() {
         let depth = render_common::test_depth(entry.name);
         let (octree, cam) = render_common::build_scene(entry.name, depth);
-        let scene = GpuScene::upload(&ctx, &octree).expect("upload");
-        let tracer = Tracer::new(&ctx, &scene).expect("tracer");
-        let options = CastOptions { contours: octree.has_contours, ..CastOptions::default() };
-
         let rays = test_rays(&octree, &cam, &mut rng);
-        let gpu_rays: Vec<GpuRay> = rays.iter().map(to_gpu).collect();
-        let records = tracer.trace(&ctx, &scene, &gpu_rays).expect("trace");
-        let gpu: Vec<TraceHit> = records.into_iter().map(TraceHit::from_record).collect();
-        let cpu: Vec<CastResult> = rays
-            .iter()
-            .map(|r| cast_ray(&octree.words, octree.root, r, &options).expect("cpu cast"))
-            .collect();
+        let (cpu, gpu) = trace_and_cast(&ctx, &octree, &rays);
         let mut tally = Tally::default();
         compare(&octree.words, octree.root, &rays, &cpu, &gpu, &mut tally, entry.name);
         let hits = cpu.iter().filter(|c| c.hit).count();
@@ -242,17 +251,8 @@ fn gpu_trace_matches_the_cpu_reference_on_contour_builds() {
         )
         .expect("contour build");
         assert!(octree.has_contours && octree.stats.contours > 100, "{name}: no contours");
-        let scene = GpuScene::upload(&ctx, &octree).expect("upload");
-        let tracer = Tracer::new(&ctx, &scene).expect("tracer");
-        assert!(tracer.contours(), "{name}: the contour kernel variant");
         let rays = test_rays(&octree, &cam, &mut rng);
-        let gpu_rays: Vec<GpuRay> = rays.iter().map(to_gpu).collect();
-        let records = tracer.trace(&ctx, &scene, &gpu_rays).expect("trace");
-        let gpu: Vec<TraceHit> = records.into_iter().map(TraceHit::from_record).collect();
-        let cpu: Vec<CastResult> = rays
-            .iter()
-            .map(|r| cast_ray(&octree.words, octree.root, r, &CastOptions::default()).expect("cast"))
-            .collect();
+        let (cpu, gpu) = trace_and_cast(&ctx, &octree, &rays);
         let mut tally = Tally::default();
         compare(&octree.words, octree.root, &rays, &cpu, &gpu, &mut tally, name);
         // Contours must matter on these rays: the cast without them differs.

@@ -91,29 +91,32 @@ impl esvo::format::VoxelSource for WithProgress<'_> {
         &self,
         sink: &mut dyn FnMut(esvo::format::LeafVoxel) -> Result<(), esvo::format::BuildError>,
     ) -> Result<(), esvo::format::BuildError> {
-        let mut n = 0u64;
-        let res = self.inner.visit(&mut |v| {
-            n += 1;
-            // Updating the bar per voxel would cost more than the build step itself.
-            if n % 65536 == 0 {
-                self.bar.set_position(n);
-            }
-            sink(v)
-        });
-        self.bar.set_position(n);
-        res
+        self.counted(|tick| self.inner.visit(&mut |v| tick().and_then(|()| sink(v))))
     }
     fn visit_nodes(
         &self,
         sink: &mut dyn FnMut(esvo::format::SourceNode) -> Result<(), esvo::format::BuildError>,
     ) -> Result<(), esvo::format::BuildError> {
+        self.counted(|tick| self.inner.visit_nodes(&mut |v| tick().and_then(|()| sink(v))))
+    }
+}
+
+impl WithProgress<'_> {
+    /// Run a visit with a `tick` to call per item; the bar shows the count.
+    fn counted(
+        &self,
+        visit: impl FnOnce(
+            &mut dyn FnMut() -> Result<(), esvo::format::BuildError>,
+        ) -> Result<(), esvo::format::BuildError>,
+    ) -> Result<(), esvo::format::BuildError> {
         let mut n = 0u64;
-        let res = self.inner.visit_nodes(&mut |v| {
+        let res = visit(&mut || {
             n += 1;
+            // Updating the bar per item would cost more than the build step itself.
             if n % 65536 == 0 {
                 self.bar.set_position(n);
             }
-            sink(v)
+            Ok(())
         });
         self.bar.set_position(n);
         res
