@@ -43,8 +43,11 @@ void main() {
     bool internal = ((esvo_word(h.node) >> h.child) & 1u) != 0u;
     vec3 p = r.origin_sz.xyz + h.t * r.dir_sz.xyz + n_face * (edge * (internal ? SECONDARY_OFFSET_INTERNAL : SECONDARY_OFFSET_LEAF) + 1e-6);
     // A hit on a contour lies inside its slab, possibly below the surface even where it
-    // entered through a face: step off along the contour normal.
-    if (dot(n, n_face) > 0.0 || esvo_has_contour(h.node, h.child)) p += n * (edge * SECONDARY_OFFSET_NORMAL);
+    // entered through a face: step off along the contour normal, on the side the ray came
+    // from (a slab has two sides), and sample AO around that.
+    bool on_contour = esvo_has_contour(h.node, h.child);
+    if (on_contour && dot(n, r.dir_sz.xyz) > 0.0) n = -n;
+    if (on_contour || dot(n, n_face) > 0.0) p += n * (edge * SECONDARY_OFFSET_NORMAL);
 
     // Shadow ray toward the sun; length 3 leaves the unit cube from anywhere inside.
     shadow_rays[i] = Ray(vec4(p, 0.0), vec4(frame.sun_dir.xyz * 3.0, 0.0));

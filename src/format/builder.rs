@@ -387,7 +387,19 @@ fn stream(
         let key = (n.code << (3 * (depth - n.level)), n.level);
         if let Some(p) = prev {
             if key <= p {
-                return Err(BuildError::Unsorted(key.0, p.0));
+                if key.1 == p.1 {
+                    return Err(BuildError::Unsorted(
+                        key.0 >> (3 * (depth - n.level)),
+                        p.0 >> (3 * (depth - p.1)),
+                    ));
+                }
+                return Err(BuildError::Source(format!(
+                    "node {:#x} at level {} comes after node {:#x} at level {}: not in pre-order",
+                    n.code,
+                    n.level,
+                    p.0 >> (3 * (depth - p.1)),
+                    p.1
+                )));
             }
         }
         prev = Some(key);

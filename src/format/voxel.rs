@@ -95,7 +95,7 @@ pub trait VoxelSource {
     /// Visit the source as adaptive nodes ([`SourceNode`], pre-order); what the builder
     /// reads. By default every voxel of [`VoxelSource::visit`] is a leaf at full depth.
     /// Sources with leaves above full depth or with contours override this; their
-    /// [`VoxelSource::visit`] then yields the full-depth leaves only (or nothing).
+    /// [`VoxelSource::visit`] has no fixed-depth view to give and may return an error.
     fn visit_nodes(
         &self,
         sink: &mut dyn FnMut(SourceNode) -> Result<(), BuildError>,

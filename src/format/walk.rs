@@ -301,8 +301,10 @@ impl Octree {
             }
             ptrs[s] = ptr as u32;
         }
-        // Contour data runs from its pointer to the next slot's data (slot order, §4.5).
+        // Contour data runs from its pointer to the next non-void slot's data (slot order,
+        // §4.5), or to the block's end.
         let contour = words[bi + 4] == ATTACH_TYPE_CONTOUR;
+        let next = (1..3).find(|&s| words[bi + 4 + 2 * s] != ATTACH_TYPE_VOID).map_or(len - bio, |s| ptrs[s]);
         if contour != self.has_contours {
             return Err(bad(format!(
                 "slot 0 has type {} but has_contours is {}",
@@ -311,7 +313,7 @@ impl Octree {
             )));
         }
         let c0 = start + bio + ptrs[0];
-        let c1 = if contour { start + bio + ptrs[1] } else { c0 };
+        let c1 = if contour { start + bio + next } else { c0 };
         if c1 < c0 {
             return Err(bad("contour data ends before it starts".into()));
         }

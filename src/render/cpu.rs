@@ -204,10 +204,12 @@ fn secondary(
     let k = if internal { SECONDARY_OFFSET_INTERNAL } else { SECONDARY_OFFSET_LEAF };
     let mut o = Vec3::from(p.ray.o) + p.hit.t * Vec3::from(p.ray.d) + n_face * (edge * k + 1e-6);
     // A hit on a contour lies inside its slab, possibly below the surface even where it
-    // entered through a face: step off along the contour normal.
+    // entered through a face: step off along the contour normal, on the side the ray came
+    // from (a slab has two sides), and sample AO around that.
     let on_contour =
         octree.has_contours && matches!(octree.contour_word(p.hit.node, p.hit.child), Ok(Some(_)));
-    if n.dot(n_face) > 0.0 || on_contour {
+    let n = if on_contour && n.dot(Vec3::from(p.ray.d)) > 0.0 { -n } else { n };
+    if on_contour || n.dot(n_face) > 0.0 {
         o += n * (edge * SECONDARY_OFFSET_NORMAL);
     }
     let shadow = cast(octree, &Ray::new(o.to_array(), (l.sun_dir * 3.0).to_array()))?;

@@ -205,7 +205,8 @@ impl ContourNodes {
         let mut nodes = Vec::with_capacity(total);
         for n in top {
             if n.level == TASK_MARK {
-                nodes.append(&mut results[n.code as usize]);
+                // Take the task's buffer so that it is freed once copied.
+                nodes.append(&mut std::mem::take(&mut results[n.code as usize]));
             } else {
                 nodes.push(n);
             }
@@ -453,7 +454,7 @@ impl Ctx<'_> {
             let mut upper = 0u32;
             for a in 0..3 {
                 let mid = centre[a];
-                let slack = mid.abs() * 1e-12;
+                let slack = (mid.abs() + size) * 1e-11;
                 if v[0][a].min(v[1][a]).min(v[2][a]) <= mid + slack {
                     lower |= 1 << a;
                 }
@@ -985,22 +986,21 @@ fn boundary_edges(mesh: &Mesh) -> Vec<u8> {
             }
         }
     }
-    edges.sort_unstable();
+    // Sort by hash, then by the exact endpoints, so that equal edges form one run:
+    // O(n log n) however many triangles share an edge.
+    let exact = |o: &(u64, u64)| edge((o.1 / 3) as usize, (o.1 % 3) as usize);
+    edges.sort_unstable_by(|x, y| x.0.cmp(&y.0).then_with(|| exact(x).cmp(&exact(y))));
     let mut mask = vec![0u8; mesh.tris.len()];
     let mut i = 0;
     while i < edges.len() {
+        let me = exact(&edges[i]);
         let mut j = i + 1;
-        while j < edges.len() && edges[j].0 == edges[i].0 {
+        while j < edges.len() && edges[j].0 == edges[i].0 && exact(&edges[j]) == me {
             j += 1;
         }
-        for k in i..j {
-            let (t, e) = ((edges[k].1 / 3) as usize, (edges[k].1 % 3) as usize);
-            let me = edge(t, e);
-            let uses =
-                edges[i..j].iter().filter(|o| edge((o.1 / 3) as usize, (o.1 % 3) as usize) == me).count();
-            if uses == 1 {
-                mask[t] |= 1 << e;
-            }
+        if j == i + 1 {
+            let (t, e) = ((edges[i].1 / 3) as usize, (edges[i].1 % 3) as usize);
+            mask[t] |= 1 << e;
         }
         i = j;
     }

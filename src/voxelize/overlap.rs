@@ -164,13 +164,17 @@ impl Prepared {
         let mut lo = [0.0; 13];
         let mut hi = [0.0; 13];
         let mut r = [0.0; 13];
+        // The slack of `tri_box_overlap` for the cells near the triangle (their centres lie
+        // within about the triangle's coordinates).
+        let vmax = v.iter().flat_map(|q| q.iter()).fold(0.0f64, |m, x| m.max(x.abs()));
+        let mag = 2.0 * vmax + 1.5;
         for k in 0..13 {
             let ax = axes[k];
             let d = [dot(ax, v[0]), dot(ax, v[1]), dot(ax, v[2])];
             lo[k] = d[0].min(d[1]).min(d[2]);
             hi[k] = d[0].max(d[1]).max(d[2]);
-            let radius = 0.5 * (ax[0].abs() + ax[1].abs() + ax[2].abs());
-            r[k] = radius + SLACK * (lo[k].abs().max(hi[k].abs()) + 2.0 * radius);
+            let len = ax[0].abs() + ax[1].abs() + ax[2].abs();
+            r[k] = 0.5 * len + SLACK * mag * len;
         }
         Self { axes, lo, hi, r }
     }
