@@ -34,7 +34,8 @@ void main() {
         return;
     }
     vec3 n_face = face_normal(h.face);
-    vec3 n = shading_normal(h.node, h.child, n_face);
+    bool on_contour;
+    vec3 n = shading_normal(h.node, h.child, n_face, on_contour);
     // Step off the surface so that secondary rays start in the empty neighbour the primary
     // ray came through: a small fraction of a leaf, but a whole edge of an internal voxel
     // hit by the LOD cut-off, whose leaves (which secondary rays reach, footprint 0) may
@@ -45,7 +46,6 @@ void main() {
     // A hit on a contour lies inside its slab, possibly below the surface even where it
     // entered through a face: step off along the contour normal, on the side the ray came
     // from (a slab has two sides), and sample AO around that.
-    bool on_contour = esvo_has_contour(h.node, h.child);
     if (on_contour && dot(n, r.dir_sz.xyz) > 0.0) n = -n;
     if (on_contour || dot(n, n_face) > 0.0) p += n * (edge * SECONDARY_OFFSET_NORMAL);
 

@@ -273,20 +273,21 @@ fn built_contour_trees_cast_exactly_like_hand_written_ones() {
 fn malformed_adaptive_sources_are_errors() {
     let leaf = |level, code| SourceNode { level, code, leaf: Some(Attributes::default()), contour: None };
     let internal = |level, code| SourceNode { level, code, leaf: None, contour: Some(0x0200_001F) };
-    let cases: Vec<(&str, Vec<SourceNode>)> = vec![
-        ("node inside a leaf", vec![leaf(1, 0), leaf(2, 1)]),
-        ("internal without leaves", vec![internal(1, 0), leaf(1, 1)]),
-        ("internal at full depth", vec![internal(3, 0)]),
-        ("level 0", vec![leaf(0, 0)]),
-        ("level beyond depth", vec![leaf(4, 0)]),
-        ("code out of range", vec![leaf(1, 8)]),
-        ("child before its parent", vec![leaf(2, 0), internal(1, 0)]),
-        ("unsorted siblings", vec![leaf(2, 3), leaf(2, 1)]),
-        ("repeated leaf", vec![leaf(2, 3), leaf(2, 3)]),
+    // (case, nodes, a part of the message it must give)
+    let cases: Vec<(&str, Vec<SourceNode>, &str)> = vec![
+        ("node inside a leaf", vec![leaf(1, 0), leaf(2, 1)], "inside a leaf"),
+        ("internal without leaves", vec![internal(1, 0), leaf(1, 1)], "no descendant leaf"),
+        ("internal at full depth", vec![internal(3, 0)], "at level 3 of a depth-3 source (internal)"),
+        ("level 0", vec![leaf(0, 0)], "at level 0"),
+        ("level beyond depth", vec![leaf(4, 0)], "at level 4"),
+        ("code out of range", vec![leaf(1, 8)], "outside a depth-1 grid"),
+        ("child before its parent", vec![leaf(2, 0), internal(1, 0)], "not in pre-order"),
+        ("unsorted siblings", vec![leaf(2, 3), leaf(2, 1)], "not in strictly increasing Morton order"),
+        ("repeated leaf", vec![leaf(2, 3), leaf(2, 3)], "not in strictly increasing Morton order"),
     ];
-    for (what, nodes) in cases {
+    for (what, nodes, needle) in cases {
         let r = build(&Nodes { depth: 3, nodes }, &BuildOptions::default());
         let e = r.err().unwrap_or_else(|| panic!("{what}: built"));
-        assert!(!e.to_string().is_empty(), "{what}");
+        assert!(e.to_string().contains(needle), "{what}: {e}");
     }
 }

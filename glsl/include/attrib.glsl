@@ -107,7 +107,8 @@ vec3 esvo_contour_normal(uint node, uint c) {
 // Albedo (linear) and normal of a hit: the contour's normal where the voxel has a contour
 // (the plane the hit lies on; a slab has two sides, so its normal is turned to agree with
 // the stored one), else the stored one; `fallback_normal` and grey when nothing is stored.
-void fetch_attributes(uint node, uint c, vec3 fallback_normal, out vec3 albedo, out vec3 normal) {
+// Returns whether the normal is a contour's.
+bool fetch_attributes(uint node, uint c, vec3 fallback_normal, out vec3 albedo, out vec3 normal) {
     albedo = vec3(0.8);
     normal = fallback_normal;
     if (frame.mode.y == 0u) {
@@ -125,16 +126,16 @@ void fetch_attributes(uint node, uint c, vec3 fallback_normal, out vec3 albedo, 
     }
     if (frame.records_addr.w != 0u) {
         vec3 cn = esvo_contour_normal(node, c);
-        if (cn != vec3(0.0)) normal = normalize(dot(cn, normal) < 0.0 ? -cn : cn);
+        if (cn != vec3(0.0)) {
+            normal = normalize(dot(cn, normal) < 0.0 ? -cn : cn);
+            return true;
+        }
     }
+    return false;
 }
-// Does child c of `node` carry a contour (the octree has contours and y's mask bit is set)?
-bool esvo_has_contour(uint node, uint c) {
-    return frame.records_addr.w != 0u && ((esvo_word(node + 1u) >> c) & 1u) != 0u;
-}
-vec3 shading_normal(uint node, uint c, vec3 fallback_normal) {
+vec3 shading_normal(uint node, uint c, vec3 fallback_normal, out bool on_contour) {
     vec3 albedo, normal;
-    fetch_attributes(node, c, fallback_normal, albedo, normal);
+    on_contour = fetch_attributes(node, c, fallback_normal, albedo, normal);
     return normal;
 }
 #endif

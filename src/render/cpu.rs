@@ -60,20 +60,31 @@ pub fn entered_face(ray: &Ray, r: &CastResult) -> u32 {
     (a * 2 + u32::from(d[a as usize] > 0.0)) as u32
 }
 
-/// Albedo (linear) and unit normal of a hit, as `fetch_attributes` in `attrib.glsl`: the
-/// contour's normal (turned to agree with the stored one: a slab has two sides) where the
-/// hit voxel has a contour, else the stored normal.
-pub fn attributes(octree: &Octree, node: u32, child: u32, fallback: Vec3) -> (Vec3, Vec3) {
+/// What shading reads for a hit.
+pub struct HitAttributes {
+    /// Linear colour.
+    pub albedo: Vec3,
+    /// Unit normal.
+    pub normal: Vec3,
+    /// The normal is the hit voxel's contour's.
+    pub on_contour: bool,
+}
+
+/// Albedo and normal of a hit, as `fetch_attributes` in `attrib.glsl`: the contour's
+/// normal (turned to agree with the stored one: a slab has two sides) where the hit voxel
+/// has a contour, else the stored normal.
+pub fn attributes(octree: &Octree, node: u32, child: u32, fallback: Vec3) -> HitAttributes {
     let (albedo, normal) = stored_attributes(octree, node, child, fallback);
     if octree.has_contours {
         if let Ok(Some(w)) = octree.contour_word(node, child) {
             let n = Vec3::from(decode_contour(w).normal);
             if n != Vec3::ZERO {
-                return (albedo, if n.dot(normal) < 0.0 { -n } else { n }.normalize());
+                let normal = if n.dot(normal) < 0.0 { -n } else { n }.normalize();
+                return HitAttributes { albedo, normal, on_contour: true };
             }
         }
     }
-    (albedo, normal)
+    HitAttributes { albedo, normal, on_contour: false }
 }
 
 fn stored_attributes(octree: &Octree, node: u32, child: u32, fallback: Vec3) -> (Vec3, Vec3) {
@@ -166,7 +177,8 @@ pub fn render_cpu(
                 }
             } else {
                 let n_face = Vec3::from(face_normal(face));
-                let (albedo, n) = attributes(octree, hit.node, hit.child, n_face);
+                let a = attributes(octree, hit.node, hit.child, n_face);
+                let (albedo, n) = (a.albedo, a.normal);
                 let depth = hit.t * dv.length() * octree.cube.size;
                 out.depth[k] = depth;
                 out.normal[k] = n.to_array();
@@ -176,7 +188,7 @@ pub fn render_cpu(
                     ShadingMode::Depth => Vec3::splat(1.0 / (1.0 + depth)),
                     ShadingMode::Iterations => shade::heatmap(hit.iterations),
                     ShadingMode::Full => {
-                        let (visible, ao) = secondary(octree, settings, &p, n, ray_index[k])?;
+                        let (visible, ao) = secondary(octree, settings, &p, &a, ray_index[k])?;
                         shade::lighting(l, albedo, n, visible, ao)
                     }
                 }
@@ -194,7 +206,7 @@ fn secondary(
     octree: &Octree,
     settings: &FrameSettings,
     p: &Primary,
-    n: Vec3,
+    a: &HitAttributes,
     ray: u32,
 ) -> Result<(f32, f32), RaycastError> {
     let l = &settings.lighting;
@@ -206,8 +218,7 @@ fn secondary(
     // A hit on a contour lies inside its slab, possibly below the surface even where it
     // entered through a face: step off along the contour normal, on the side the ray came
     // from (a slab has two sides), and sample AO around that.
-    let on_contour =
-        octree.has_contours && matches!(octree.contour_word(p.hit.node, p.hit.child), Ok(Some(_)));
+    let (n, on_contour) = (a.normal, a.on_contour);
     let n = if on_contour && n.dot(Vec3::from(p.ray.d)) > 0.0 { -n } else { n };
     if on_contour || n.dot(n_face) > 0.0 {
         o += n * (edge * SECONDARY_OFFSET_NORMAL);

@@ -102,11 +102,7 @@ impl<'a> MeshVoxels<'a> {
             start = end;
         }
         let bins = pairs.into_iter().map(|p| p.1).collect();
-        let threads = if options.threads == 0 {
-            std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
-        } else {
-            options.threads
-        };
+        let threads = super::worker_threads(options.threads);
         Self {
             mesh,
             cube,

@@ -113,11 +113,7 @@ impl ContourNodes {
                 mesh.tris.len()
             )));
         }
-        let threads = if options.threads == 0 {
-            std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
-        } else {
-            options.threads
-        };
+        let threads = super::worker_threads(options.threads);
         let scale = (1u64 << depth) as f64 / cube.size as f64;
         let origin = cube.origin.map(|o| o as f64);
         let ctx = Ctx {

@@ -94,17 +94,8 @@ pub fn build_contours(
     attributes: AttributeMode,
     block_dwords: Option<u32>,
 ) -> Result<Octree, VoxelizeError> {
-    let wrap = |e: BuildError| match e {
-        BuildError::Empty => VoxelizeError::Empty { path: name.to_path_buf() },
-        e => VoxelizeError::Build { path: name.to_path_buf(), source: e },
-    };
-    let nodes = contours::ContourNodes::build(mesh, cube, options).map_err(wrap)?;
-    let mut build =
-        BuildOptions { attributes, cube, source_name: name.display().to_string(), ..Default::default() };
-    if let Some(b) = block_dwords {
-        build.block_dwords = b;
-    }
-    format::build(&nodes, &build).map_err(wrap)
+    let nodes = contours::ContourNodes::build(mesh, cube, options).map_err(|e| build_error(name, e))?;
+    build_source(&nodes, name, cube, attributes, block_dwords)
 }
 
 /// Voxelise a mesh at `options.depth` in its [`Mesh::world_cube`] and build the octree.
@@ -118,13 +109,37 @@ pub fn build_mesh(
     let cube = mesh.world_cube().ok_or_else(|| VoxelizeError::Empty { path: name.to_path_buf() })?;
     let opts = VoxelizeOptions { structure_first: true, ..options.clone() };
     let source = MeshVoxels::new(mesh, cube, &opts);
+    build_source(&source, name, cube, attributes, block_dwords)
+}
+
+/// The builder on a source made from the file `name`, its errors naming the file.
+fn build_source(
+    source: &dyn format::VoxelSource,
+    name: &Path,
+    cube: Cube,
+    attributes: AttributeMode,
+    block_dwords: Option<u32>,
+) -> Result<Octree, VoxelizeError> {
     let mut build =
         BuildOptions { attributes, cube, source_name: name.display().to_string(), ..Default::default() };
     if let Some(b) = block_dwords {
         build.block_dwords = b;
     }
-    format::build(&source, &build).map_err(|e| match e {
+    format::build(source, &build).map_err(|e| build_error(name, e))
+}
+
+fn build_error(name: &Path, e: BuildError) -> VoxelizeError {
+    match e {
         BuildError::Empty => VoxelizeError::Empty { path: name.to_path_buf() },
         e => VoxelizeError::Build { path: name.to_path_buf(), source: e },
-    })
+    }
+}
+
+/// Worker threads for a requested count: 0 means all available cores.
+pub(crate) fn worker_threads(requested: usize) -> usize {
+    if requested == 0 {
+        std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
+    } else {
+        requested
+    }
 }

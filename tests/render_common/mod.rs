@@ -22,10 +22,6 @@ pub fn build_scene(name: &str, depth: u32) -> (Octree, esvo::scene::Camera) {
     (octree, scene.camera())
 }
 
-pub fn camera(c: &esvo::scene::Camera) -> esvo::render::Camera {
-    esvo::render::Camera { eye: c.eye.into(), target: c.target.into(), up: c.up.into(), fov_deg: c.fov_deg }
-}
-
 /// Integer coordinates of up to `max` leaves of scene `name` (spread over the whole set).
 pub fn sample_leaves(name: &str, depth: u32, max: usize) -> Vec<[u32; 3]> {
     let scene = esvo::scene::by_name(name, depth).expect("scene");
