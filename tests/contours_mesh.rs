@@ -8,7 +8,8 @@
 //! on that polyhedron's boundary, so for a plane it is within the deviation too. A leaf at
 //! full depth is always kept; its slab is as thin as the encoding allows around the
 //! surface, so there the bound is a small fraction of the voxel: `0.1·2^−N` of the cube
-//! (measured: at most 0.05 of a voxel on the plane at depth 10, 0.07 on the sphere at depth 8). The test bound is the larger of the two.
+//! (measured: at most 0.05 of a voxel on the plane at depth 10, 0.07 on the sphere at
+//! depth 8). The test bound is the larger of the two.
 
 use esvo::format::raycast::{CastOptions, Ray};
 use esvo::format::{self, AttributeMode, BuildOptions, Cube, Octree};
