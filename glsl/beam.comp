@@ -1,5 +1,5 @@
 #version 460
-// Beam optimisation, coarse pass (esvo-format.md §8.4): one ray per corner of each 4x4
+// Beam optimisation, coarse pass (SPEC.md §8.4): one ray per corner of each 4x4
 // pixel block, cast with a 4*2.83-pixel footprint and contours off; stores a conservative
 // start t for the full-resolution rays of the blocks around it.
 // No CPU twin: tests compare beam-on frames with beam-off frames (render_image.rs).

@@ -1,5 +1,5 @@
 #version 460
-// Secondary rays of the profiler from the primary G-buffer (esvo-format.md §8.3), one per
+// Secondary rays of the profiler from the primary G-buffer (SPEC.md §8.3), one per
 // primary ray, all traced afterwards by trace.comp:
 //   RAY_SHADOW:  toward the sun, length 3 (leaves the unit cube from anywhere inside);
 //   RAY_AO:      cosine hemisphere around the face normal, short (`length` octree units);

@@ -1,5 +1,5 @@
 #version 460
-// Shadow and ambient-occlusion rays from the primary G-buffer (esvo-format.md §8.3), traced
+// Shadow and ambient-occlusion rays from the primary G-buffer (SPEC.md §8.3), traced
 // afterwards by trace.comp like any other rays. Pixels without a hit get empty rays.
 // CPU twin: render::cpu (secondary).
 #extension GL_GOOGLE_include_directive : require

@@ -1,7 +1,7 @@
 #version 460
 // variants: contours=ESVO_CONTOURS
 // variants: profile=ESVO_PROFILE; profile_contours=ESVO_PROFILE,ESVO_CONTOURS; profile_clock=ESVO_PROFILE,ESVO_CLOCK; profile_contours_clock=ESVO_PROFILE,ESVO_CONTOURS,ESVO_CLOCK
-// Trace a buffer of rays through the octree (esvo-format.md §7). Every ray type goes
+// Trace a buffer of rays through the octree (SPEC.md §7). Every ray type goes
 // through this kernel; the ray order (binning) is the caller's. The `contours` variant is
 // selected for octrees that carry contours.
 #extension GL_EXT_buffer_reference : require

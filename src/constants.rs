@@ -58,7 +58,7 @@ pub const FACE_NONE: u32 = 6;
 /// Pixel block edge of the beam pre-pass (spec §8.4): one coarse ray per block corner.
 pub const BEAM_BLOCK: u32 = 4;
 
-/// Divergence counter events (esvo-format.md §8.1), the index of each in the counter buffer.
+/// Divergence counter events (SPEC.md §8.1), the index of each in the counter buffer.
 pub const EVENT_ITERATION: u32 = 0;
 pub const EVENT_PUSH: u32 = 1;
 pub const EVENT_POP: u32 = 2;

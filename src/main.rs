@@ -1,4 +1,4 @@
-//! The `esvo` command-line program (architecture.md §5).
+//! The `esvo` command-line program (docs/ARCHITECTURE.md, "Command line").
 
 mod cli;
 

@@ -1,4 +1,4 @@
-// Attribute fetch for a hit (esvo-format.md §4.6, §5): the palette chain
+// Attribute fetch for a hit (SPEC.md §4.6, §5): the palette chain
 // page header -> BlockInfo -> AttachInfo -> PaletteNode -> value, on the exact words.
 // The including shader defines `uint esvo_word(uint i)`.
 

@@ -1,4 +1,4 @@
-// Divergence counters of the profiling kernels (esvo-format.md §8.1, docs/PROFILING.md).
+// Divergence counters of the profiling kernels (SPEC.md §8.1, docs/PROFILING.md).
 //
 // At every event site each active invocation contributes `n` to the event's lane total
 // (summed over the subgroup with subgroupAdd) and the subgroup contributes `n` once to the

@@ -1,4 +1,4 @@
-// ESVO castRay (esvo-format.md §7) on the exact word layout of the builder.
+// ESVO castRay (SPEC.md §7) on the exact word layout of the builder.
 //
 // The including shader defines `uint esvo_word(uint i)` (dword i of the node buffer)
 // before including this file, and ESVO_CONTOURS to enable the contour slabs (§6.6).
@@ -8,7 +8,7 @@
 #ifndef ESVO_RAYCAST_GLSL
 #define ESVO_RAYCAST_GLSL
 
-// Divergence counter hooks (esvo-format.md §8.1): the profiling kernels define ESVO_EVENT
+// Divergence counter hooks (SPEC.md §8.1): the profiling kernels define ESVO_EVENT
 // (glsl/include/counters.glsl); everywhere else the event sites compile to nothing.
 #ifndef ESVO_EVENT
 #define ESVO_EVENT(e, n)

@@ -1,4 +1,4 @@
-//! The ESVO format on the CPU (spec `esvo-format.md`): bit layout, blocks and pages,
+//! The ESVO format on the CPU (`docs/SPEC.md`): bit layout, blocks and pages,
 //! attachments, contours, the builder, the `.esvo` file and the reference ray cast.
 
 pub mod voxel;

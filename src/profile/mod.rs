@@ -1,4 +1,4 @@
-//! Divergence profiling of the ray cast (esvo-format.md §8.1–8.3, docs/PROFILING.md).
+//! Divergence profiling of the ray cast (SPEC.md §8.1–8.3, docs/PROFILING.md).
 //!
 //! - [`counters`]: the per-event counter buffer of the profiling kernels and SIMD efficiency;
 //! - [`probe`]: the synthetic kernel with planted divergence that checks the counters;

@@ -9,7 +9,7 @@ use glam::Vec3;
 use std::fmt;
 use std::str::FromStr;
 
-/// Which rays a measurement traces (esvo-format.md §8.3).
+/// Which rays a measurement traces (SPEC.md §8.3).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum RayType {

@@ -231,7 +231,7 @@ impl Report {
             format!(
                 "SIMD efficiency measured at subgroup size {w}; it does not carry over to other widths (docs/PROFILING.md)."
             ),
-            format!("Every ray cast keeps the iteration cap of {MAX_RAYCAST_ITERATIONS} (esvo-format.md §7.4)."),
+            format!("Every ray cast keeps the iteration cap of {MAX_RAYCAST_ITERATIONS} (SPEC.md §7.4)."),
             "Times are GPU timestamps (minimum over the repetitions); end-to-end = binning (key, sort, gather, scatter back) + trace.".into(),
             "Binning moves empty rays (pixels without a primary hit) to the end of the dispatch.".into(),
         ];

@@ -1,4 +1,4 @@
-//! The camera contract (architecture.md §5) and primary-ray generation: the CPU twin of
+//! The camera contract (docs/ARCHITECTURE.md, "Command line") and primary-ray generation: the CPU twin of
 //! `glsl/raygen.comp`.
 //!
 //! A pinhole camera with a vertical field of view; pixel (i, j) shoots through its centre
@@ -182,7 +182,7 @@ impl RayGen {
 }
 
 /// The pixel a thread handles in the tiled order of the "no binning" baseline
-/// (esvo-format.md §8.2.7): 8x8 tiles taken row-major, pixels inside a tile in Morton
+/// (SPEC.md §8.2.7): 8x8 tiles taken row-major, pixels inside a tile in Morton
 /// order, so that 8 consecutive rays (one lavapipe subgroup) cover a 4x2 block and 32 cover
 /// 8x4. Returns `None` for threads past the image in partial tiles. CPU twin of
 /// `pixel_of_ray` in `glsl/include/pixel_order.glsl`.

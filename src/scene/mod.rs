@@ -16,7 +16,7 @@ use crate::format::{Cube, VoxelSource, MAX_DEPTH};
 
 pub use scenes::{DefaultScene, ThinFeatures};
 
-/// A pinhole camera a scene suggests (architecture.md §5 camera `SPEC`).
+/// A pinhole camera a scene suggests (docs/ARCHITECTURE.md, "Command line": camera `SPEC`).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Camera {
     pub eye: [f32; 3],
