@@ -9,6 +9,7 @@
 //! - [`shaders`]: the GLSL kernels, compiled at build time or from disk.
 //! - [`voxelize`]: glTF meshes and MagicaVoxel models to voxel streams.
 
+pub mod abi;
 pub mod constants;
 pub mod format;
 pub mod gpu;

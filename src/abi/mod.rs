@@ -1,0 +1,4 @@
+//! The GPU/host seam: every byte layout that both Rust and the GLSL kernels read, once.
+
+pub mod interface;
+pub mod kernels;
