@@ -8,11 +8,13 @@
 //!   twins, image and AOV output (embedding: `docs/EMBEDDING.md`);
 //! - [`shaders`]: the GLSL kernels, compiled at build time or from disk.
 //! - [`voxelize`]: glTF meshes and MagicaVoxel models to voxel streams.
+//! - [`output`]: all-or-nothing output files (the one atomic writer).
 
 pub mod abi;
 pub mod constants;
 pub mod format;
 pub mod gpu;
+pub mod output;
 pub mod profile;
 pub mod render;
 pub mod scene;

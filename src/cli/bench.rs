@@ -161,6 +161,7 @@ pub fn run(args: &BenchArgs, global: &super::Global) -> anyhow::Result<()> {
         bail!("CPU casts disagree between 1 and {threads} threads");
     }
 
+    super::validation_clean(&ctx)?;
     let info = ctx.info();
     let report = serde_json::json!({
         "device": info.name,
@@ -216,29 +217,33 @@ pub fn run(args: &BenchArgs, global: &super::Global) -> anyhow::Result<()> {
         },
     });
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        outln!("{}", serde_json::to_string_pretty(&report)?);
     } else {
-        println!("device: {} (subgroup size {})", info.name, info.subgroup_size);
-        println!(
+        outln!("device: {} (subgroup size {})", info.name, info.subgroup_size);
+        outln!(
             "scene: {} depth {}, {}x{}, {} timed frames after {WARMUP} warm-up",
-            octree.source, octree.depth, w, h, args.frames
+            octree.source,
+            octree.depth,
+            w,
+            h,
+            args.frames
         );
-        println!("primary: {:.2} Mrays/s trace-only ({primary_ms:.2} ms), {prim_iter:.1} iterations/ray, SIMD-{w_sg} efficiency {simd_p:.2}, {:.1}% hit", mrays(pixels, primary_ms), 100.0 * primary_hits as f64 / pixels);
-        println!(
+        outln!("primary: {:.2} Mrays/s trace-only ({primary_ms:.2} ms), {prim_iter:.1} iterations/ray, SIMD-{w_sg} efficiency {simd_p:.2}, {:.1}% hit", mrays(pixels, primary_ms), 100.0 * primary_hits as f64 / pixels);
+        outln!(
             "shadow:  {:.2} Mrays/s ({shadow_n} rays, {shadow_ms:.2} ms), {shadow_iter:.1} iterations/ray",
             mrays(shadow_n as f64, shadow_ms)
         );
-        println!(
+        outln!(
             "ao:      {:.2} Mrays/s ({ao_n} rays, {ao_ms:.2} ms), {ao_iter:.1} iterations/ray",
             mrays(ao_n as f64, ao_ms)
         );
-        println!("frame:   {frame_ms:.2} ms GPU (wall {:.2} ms incl. submit)", wall_per_frame * 1e3);
-        println!(
+        outln!("frame:   {frame_ms:.2} ms GPU (wall {:.2} ms incl. submit)", wall_per_frame * 1e3);
+        outln!(
             "beam pre-pass (on by default in render): primary {:.2} Mrays/s incl. coarse pass ({beam_coarse_ms:.2} + {beam_primary_ms:.2} ms), {beam_iter:.1} iterations/ray, frame {beam_frame_ms:.2} ms, same voxel {:.4}",
             mrays(pixels, beam_coarse_ms + beam_primary_ms),
             same_voxel
         );
-        println!(
+        outln!(
             "cpu reference: {:.2} Mrays/s single thread, {:.2} Mrays/s on {threads} threads",
             rays.len() as f64 / cpu1_s / 1e6,
             rays.len() as f64 / cpun_s / 1e6

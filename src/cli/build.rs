@@ -114,7 +114,7 @@ fn write_and_report(
         AttributeMode::Palette => "palette",
         AttributeMode::Compact => "compact",
     };
-    println!(
+    outln!(
         "wrote {}: {source}, depth {}, {} leaves, {} nodes, {} contours, {} far pointers, {} pages, {} blocks, \
          {bytes} bytes ({attributes} attributes) in {:.2} s (build {:.2} s, write {:.2} s)",
         args.output.display(),

@@ -3,7 +3,8 @@
 //!
 //! `--device` is the program's global option (a Vulkan device name or index for the GPU
 //! commands). For `cast`, no value or `cpu` selects the CPU reference cast; `gpu`, or
-//! any other value naming a Vulkan device, selects the GPU kernel.
+//! any other value naming a Vulkan device, selects the GPU kernel. `ESVO_DEVICE` alone
+//! keeps `cast` on the CPU.
 
 use anyhow::Context;
 use esvo::format::raycast::{Footprint, WorldHit};
@@ -65,6 +66,11 @@ enum CastDevice {
 }
 
 fn cast_device(global: &super::Global) -> CastDevice {
+    // `ESVO_DEVICE` picks the device of the GPU commands; it does not move `cast` off the
+    // CPU reference (only `--device` on the command line does).
+    if global.device_from_env {
+        return CastDevice::Cpu;
+    }
     match global.device.as_deref().map(str::trim) {
         None | Some("") => CastDevice::Cpu,
         Some(d) if d.eq_ignore_ascii_case("cpu") => CastDevice::Cpu,
@@ -85,9 +91,9 @@ pub fn run(args: &CastArgs, global: &super::Global) -> anyhow::Result<()> {
     }
     .with_context(|| format!("{}: cannot cast this ray", args.file.display()))?;
     if args.json {
-        println!("{}", to_json(&hit));
+        outln!("{}", to_json(&hit));
     } else {
-        println!("{}", to_text(&hit));
+        outln!("{}", to_text(&hit));
     }
     Ok(())
 }
@@ -131,7 +137,8 @@ fn gpu_cast(
         counters: Default::default(),
     };
     let hit = octree.world_hit(&mapping, r);
-    println!("{}", if args.json { to_json(&hit).to_string() } else { to_text(&hit) });
+    super::validation_clean(&ctx)?;
+    outln!("{}", if args.json { to_json(&hit).to_string() } else { to_text(&hit) });
     Ok(())
 }
 
@@ -204,10 +211,16 @@ mod tests {
 
     #[test]
     fn device_selection() {
-        let g = |d: Option<&str>| super::super::Global { device: d.map(String::from), shader_dir: None };
+        let g = |d: Option<&str>| super::super::Global {
+            device: d.map(String::from),
+            shader_dir: None,
+            device_from_env: false,
+        };
         assert_eq!(cast_device(&g(None)), CastDevice::Cpu);
         assert_eq!(cast_device(&g(Some("CPU"))), CastDevice::Cpu);
         assert_eq!(cast_device(&g(Some("gpu"))), CastDevice::Gpu);
         assert_eq!(cast_device(&g(Some("0"))), CastDevice::Gpu);
+        let from_env = super::super::Global { device_from_env: true, ..g(Some("llvmpipe")) };
+        assert_eq!(cast_device(&from_env), CastDevice::Cpu);
     }
 }

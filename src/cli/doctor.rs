@@ -43,10 +43,10 @@ pub fn run(args: &DoctorArgs, global: &super::Global) -> anyhow::Result<()> {
     let ctx = GpuContext::new(&options)?;
 
     let loader = ctx.loader();
-    println!("Vulkan loader: API {} ({})", gpu::version_string(loader.api_version), loader.library_display());
-    println!("Devices:");
+    outln!("Vulkan loader: API {} ({})", gpu::version_string(loader.api_version), loader.library_display());
+    outln!("Devices:");
     for a in ctx.adapters() {
-        println!(
+        outln!(
             "  {}: {} ({}, Vulkan {})",
             a.index,
             a.name,
@@ -55,34 +55,34 @@ pub fn run(args: &DoctorArgs, global: &super::Global) -> anyhow::Result<()> {
         );
     }
     let info = ctx.info();
-    println!("Selected device: {}", info.name);
-    println!("  type: {}", info.device_type);
-    println!("  driver: {} ({})", info.driver_name, info.driver_info);
-    println!("  API version: {}", gpu::version_string(info.api_version));
-    println!("  vendor id: {:#06x}, device id: {:#06x}", info.vendor_id, info.device_id);
-    println!("  subgroup size: {}", info.subgroup_size);
-    println!(
+    outln!("Selected device: {}", info.name);
+    outln!("  type: {}", info.device_type);
+    outln!("  driver: {} ({})", info.driver_name, info.driver_info);
+    outln!("  API version: {}", gpu::version_string(info.api_version));
+    outln!("  vendor id: {:#06x}, device id: {:#06x}", info.vendor_id, info.device_id);
+    outln!("  subgroup size: {}", info.subgroup_size);
+    outln!(
         "  maxStorageBufferRange: {} bytes ({} MiB)",
         info.max_storage_buffer_range,
         info.max_storage_buffer_range >> 20
     );
     let [gx, gy, gz] = info.max_compute_work_group_size;
-    println!(
+    outln!(
         "  maxComputeWorkGroupSize: {gx}x{gy}x{gz} ({} invocations)",
         info.max_compute_work_group_invocations
     );
-    println!("  timestampPeriod: {} ns", info.timestamp_period);
-    println!(
+    outln!("  timestampPeriod: {} ns", info.timestamp_period);
+    outln!(
         "  validation: {}",
         if ctx.validation_enabled() { "on (with synchronization validation)" } else { "off" }
     );
     match ctx.shaders().origin() {
-        ShaderOrigin::Embedded => println!("  shaders: embedded"),
-        ShaderOrigin::Folder(p) => println!("  shaders: compiled from {}", p.display()),
+        ShaderOrigin::Embedded => outln!("  shaders: embedded"),
+        ShaderOrigin::Folder(p) => outln!("  shaders: compiled from {}", p.display()),
     }
-    println!("Features esvo uses:");
+    outln!("Features esvo uses:");
     for (name, present) in &info.features {
-        println!("  {name}: {}", yes_no(*present));
+        outln!("  {name}: {}", yes_no(*present));
     }
 
     let (width, height) = args.size;
@@ -94,13 +94,13 @@ pub fn run(args: &DoctorArgs, global: &super::Global) -> anyhow::Result<()> {
             width as u64 * height as u64
         );
     }
-    println!("First light: {width}x{height}, every pixel matches the CPU reference");
+    outln!("First light: {width}x{height}, every pixel matches the CPU reference");
     let messages = ctx.take_validation_messages();
     if let Some(first) = messages.first() {
         bail!("{} validation message(s), the first: {first}", messages.len());
     }
     write_png(&args.out, width, height, result.pixels)?;
-    println!("Wrote {}", args.out.display());
+    outln!("Wrote {}", args.out.display());
     Ok(())
 }
 

@@ -18,9 +18,9 @@ pub fn run(args: &InfoArgs) -> anyhow::Result<()> {
     let (octree, layout) = file::read_with_layout(&args.file)?;
     let report = report(&args.file, &octree, &layout);
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        outln!("{}", serde_json::to_string_pretty(&report)?);
     } else {
-        print_text(&report);
+        print_text(&report)?;
     }
     Ok(())
 }
@@ -84,29 +84,31 @@ fn report(path: &std::path::Path, o: &Octree, layout: &FileLayout) -> Value {
     })
 }
 
-fn print_text(r: &Value) {
+fn print_text(r: &Value) -> Result<(), super::StdoutError> {
     let g = |k: &str| r[k].to_string();
-    println!("file          {}", r["file"].as_str().unwrap_or(""));
-    println!("format        version {}, {} bytes", g("format_version"), g("file_bytes"));
-    println!("source        {}", r["source"].as_str().unwrap_or(""));
-    println!("depth         {}", g("depth"));
-    println!("cube          origin {}, size {}", r["cube"]["origin"], r["cube"]["size"]);
-    println!("attributes    {}", r["attributes"].as_str().unwrap_or(""));
-    println!("nodes         {}", g("nodes"));
-    println!("leaves        {}", g("leaves"));
-    println!("far pointers  {} (+{} unused slots)", g("far_pointers"), g("far_slots_unused"));
-    println!("pages         {} ({} padding dwords)", g("pages"), g("padding_dwords"));
-    println!("blocks        {} ({} words, root at dword {})", g("blocks"), g("words"), g("root"));
-    println!("contours      {}", g("contours"));
+    outln!("file          {}", r["file"].as_str().unwrap_or(""));
+    outln!("format        version {}, {} bytes", g("format_version"), g("file_bytes"));
+    outln!("source        {}", r["source"].as_str().unwrap_or(""));
+    outln!("depth         {}", g("depth"));
+    outln!("cube          origin {}, size {}", r["cube"]["origin"], r["cube"]["size"]);
+    outln!("attributes    {}", r["attributes"].as_str().unwrap_or(""));
+    outln!("nodes         {}", g("nodes"));
+    outln!("leaves        {}", g("leaves"));
+    outln!("far pointers  {} (+{} unused slots)", g("far_pointers"), g("far_slots_unused"));
+    outln!("pages         {} ({} padding dwords)", g("pages"), g("padding_dwords"));
+    outln!("blocks        {} ({} words, root at dword {})", g("blocks"), g("words"), g("root"));
+    outln!("contours      {}", g("contours"));
     let b = &r["bytes"];
-    println!(
+    outln!(
         "bytes         topology {}, attributes {}, contours {}",
-        b["topology"], b["attributes"], b["contours"]
+        b["topology"],
+        b["attributes"],
+        b["contours"]
     );
     if let Some(secs) = r["sections"].as_array() {
-        println!("sections");
+        outln!("sections");
         for s in secs {
-            println!(
+            outln!(
                 "  {} {:<16} offset {:>12}  {:>12} bytes  crc {}",
                 s["tag"].as_str().unwrap_or(""),
                 s["name"].as_str().unwrap_or(""),
@@ -117,6 +119,7 @@ fn print_text(r: &Value) {
         }
     }
     if let Some(c) = r["camera"].as_str() {
-        println!("camera        {c}");
+        outln!("camera        {c}");
     }
+    Ok(())
 }

@@ -1,4 +1,32 @@
 //! Command-line definitions and dispatch. Each command lives in its own module.
+//!
+//! Commands print through [`outln!`] and [`out!`], never `println!`: a write error on
+//! standard output (a closed pipe, a full disk) becomes a [`StdoutError`] that ends the
+//! command instead of a panic (`main` turns a broken pipe into a quiet exit 141).
+
+/// `println!` that returns a [`StdoutError`] from the enclosing function instead of
+/// panicking when standard output cannot be written.
+macro_rules! outln {
+    ($($arg:tt)*) => {
+        $crate::cli::write_stdout(format_args!("{}\n", format_args!($($arg)*)))?
+    };
+}
+
+/// `print!` with [`outln!`]'s error handling.
+#[allow(unused_macros)]
+macro_rules! out {
+    ($($arg:tt)*) => {
+        $crate::cli::write_stdout(format_args!($($arg)*))?
+    };
+}
+
+/// `eprintln!` that ignores a standard error that cannot be written (nothing better to do).
+macro_rules! errln {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stderr(), $($arg)*);
+    }};
+}
 
 mod bench;
 mod build;
@@ -30,6 +58,10 @@ pub struct Global {
     /// Vulkan device: a name substring or an index (see `esvo doctor`).
     #[arg(long, global = true, env = "ESVO_DEVICE")]
     pub device: Option<String>,
+    /// Whether `device` came from `ESVO_DEVICE` rather than `--device` (`cast` runs on the
+    /// CPU unless `--device` is given on its command line).
+    #[arg(skip)]
+    pub device_from_env: bool,
     /// Compile the GLSL kernels from this folder at start-up instead of the embedded SPIR-V.
     #[arg(long, global = true, env = "ESVO_SHADER_DIR")]
     pub shader_dir: Option<PathBuf>,
@@ -62,6 +94,41 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Render(a) => render::run(a, &cli.global),
         Command::Bench(a) => bench::run(a, &cli.global),
         Command::Profile(a) => profile::run(a, &cli.global),
+    }
+}
+
+/// Standard output could not be written.
+#[derive(Debug, thiserror::Error)]
+#[error("stdout: {0}")]
+pub struct StdoutError(pub std::io::Error);
+
+impl StdoutError {
+    /// The reader went away (`esvo info FILE | head -1`): not an error worth a message.
+    pub fn is_broken_pipe(&self) -> bool {
+        self.0.kind() == std::io::ErrorKind::BrokenPipe
+    }
+}
+
+/// Writes to standard output (line-buffered by the standard library).
+pub fn write_stdout(args: std::fmt::Arguments<'_>) -> Result<(), StdoutError> {
+    use std::io::Write;
+    std::io::stdout().lock().write_fmt(args).map_err(StdoutError)
+}
+
+/// Flushes standard output at the end of a command.
+pub fn flush_stdout() -> Result<(), StdoutError> {
+    use std::io::Write;
+    std::io::stdout().lock().flush().map_err(StdoutError)
+}
+
+/// Fails when the validation layer reported anything during the command (validation on:
+/// `ESVO_VALIDATION=1`); the first message names the problem.
+pub fn validation_clean(ctx: &esvo::gpu::GpuContext) -> anyhow::Result<()> {
+    let messages = ctx.take_validation_messages();
+    match messages.first() {
+        None => Ok(()),
+        Some(first) if messages.len() == 1 => anyhow::bail!("validation: {first}"),
+        Some(first) => anyhow::bail!("validation: {first} (and {} more messages)", messages.len() - 1),
     }
 }
 

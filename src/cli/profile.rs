@@ -108,19 +108,16 @@ pub fn run(args: &ProfileArgs, global: &super::Global) -> anyhow::Result<()> {
         contours: octree.has_contours,
         words: octree.words.len(),
     };
+    super::validation_clean(&ctx)?;
     let report = Report::new(ctx.info(), section, &opts, &measurements, profiler.has_clock());
     report.write(&args.out)?;
     let heat = write_heatmaps(&args.out, width, height, &measurements)?;
     let plots = write_plots(&args.out, &report)?;
     if plots.is_empty() {
-        eprintln!("note: no chart font found (install fonts-dejavu-core); plots skipped");
-    }
-    let messages = ctx.take_validation_messages();
-    if !messages.is_empty() {
-        eprintln!("{} validation messages; first: {}", messages.len(), messages[0]);
+        errln!("note: no chart font found (install fonts-dejavu-core); plots skipped");
     }
 
-    println!(
+    outln!(
         "{} measurements at subgroup size {} on {}: {}/report.json, report.csv, {} heatmaps, {} plots",
         measurements.len(),
         report.device.subgroup_size,
@@ -129,12 +126,18 @@ pub fn run(args: &ProfileArgs, global: &super::Global) -> anyhow::Result<()> {
         heat.len(),
         plots.len()
     );
-    println!(
+    outln!(
         "{:<8} {:<10} {:>8} {:>10} {:>10} {:>9} {:>9}",
-        "rays", "binning", "SIMD%", "Mrays/s", "e2e Mr/s", "speedup", "match"
+        "rays",
+        "binning",
+        "SIMD%",
+        "Mrays/s",
+        "e2e Mr/s",
+        "speedup",
+        "match"
     );
     for r in &report.aggregate {
-        println!(
+        outln!(
             "{:<8} {:<10} {:>8.1} {:>10.2} {:>10.2} {:>9} {:>9}",
             r.ray_type.name(),
             r.binning.name(),

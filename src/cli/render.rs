@@ -6,9 +6,10 @@ use anyhow::{bail, Context};
 use clap::Args;
 use esvo::format::{self, AttributeMode, BuildOptions, Octree};
 use esvo::gpu::{ContextOptions, GpuContext};
+use esvo::output::{OutputId, OutputSet};
 use esvo::render::{image_io, Camera, FrameSettings, GpuScene, Renderer, ShadingMode};
 use esvo::shaders::ShaderLibrary;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 /// Where the octree comes from (shared by `render` and `bench`).
 #[derive(Args, Debug, Clone)]
@@ -104,19 +105,6 @@ fn parse_aovs(list: &[String]) -> anyhow::Result<Aovs> {
     Ok(a)
 }
 
-/// Fail before any work when an output cannot be written at all.
-pub fn check_output(out: &Path) -> anyhow::Result<()> {
-    if out.is_dir() {
-        bail!("{}: is a folder, not a file name", out.display());
-    }
-    if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
-        if !dir.is_dir() {
-            bail!("{}: folder '{}' does not exist", out.display(), dir.display());
-        }
-    }
-    Ok(())
-}
-
 /// The octree and the camera to use when none is given.
 pub fn load_scene(args: &SceneArgs) -> anyhow::Result<(Octree, Camera)> {
     if let Some(file) = &args.file {
@@ -180,14 +168,16 @@ pub fn run(args: &RenderArgs, global: &super::Global) -> anyhow::Result<()> {
         bail!("--ao-rays {}: at most 64", args.ao_rays);
     }
     let camera = args.camera.as_deref().map(Camera::parse).transpose()?;
-    let outputs: Vec<&PathBuf> = std::iter::once(&args.output)
-        .chain(aovs.depth.iter())
-        .chain(aovs.normal.iter())
-        .chain(aovs.iterations.iter())
-        .collect();
-    for o in &outputs {
-        check_output(o)?;
-    }
+    // Every output is checked (and two on one file refused) before any work; all of them
+    // are written, or none.
+    let mut outputs = OutputSet::new();
+    let image = outputs.add(&args.output).context("-o")?;
+    let mut aov = |kind: &str, path: &Option<PathBuf>| -> anyhow::Result<Option<OutputId>> {
+        path.as_ref().map(|p| outputs.add(p).with_context(|| format!("--aov {kind}"))).transpose()
+    };
+    let depth = aov("depth", &aovs.depth)?;
+    let normal = aov("normal", &aovs.normal)?;
+    let iterations = aov("iterations", &aovs.iterations)?;
 
     let (octree, default_camera) = load_scene(&args.scene)?;
     let ctx = gpu_context(global)?;
@@ -201,24 +191,26 @@ pub fn run(args: &RenderArgs, global: &super::Global) -> anyhow::Result<()> {
     let t0 = std::time::Instant::now();
     let out = renderer.render(&scene, &settings)?;
     let elapsed = t0.elapsed();
+    // A frame the validation layer objected to is not written.
+    super::validation_clean(&ctx)?;
 
-    // Encode everything first, so a failure leaves no output behind; each file is then
-    // written to a temporary name and renamed.
-    let mut files: Vec<(&PathBuf, Vec<u8>)> = vec![(&args.output, image_io::encode_png(w, h, &out.rgba)?)];
-    if let Some(p) = &aovs.depth {
-        files.push((p, image_io::encode_depth_exr(w, h, &out.depth)?));
+    // Encode everything first, then stage each file and commit them together.
+    let mut files: Vec<(OutputId, Vec<u8>)> = vec![(image, image_io::encode_png(w, h, &out.rgba)?)];
+    if let Some(id) = depth {
+        files.push((id, image_io::encode_depth_exr(w, h, &out.depth)?));
     }
-    if let Some(p) = &aovs.normal {
-        files.push((p, image_io::encode_exr_rgb(w, h, &out.normal)?));
+    if let Some(id) = normal {
+        files.push((id, image_io::encode_exr_rgb(w, h, &out.normal)?));
     }
-    if let Some(p) = &aovs.iterations {
-        files.push((p, image_io::encode_iterations_png(w, h, &out.iterations)?));
+    if let Some(id) = iterations {
+        files.push((id, image_io::encode_iterations_png(w, h, &out.iterations)?));
     }
-    for (path, bytes) in &files {
-        image_io::write_atomic(path, bytes)?;
+    for (id, bytes) in &files {
+        outputs.write(*id, |w| w.write_all(bytes))?;
     }
+    outputs.commit()?;
     let hits = out.hits.iter().filter(|h| h.hit()).count();
-    println!(
+    outln!(
         "wrote {} ({w}x{h}, {:?} shading, {hits} of {} pixels hit) in {:.3} s on {}",
         args.output.display(),
         args.shading,

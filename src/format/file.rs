@@ -107,6 +107,8 @@ pub enum FileErrorKind {
     Metadata(String),
     #[error("cannot write an inconsistent octree: {0}")]
     Invalid(String),
+    #[error("{0}")]
+    Output(crate::output::OutputErrorKind),
 }
 
 /// An error of reading or writing an `.esvo` file: the file and the problem, on one line.
@@ -193,44 +195,17 @@ struct Metadata {
 // ---------------------------------------------------------------------------------------
 // Writing
 
-/// Write `octree` to `path` atomically: the bytes go to a temporary file in the same
-/// folder, which is synced and renamed over `path`. On any failure nothing is left behind.
+/// Write `octree` to `path` atomically through [`crate::output`]: the bytes go to a
+/// temporary file in the same folder, which is synced and renamed over `path` (a symlink is
+/// followed, permissions are kept, a device or pipe is streamed into). On any failure
+/// nothing is left behind.
 pub fn write(octree: &Octree, path: &Path) -> Result<(), FileError> {
     let err = |kind| FileError::at(Some(path), kind);
     validate(octree).map_err(|m| err(FileErrorKind::Invalid(m)))?;
-    let io = |op| move |source| err(FileErrorKind::Io { op, source });
-    // A device or pipe (`/dev/null`) is written as it is: renaming over it would replace
-    // the device node with a regular file.
-    if std::fs::metadata(path).is_ok_and(|m| !m.is_file() && !m.is_dir()) {
-        let mut w = std::io::BufWriter::new(
-            std::fs::OpenOptions::new().write(true).open(path).map_err(io("cannot open"))?,
-        );
-        write_to(octree, &[], &mut w).map_err(io("write failed"))?;
-        return w.flush().map_err(io("write failed"));
-    }
-    let dir = match path.parent() {
-        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
-        _ => PathBuf::from("."),
-    };
-    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "esvo".into());
-    let prefix = format!(".{name}.");
-    let mut builder = tempfile::Builder::new();
-    builder.prefix(&prefix).suffix(".tmp");
-    // Temporary files are private (0600); the output gets the usual 0666 & ~umask.
-    #[cfg(unix)]
-    builder.permissions(std::os::unix::fs::PermissionsExt::from_mode(0o666));
-    let mut tmp =
-        builder.tempfile_in(&dir).map_err(io("cannot create a temporary file in the output folder"))?;
-    {
-        let mut w = std::io::BufWriter::with_capacity(1 << 20, tmp.as_file_mut());
-        write_to(octree, &[], &mut w).map_err(io("write failed"))?;
-        w.flush().map_err(io("write failed"))?;
-    }
-    tmp.as_file().sync_all().map_err(io("sync failed"))?;
-    // On failure `PersistError` drops the temporary file, which deletes it.
-    tmp.persist(path)
-        .map_err(|e| err(FileErrorKind::Io { op: "cannot rename into place", source: e.error }))?;
-    Ok(())
+    crate::output::write_file(path, |w| write_to(octree, &[], w)).map_err(|e| match e.kind {
+        crate::output::OutputErrorKind::Io { op, source } => err(FileErrorKind::Io { op, source }),
+        other => err(FileErrorKind::Output(other)),
+    })
 }
 
 /// Serialise `octree` into a byte vector (the exact bytes [`write`] puts in a file).

@@ -12,7 +12,8 @@ pub(crate) fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
     m.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
 }
 
-/// Every validation warning and error the debug messenger received, in order.
+/// Every validation and performance warning and error the debug messenger received, in
+/// order (messages of type GENERAL alone, the loader's notices, are logged, not kept).
 /// Cloning shares the log, so it can outlive the context that fills it.
 #[derive(Clone, Default, Debug)]
 pub struct ValidationLog(Arc<Mutex<Vec<String>>>);
@@ -43,6 +44,12 @@ unsafe extern "system" fn on_message(
             .unwrap_or_default()
     };
     let message = format!("[{level} {kind:?}] {text}");
+    // GENERAL-only messages are the loader's and the layers' own notices (e.g. "loader:
+    // ... layer enabled by environment variable"), not findings about esvo's API use.
+    if kind == vk::DebugUtilsMessageTypeFlagsEXT::GENERAL {
+        log::info!("vulkan: {message}");
+        return vk::FALSE;
+    }
     log::debug!("vulkan: {message}");
     // SAFETY: `user` is `Arc::as_ptr` of the log's mutex; the messenger holds a clone of
     // that Arc until after vkDestroyDebugUtilsMessengerEXT, so the pointer is live here.

@@ -65,7 +65,7 @@ pub fn write_heatmap(
             *p = image::Rgb(ramp(if max > 0.0 { v / max } else { 0.0 }));
         }
     }
-    img.save(path).map_err(|e| out_err(path, e))
+    save_png(path, &img)
 }
 
 /// Heatmaps of every measurement that has them: `iterations_TYPE_MODE.png` (scaled to
@@ -93,6 +93,14 @@ pub fn write_heatmaps(
     Ok(out)
 }
 
+/// Writes an RGB image as PNG through the atomic writer.
+fn save_png(path: &Path, img: &image::RgbImage) -> ProfileResult<()> {
+    let mut bytes = std::io::Cursor::new(Vec::new());
+    img.write_to(&mut bytes, image::ImageFormat::Png).map_err(|e| out_err(path, e))?;
+    crate::output::write_bytes(path, bytes.get_ref())
+        .map_err(|e| ProfileError::Output { path: e.path.display().to_string(), reason: e.kind.to_string() })
+}
+
 /// Chart size in pixels.
 const CHART_W: u32 = 900;
 const CHART_H: u32 = 520;
@@ -100,7 +108,7 @@ const CHART_H: u32 = 520;
 fn save_rgb(path: &Path, pixels: Vec<u8>) -> ProfileResult<()> {
     let img = image::RgbImage::from_raw(CHART_W, CHART_H, pixels)
         .ok_or_else(|| out_err(path, "chart buffer has the wrong size"))?;
-    img.save(path).map_err(|e| out_err(path, e))
+    save_png(path, &img)
 }
 
 const SERIES: [RGBColor; 5] = [

@@ -329,8 +329,10 @@ impl Report {
     pub fn write(&self, dir: &Path) -> ProfileResult<()> {
         let write = |name: &str, text: &str| {
             let p = dir.join(name);
-            std::fs::write(&p, text)
-                .map_err(|e| ProfileError::Output { path: p.display().to_string(), reason: e.to_string() })
+            crate::output::write_bytes(&p, text.as_bytes()).map_err(|e| ProfileError::Output {
+                path: p.display().to_string(),
+                reason: e.kind.to_string(),
+            })
         };
         write("report.json", &self.to_json()?)?;
         write("report.csv", &self.to_csv())

@@ -101,6 +101,12 @@ impl<'a> Profiler<'a> {
             )));
         }
         let capacity = crate::render::tiled_ray_count(opts.width, opts.height);
+        crate::render::renderer::check_storage_binding(
+            ctx,
+            &format!("a {}x{} image", opts.width, opts.height),
+            capacity as u64 * crate::render::trace::RAY_BYTES,
+            "profile a smaller image (--size)",
+        )?;
         Ok(Profiler {
             ctx,
             scene,

@@ -1,39 +1,19 @@
 //! Image files: PNG (RGBA8) and the EXR AOVs (32-bit float, uncompressed scanlines),
-//! each written to a temporary file beside the target and renamed, so a failure leaves no
-//! partial output.
+//! written through [`crate::output`], so a failure leaves no partial output.
 
 use super::error::{RenderError, RenderResult};
 use super::shade::heatmap;
-use std::io::Write;
 use std::path::Path;
 
-fn output_err(path: &Path, reason: impl std::fmt::Display) -> RenderError {
-    RenderError::Output { path: path.display().to_string(), reason: reason.to_string() }
+/// An output failure as the render error the image writers return.
+pub fn output_error(e: crate::output::OutputError) -> RenderError {
+    RenderError::Output { path: e.path.display().to_string(), reason: e.kind.to_string() }
 }
 
-/// Writes `bytes` to `path` through a temporary file in the same folder.
+/// Writes `bytes` to `path` through [`crate::output`] (a temporary file in the same folder,
+/// renamed into place; devices and pipes are streamed into).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> RenderResult<()> {
-    // A device or pipe (`/dev/null`, `/dev/stdout`) is written as it is: renaming over it
-    // would replace the device node with a regular file.
-    if std::fs::metadata(path).is_ok_and(|m| !m.is_file() && !m.is_dir()) {
-        return std::fs::write(path, bytes).map_err(|e| output_err(path, e));
-    }
-    let dir = match path.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d,
-        _ => Path::new("."),
-    };
-    let mut tmp = tempfile::NamedTempFile::new_in(dir).map_err(|e| output_err(path, e))?;
-    tmp.write_all(bytes).map_err(|e| output_err(path, e))?;
-    // Temporary files are private (0600); an image is an ordinary file.
-    #[cfg(unix)]
-    {
-        use std::os::unix::fs::PermissionsExt;
-        tmp.as_file()
-            .set_permissions(std::fs::Permissions::from_mode(0o644))
-            .map_err(|e| output_err(path, e))?;
-    }
-    tmp.persist(path).map_err(|e| output_err(path, e.error))?;
-    Ok(())
+    crate::output::write_bytes(path, bytes).map_err(output_error)
 }
 
 /// PNG bytes of a row-major RGBA8 image.

@@ -193,6 +193,25 @@ impl Renderer {
         let ray_count = tiled_ray_count(width, height);
         let n = ray_count as u64;
         let ao_n = (n * ao_capacity as u64).max(1);
+        // Every storage buffer a frame binds (the binner's copies of the largest batch
+        // included) must fit one binding, checked before anything is allocated.
+        let size = format!("a {width}x{height} image");
+        let smaller = "render a smaller image (--size)";
+        check_storage_binding(ctx, &format!("{size} (primary rays)"), n * RAY_BYTES, smaller)?;
+        check_storage_binding(
+            ctx,
+            &format!("{size} (AOV buffer)"),
+            width as u64 * height as u64 * 16,
+            smaller,
+        )?;
+        let limit = ctx.info().max_storage_buffer_range as u64;
+        let ao_fit = limit / (n * RAY_BYTES).max(1);
+        check_storage_binding(
+            ctx,
+            &format!("{ao_capacity} AO rays per pixel at {width}x{height}"),
+            ao_n * RAY_BYTES,
+            &format!("use at most {ao_fit} AO rays per pixel (--ao-rays) or a smaller image (--size)"),
+        )?;
         let tracer = Tracer::new(ctx, scene)?;
         use BindingKind::{StorageBuffer as S, StorageImage as I, UniformBuffer as U};
         let raygen = ctx.create_kernel("raygen", &[U, S, S], 0)?;
@@ -592,6 +611,26 @@ pub fn render_to_rgba8(
 ) -> RenderResult<RenderOutput> {
     let mut r = Renderer::new(ctx, scene, width, height, settings.lighting.ao_rays)?;
     r.render(scene, settings)
+}
+
+/// Fails when a storage buffer of `bytes` cannot be bound whole on this device
+/// (`maxStorageBufferRange`); `what` names the request and `advice` what to lower.
+pub(crate) fn check_storage_binding(
+    ctx: &GpuContext,
+    what: &str,
+    bytes: u64,
+    advice: &str,
+) -> RenderResult<()> {
+    let limit = ctx.info().max_storage_buffer_range as u64;
+    if bytes <= limit {
+        return Ok(());
+    }
+    let mib = |b: u64| b as f64 / (1u64 << 20) as f64;
+    Err(RenderError::InvalidArgument(format!(
+        "{what} needs a {:.1} MiB storage buffer, over the device's maxStorageBufferRange of {:.1} MiB: {advice}",
+        mib(bytes),
+        mib(limit)
+    )))
 }
 
 fn to_gpu_error(e: RenderError) -> crate::gpu::GpuError {
