@@ -34,7 +34,7 @@ pub enum OutputErrorKind {
     IsFolder,
     #[error("folder '{0}' does not exist")]
     NoFolder(PathBuf),
-    #[error("is also given as the output '{0}' (each output needs its own file)")]
+    #[error("is the same file as the output '{0}' (each output needs its own file)")]
     SameFile(PathBuf),
     #[error("interrupted before the output was complete")]
     Interrupted,
