@@ -109,13 +109,15 @@ impl OutputSet {
         let fail = |kind| OutputError { path: path.to_path_buf(), kind };
         let target = resolve(path).map_err(fail)?;
         let identity = match &target {
-            Target::Stream(p) | Target::File { file: p, .. } => identity(p),
+            Target::Stream(p) | Target::File { file: p, .. } => identity_of(p),
         };
         let key = |t: &Target| match t {
             Target::Stream(p) | Target::File { file: p, .. } => p.clone(),
         };
         for other in &self.outputs {
-            let same_identity = identity.is_some() && identity == other.identity;
+            // A target created since it was added has an identity by now.
+            let other_identity = other.identity.or_else(|| identity_of(&key(&other.target)));
+            let same_identity = identity.is_some() && identity == other_identity;
             if same_identity || key(&other.target) == key(&target) {
                 return Err(fail(OutputErrorKind::SameFile(other.path.clone())));
             }
@@ -281,13 +283,13 @@ fn mode_of(_: &std::fs::Metadata) -> Option<u32> {
 }
 
 #[cfg(unix)]
-fn identity(p: &Path) -> Option<(u64, u64)> {
+fn identity_of(p: &Path) -> Option<(u64, u64)> {
     use std::os::unix::fs::MetadataExt;
     std::fs::metadata(p).ok().map(|m| (m.dev(), m.ino()))
 }
 
 #[cfg(not(unix))]
-fn identity(_: &Path) -> Option<(u64, u64)> {
+fn identity_of(_: &Path) -> Option<(u64, u64)> {
     None
 }
 
