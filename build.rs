@@ -12,10 +12,15 @@ mod compile;
 #[allow(dead_code)]
 mod constants;
 
+#[path = "src/abi/mod.rs"]
+#[allow(dead_code)]
+mod abi;
+
 fn main() {
     println!("cargo:rerun-if-changed=glsl");
     println!("cargo:rerun-if-changed=src/constants.rs");
     println!("cargo:rerun-if-changed=src/shaders/compile.rs");
+    println!("cargo:rerun-if-changed=src/abi");
     let Some(out_dir) = std::env::var_os("OUT_DIR").map(PathBuf::from) else {
         panic!("OUT_DIR is not set: build.rs runs under cargo only");
     };
@@ -32,7 +37,9 @@ fn build(out_dir: &Path) -> Result<(), String> {
     let glsl = Path::new("glsl");
     let names: Vec<&str> = constants::SHARED_CONSTANTS.iter().map(|(n, _)| *n).collect();
     let defines = compile::shared_constant_defines(&constants::glsl_defines(), &names);
-    let compiler = compile::GlslCompiler::new(defines).map_err(|e| e.to_string())?;
+    let compiler = compile::GlslCompiler::new(defines.clone()).map_err(|e| e.to_string())?;
+    let named = compile::GlslCompiler::new(defines).map_err(|e| e.to_string())?.keeping_names();
+    let mut reflected = Vec::new();
     let spv_dir = out_dir.join("spirv");
     std::fs::create_dir_all(&spv_dir).map_err(|e| format!("{}: {e}", spv_dir.display()))?;
 
@@ -50,7 +57,13 @@ fn build(out_dir: &Path) -> Result<(), String> {
                 compiled.name, compiled.file, path
             );
         }
+        // The seam check reads block and member names, which optimization strips.
+        reflected.extend(named.compile_kernel(&kernel, &glsl.join("include")).map_err(|e| e.to_string())?);
     }
+    let kernels = reflected.iter().map(|k| (k.name.as_str(), k.words.as_slice()));
+    abi::check::check_library(kernels, abi::kernels::KERNELS).map_err(|problems| {
+        format!("the kernels do not match src/abi/kernels.rs:\n{}", problems.join("\n"))
+    })?;
     table.push_str("]\n");
     let table_path = out_dir.join("embedded_shaders.rs");
     std::fs::write(&table_path, table).map_err(|e| format!("{}: {e}", table_path.display()))

@@ -165,13 +165,22 @@ pub fn shared_constant_defines(values: &[(String, String)], names: &[&str]) -> V
 pub struct GlslCompiler {
     compiler: shaderc::Compiler,
     base_defines: Vec<Define>,
+    keep_names: bool,
 }
 
 impl GlslCompiler {
     pub fn new(base_defines: Vec<Define>) -> Result<Self, CompileError> {
         let compiler =
             shaderc::Compiler::new().map_err(|e| CompileError::at("shaderc", None, e.to_string()))?;
-        Ok(GlslCompiler { compiler, base_defines })
+        Ok(GlslCompiler { compiler, base_defines, keep_names: false })
+    }
+
+    /// Compiles unoptimized, so the SPIR-V keeps the names of blocks and members that the
+    /// seam check (`src/abi/check.rs`) reads; layouts are fixed before optimization, so they
+    /// are those of the optimized kernels.
+    pub fn keeping_names(mut self) -> Self {
+        self.keep_names = true;
+        self
     }
 
     /// Compiles every variant of one kernel; includes resolve in `include_dir`.
@@ -203,7 +212,11 @@ impl GlslCompiler {
             shaderc::CompileOptions::new().map_err(|e| CompileError::at(label, None, e.to_string()))?;
         options.set_target_env(shaderc::TargetEnv::Vulkan, shaderc::EnvVersion::Vulkan1_2 as u32);
         options.set_source_language(shaderc::SourceLanguage::GLSL);
-        options.set_optimization_level(shaderc::OptimizationLevel::Performance);
+        options.set_optimization_level(if self.keep_names {
+            shaderc::OptimizationLevel::Zero
+        } else {
+            shaderc::OptimizationLevel::Performance
+        });
         for (name, value) in self.base_defines.iter().chain(extra) {
             options.add_macro_definition(name, value.as_deref());
         }
