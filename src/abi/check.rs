@@ -258,16 +258,17 @@ struct Reflection {
     push: Option<Block>,
 }
 
-/// Decoration value (`None` for decorations without one), by target id.
-type Decorations = HashMap<u32, Vec<(Decoration, Option<u32>)>>;
+/// Decorations with their value (`None` for decorations without one), by target: an id,
+/// or a struct id and member index.
+type Decorations<K> = HashMap<K, Vec<(Decoration, Option<u32>)>>;
 
 /// Lookup tables over one module's global instructions.
 struct Module {
     defs: HashMap<u32, Instruction>,
     names: HashMap<u32, String>,
     member_names: HashMap<(u32, u32), String>,
-    decorations: Decorations,
-    member_decorations: HashMap<(u32, u32), Vec<(Decoration, Option<u32>)>>,
+    decorations: Decorations<u32>,
+    member_decorations: Decorations<(u32, u32)>,
 }
 
 /// The deepest type nesting followed (SPIR-V types cannot be cyclic, but input is input).
