@@ -13,16 +13,16 @@ layout(local_size_x = WORKGROUP_SIZE) in;
 layout(std430, binding = 1) writeonly buffer Coarse { float coarse[]; };
 
 void main() {
-    uint cw = (frame.size.x + BEAM_BLOCK - 1u) / BEAM_BLOCK + 1u;
-    uint ch = (frame.size.y + BEAM_BLOCK - 1u) / BEAM_BLOCK + 1u;
+    uint cw = (frame.width + BEAM_BLOCK - 1u) / BEAM_BLOCK + 1u;
+    uint ch = (frame.height + BEAM_BLOCK - 1u) / BEAM_BLOCK + 1u;
     uint k = gl_GlobalInvocationID.x;
     if (k >= cw * ch) return;
     uint i = k % cw, j = k / cw;
     // Through the pixel corner (4i, 4j): no +0.5.
-    precise float x = (float(i * BEAM_BLOCK) / float(frame.size.x)) * 2.0 - 1.0;
-    precise float y = 1.0 - (float(j * BEAM_BLOCK) / float(frame.size.y)) * 2.0;
-    precise vec3 d = frame.forward.xyz + x * frame.right.xyz + y * frame.up.xyz;
-    CastResult r = esvo_cast(frame.origin.xyz, d, 0.0, frame.forward.w * (float(BEAM_BLOCK) * 2.83), frame.mode.w);
+    precise float x = (float(i * BEAM_BLOCK) / float(frame.width)) * 2.0 - 1.0;
+    precise float y = 1.0 - (float(j * BEAM_BLOCK) / float(frame.height)) * 2.0;
+    precise vec3 d = frame.forward + x * frame.right + y * frame.up;
+    CastResult r = esvo_cast(frame.origin, d, 0.0, frame.dir_sz * (float(BEAM_BLOCK) * 2.83), frame.root);
     float t = r.t;
     if (t < 1.0) {
         float edge = uintBitsToFloat(uint(r.scale - int(S_MAX) + 127) << 23);

@@ -11,12 +11,12 @@ layout(local_size_x = BIN_WORKGROUP) in;
 
 layout(push_constant) uniform Push {
     uint ray_count;
-    uint mode;       // 1 octant, 2 direction, 3 sort, 4 tile (direction key)
+    uint mode;       // BIN_MODE_* (tile: the direction key)
     uint dir_res;    // direction bins per side (power of two, <= BIN_MAX_DIR_RES)
     uint key_bits;   // width of the key including the empty-ray bit
 } pc;
 
-struct Ray { vec4 origin_sz; vec4 dir_sz; };
+#include "ray.glsl"
 layout(std430, binding = 0) readonly buffer Rays { Ray rays[]; };
 layout(std430, binding = 1) writeonly buffer Keys { uint keys[]; };
 layout(std430, binding = 2) writeonly buffer Indices { uint indices[]; };

@@ -2,7 +2,7 @@
 // Primary rays of a pinhole camera (docs/ARCHITECTURE.md, "Command line"), in octree space; CPU twin:
 // render::camera::RayGen::ray. Ray i belongs to pixel_of_ray(i); threads past the image
 // write empty rays (zero direction), which trace.comp skips. With the beam pass on
-// (frame.records_addr.z), each ray starts at the conservative t0 of its 4x4 block (§8.4).
+// (frame.beam), each ray starts at the conservative t0 of its 4x4 block (§8.4).
 #extension GL_GOOGLE_include_directive : require
 
 layout(local_size_x = WORKGROUP_SIZE) in;
@@ -15,25 +15,25 @@ layout(std430, binding = 2) readonly buffer Coarse { float coarse[]; };
 
 void main() {
     uint i = gl_GlobalInvocationID.x;
-    if (i >= frame.size.z) return;
+    if (i >= frame.ray_count) return;
     uvec2 p;
-    if (!pixel_of_ray(i, frame.size.x, frame.size.y, p)) {
-        rays[i] = Ray(vec4(0.0), vec4(0.0));
+    if (!pixel_of_ray(i, frame.width, frame.height, p)) {
+        rays[i] = RAY_EMPTY;
         return;
     }
-    precise float x = ((float(p.x) + 0.5) / float(frame.size.x)) * 2.0 - 1.0;
-    precise float y = 1.0 - ((float(p.y) + 0.5) / float(frame.size.y)) * 2.0;
-    precise vec3 d = frame.forward.xyz + x * frame.right.xyz + y * frame.up.xyz;
-    if (frame.records_addr.z != 0u) {
-        uint cw = (frame.size.x + BEAM_BLOCK - 1u) / BEAM_BLOCK + 1u;
+    precise float x = ((float(p.x) + 0.5) / float(frame.width)) * 2.0 - 1.0;
+    precise float y = 1.0 - ((float(p.y) + 0.5) / float(frame.height)) * 2.0;
+    precise vec3 d = frame.forward + x * frame.right + y * frame.up;
+    if (frame.beam != 0u) {
+        uint cw = (frame.width + BEAM_BLOCK - 1u) / BEAM_BLOCK + 1u;
         uint bx = p.x / BEAM_BLOCK, by = p.y / BEAM_BLOCK;
         uint c = by * cw + bx;
         float t0 = min(min(coarse[c], coarse[c + 1u]), min(coarse[c + cw], coarse[c + cw + 1u]));
         t0 = min(t0, 0.9999);
         // Re-parameterise so that t' in [0,1] spans [t0, 1]; the footprint follows.
-        precise vec3 o = frame.origin.xyz + t0 * d;
-        rays[i] = Ray(vec4(o, t0 * frame.forward.w), vec4(d * (1.0 - t0), frame.forward.w * (1.0 - t0)));
+        precise vec3 o = frame.origin + t0 * d;
+        rays[i] = Ray(vec4(o, t0 * frame.dir_sz), vec4(d * (1.0 - t0), frame.dir_sz * (1.0 - t0)));
         return;
     }
-    rays[i] = Ray(vec4(frame.origin.xyz, 0.0), vec4(d, frame.forward.w));
+    rays[i] = Ray(vec4(frame.origin, 0.0), vec4(d, frame.dir_sz));
 }

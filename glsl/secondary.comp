@@ -8,6 +8,7 @@ layout(local_size_x = WORKGROUP_SIZE) in;
 
 #include "frame.glsl"
 #include "attrib.glsl"
+#include "sampling.glsl"
 
 // Start offsets in edges of the hit voxel (CPU twin: render::cpu).
 const float SECONDARY_OFFSET_LEAF = 0.05;
@@ -24,13 +25,13 @@ layout(std430, binding = 4) writeonly buffer AoRays { Ray ao_rays[]; };
 
 void main() {
     uint i = gl_GlobalInvocationID.x;
-    if (i >= frame.size.z) return;
-    uint ao_count = frame.size.w;
+    if (i >= frame.ray_count) return;
+    uint ao_count = frame.ao_rays;
     GHit h = unpack_hit(primary_hits[i]);
     Ray r = primary_rays[i];
     if (h.t > 1.0 || r.dir_sz.xyz == vec3(0.0)) {
-        shadow_rays[i] = Ray(vec4(0.0), vec4(0.0));
-        for (uint k = 0u; k < ao_count; k++) ao_rays[i * ao_count + k] = Ray(vec4(0.0), vec4(0.0));
+        shadow_rays[i] = RAY_EMPTY;
+        for (uint k = 0u; k < ao_count; k++) ao_rays[i * ao_count + k] = RAY_EMPTY;
         return;
     }
     vec3 n_face = face_normal(h.face);
@@ -41,7 +42,7 @@ void main() {
     // hit by the LOD cut-off, whose leaves (which secondary rays reach, footprint 0) may
     // rise anywhere inside it.
     float edge = uintBitsToFloat((h.scale + 127u - S_MAX) << 23);
-    bool internal = ((esvo_word(h.node) >> h.child) & 1u) != 0u;
+    bool internal = ((DESC_NON_LEAF_MASK(esvo_word(h.node)) >> h.child) & 1u) != 0u;
     vec3 p = r.origin_sz.xyz + h.t * r.dir_sz.xyz + n_face * (edge * (internal ? SECONDARY_OFFSET_INTERNAL : SECONDARY_OFFSET_LEAF) + 1e-6);
     // A hit on a contour lies inside its slab, possibly below the surface even where it
     // entered through a face: step off along the contour normal, on the side the ray came
@@ -50,20 +51,14 @@ void main() {
     if (on_contour || dot(n, n_face) > 0.0) p += n * (edge * SECONDARY_OFFSET_NORMAL);
 
     // Shadow ray toward the sun; length 3 leaves the unit cube from anywhere inside.
-    shadow_rays[i] = Ray(vec4(p, 0.0), vec4(frame.sun_dir.xyz * 3.0, 0.0));
+    shadow_rays[i] = Ray(vec4(p, 0.0), vec4(frame.sun_dir * 3.0, 0.0));
 
     // Cosine-weighted hemisphere around the shading normal, kept above the face plane.
-    vec3 t0 = abs(n.x) > 0.5 ? vec3(0.0, 1.0, 0.0) : vec3(1.0, 0.0, 0.0);
-    vec3 b1 = normalize(cross(n, t0));
-    vec3 b2 = cross(n, b1);
+    vec3 b1, b2;
+    tangent_basis(n, b1, b2);
     for (uint k = 0u; k < ao_count; k++) {
-        uint s = hash_u32(i * 0x9E3779B9u + k * 0x85EBCA6Bu + frame.mode.z);
-        float u1 = float(s & 0xFFFFu) / 65536.0;
-        float u2 = float(s >> 16) / 65536.0;
-        float rad = sqrt(u1);
-        float phi = 6.2831853 * u2;
-        vec3 dir = b1 * (rad * cos(phi)) + b2 * (rad * sin(phi)) + n * sqrt(max(0.0, 1.0 - u1));
+        vec3 dir = cosine_hemisphere(n, b1, b2, hash_u32(i * 0x9E3779B9u + k * 0x85EBCA6Bu + frame.seed));
         if (dot(dir, n_face) < 0.0) dir = reflect(dir, n_face);
-        ao_rays[i * ao_count + k] = Ray(vec4(p, 0.0), vec4(dir * frame.ground_colour.w, 0.0));
+        ao_rays[i * ao_count + k] = Ray(vec4(p, 0.0), vec4(dir * frame.ao_length, 0.0));
     }
 }

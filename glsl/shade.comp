@@ -22,20 +22,20 @@ layout(rgba8, binding = 6) uniform writeonly image2D out_image;
 
 void main() {
     uint i = gl_GlobalInvocationID.x;
-    if (i >= frame.size.z) return;
+    if (i >= frame.ray_count) return;
     uvec2 px;
-    if (!pixel_of_ray(i, frame.size.x, frame.size.y, px)) return;
+    if (!pixel_of_ray(i, frame.width, frame.height, px)) return;
 
     Ray r = primary_rays[i];
     GHit h = unpack_hit(primary_hits[i]);
-    uint pixel = px.y * frame.size.x + px.x;
+    uint pixel = px.y * frame.width + px.x;
     vec3 dir = r.dir_sz.xyz;
 
     if (h.t > 1.0) {
         aov[pixel] = vec4(0.0, 0.0, 0.0, uintBitsToFloat(0x7F800000u)); // depth +inf on a miss
-        vec3 c = frame.mode.x == SHADING_ITERATIONS ? heatmap(h.iter) : sky(normalize(dir));
-        if (frame.mode.x == SHADING_ALBEDO || frame.mode.x == SHADING_NORMAL || frame.mode.x == SHADING_DEPTH) c = vec3(0.0);
-        imageStore(out_image, ivec2(px), vec4(output_encode(c, frame.mode.x), 1.0));
+        vec3 c = frame.shading_mode == SHADING_ITERATIONS ? heatmap(h.iter) : sky(normalize(dir));
+        if (frame.shading_mode == SHADING_ALBEDO || frame.shading_mode == SHADING_NORMAL || frame.shading_mode == SHADING_DEPTH) c = vec3(0.0);
+        imageStore(out_image, ivec2(px), vec4(output_encode(c, frame.shading_mode), 1.0));
         return;
     }
 
@@ -43,22 +43,22 @@ void main() {
     vec3 albedo, n;
     fetch_attributes(h.node, h.child, n_face, albedo, n);
     // World distance from the eye; a beam-pass ray starts on the pixel ray past the eye.
-    float depth = (length(r.origin_sz.xyz - frame.origin.xyz) + h.t * length(dir)) * frame.up.w;
+    float depth = (length(r.origin_sz.xyz - frame.origin) + h.t * length(dir)) * frame.cube_size;
     aov[pixel] = vec4(n, depth);
 
     vec3 c;
-    if (frame.mode.x == SHADING_ALBEDO) c = albedo;
-    else if (frame.mode.x == SHADING_NORMAL) c = n * 0.5 + 0.5;
-    else if (frame.mode.x == SHADING_DEPTH) c = vec3(1.0 / (1.0 + depth));
-    else if (frame.mode.x == SHADING_ITERATIONS) c = heatmap(h.iter);
+    if (frame.shading_mode == SHADING_ALBEDO) c = albedo;
+    else if (frame.shading_mode == SHADING_NORMAL) c = n * 0.5 + 0.5;
+    else if (frame.shading_mode == SHADING_DEPTH) c = vec3(1.0 / (1.0 + depth));
+    else if (frame.shading_mode == SHADING_ITERATIONS) c = heatmap(h.iter);
     else {
         float visible = uintBitsToFloat(shadow_hits[i].x) > 1.0 ? 1.0 : 0.0;
         uint open = 0u;
-        for (uint k = 0u; k < frame.size.w; k++) {
-            if (uintBitsToFloat(ao_hits[i * frame.size.w + k].x) > 1.0) open++;
+        for (uint k = 0u; k < frame.ao_rays; k++) {
+            if (uintBitsToFloat(ao_hits[i * frame.ao_rays + k].x) > 1.0) open++;
         }
-        float ao = frame.size.w == 0u ? 1.0 : float(open) / float(frame.size.w);
+        float ao = frame.ao_rays == 0u ? 1.0 : float(open) / float(frame.ao_rays);
         c = lighting(albedo, n, visible, ao);
     }
-    imageStore(out_image, ivec2(px), vec4(output_encode(c, frame.mode.x), 1.0));
+    imageStore(out_image, ivec2(px), vec4(output_encode(c, frame.shading_mode), 1.0));
 }

@@ -18,7 +18,9 @@ layout(push_constant) uniform Push {
     uint ray_count;
 } pc;
 
-struct Ray { vec4 origin_sz; vec4 dir_sz; };
+#include "ray.glsl"
+#include "hit.glsl"
+
 layout(std430, binding = 0) readonly buffer Rays { Ray rays[]; };
 layout(std430, binding = 1) writeonly buffer Hits { uvec4 hits[]; };
 
@@ -38,7 +40,7 @@ void main() {
     Ray ray = rays[i];
     // A zero direction marks an empty slot (a pixel without a hit, a thread past the image).
     if (ray.dir_sz.xyz == vec3(0.0)) {
-        hits[i] = uvec4(floatBitsToUint(2.0), 0u, (31u << GBUF_SCALE_SHIFT) | (FACE_NONE << GBUF_FACE_SHIFT), 0u);
+        hits[i] = pack_hit(2.0, 0u, 0u, 31u, FACE_NONE, 0u);
         return;
     }
 #ifdef ESVO_PROFILE
@@ -49,6 +51,5 @@ void main() {
     ESVO_CLOCK_END();
 #endif
     // The minimal G-buffer record: t, leaf reference (node, child), scale, face, iterations.
-    hits[i] = uvec4(floatBitsToUint(r.t), r.node,
-                    r.child | (uint(min(r.scale, 31)) << GBUF_SCALE_SHIFT) | (r.face << GBUF_FACE_SHIFT), r.iter);
+    hits[i] = pack_hit(r.t, r.node, r.child, uint(min(r.scale, 31)), r.face, r.iter);
 }

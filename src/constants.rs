@@ -42,6 +42,22 @@ pub const DESC_FAR_BIT: u32 = 0x1_0000;
 pub const DESC_VALID_SHIFT: u32 = 8;
 /// Bit position of the contour pointer in descriptor word y.
 pub const DESC_CONTOUR_PTR_SHIFT: u32 = 8;
+/// Width mask of the 8-bit child masks of a descriptor (valid, non-leaf, contour).
+pub const DESC_MASK: u32 = 0xFF;
+/// Dword of a page header: offset from the page start to the block's BlockInfo (spec §4.2).
+pub const PAGE_HEADER_INFO_PTR: u32 = 0;
+/// BlockInfo dword holding `blockPtr` (signed offset from the BlockInfo to the block start).
+pub const BLOCK_INFO_BLOCK_PTR: u32 = 2;
+/// BlockInfo dword holding `numAttach`.
+pub const BLOCK_INFO_NUM_ATTACH: u32 = 3;
+/// AttachInfo dword holding the attachment type.
+pub const ATTACH_INFO_TYPE: u32 = 0;
+/// AttachInfo dword holding the signed offset from the BlockInfo to the attachment data.
+pub const ATTACH_INFO_PTR: u32 = 1;
+/// Bit position of the value offset in a PaletteNode (bits 7..0: the value mask).
+pub const PALETTE_NODE_PTR_SHIFT: u32 = 8;
+/// Dwords of one palette value (colour, raw normal).
+pub const PALETTE_VALUE_DWORDS: u32 = 2;
 /// Size of one compact leaf record in bytes (YCoCg 8:8:8, octahedral normal 2x8, material).
 pub const COMPACT_RECORD_BYTES: u32 = 5;
 /// Invocations per workgroup of the render kernels (raygen, trace, secondary, shade).
@@ -90,6 +106,27 @@ pub const BIN_MAX_DIR_RES: u32 = 16;
 /// Bits per axis of the origin Morton code of the `sort` key.
 pub const BIN_MORTON_BITS: u32 = 3;
 
+/// Shading modes (`FrameParams::shading_mode`, `render::ShadingMode`).
+pub const SHADING_FULL: u32 = 0;
+pub const SHADING_ALBEDO: u32 = 1;
+pub const SHADING_NORMAL: u32 = 2;
+pub const SHADING_DEPTH: u32 = 3;
+pub const SHADING_ITERATIONS: u32 = 4;
+/// Attribute modes (`FrameParams::attribute_mode`, `format::AttributeMode`).
+pub const ATTRIB_PALETTE: u32 = 0;
+pub const ATTRIB_COMPACT: u32 = 1;
+/// Binning modes (`BinKeyPush::mode`, `render::binning::BinningMode`).
+pub const BIN_MODE_NONE: u32 = 0;
+pub const BIN_MODE_OCTANT: u32 = 1;
+pub const BIN_MODE_DIRECTION: u32 = 2;
+pub const BIN_MODE_SORT: u32 = 3;
+pub const BIN_MODE_TILE: u32 = 4;
+/// Ray types (`RayTypesPush::ray_type`, `profile::RayType`).
+pub const RAY_PRIMARY: u32 = 0;
+pub const RAY_SHADOW: u32 = 1;
+pub const RAY_AO: u32 = 2;
+pub const RAY_DIFFUSE: u32 = 3;
+
 /// Every constant above, by the name the shaders see (`#define NAME VALUEu`).
 pub const SHARED_CONSTANTS: &[(&str, u32)] = &[
     ("S_MAX", S_MAX),
@@ -135,6 +172,30 @@ pub const SHARED_CONSTANTS: &[(&str, u32)] = &[
     ("BIN_TILE_RAYS", BIN_TILE_RAYS),
     ("BIN_MAX_DIR_RES", BIN_MAX_DIR_RES),
     ("BIN_MORTON_BITS", BIN_MORTON_BITS),
+    ("DESC_MASK", DESC_MASK),
+    ("PAGE_HEADER_INFO_PTR", PAGE_HEADER_INFO_PTR),
+    ("BLOCK_INFO_BLOCK_PTR", BLOCK_INFO_BLOCK_PTR),
+    ("BLOCK_INFO_NUM_ATTACH", BLOCK_INFO_NUM_ATTACH),
+    ("ATTACH_INFO_TYPE", ATTACH_INFO_TYPE),
+    ("ATTACH_INFO_PTR", ATTACH_INFO_PTR),
+    ("PALETTE_NODE_PTR_SHIFT", PALETTE_NODE_PTR_SHIFT),
+    ("PALETTE_VALUE_DWORDS", PALETTE_VALUE_DWORDS),
+    ("SHADING_FULL", SHADING_FULL),
+    ("SHADING_ALBEDO", SHADING_ALBEDO),
+    ("SHADING_NORMAL", SHADING_NORMAL),
+    ("SHADING_DEPTH", SHADING_DEPTH),
+    ("SHADING_ITERATIONS", SHADING_ITERATIONS),
+    ("ATTRIB_PALETTE", ATTRIB_PALETTE),
+    ("ATTRIB_COMPACT", ATTRIB_COMPACT),
+    ("BIN_MODE_NONE", BIN_MODE_NONE),
+    ("BIN_MODE_OCTANT", BIN_MODE_OCTANT),
+    ("BIN_MODE_DIRECTION", BIN_MODE_DIRECTION),
+    ("BIN_MODE_SORT", BIN_MODE_SORT),
+    ("BIN_MODE_TILE", BIN_MODE_TILE),
+    ("RAY_PRIMARY", RAY_PRIMARY),
+    ("RAY_SHADOW", RAY_SHADOW),
+    ("RAY_AO", RAY_AO),
+    ("RAY_DIFFUSE", RAY_DIFFUSE),
 ];
 
 /// `(name, value)` pairs as GLSL macro definitions (`value` carries the `u` suffix).

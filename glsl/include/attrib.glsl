@@ -5,6 +5,8 @@
 #ifndef ESVO_ATTRIB_GLSL
 #define ESVO_ATTRIB_GLSL
 
+#include "descriptor.glsl"
+
 // Colour word: R in bits 7..0, G 15..8, B 23..16, A 31..24 (§5.2), as 0..1 floats.
 vec4 esvo_decode_colour(uint w) {
     return vec4(float(w & 0xFFu), float((w >> 8) & 0xFFu), float((w >> 16) & 0xFFu), float(w >> 24)) / 255.0;
@@ -28,12 +30,12 @@ vec3 esvo_decode_raw_normal(uint w) {
 // Data start of attachment slot `slot` of the block that holds descriptor `node`, or
 // 0xFFFFFFFF when the slot is void or absent. Offsets are signed; uint addition wraps.
 uint esvo_attach_data(uint node, uint slot, uint type_wanted) {
-    uint ph = node & ~(PAGE_DWORDS - 1u);
-    uint bi = ph + esvo_word(ph);
-    if (slot >= esvo_word(bi + 3u)) return 0xFFFFFFFFu;
-    uint info = bi + BLOCK_INFO_DWORDS + ATTACH_INFO_DWORDS * slot;
-    if (esvo_word(info) != type_wanted) return 0xFFFFFFFFu;
-    return bi + esvo_word(info + 1u);
+    uint ph = PAGE_HEADER(node);
+    uint bi = ph + esvo_word(ph + PAGE_HEADER_INFO_PTR);
+    if (slot >= esvo_word(bi + BLOCK_INFO_NUM_ATTACH)) return 0xFFFFFFFFu;
+    uint info = ATTACH_INFO(bi, slot);
+    if (esvo_word(info + ATTACH_INFO_TYPE) != type_wanted) return 0xFFFFFFFFu;
+    return bi + esvo_word(info + ATTACH_INFO_PTR);
 }
 
 // Palette value {colour, raw normal} of child c of descriptor `node`; false when the
@@ -41,13 +43,13 @@ uint esvo_attach_data(uint node, uint slot, uint type_wanted) {
 bool esvo_palette_lookup(uint node, uint c, out uint colour, out uint normal) {
     uint ad = esvo_attach_data(node, ATTACH_SLOT_ATTRIB, ATTACH_TYPE_PALETTE);
     if (ad == 0xFFFFFFFFu) return false;
-    uint ph = node & ~(PAGE_DWORDS - 1u);
-    uint bi = ph + esvo_word(ph);
-    uint bs = bi + esvo_word(bi + 2u);
+    uint ph = PAGE_HEADER(node);
+    uint bi = ph + esvo_word(ph + PAGE_HEADER_INFO_PTR);
+    uint bs = bi + esvo_word(bi + BLOCK_INFO_BLOCK_PTR);
     uint q = (node - bs) >> 1;
     uint pn = esvo_word(ad + q);
     if (((pn >> c) & 1u) == 0u) return false;
-    uint v = ad + (pn >> 8) + 2u * uint(bitCount(pn & 0xFFu & ((1u << c) - 1u)));
+    uint v = ad + PALETTE_PTR(pn) + PALETTE_VALUE_DWORDS * uint(bitCount(PALETTE_MASK(pn) & ((1u << c) - 1u)));
     colour = esvo_word(v);
     normal = esvo_word(v + 1u);
     return true;
@@ -63,14 +65,14 @@ layout(buffer_reference, std430, buffer_reference_align = 4) readonly buffer Com
 // Record of child c of descriptor `node`: records[base[node/2] + popc(valid & ((1<<c)-1))]
 // (CPU twin: format::octree::CompactAttributes). Colour as sRGB 0..1, unit normal.
 bool esvo_compact_lookup(uint node, uint c, out vec3 srgb, out vec3 normal) {
-    uint valid = (esvo_word(node) >> DESC_VALID_SHIFT) & 0xFFu;
+    uint valid = DESC_VALID_MASK(esvo_word(node));
     if (((valid >> c) & 1u) == 0u) return false;
-    uint base = CompactWords(frame.words_addr.zw).w[node >> 1];
+    uint base = CompactWords(frame.compact_base_addr).w[node >> 1];
     if (base == 0xFFFFFFFFu) return false;
     uint idx = base + uint(bitCount(valid & ((1u << c) - 1u)));
     uint byte0 = idx * COMPACT_RECORD_BYTES;
-    uint w0 = CompactWords(frame.records_addr.xy).w[byte0 >> 2];
-    uint w1 = CompactWords(frame.records_addr.xy).w[(byte0 >> 2) + 1u];
+    uint w0 = CompactWords(frame.compact_records_addr).w[byte0 >> 2];
+    uint w1 = CompactWords(frame.compact_records_addr).w[(byte0 >> 2) + 1u];
     uint sh = (byte0 & 3u) * 8u;
     // Bits 0..31 of the record (Y 8, Co 6, Cg 6, oct u 6, oct v 6); the material byte is unused here.
     uint r = sh == 0u ? w0 : ((w0 >> sh) | (w1 << (32u - sh)));
@@ -100,7 +102,7 @@ vec3 esvo_contour_normal(uint node, uint c) {
     uint y = esvo_word(node + 1u);
     uint m = y << (7u - c);
     if ((m & 0x80u) == 0u) return vec3(0.0);
-    uint w = esvo_word(node + (y >> DESC_CONTOUR_PTR_SHIFT) + uint(bitCount(m & 0x7Fu)));
+    uint w = esvo_word(node + DESC_CONTOUR_PTR(y) + uint(bitCount(m & 0x7Fu)));
     return vec3(float(int(w << 14u)), float(int(w << 20u)), float(int(w << 26u)));
 }
 
@@ -111,7 +113,7 @@ vec3 esvo_contour_normal(uint node, uint c) {
 bool fetch_attributes(uint node, uint c, vec3 fallback_normal, out vec3 albedo, out vec3 normal) {
     albedo = vec3(0.8);
     normal = fallback_normal;
-    if (frame.mode.y == 0u) {
+    if (frame.attribute_mode == ATTRIB_PALETTE) {
         uint colour, raw;
         if (esvo_palette_lookup(node, c, colour, raw)) {
             albedo = srgb_to_linear(esvo_decode_colour(colour).rgb);
@@ -124,7 +126,7 @@ bool fetch_attributes(uint node, uint c, vec3 fallback_normal, out vec3 albedo, 
             normal = n;
         }
     }
-    if (frame.records_addr.w != 0u) {
+    if (frame.contours != 0u) {
         vec3 cn = esvo_contour_normal(node, c);
         if (cn != vec3(0.0)) {
             normal = normalize(dot(cn, normal) < 0.0 ? -cn : cn);

@@ -58,9 +58,9 @@ uint bin_morton(vec3 o) {
 uint bin_ray_key(vec3 o, vec3 d, uint mode, uint res, uint key_bits) {
     uint empty = (1u << key_bits) - 1u;
     if (d == vec3(0.0)) return empty;
-    if (mode == 1u) return (d.x > 0.0 ? 1u : 0u) | (d.y > 0.0 ? 2u : 0u) | (d.z > 0.0 ? 4u : 0u);
+    if (mode == BIN_MODE_OCTANT) return (d.x > 0.0 ? 1u : 0u) | (d.y > 0.0 ? 2u : 0u) | (d.z > 0.0 ? 4u : 0u);
     uint dir = bin_direction(d, res);
-    if (mode == 3u) return (dir << (3u * BIN_MORTON_BITS)) | bin_morton(o);
+    if (mode == BIN_MODE_SORT) return (dir << (3u * BIN_MORTON_BITS)) | bin_morton(o);
     return dir;
 }
 

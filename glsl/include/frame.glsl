@@ -1,53 +1,48 @@
-// Per-frame parameters shared by the raygen, secondary and shade kernels (std140).
-// Rust twin: render::params::FrameParams (#[repr(C)], same field order).
+// Per-frame parameters of the raygen, beam, secondary and shade kernels (std140).
+// Rust twin: abi::FrameParams (#[repr(C)], same members in the same order).
 #ifndef ESVO_FRAME_GLSL
 #define ESVO_FRAME_GLSL
 #extension GL_EXT_buffer_reference : require
 #extension GL_EXT_buffer_reference_uvec2 : require
 
+// Member for member abi::FrameParams (same names; each vec3 shares its 16 bytes with the
+// float after it).
 layout(std140, binding = 0) uniform Frame {
-    vec4 origin;        // xyz: eye in octree space
-    vec4 forward;       // xyz: centre ray direction (t = 1 is `reach` world units); w: dir_sz
-    vec4 right;         // xyz: per unit of normalised x; w: reach (world units per unit t)
-    vec4 up;            // xyz: per unit of normalised y; w: cube size (world units per octree unit)
-    vec4 sun_dir;       // xyz: unit vector toward the sun; w: sun intensity
-    vec4 sun_colour;    // xyz: linear colour
-    vec4 sky_colour;    // xyz: zenith colour; w: ambient intensity
-    vec4 ground_colour; // xyz: horizon/ground colour; w: AO ray length (octree units)
-    uvec4 size;         // x: width, y: height, z: primary ray count, w: AO rays per pixel
-    uvec4 mode;         // x: shading mode, y: attribute mode, z: frame seed, w: root dword
-    uvec4 words_addr;   // xy: node buffer address; zw: compact base array address
-    uvec4 records_addr; // xy: compact record array address; z: beam pass on (1) / off (0); w: contours on (1)
+    vec3 origin;               // eye in octree space
+    float dir_sz;              // footprint growth per unit t of the primary rays
+    vec3 forward;              // centre ray direction (t = 1 is `reach` world units)
+    float reach;               // world units per unit t along a unit-length world ray
+    vec3 right;                // per unit of normalised x
+    float cube_size;           // world units per octree unit
+    vec3 up;                   // per unit of normalised y
+    float ao_length;           // AO ray length (octree units)
+    vec3 sun_dir;              // unit vector toward the sun
+    float sun_intensity;
+    vec3 sun_colour;           // linear colour
+    float ambient_intensity;
+    vec3 sky_colour;           // zenith colour
+    float pad0;
+    vec3 ground_colour;        // horizon / ground colour
+    float pad1;
+    uint width;
+    uint height;
+    uint ray_count;            // primary rays (whole 8x8 tiles)
+    uint ao_rays;              // AO rays per pixel
+    uint shading_mode;         // SHADING_*
+    uint attribute_mode;       // ATTRIB_*
+    uint seed;                 // AO sample sequence
+    uint root;                 // dword index of the root descriptor
+    uvec2 words_addr;          // node buffer address
+    uvec2 compact_base_addr;   // compact base array address
+    uvec2 compact_records_addr; // compact record array address
+    uint beam;                 // beam pass on (1) / off (0)
+    uint contours;             // the octree has contours (1)
 } frame;
-
-#define SHADING_FULL 0u
-#define SHADING_ALBEDO 1u
-#define SHADING_NORMAL 2u
-#define SHADING_DEPTH 3u
-#define SHADING_ITERATIONS 4u
 
 layout(buffer_reference, std430, buffer_reference_align = 4) readonly buffer Words { uint w[]; };
 uint esvo_word(uint i) { return Words(frame.words_addr.xy).w[i]; }
 
-struct Ray { vec4 origin_sz; vec4 dir_sz; };
-
-// Decoded G-buffer record written by trace.comp.
-struct GHit { float t; uint node; uint child; uint scale; uint face; uint iter; };
-GHit unpack_hit(uvec4 h) {
-    return GHit(uintBitsToFloat(h.x), h.y, h.z & 7u, (h.z >> GBUF_SCALE_SHIFT) & 31u, (h.z >> GBUF_FACE_SHIFT) & 7u, h.w);
-}
-
-vec3 face_normal(uint face) {
-    vec3 n = vec3(0.0);
-    if (face < 6u) n[face >> 1] = (face & 1u) != 0u ? -1.0 : 1.0;
-    return n;
-}
-
-// Small integer hash (lowbias32) for per-pixel sample sequences; CPU twin: render::shade::hash_u32.
-uint hash_u32(uint x) {
-    x ^= x >> 16; x *= 0x7feb352du;
-    x ^= x >> 15; x *= 0x846ca68bu;
-    x ^= x >> 16;
-    return x;
-}
+#include "ray.glsl"
+#include "hit.glsl"
+#include "descriptor.glsl"
 #endif

@@ -8,6 +8,8 @@
 #ifndef ESVO_RAYCAST_GLSL
 #define ESVO_RAYCAST_GLSL
 
+#include "descriptor.glsl"
+
 // Divergence counter hooks (SPEC.md §8.1): the profiling kernels define ESVO_EVENT
 // (glsl/include/counters.glsl); everywhere else the event sites compile to nothing.
 #ifndef ESVO_EVENT
@@ -109,7 +111,7 @@ CastResult esvo_cast(vec3 o, vec3 d, float orig_sz, float dir_sz, uint root) {
             uint contour_masks = cached.y << uint(child_shift);
             if ((contour_masks & 0x80u) != 0u) {
                 ESVO_EVENT(EVENT_CONTOUR, 1u);
-                uint w = esvo_word(parent + (cached.y >> 8) + uint(bitCount(contour_masks & 0x7Fu)));
+                uint w = esvo_word(parent + DESC_CONTOUR_PTR(cached.y) + uint(bitCount(contour_masks & 0x7Fu)));
                 precise float cthick = float(w) * scale_exp2 * 0.75;
                 precise float cpos = float(int(w << 7)) * scale_exp2 * 1.5;
                 precise float cdx = float(int(w << 14)) * d.x;
@@ -135,8 +137,8 @@ CastResult esvo_cast(vec3 o, vec3 d, float orig_sz, float dir_sz, uint root) {
                 }
                 h = tc_max;
 
-                uint ofs = cached.x >> 17;
-                if ((cached.x & 0x10000u) != 0u) ofs = esvo_word(parent + ofs * 2u);
+                uint ofs = DESC_CHILD_PTR(cached.x);
+                if (DESC_IS_FAR(cached.x)) ofs = esvo_word(parent + ofs * 2u);
                 ofs += uint(bitCount(child_masks & 0x7Fu));
                 parent += ofs * 2u; // wraps for negative far values
 

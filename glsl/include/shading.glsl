@@ -4,13 +4,13 @@
 
 vec3 sky(vec3 d) {
     float k = clamp(d.y * 0.5 + 0.5, 0.0, 1.0);
-    return mix(frame.ground_colour.xyz, frame.sky_colour.xyz, k);
+    return mix(frame.ground_colour, frame.sky_colour, k);
 }
 
 vec3 lighting(vec3 albedo, vec3 n, float visible, float ao) {
-    float ndl = max(dot(n, frame.sun_dir.xyz), 0.0);
-    vec3 direct = frame.sun_colour.xyz * (frame.sun_dir.w * ndl * visible);
-    vec3 ambient = mix(frame.ground_colour.xyz, frame.sky_colour.xyz, 0.5 + 0.5 * n.y) * (frame.sky_colour.w * ao);
+    float ndl = max(dot(n, frame.sun_dir), 0.0);
+    vec3 direct = frame.sun_colour * (frame.sun_intensity * ndl * visible);
+    vec3 ambient = mix(frame.ground_colour, frame.sky_colour, 0.5 + 0.5 * n.y) * (frame.ambient_intensity * ao);
     return albedo * (direct + ambient);
 }
 

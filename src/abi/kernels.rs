@@ -1,6 +1,316 @@
-//! The interface of every kernel, checked against its SPIR-V at build time.
+//! The interface of every compiled kernel, checked against its SPIR-V at build time, and
+//! the typed id ([`Kernel`]) through which the host addresses kernels.
 
-use super::interface::KernelAbi;
+use super::frame::FrameParams;
+use super::interface::{BindingAbi, BlockAbi, DescriptorKind, FieldAbi, KernelAbi};
+use super::push::{
+    BinKeyPush, BinPermutePush, BinRadixPush, BinScanPush, BinTilePush, DivergenceProbePush, FirstLightPush,
+    RayTypesPush, SpinPush, TracePush,
+};
 
-/// One entry per compiled kernel (file stem or `STEM.VARIANT`).
-pub const KERNELS: &[KernelAbi] = &[];
+/// Size of a struct member, named through an accessor (the type is all that is used).
+#[doc(hidden)]
+pub const fn field_size<T, F>(_: fn(&T) -> &F) -> u32 {
+    core::mem::size_of::<F>() as u32
+}
+
+/// The [`BlockAbi`] of a `#[repr(C)]` struct from its member names (which must be the
+/// GLSL member names), with offsets and sizes taken from the struct itself.
+macro_rules! block {
+    ($ty:ident { $($field:ident),* $(,)? }) => {
+        BlockAbi {
+            rust_type: stringify!($ty),
+            size: core::mem::size_of::<$ty>() as u32,
+            fields: &[$(FieldAbi {
+                name: stringify!($field),
+                offset: core::mem::offset_of!($ty, $field) as u32,
+                size: field_size(|s: &$ty| &s.$field),
+            }),*],
+        }
+    };
+}
+
+/// Bindings of set 0 in binding order: `[(KIND, "GlslName"), ...]`.
+macro_rules! bindings {
+    ($(($binding:literal, $kind:ident, $name:literal)),* $(,)?) => {
+        &[$(BindingAbi { set: 0, binding: $binding, kind: DescriptorKind::$kind, name: $name }),*]
+    };
+}
+
+/// `Frame` of `glsl/include/frame.glsl`.
+pub const FRAME_BLOCK: BlockAbi = block!(FrameParams {
+    origin,
+    dir_sz,
+    forward,
+    reach,
+    right,
+    cube_size,
+    up,
+    ao_length,
+    sun_dir,
+    sun_intensity,
+    sun_colour,
+    ambient_intensity,
+    sky_colour,
+    pad0,
+    ground_colour,
+    pad1,
+    width,
+    height,
+    ray_count,
+    ao_rays,
+    shading_mode,
+    attribute_mode,
+    seed,
+    root,
+    words_addr,
+    compact_base_addr,
+    compact_records_addr,
+    beam,
+    contours,
+});
+const TRACE_PUSH: BlockAbi = block!(TracePush { words_addr, root, ray_count });
+const BIN_KEY_PUSH: BlockAbi = block!(BinKeyPush { ray_count, mode, dir_res, key_bits });
+const BIN_RADIX_PUSH: BlockAbi = block!(BinRadixPush { ray_count, shift, blocks, bins });
+const BIN_SCAN_PUSH: BlockAbi = block!(BinScanPush { count });
+const BIN_TILE_PUSH: BlockAbi = block!(BinTilePush { ray_count });
+const BIN_PERMUTE_PUSH: BlockAbi = block!(BinPermutePush { count, vec4s_per_item });
+const RAY_TYPES_PUSH: BlockAbi = block!(RayTypesPush { sun_dir, ray_count, ray_type, seed, ao_length });
+const PROBE_PUSH: BlockAbi = block!(DivergenceProbePush { invocations });
+const FIRST_LIGHT_PUSH: BlockAbi = block!(FirstLightPush { width, height });
+const SPIN_PUSH: BlockAbi = block!(SpinPush { iterations, count });
+
+const FRAME_UNIFORM: &[(u32, BlockAbi)] = &[(0, FRAME_BLOCK)];
+const TRACE_BINDINGS: &[BindingAbi] = bindings![(0, StorageBuffer, "Rays"), (1, StorageBuffer, "Hits")];
+const PROFILE_BINDINGS: &[BindingAbi] =
+    bindings![(0, StorageBuffer, "Rays"), (1, StorageBuffer, "Hits"), (2, StorageBuffer, "Counters"),];
+const PERMUTE_BINDINGS: &[BindingAbi] =
+    bindings![(0, StorageBuffer, "Input"), (1, StorageBuffer, "Perm"), (2, StorageBuffer, "Output")];
+const PROBE_BINDINGS: &[BindingAbi] = bindings![(0, StorageBuffer, "Probe")];
+
+const fn kernel(
+    kernel: &'static str,
+    bindings: &'static [BindingAbi],
+    push: Option<BlockAbi>,
+    uniforms: &'static [(u32, BlockAbi)],
+) -> KernelAbi {
+    KernelAbi { kernel, bindings, push, uniforms }
+}
+
+/// Every compiled kernel and variant, by its shader library name.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Kernel {
+    Beam,
+    BinHistogram,
+    BinKey,
+    BinPermute,
+    BinPermuteScatter,
+    BinScan,
+    BinScatter,
+    BinTile,
+    ConstantsProbe,
+    ConstantsProbeMarked,
+    DivergenceProbe,
+    FirstLight,
+    RayTypes,
+    Raygen,
+    Secondary,
+    Shade,
+    Spin,
+    Trace,
+    TraceContours,
+    TraceProfile,
+    TraceProfileContours,
+    TraceProfileClock,
+    TraceProfileContoursClock,
+}
+
+impl Kernel {
+    /// Every kernel, in the order of [`KERNELS`].
+    pub const ALL: [Kernel; 23] = [
+        Kernel::Beam,
+        Kernel::BinHistogram,
+        Kernel::BinKey,
+        Kernel::BinPermute,
+        Kernel::BinPermuteScatter,
+        Kernel::BinScan,
+        Kernel::BinScatter,
+        Kernel::BinTile,
+        Kernel::ConstantsProbe,
+        Kernel::ConstantsProbeMarked,
+        Kernel::DivergenceProbe,
+        Kernel::FirstLight,
+        Kernel::RayTypes,
+        Kernel::Raygen,
+        Kernel::Secondary,
+        Kernel::Shade,
+        Kernel::Spin,
+        Kernel::Trace,
+        Kernel::TraceContours,
+        Kernel::TraceProfile,
+        Kernel::TraceProfileContours,
+        Kernel::TraceProfileClock,
+        Kernel::TraceProfileContoursClock,
+    ];
+
+    /// Its interface (bindings, push-constant and uniform block layouts).
+    pub const fn abi(self) -> &'static KernelAbi {
+        &KERNELS[self as usize]
+    }
+
+    /// The shader library name (`trace.contours`: file stem, then variant).
+    pub const fn name(self) -> &'static str {
+        self.abi().kernel
+    }
+
+    /// Push-constant bytes (0 when the kernel has none).
+    pub const fn push_size(self) -> u32 {
+        match self.abi().push {
+            Some(block) => block.size,
+            None => 0,
+        }
+    }
+
+    /// The kernel of a shader library name.
+    pub fn from_name(name: &str) -> Option<Kernel> {
+        Kernel::ALL.into_iter().find(|k| k.name() == name)
+    }
+}
+
+/// One entry per compiled kernel (file stem or `STEM.VARIANT`), in [`Kernel`] order.
+pub const KERNELS: &[KernelAbi] = &[
+    kernel("beam", bindings![(0, UniformBuffer, "Frame"), (1, StorageBuffer, "Coarse")], None, FRAME_UNIFORM),
+    kernel(
+        "bin_histogram",
+        bindings![(0, StorageBuffer, "Keys"), (1, StorageBuffer, "Hist")],
+        Some(BIN_RADIX_PUSH),
+        &[],
+    ),
+    kernel(
+        "bin_key",
+        bindings![(0, StorageBuffer, "Rays"), (1, StorageBuffer, "Keys"), (2, StorageBuffer, "Indices")],
+        Some(BIN_KEY_PUSH),
+        &[],
+    ),
+    kernel("bin_permute", PERMUTE_BINDINGS, Some(BIN_PERMUTE_PUSH), &[]),
+    kernel("bin_permute.scatter", PERMUTE_BINDINGS, Some(BIN_PERMUTE_PUSH), &[]),
+    kernel(
+        "bin_scan",
+        bindings![(0, StorageBuffer, "Input"), (1, StorageBuffer, "Output")],
+        Some(BIN_SCAN_PUSH),
+        &[],
+    ),
+    kernel(
+        "bin_scatter",
+        bindings![
+            (0, StorageBuffer, "KeysIn"),
+            (1, StorageBuffer, "IndicesIn"),
+            (2, StorageBuffer, "Offsets"),
+            (3, StorageBuffer, "KeysOut"),
+            (4, StorageBuffer, "IndicesOut"),
+        ],
+        Some(BIN_RADIX_PUSH),
+        &[],
+    ),
+    kernel(
+        "bin_tile",
+        bindings![(0, StorageBuffer, "Keys"), (1, StorageBuffer, "Perm")],
+        Some(BIN_TILE_PUSH),
+        &[],
+    ),
+    kernel("constants_probe", PROBE_BINDINGS, None, &[]),
+    kernel("constants_probe.marked", PROBE_BINDINGS, None, &[]),
+    kernel("divergence_probe", bindings![(0, StorageBuffer, "Counters")], Some(PROBE_PUSH), &[]),
+    kernel("first_light", bindings![(0, StorageImage, "target")], Some(FIRST_LIGHT_PUSH), &[]),
+    kernel(
+        "ray_types",
+        bindings![
+            (0, StorageBuffer, "Primary"),
+            (1, StorageBuffer, "PrimaryHits"),
+            (2, StorageBuffer, "Out")
+        ],
+        Some(RAY_TYPES_PUSH),
+        &[],
+    ),
+    kernel(
+        "raygen",
+        bindings![(0, UniformBuffer, "Frame"), (1, StorageBuffer, "Rays"), (2, StorageBuffer, "Coarse")],
+        None,
+        FRAME_UNIFORM,
+    ),
+    kernel(
+        "secondary",
+        bindings![
+            (0, UniformBuffer, "Frame"),
+            (1, StorageBuffer, "Primary"),
+            (2, StorageBuffer, "PrimaryHits"),
+            (3, StorageBuffer, "ShadowRays"),
+            (4, StorageBuffer, "AoRays"),
+        ],
+        None,
+        FRAME_UNIFORM,
+    ),
+    kernel(
+        "shade",
+        bindings![
+            (0, UniformBuffer, "Frame"),
+            (1, StorageBuffer, "Primary"),
+            (2, StorageBuffer, "PrimaryHits"),
+            (3, StorageBuffer, "ShadowHits"),
+            (4, StorageBuffer, "AoHits"),
+            (5, StorageBuffer, "Aov"),
+            (6, StorageImage, "out_image"),
+        ],
+        None,
+        FRAME_UNIFORM,
+    ),
+    kernel("spin", bindings![(0, StorageBuffer, "Data")], Some(SPIN_PUSH), &[]),
+    kernel("trace", TRACE_BINDINGS, Some(TRACE_PUSH), &[]),
+    kernel("trace.contours", TRACE_BINDINGS, Some(TRACE_PUSH), &[]),
+    kernel("trace.profile", PROFILE_BINDINGS, Some(TRACE_PUSH), &[]),
+    kernel("trace.profile_contours", PROFILE_BINDINGS, Some(TRACE_PUSH), &[]),
+    kernel("trace.profile_clock", PROFILE_BINDINGS, Some(TRACE_PUSH), &[]),
+    kernel("trace.profile_contours_clock", PROFILE_BINDINGS, Some(TRACE_PUSH), &[]),
+];
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn kernel_ids_index_the_table() {
+        assert_eq!(KERNELS.len(), Kernel::ALL.len());
+        for (i, k) in Kernel::ALL.into_iter().enumerate() {
+            assert_eq!(k as usize, i);
+            assert_eq!(Kernel::from_name(k.name()), Some(k));
+        }
+    }
+
+    #[test]
+    fn bindings_are_numbered_from_zero_without_gaps() {
+        // The descriptor set layout is built from this table: binding i is entry i.
+        for k in KERNELS {
+            for (i, b) in k.bindings.iter().enumerate() {
+                assert_eq!((b.set, b.binding), (0, i as u32), "{}", k.kernel);
+            }
+        }
+    }
+
+    #[test]
+    fn blocks_cover_their_struct() {
+        // Members in declaration order, each after the previous one, none past the end.
+        let mut blocks: Vec<BlockAbi> = KERNELS.iter().filter_map(|k| k.push).collect();
+        blocks.push(FRAME_BLOCK);
+        for b in blocks {
+            let mut end = 0;
+            for f in b.fields {
+                assert!(f.offset >= end, "{}.{}", b.rust_type, f.name);
+                end = f.offset + f.size;
+            }
+            assert_eq!(end, b.size, "{}: members must fill the struct", b.rust_type);
+        }
+        assert_eq!(FRAME_BLOCK.size, 192);
+        assert_eq!(Kernel::Trace.push_size(), 16);
+        assert_eq!(Kernel::RayTypes.push_size(), 28);
+    }
+}

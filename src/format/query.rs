@@ -6,6 +6,7 @@
 
 use super::raycast::RaycastError;
 use super::Octree;
+use crate::abi::descriptor::{child_ptr, is_far, non_leaf_mask, valid_mask};
 use crate::constants::S_MAX;
 
 /// A voxel found by a point query.
@@ -62,19 +63,19 @@ pub fn locate(words: &[u32], root: u32, p: [f32; 3], max_level: u32) -> Result<L
         let s = S_MAX - level;
         let c = ((m[0] >> s) & 1) | ((m[1] >> s) & 1) << 1 | ((m[2] >> s) & 1) << 2;
         let x = word(words, node)?;
-        if (x >> (8 + c)) & 1 == 0 {
+        if (valid_mask(x) >> c) & 1 == 0 {
             return Ok(Lookup::Empty { level });
         }
-        let leaf = (x >> c) & 1 == 0;
+        let leaf = (non_leaf_mask(x) >> c) & 1 == 0;
         if leaf || level == max_level {
             let coords = std::array::from_fn(|a| m[a] >> s);
             return Ok(Lookup::Voxel(VoxelRef { level, coords, node, child: c, leaf }));
         }
-        let mut ofs = x >> 17;
-        if x & 0x1_0000 != 0 {
+        let mut ofs = child_ptr(x);
+        if is_far(x) {
             ofs = word(words, node.wrapping_add(ofs.wrapping_mul(2)))?;
         }
-        let rank = (x & 0xFF & ((1 << c) - 1)).count_ones();
+        let rank = (non_leaf_mask(x) & ((1 << c) - 1)).count_ones();
         node = node.wrapping_add(ofs.wrapping_add(rank).wrapping_mul(2));
     }
     // Only reached with max_level == 0: the root cube itself.

@@ -9,6 +9,7 @@
 //! wrapper [`Octree::cast_world`] maps a world ray onto it and back.
 
 use super::{Cube, Octree};
+use crate::abi::descriptor::{child_ptr, contour_ptr, is_far};
 use crate::constants::{CAST_STACK_SIZE, MAX_RAYCAST_ITERATIONS, S_MAX};
 
 /// `2^-23`: the direction ε of S1 and the position clamp of E3.
@@ -250,7 +251,7 @@ fn cast_impl(
             // L4c: contour of child c, from the parent's y (§6.6).
             if options.contours && ((cached_y << shift) & 0x80) != 0 {
                 let index = parent
-                    .wrapping_add(cached_y >> 8)
+                    .wrapping_add(contour_ptr(cached_y))
                     .wrapping_add(((cached_y << shift) & 0x7F).count_ones());
                 let w = word(words, index)?;
                 let cthick = w as f32 * scale_exp2 * 0.75;
@@ -281,8 +282,8 @@ fn cast_impl(
                 }
                 h = tc_max;
                 // L4d.3: child pointer (qwords; a far value is relative to this node).
-                let mut ofs = cached_x >> 17;
-                if (cached_x & 0x1_0000) != 0 {
+                let mut ofs = child_ptr(cached_x);
+                if is_far(cached_x) {
                     ofs = word(words, parent.wrapping_add(ofs.wrapping_mul(2)))?;
                 }
                 ofs = ofs.wrapping_add((m & 0x7F).count_ones());

@@ -7,6 +7,7 @@ use super::block::{chain, lookup_palette, LookupError, ATTACH_DATA_OFS, NODE_ALI
 use super::descriptor::{child_base, shifted, AddressError};
 use super::voxel::Attributes;
 use super::{AttributeMode, Octree};
+use crate::abi::descriptor::{child_ptr, contour_ptr, non_leaf_mask, valid_mask};
 use crate::constants::{
     ATTACH_SLOT_ATTRIB, ATTACH_TYPE_CONTOUR, ATTACH_TYPE_PALETTE, ATTACH_TYPE_VOID, DESC_FAR_BIT,
     NUM_ATTACH_SLOTS, PAGE_DWORDS, S_MAX,
@@ -124,7 +125,7 @@ impl Octree {
                 if base == u32::MAX {
                     return Err(WalkError::Compact(n));
                 }
-                let valid = (x >> 8) & 0xFF;
+                let valid = valid_mask(x);
                 let i = base as u64 + (valid & ((1 << (c & 7)) - 1)).count_ones() as u64;
                 Ok(Some(StoredAttr::Compact(*ca.records.get(i as usize).ok_or(WalkError::Compact(n))?)))
             }
@@ -140,7 +141,7 @@ impl Octree {
         if m & 0x80 == 0 {
             return Ok(None);
         }
-        let i = n as u64 + (y >> 8) as u64 + (m & 0x7F).count_ones() as u64;
+        let i = n as u64 + contour_ptr(y) as u64 + (m & 0x7F).count_ones() as u64;
         let i = u32::try_from(i).map_err(|_| WalkError::OutOfBounds(u32::MAX))?;
         Ok(Some(*self.words.get(i as usize).ok_or(WalkError::OutOfBounds(i))?))
     }
@@ -181,7 +182,7 @@ impl Octree {
             return Err(WalkError::TooDeep(S_MAX, n));
         }
         let x = *self.words.get(n as usize).ok_or(WalkError::OutOfBounds(n))?;
-        let needs_base = x & 0xFF != 0;
+        let needs_base = non_leaf_mask(x) != 0;
         let base = if needs_base { child_base(&self.words, n)? } else { 0 };
         for c in 0..8u32 {
             let s = shifted(x, c);
@@ -354,7 +355,7 @@ impl Octree {
             }
         }
         let (x, y) = (words[n as usize], words[n as usize + 1]);
-        let valid = (x >> 8) as u8;
+        let valid = valid_mask(x) as u8;
         let non_leaf = x as u8;
         if valid == 0 {
             return Err(inv("validMask is 0"));
@@ -373,7 +374,7 @@ impl Octree {
             return Err(inv("a contour pointer without contourMask"));
         }
         if cmask != 0 {
-            let first = n as u64 + (y >> 8) as u64;
+            let first = n as u64 + contour_ptr(y) as u64;
             let end = first + cmask.count_ones() as u64;
             if first < g.contours.start as u64 || end > g.contours.end as u64 {
                 return Err(ValidateError::Contour(n));
@@ -387,7 +388,7 @@ impl Octree {
             let base = child_base(words, n).map_err(WalkError::from)?;
             let num = non_leaf.count_ones();
             if x & DESC_FAR_BIT != 0 {
-                let f = n + 2 * (x >> 17);
+                let f = n + 2 * child_ptr(x);
                 if f / PAGE_DWORDS != n / PAGE_DWORDS || f + 2 > g.start + g.bio {
                     return Err(ValidateError::FarSlot(n, "not in the descriptor's page"));
                 }

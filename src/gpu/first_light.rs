@@ -5,14 +5,16 @@ use ash::vk;
 
 use super::buffer::{Buffer, MemoryKind};
 use super::context::GpuContext;
-use super::descriptor::{BindingKind, DescriptorSet, Resource};
+use super::descriptor::{DescriptorSet, Resource};
 use super::error::{GpuError, GpuResult};
 use super::image::{ImageFormat, StorageImage};
 use super::pipeline::ComputeKernel;
 use super::submit::Recorder;
+use crate::abi::push::FirstLightPush;
+use crate::abi::Kernel;
 
 /// Kernel name in the shader library.
-pub const FIRST_LIGHT_SHADER: &str = "first_light";
+pub const FIRST_LIGHT_SHADER: &str = Kernel::FirstLight.name();
 
 /// Workgroup edge of `glsl/first_light.comp`.
 const GROUP: u32 = 8;
@@ -63,7 +65,7 @@ pub struct FirstLightPass {
 
 impl FirstLightPass {
     pub fn new(ctx: &GpuContext, width: u32, height: u32) -> GpuResult<Self> {
-        let kernel = ctx.create_kernel(FIRST_LIGHT_SHADER, &[BindingKind::StorageImage], 8)?;
+        let kernel = ctx.kernel(Kernel::FirstLight)?;
         let image = ctx.create_storage_image("first light", width, height, ImageFormat::Rgba8)?;
         let readback = ctx.create_buffer(
             "first light readback",
@@ -80,12 +82,12 @@ impl FirstLightPass {
     pub fn record(&self, rec: &mut Recorder<'_>) -> GpuResult<()> {
         let (w, h) = (self.image.width(), self.image.height());
         rec.image_to_general(&self.image)?;
-        let push: Vec<u8> = [w, h].iter().flat_map(|v| v.to_ne_bytes()).collect();
+        let push = FirstLightPush { width: w, height: h };
         rec.dispatch_pass(
             "first_light",
             &self.kernel.pipeline,
             &[&self.set],
-            &push,
+            bytemuck::bytes_of(&push),
             [w.div_ceil(GROUP), h.div_ceil(GROUP), 1],
         )?;
         rec.compute_to_transfer_barrier();

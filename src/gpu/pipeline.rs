@@ -5,6 +5,8 @@ use ash::vk;
 use super::context::{GpuContext, Retired};
 use super::descriptor::{BindingKind, DescriptorPool, DescriptorSet, DescriptorSetLayout, Resource};
 use super::error::{GpuError, GpuResult};
+use crate::abi::interface::DescriptorKind;
+use crate::abi::Kernel;
 
 /// A compute pipeline and its layout. Entry point `main`.
 pub struct ComputePipeline {
@@ -89,7 +91,29 @@ impl GpuContext {
         Ok(pipeline)
     }
 
-    /// A kernel from this context's shader library by name (see [`crate::shaders`]).
+    /// A kernel by its typed id: set 0 laid out from its bindings table
+    /// ([`crate::abi::KERNELS`]), push constants the size of its push block.
+    pub fn kernel(&self, kernel: Kernel) -> GpuResult<ComputeKernel> {
+        let abi = kernel.abi();
+        let mut bindings = Vec::with_capacity(abi.bindings.len());
+        for (i, b) in abi.bindings.iter().enumerate() {
+            if (b.set, b.binding) != (0, i as u32) {
+                return Err(GpuError::InvalidArgument(format!(
+                    "kernel `{}`: binding `{}` is ({}, {}); set 0 is numbered from 0 without gaps",
+                    abi.kernel, b.name, b.set, b.binding
+                )));
+            }
+            bindings.push(match b.kind {
+                DescriptorKind::UniformBuffer => BindingKind::UniformBuffer,
+                DescriptorKind::StorageBuffer => BindingKind::StorageBuffer,
+                DescriptorKind::StorageImage => BindingKind::StorageImage,
+            });
+        }
+        self.create_kernel(abi.kernel, &bindings, kernel.push_size())
+    }
+
+    /// A kernel from this context's shader library by name (see [`crate::shaders`]); for
+    /// kernels outside [`Kernel`] (a shader folder's own), with their bindings by position.
     pub fn create_kernel(
         &self,
         shader: &str,

@@ -4,14 +4,16 @@
 
 use super::counters::EventCounts;
 use super::error::{to_gpu, ProfileResult};
+use crate::abi::push::DivergenceProbePush;
+use crate::abi::Kernel;
 use crate::constants::{COUNTER_WORDS, WORKGROUP_SIZE};
 use crate::gpu::ash::vk;
-use crate::gpu::{BindingKind, GpuContext, MemoryKind, Resource};
+use crate::gpu::{GpuContext, MemoryKind, Resource};
 use crate::render::RenderError;
 
 /// Runs the probe over `invocations` invocations and returns its counters.
 pub fn run_divergence_probe(ctx: &GpuContext, invocations: u32) -> ProfileResult<EventCounts> {
-    let kernel = ctx.create_kernel("divergence_probe", &[BindingKind::StorageBuffer], 4)?;
+    let kernel = ctx.kernel(Kernel::DivergenceProbe)?;
     let counters = ctx.create_buffer(
         "probe counters",
         COUNTER_WORDS as u64 * 4,
@@ -27,7 +29,7 @@ pub fn run_divergence_probe(ctx: &GpuContext, invocations: u32) -> ProfileResult
             "divergence probe",
             &kernel.pipeline,
             &[&set],
-            &invocations.to_ne_bytes(),
+            bytemuck::bytes_of(&DivergenceProbePush { invocations }),
             [groups, 1, 1],
         )?;
         rec.to_host_barrier();

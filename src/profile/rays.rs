@@ -1,9 +1,11 @@
 //! Ray types of a study and the named, deterministic camera sets.
 
 use super::error::{ProfileError, ProfileResult};
-use crate::constants::WORKGROUP_SIZE;
+use crate::abi::push::RayTypesPush;
+use crate::abi::Kernel;
+use crate::constants::{RAY_AO, RAY_DIFFUSE, RAY_PRIMARY, RAY_SHADOW, WORKGROUP_SIZE};
 use crate::format::Cube;
-use crate::gpu::{BindingKind, Buffer, ComputeKernel, DescriptorSet, GpuContext, Recorder, Resource};
+use crate::gpu::{Buffer, ComputeKernel, DescriptorSet, GpuContext, Recorder, Resource};
 use crate::render::{pixel_of_ray, tiled_ray_count, Camera, GpuRay, RayGen, RenderResult};
 use glam::Vec3;
 use std::fmt;
@@ -41,10 +43,10 @@ impl RayType {
     /// The `ray_type` push constant of `glsl/ray_types.comp`.
     fn code(self) -> u32 {
         match self {
-            RayType::Primary => 0,
-            RayType::Shadow => 1,
-            RayType::Ao => 2,
-            RayType::Diffuse => 3,
+            RayType::Primary => RAY_PRIMARY,
+            RayType::Shadow => RAY_SHADOW,
+            RayType::Ao => RAY_AO,
+            RayType::Diffuse => RAY_DIFFUSE,
         }
     }
 }
@@ -113,7 +115,7 @@ pub struct SecondaryRays {
 
 impl SecondaryRays {
     pub fn new(ctx: &GpuContext) -> RenderResult<Self> {
-        Ok(SecondaryRays { kernel: ctx.create_kernel("ray_types", &[BindingKind::StorageBuffer; 3], 32)? })
+        Ok(SecondaryRays { kernel: ctx.kernel(Kernel::RayTypes)? })
     }
 
     pub fn bind(
@@ -140,15 +142,13 @@ impl SecondaryRays {
         sun_dir: Vec3,
         seed: u32,
     ) -> RenderResult<()> {
-        let mut push = [0u32; 8];
-        let sun = sun_dir.normalize_or_zero();
-        push[0] = sun.x.to_bits();
-        push[1] = sun.y.to_bits();
-        push[2] = sun.z.to_bits();
-        push[4] = count;
-        push[5] = kind.code();
-        push[6] = seed;
-        push[7] = AO_LENGTH.to_bits();
+        let push = RayTypesPush {
+            sun_dir: sun_dir.normalize_or_zero().to_array(),
+            ray_count: count,
+            ray_type: kind.code(),
+            seed,
+            ao_length: AO_LENGTH,
+        };
         let groups = count.div_ceil(WORKGROUP_SIZE).max(1);
         rec.dispatch_pass(
             &format!("generate {kind} rays"),

@@ -2,8 +2,9 @@
 //! `glsl/include/counters.glsl` in binding 2 and, where the device has
 //! `VK_KHR_shader_clock`, the subgroup clock around each traversal.
 
-use crate::gpu::{BindingKind, Buffer, ComputeKernel, DescriptorSet, GpuContext, Recorder, Resource};
-use crate::render::params::address_words;
+use crate::abi::push::TracePush;
+use crate::abi::{address_words, Kernel};
+use crate::gpu::{Buffer, ComputeKernel, DescriptorSet, GpuContext, Recorder, Resource};
 use crate::render::trace::trace_groups;
 use crate::render::{GpuScene, RenderError, RenderResult};
 
@@ -18,13 +19,12 @@ impl ProfiledTracer {
     pub fn new(ctx: &GpuContext, scene: &GpuScene) -> RenderResult<Self> {
         let contours = scene.has_contours();
         let clock = ctx.info().enabled.shader_clock;
-        let name = match (contours, clock) {
-            (false, false) => "trace.profile",
-            (true, false) => "trace.profile_contours",
-            (false, true) => "trace.profile_clock",
-            (true, true) => "trace.profile_contours_clock",
-        };
-        let kernel = ctx.create_kernel(name, &[BindingKind::StorageBuffer; 3], 16)?;
+        let kernel = ctx.kernel(match (contours, clock) {
+            (false, false) => Kernel::TraceProfile,
+            (true, false) => Kernel::TraceProfileContours,
+            (false, true) => Kernel::TraceProfileClock,
+            (true, true) => Kernel::TraceProfileContoursClock,
+        })?;
         Ok(ProfiledTracer { kernel, contours, clock })
     }
 
@@ -57,8 +57,8 @@ impl ProfiledTracer {
         if ray_count == 0 {
             return Ok(());
         }
-        let [lo, hi] = address_words(scene.words_address());
-        let push: [u32; 4] = [lo, hi, scene.root(), ray_count];
+        let push =
+            TracePush { words_addr: address_words(scene.words_address()), root: scene.root(), ray_count };
         rec.dispatch_pass(
             "trace (profiled)",
             &self.kernel.pipeline,

@@ -14,13 +14,14 @@
 
 use super::error::{RenderError, RenderResult};
 use super::trace::{GpuRay, HIT_BYTES, RAY_BYTES};
+use crate::abi::push::{BinKeyPush, BinPermutePush, BinRadixPush, BinScanPush, BinTilePush};
+use crate::abi::Kernel;
 use crate::constants::{
-    BIN_BLOCK, BIN_MAX_DIR_RES, BIN_MORTON_BITS, BIN_TILE_RAYS, BIN_WORKGROUP, RADIX_BINS, RADIX_BITS,
+    BIN_BLOCK, BIN_MAX_DIR_RES, BIN_MODE_DIRECTION, BIN_MODE_NONE, BIN_MODE_OCTANT, BIN_MODE_SORT,
+    BIN_MODE_TILE, BIN_MORTON_BITS, BIN_TILE_RAYS, BIN_WORKGROUP, RADIX_BINS, RADIX_BITS,
 };
 use crate::gpu::ash::vk;
-use crate::gpu::{
-    BindingKind, Buffer, ComputeKernel, DescriptorSet, GpuContext, MemoryKind, Recorder, Resource,
-};
+use crate::gpu::{Buffer, ComputeKernel, DescriptorSet, GpuContext, MemoryKind, Recorder, Resource};
 use std::fmt;
 use std::str::FromStr;
 
@@ -57,11 +58,11 @@ impl BinningMode {
     /// The `mode` push constant of `bin_key.comp`.
     fn code(self) -> u32 {
         match self {
-            BinningMode::None => 0,
-            BinningMode::Octant => 1,
-            BinningMode::Direction => 2,
-            BinningMode::Sort => 3,
-            BinningMode::Tile => 4,
+            BinningMode::None => BIN_MODE_NONE,
+            BinningMode::Octant => BIN_MODE_OCTANT,
+            BinningMode::Direction => BIN_MODE_DIRECTION,
+            BinningMode::Sort => BIN_MODE_SORT,
+            BinningMode::Tile => BIN_MODE_TILE,
         }
     }
 }
@@ -357,14 +358,13 @@ impl Binner {
                 "binning capacity {capacity}: expected 1..={max}"
             )));
         }
-        let sb = BindingKind::StorageBuffer;
-        let key = ctx.create_kernel("bin_key", &[sb; 3], 16)?;
-        let hist = ctx.create_kernel("bin_histogram", &[sb; 2], 16)?;
-        let scan = ctx.create_kernel("bin_scan", &[sb; 2], 4)?;
-        let scatter = ctx.create_kernel("bin_scatter", &[sb; 5], 16)?;
-        let tile = ctx.create_kernel("bin_tile", &[sb; 2], 4)?;
-        let gather = ctx.create_kernel("bin_permute", &[sb; 3], 8)?;
-        let unpermute = ctx.create_kernel("bin_permute.scatter", &[sb; 3], 8)?;
+        let key = ctx.kernel(Kernel::BinKey)?;
+        let hist = ctx.kernel(Kernel::BinHistogram)?;
+        let scan = ctx.kernel(Kernel::BinScan)?;
+        let scatter = ctx.kernel(Kernel::BinScatter)?;
+        let tile = ctx.kernel(Kernel::BinTile)?;
+        let gather = ctx.kernel(Kernel::BinPermute)?;
+        let unpermute = ctx.kernel(Kernel::BinPermuteScatter)?;
         let n = capacity as u64;
         let buf = |name: &str, bytes: u64| ctx.create_buffer(name, bytes, STORAGE, MemoryKind::DeviceLocal);
         let keys = [buf("binning keys A", n * 4)?, buf("binning keys B", n * 4)?];
@@ -483,7 +483,12 @@ impl Binner {
         set: &DescriptorSet,
         count: u32,
     ) -> RenderResult<()> {
-        let push = [count, cfg.mode.code(), cfg.dir_res, cfg.key_bits()];
+        let push = BinKeyPush {
+            ray_count: count,
+            mode: cfg.mode.code(),
+            dir_res: cfg.dir_res,
+            key_bits: cfg.key_bits(),
+        };
         rec.dispatch_pass("bin key", &self.key.pipeline, &[set], bytemuck::bytes_of(&push), groups(count))?;
         rec.compute_to_compute_barrier();
         Ok(())
@@ -499,7 +504,7 @@ impl Binner {
         let nb = blocks(count as usize) as u32;
         let src = (pass % 2) as usize;
         let bins = cfg.pass_bins(pass);
-        let push = [count, pass * RADIX_BITS, nb, bins];
+        let push = BinRadixPush { ray_count: count, shift: pass * RADIX_BITS, blocks: nb, bins };
         rec.dispatch_pass(
             "bin histogram",
             &self.hist.pipeline,
@@ -508,7 +513,7 @@ impl Binner {
             [nb, 1, 1],
         )?;
         rec.compute_to_compute_barrier();
-        let scan_push = [nb * bins];
+        let scan_push = BinScanPush { count: nb * bins };
         rec.dispatch_pass(
             "bin scan",
             &self.scan.pipeline,
@@ -529,7 +534,7 @@ impl Binner {
     }
 
     fn record_tile(&self, rec: &mut Recorder<'_>, count: u32) -> RenderResult<()> {
-        let push = [count];
+        let push = BinTilePush { ray_count: count };
         let g = count.div_ceil(BIN_TILE_RAYS).max(1);
         rec.dispatch_pass(
             "bin tile",
@@ -580,7 +585,7 @@ impl Binner {
         }
         mark(rec, SortStage::Sort)?;
         if count > 0 {
-            let push = [count, 2];
+            let push = BinPermutePush { count, vec4s_per_item: (RAY_BYTES / 16) as u32 };
             rec.dispatch_pass(
                 "bin gather rays",
                 &self.gather.pipeline,
@@ -607,7 +612,7 @@ impl Binner {
         if count == 0 {
             return Ok(());
         }
-        let push = [count, 1];
+        let push = BinPermutePush { count, vec4s_per_item: (HIT_BYTES / 16) as u32 };
         rec.dispatch_pass(
             "bin unpermute hits",
             &self.unpermute.pipeline,

@@ -228,9 +228,7 @@ fn secondary(
     if l.ao_rays == 0 {
         return Ok((visible, 1.0));
     }
-    let t0 = if n.x.abs() > 0.5 { Vec3::Y } else { Vec3::X };
-    let b1 = n.cross(t0).normalize();
-    let b2 = n.cross(b1);
+    let (b1, b2) = shade::tangent_basis(n);
     let mut open = 0;
     for k in 0..l.ao_rays {
         let s = shade::hash_u32(
@@ -238,12 +236,7 @@ fn secondary(
                 .wrapping_add(k.wrapping_mul(0x85EB_CA6B))
                 .wrapping_add(settings.seed),
         );
-        let u1 = (s & 0xFFFF) as f32 / 65536.0;
-        let u2 = (s >> 16) as f32 / 65536.0;
-        let rad = u1.sqrt();
-        // The same f32 as the GLSL literal 6.2831853.
-        let phi = std::f32::consts::TAU * u2;
-        let mut dir = b1 * (rad * phi.cos()) + b2 * (rad * phi.sin()) + n * (1.0 - u1).max(0.0).sqrt();
+        let mut dir = shade::cosine_hemisphere(n, b1, b2, s);
         if dir.dot(n_face) < 0.0 {
             dir -= 2.0 * dir.dot(n_face) * n_face;
         }

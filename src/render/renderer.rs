@@ -12,11 +12,12 @@ use super::gpu_scene::GpuScene;
 use super::params::{address_words, FrameParams};
 use super::shade::{Lighting, ShadingMode};
 use super::trace::{TraceHit, Tracer, HIT_BYTES, RAY_BYTES};
+use crate::abi::Kernel;
 use crate::constants::{BEAM_BLOCK, WORKGROUP_SIZE};
 use crate::gpu::ash::vk;
 use crate::gpu::{
-    BindingKind, Buffer, ComputeKernel, DescriptorSet, GpuContext, ImageFormat, MemoryKind, QueryKind,
-    QueryPool, Recorder, Resource, StorageImage,
+    Buffer, ComputeKernel, DescriptorSet, GpuContext, ImageFormat, MemoryKind, QueryKind, QueryPool,
+    Recorder, Resource, StorageImage,
 };
 
 /// What one frame shows.
@@ -194,11 +195,10 @@ impl Renderer {
         let n = ray_count as u64;
         let ao_n = (n * ao_capacity as u64).max(1);
         let tracer = Tracer::new(ctx, scene)?;
-        use BindingKind::{StorageBuffer as S, StorageImage as I, UniformBuffer as U};
-        let raygen = ctx.create_kernel("raygen", &[U, S, S], 0)?;
-        let beam = ctx.create_kernel("beam", &[U, S], 0)?;
-        let secondary = ctx.create_kernel("secondary", &[U, S, S, S, S], 0)?;
-        let shade = ctx.create_kernel("shade", &[U, S, S, S, S, S, I], 0)?;
+        let raygen = ctx.kernel(Kernel::Raygen)?;
+        let beam = ctx.kernel(Kernel::Beam)?;
+        let secondary = ctx.kernel(Kernel::Secondary)?;
+        let shade = ctx.kernel(Kernel::Shade)?;
         let buf =
             |name: &str, bytes: u64, usage| ctx.create_buffer(name, bytes, usage, MemoryKind::DeviceLocal);
         let frame = buf(
@@ -314,11 +314,11 @@ impl Renderer {
             scene.root(),
         );
         let (base, records) = scene.compact_addresses();
-        let [a, b] = address_words(scene.words_address());
-        let [c, d] = address_words(base);
-        let [e, f] = address_words(records);
-        p.words_addr = [a, b, c, d];
-        p.records_addr = [e, f, u32::from(settings.beam), u32::from(scene.has_contours())];
+        p.words_addr = address_words(scene.words_address());
+        p.compact_base_addr = address_words(base);
+        p.compact_records_addr = address_words(records);
+        p.beam = u32::from(settings.beam);
+        p.contours = u32::from(scene.has_contours());
         Ok(p)
     }
 

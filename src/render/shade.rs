@@ -1,6 +1,7 @@
 //! Shading model of the deferred pass: the CPU twin of `glsl/include/shading.glsl`, the
 //! secondary-ray sampling of `glsl/secondary.comp`, and the light set-up of a frame.
 
+use crate::constants::{SHADING_ALBEDO, SHADING_DEPTH, SHADING_FULL, SHADING_ITERATIONS, SHADING_NORMAL};
 use glam::Vec3;
 
 /// Shading modes of `esvo render --shading`.
@@ -23,14 +24,14 @@ pub enum ShadingMode {
 }
 
 impl ShadingMode {
-    /// The code the shaders switch on (`SHADING_*` in `glsl/include/frame.glsl`).
+    /// The code the shaders switch on (the shared `SHADING_*` constants).
     pub fn code(self) -> u32 {
         match self {
-            ShadingMode::Full => 0,
-            ShadingMode::Albedo => 1,
-            ShadingMode::Normal => 2,
-            ShadingMode::Depth => 3,
-            ShadingMode::Iterations => 4,
+            ShadingMode::Full => SHADING_FULL,
+            ShadingMode::Albedo => SHADING_ALBEDO,
+            ShadingMode::Normal => SHADING_NORMAL,
+            ShadingMode::Depth => SHADING_DEPTH,
+            ShadingMode::Iterations => SHADING_ITERATIONS,
         }
     }
 }
@@ -131,7 +132,8 @@ pub fn output_encode(c: Vec3, mode: ShadingMode) -> Vec3 {
     }
 }
 
-/// The integer hash of the per-pixel sample sequences (lowbias32).
+/// The integer hash of the per-pixel sample sequences (lowbias32); GPU twin: `hash_u32`
+/// in `glsl/include/sampling.glsl`.
 pub fn hash_u32(mut x: u32) -> u32 {
     x ^= x >> 16;
     x = x.wrapping_mul(0x7feb352d);
@@ -139,6 +141,25 @@ pub fn hash_u32(mut x: u32) -> u32 {
     x = x.wrapping_mul(0x846ca68b);
     x ^= x >> 16;
     x
+}
+
+/// Two unit vectors completing unit normal `n` to an orthonormal basis (GPU twin:
+/// `tangent_basis` in `sampling.glsl`).
+pub fn tangent_basis(n: Vec3) -> (Vec3, Vec3) {
+    let t0 = if n.x.abs() > 0.5 { Vec3::Y } else { Vec3::X };
+    let b1 = n.cross(t0).normalize();
+    (b1, n.cross(b1))
+}
+
+/// Cosine-weighted direction around `n` (basis `b1`, `b2`) from the 32 bits of hash `s`
+/// (GPU twin: `cosine_hemisphere` in `sampling.glsl`, same operation order).
+pub fn cosine_hemisphere(n: Vec3, b1: Vec3, b2: Vec3, s: u32) -> Vec3 {
+    let u1 = (s & 0xFFFF) as f32 / 65536.0;
+    let u2 = (s >> 16) as f32 / 65536.0;
+    let rad = u1.sqrt();
+    // The same f32 as the GLSL literal 6.2831853.
+    let phi = std::f32::consts::TAU * u2;
+    b1 * (rad * phi.cos()) + b2 * (rad * phi.sin()) + n * (1.0 - u1).max(0.0).sqrt()
 }
 
 #[cfg(test)]

@@ -3,75 +3,17 @@
 
 use super::error::{RenderError, RenderResult};
 use super::gpu_scene::GpuScene;
-use super::params::address_words;
-use crate::constants::{FACE_NONE, GBUF_FACE_SHIFT, GBUF_SCALE_SHIFT, TRACE_GROUPS_X, WORKGROUP_SIZE};
+use crate::abi::push::TracePush;
+use crate::abi::{address_words, Kernel};
+use crate::constants::{TRACE_GROUPS_X, WORKGROUP_SIZE};
 use crate::gpu::ash::vk;
-use crate::gpu::{
-    BindingKind, Buffer, ComputeKernel, DescriptorSet, GpuContext, MemoryKind, Recorder, Resource,
-};
+use crate::gpu::{Buffer, ComputeKernel, DescriptorSet, GpuContext, MemoryKind, Recorder, Resource};
 
-/// One ray as the kernels store it (`struct Ray` in the GLSL): octree space, footprint in w.
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
-pub struct GpuRay {
-    /// xyz: origin; w: footprint at the origin (`orig_sz`).
-    pub origin_sz: [f32; 4],
-    /// xyz: direction (zero = empty slot); w: footprint growth per unit t (`dir_sz`).
-    pub dir_sz: [f32; 4],
-}
-
-impl GpuRay {
-    pub fn new(o: [f32; 3], d: [f32; 3], orig_sz: f32, dir_sz: f32) -> Self {
-        GpuRay { origin_sz: [o[0], o[1], o[2], orig_sz], dir_sz: [d[0], d[1], d[2], dir_sz] }
-    }
-}
-
-/// Bytes of one ray and of one G-buffer record.
-pub const RAY_BYTES: u64 = 32;
-pub const HIT_BYTES: u64 = 16;
-
-/// A decoded G-buffer record (`uvec4`: t bits, node, child | scale << 3 | face << 8, iterations).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct TraceHit {
-    /// Octree-space t; 2.0 on a miss.
-    pub t: f32,
-    pub node: u32,
-    pub child: u32,
-    /// Hit voxel scale; 23 (or more) on a miss, 31 for an empty slot.
-    pub scale: u32,
-    /// Entered face: axis * 2 + 1 when the outward normal points to -axis; 6 = unknown.
-    pub face: u32,
-    pub iterations: u32,
-}
-
-impl TraceHit {
-    pub fn from_record(r: [u32; 4]) -> Self {
-        TraceHit {
-            t: f32::from_bits(r[0]),
-            node: r[1],
-            child: r[2] & 7,
-            scale: (r[2] >> GBUF_SCALE_SHIFT) & 31,
-            face: (r[2] >> GBUF_FACE_SHIFT) & 7,
-            iterations: r[3],
-        }
-    }
-    pub fn hit(&self) -> bool {
-        self.t <= 1.0
-    }
-    /// The outward unit normal of the entered face (zero when unknown).
-    pub fn face_normal(&self) -> [f32; 3] {
-        face_normal(self.face)
-    }
-}
-
-/// Outward normal of face code `face` (CPU twin of `face_normal` in `frame.glsl`).
-pub fn face_normal(face: u32) -> [f32; 3] {
-    let mut n = [0.0; 3];
-    if face < FACE_NONE {
-        n[(face >> 1) as usize] = if face & 1 != 0 { -1.0 } else { 1.0 };
-    }
-    n
-}
+/// A decoded G-buffer record (`glsl/include/hit.glsl`).
+pub use crate::abi::Hit as TraceHit;
+/// One ray as the kernels store it (`struct Ray` in `glsl/include/ray.glsl`).
+pub use crate::abi::Ray as GpuRay;
+pub use crate::abi::{face_normal, HIT_BYTES, RAY_BYTES};
 
 /// The trace kernel for one scene flavour (with or without contours).
 pub struct Tracer {
@@ -86,8 +28,7 @@ impl Tracer {
     }
 
     pub fn with_contours(ctx: &GpuContext, contours: bool) -> RenderResult<Self> {
-        let name = if contours { "trace.contours" } else { "trace" };
-        let kernel = ctx.create_kernel(name, &[BindingKind::StorageBuffer; 2], 16)?;
+        let kernel = ctx.kernel(if contours { Kernel::TraceContours } else { Kernel::Trace })?;
         Ok(Tracer { kernel, contours })
     }
 
@@ -120,8 +61,8 @@ impl Tracer {
         if ray_count == 0 {
             return Ok(());
         }
-        let [lo, hi] = address_words(scene.words_address());
-        let push: [u32; 4] = [lo, hi, scene.root(), ray_count];
+        let push =
+            TracePush { words_addr: address_words(scene.words_address()), root: scene.root(), ray_count };
         rec.dispatch_pass(
             label,
             &self.kernel.pipeline,
@@ -179,8 +120,11 @@ mod tests {
             assert!(x as u64 * y as u64 * WORKGROUP_SIZE as u64 >= n as u64);
             assert!(x <= TRACE_GROUPS_X && y <= 65535);
         }
-        let h = TraceHit::from_record([2.0f32.to_bits(), 7, 5 | (20 << 3) | (3 << 8), 9]);
+        let record = [2.0f32.to_bits(), 7, 5 | (20 << 3) | (3 << 8), 9];
+        let h = TraceHit::unpack(record);
         assert_eq!((h.child, h.scale, h.face, h.iterations, h.hit()), (5, 20, 3, 9, false));
+        assert_eq!(h.pack(), record);
+        assert_eq!(TraceHit::EMPTY.pack(), [2.0f32.to_bits(), 0, (31 << 3) | (6 << 8), 0]);
         assert_eq!(face_normal(3), [0.0, -1.0, 0.0]);
         assert_eq!(face_normal(6), [0.0; 3]);
     }

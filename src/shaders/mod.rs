@@ -5,6 +5,8 @@
 //! Kernels are named after their file stem (`glsl/first_light.comp` → `first_light`);
 //! a variant declared in the file's `// variants: NAME=DEFINES` header is named
 //! `STEM.NAME` (`constants_probe.marked`). See [`compile`] for the full conventions.
+//! The host addresses them through the typed [`Kernel`] id, whose interface table
+//! (`crate::abi::KERNELS`) the build checks against the SPIR-V.
 
 pub mod compile;
 mod embedded;
@@ -13,6 +15,7 @@ use std::borrow::Cow;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
+pub use crate::abi::Kernel;
 pub use compile::CompileError;
 
 /// Errors of loading or looking up kernels.
@@ -129,6 +132,11 @@ impl ShaderLibrary {
         })
     }
 
+    /// The SPIR-V words of a kernel by its typed id.
+    pub fn kernel(&self, kernel: Kernel) -> Result<&[u32], ShaderError> {
+        self.get(kernel.name())
+    }
+
     /// The source file a kernel was compiled from.
     pub fn source_file(&self, name: &str) -> Option<&str> {
         self.shaders.get(name).map(|s| s.file.as_str())
@@ -141,5 +149,96 @@ impl ShaderLibrary {
 
     pub fn origin(&self) -> &ShaderOrigin {
         &self.origin
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::abi::KERNELS;
+
+    #[test]
+    fn kernel_ids_are_exactly_the_compiled_kernels() {
+        let library = ShaderLibrary::embedded().expect("embedded shaders");
+        let compiled: Vec<&str> = library.names().collect();
+        let mut typed: Vec<&str> = Kernel::ALL.iter().map(|k| k.name()).collect();
+        typed.sort_unstable();
+        assert_eq!(compiled, typed, "glsl/*.comp and their variants vs abi::Kernel");
+        for k in Kernel::ALL {
+            assert!(library.kernel(k).is_ok(), "{k:?}");
+        }
+    }
+
+    fn glsl_sources() -> Vec<(String, String)> {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("glsl");
+        let mut out = Vec::new();
+        for dir in [root.clone(), root.join("include")] {
+            for entry in std::fs::read_dir(&dir).expect("glsl folder") {
+                let path = entry.expect("entry").path();
+                if matches!(path.extension().and_then(|e| e.to_str()), Some("comp" | "glsl")) {
+                    let text = std::fs::read_to_string(&path).expect("glsl source");
+                    out.push((path.display().to_string(), text));
+                }
+            }
+        }
+        out
+    }
+
+    /// The member names of the block `head { ... }` in `text`, in order.
+    fn block_members(text: &str, head: &str) -> Option<Vec<String>> {
+        let start = text.find(head)? + head.len();
+        let body = &text[start..start + text[start..].find('}')?];
+        let body = body.split_once('{').map_or(body, |(_, b)| b);
+        let names = body
+            .lines()
+            .map(|l| l.split("//").next().unwrap_or(""))
+            .flat_map(|l| l.split(';'))
+            .filter_map(|decl| decl.split_whitespace().nth(1).map(str::to_string))
+            .collect();
+        Some(names)
+    }
+
+    #[test]
+    fn shared_glsl_is_defined_once() {
+        let sources = glsl_sources();
+        for def in [
+            "struct Ray ",
+            "struct GHit ",
+            "uint hash_u32(",
+            "void tangent_basis(",
+            "vec3 cosine_hemisphere(",
+            "vec3 face_normal(",
+            "uniform Frame ",
+        ] {
+            let n: usize = sources.iter().map(|(_, t)| t.matches(def).count()).sum();
+            assert_eq!(n, 1, "`{def}` is defined {n} times in glsl/");
+        }
+    }
+
+    #[test]
+    fn glsl_blocks_name_the_members_of_the_rust_structs() {
+        // A text check that runs without the build's SPIR-V reflection: the push-constant
+        // and uniform blocks list the members of their Rust structs, in order, by name.
+        let sources = glsl_sources();
+        let source = |stem: &str| {
+            let file = format!("{stem}.comp");
+            sources.iter().find(|(p, _)| p.ends_with(&file)).map(|(_, t)| t.clone()).expect("kernel source")
+        };
+        let frame = sources.iter().find(|(p, _)| p.ends_with("frame.glsl")).expect("frame.glsl");
+        let frame_names: Vec<&str> = crate::abi::kernels::FRAME_BLOCK.fields.iter().map(|f| f.name).collect();
+        assert_eq!(block_members(&frame.1, "uniform Frame").expect("Frame block"), frame_names);
+        for k in KERNELS {
+            let stem = k.kernel.split('.').next().expect("stem");
+            let text = source(stem);
+            let members = block_members(&text, "layout(push_constant) uniform");
+            match (k.push, members) {
+                (Some(block), Some(members)) => {
+                    let names: Vec<&str> = block.fields.iter().map(|f| f.name).collect();
+                    assert_eq!(members, names, "push block of {}", k.kernel);
+                }
+                (None, None) => {}
+                (push, members) => panic!("{}: push {:?} vs GLSL {:?}", k.kernel, push.is_some(), members),
+            }
+        }
     }
 }

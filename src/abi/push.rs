@@ -1,0 +1,99 @@
+//! The push-constant block of every kernel that has one, member for member with the
+//! `layout(push_constant)` block of its GLSL (same names, std430 offsets).
+
+/// `glsl/trace.comp` and its variants.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct TracePush {
+    /// Device address of the node buffer (8 KiB aligned, spec §4.8), low and high words.
+    pub words_addr: [u32; 2],
+    /// Dword index of the root descriptor.
+    pub root: u32,
+    pub ray_count: u32,
+}
+
+/// `glsl/bin_key.comp`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct BinKeyPush {
+    pub ray_count: u32,
+    /// `BIN_MODE_*` code.
+    pub mode: u32,
+    /// Direction bins per side (power of two, <= BIN_MAX_DIR_RES).
+    pub dir_res: u32,
+    /// Width of the key including the empty-ray bit.
+    pub key_bits: u32,
+}
+
+/// `glsl/bin_histogram.comp` and `glsl/bin_scatter.comp`: one radix pass.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct BinRadixPush {
+    pub ray_count: u32,
+    /// Bit position of this pass's digit.
+    pub shift: u32,
+    /// Radix blocks of BIN_BLOCK rays.
+    pub blocks: u32,
+    /// Digit values left in this pass (<= RADIX_BINS).
+    pub bins: u32,
+}
+
+/// `glsl/bin_scan.comp`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct BinScanPush {
+    pub count: u32,
+}
+
+/// `glsl/bin_tile.comp`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct BinTilePush {
+    pub ray_count: u32,
+}
+
+/// `glsl/bin_permute.comp` (both variants).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct BinPermutePush {
+    pub count: u32,
+    /// 2 for rays, 1 for G-buffer records.
+    pub vec4s_per_item: u32,
+}
+
+/// `glsl/ray_types.comp`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct RayTypesPush {
+    /// Unit vector toward the sun.
+    pub sun_dir: [f32; 3],
+    pub ray_count: u32,
+    /// `RAY_*` code (not `RAY_PRIMARY`).
+    pub ray_type: u32,
+    pub seed: u32,
+    /// AO ray length in octree units.
+    pub ao_length: f32,
+}
+
+/// `glsl/divergence_probe.comp`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct DivergenceProbePush {
+    pub invocations: u32,
+}
+
+/// `glsl/first_light.comp`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct FirstLightPush {
+    pub width: u32,
+    pub height: u32,
+}
+
+/// `glsl/spin.comp`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct SpinPush {
+    pub iterations: u32,
+    pub count: u32,
+}
