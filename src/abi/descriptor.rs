@@ -57,3 +57,27 @@ pub const fn palette_ptr(node: u32) -> u32 {
 pub const fn palette_mask(node: u32) -> u32 {
     node & DESC_MASK
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fields_decode_what_the_descriptor_encoder_wrote() {
+        let d = crate::format::descriptor::Descriptor {
+            child_ptr: 0x5A5A,
+            far: true,
+            valid_mask: 0xB7,
+            non_leaf_mask: 0x25,
+            contour_ptr: 0xABCDE,
+            contour_mask: 0x91,
+        };
+        let [x, y] = d.encode();
+        assert_eq!((child_ptr(x), is_far(x), valid_mask(x), non_leaf_mask(x)), (0x5A5A, true, 0xB7, 0x25));
+        assert_eq!((contour_ptr(y), contour_mask(y)), (0xABCDE, 0x91));
+        assert!(!is_far(x & !DESC_FAR_BIT));
+        assert_eq!(page_header(3 * PAGE_DWORDS + 17), 3 * PAGE_DWORDS);
+        assert_eq!(attach_info(100, 2), 100 + BLOCK_INFO_DWORDS + 2 * ATTACH_INFO_DWORDS);
+        assert_eq!((palette_ptr(0x1234_56C3), palette_mask(0x1234_56C3)), (0x12_3456, 0xC3));
+    }
+}

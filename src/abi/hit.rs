@@ -69,3 +69,19 @@ pub fn face_normal(face: u32) -> [f32; 3] {
     }
     n
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn pack_and_unpack_are_inverse() {
+        let h = Hit { t: 0.375, node: 0xDEAD_BEEF, child: 5, scale: 19, face: 3, iterations: 77 };
+        assert_eq!(Hit::unpack(h.pack()), h);
+        let words = [1.5f32.to_bits(), 9, 0xFFFF_FFFF, 4];
+        assert_eq!(Hit::unpack(words).pack()[2], 7 | 31 << GBUF_SCALE_SHIFT | 7 << GBUF_FACE_SHIFT);
+        assert_eq!(face_normal(0), [1.0, 0.0, 0.0]);
+        assert_eq!(face_normal(5), [0.0, 0.0, -1.0]);
+        assert_eq!(Hit::EMPTY.face_normal(), [0.0; 3]);
+    }
+}

@@ -191,6 +191,19 @@ mod tests {
     }
 
     #[test]
+    fn hemisphere_samples_are_unit_and_above_the_surface() {
+        for (k, n) in [Vec3::X, -Vec3::Y, Vec3::new(0.3, -0.5, 0.8).normalize()].into_iter().enumerate() {
+            let (b1, b2) = tangent_basis(n);
+            assert!(b1.dot(n).abs() < 1e-6 && b2.dot(n).abs() < 1e-6 && b1.dot(b2).abs() < 1e-6);
+            for i in 0..256u32 {
+                let d = cosine_hemisphere(n, b1, b2, hash_u32(i * 7 + k as u32));
+                assert!((d.length() - 1.0).abs() < 1e-4, "{d}");
+                assert!(d.dot(n) >= -1e-6, "{d} below {n}");
+            }
+        }
+    }
+
+    #[test]
     fn hash_is_lowbias32() {
         // Two independent evaluations of the published lowbias32 steps.
         assert_eq!(hash_u32(0), 0);
