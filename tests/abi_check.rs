@@ -239,8 +239,9 @@ fn library_needs_one_entry_per_kernel_once_the_table_has_any() {
     );
     let wrong = KernelAbi { push: None, ..PROBE };
     assert_eq!(check_library([("abi_probe", words.as_slice())], &[wrong]).map_err(|p| p.len()), Err(1));
-    // An empty table (the interfaces not yet written) checks nothing.
-    assert_eq!(check_library(kernels(), &[]), Ok(()));
+    // An empty table leaves every kernel without an entry.
+    let n = kernels().count();
+    assert_eq!(check_library(kernels(), &[]).map_err(|p| p.len()), Err(n));
 }
 
 #[test]

@@ -48,9 +48,6 @@ pub fn check_library<'a>(
                     problems.append(&mut found);
                 }
             }
-            // While the table is still being written no kernel has an entry; once it has
-            // one, every kernel needs one.
-            None if table.is_empty() => {}
             None => problems.push(format!("kernel `{name}` has no entry in src/abi/kernels.rs")),
         }
     }
