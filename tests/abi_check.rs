@@ -221,7 +221,7 @@ fn garbage_is_an_error_not_a_panic() {
 }
 
 #[test]
-fn library_needs_one_entry_per_kernel_once_the_table_has_any() {
+fn library_needs_one_entry_per_kernel() {
     let words = probe_spirv();
     let kernels = || [("abi_probe", words.as_slice()), ("other", words.as_slice())];
     assert_eq!(
@@ -240,7 +240,7 @@ fn library_needs_one_entry_per_kernel_once_the_table_has_any() {
     let wrong = KernelAbi { push: None, ..PROBE };
     assert_eq!(check_library([("abi_probe", words.as_slice())], &[wrong]).map_err(|p| p.len()), Err(1));
     // An empty table leaves every kernel without an entry.
-    let n = kernels().count();
+    let n = kernels().len();
     assert_eq!(check_library(kernels(), &[]).map_err(|p| p.len()), Err(n));
 }
 
