@@ -15,6 +15,7 @@ layout(push_constant) uniform Push {
     uint ray_type;   // RAY_SHADOW, RAY_AO or RAY_DIFFUSE
     uint seed;
     float ao_length; // AO ray length in octree units
+    uint pad0;       // std430 rounds the block up to 32 bytes (vec3 alignment)
 } pc;
 
 #include "ray.glsl"

@@ -75,7 +75,7 @@ const BIN_RADIX_PUSH: BlockAbi = block!(BinRadixPush { ray_count, shift, blocks,
 const BIN_SCAN_PUSH: BlockAbi = block!(BinScanPush { count });
 const BIN_TILE_PUSH: BlockAbi = block!(BinTilePush { ray_count });
 const BIN_PERMUTE_PUSH: BlockAbi = block!(BinPermutePush { count, vec4s_per_item });
-const RAY_TYPES_PUSH: BlockAbi = block!(RayTypesPush { sun_dir, ray_count, ray_type, seed, ao_length });
+const RAY_TYPES_PUSH: BlockAbi = block!(RayTypesPush { sun_dir, ray_count, ray_type, seed, ao_length, pad0 });
 const PROBE_PUSH: BlockAbi = block!(DivergenceProbePush { invocations });
 const FIRST_LIGHT_PUSH: BlockAbi = block!(FirstLightPush { width, height });
 const SPIN_PUSH: BlockAbi = block!(SpinPush { iterations, count });
@@ -311,6 +311,6 @@ mod tests {
         }
         assert_eq!(FRAME_BLOCK.size, 192);
         assert_eq!(Kernel::Trace.push_size(), 16);
-        assert_eq!(Kernel::RayTypes.push_size(), 28);
+        assert_eq!(Kernel::RayTypes.push_size(), 32);
     }
 }

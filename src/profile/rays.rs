@@ -148,6 +148,7 @@ impl SecondaryRays {
             ray_type: kind.code(),
             seed,
             ao_length: AO_LENGTH,
+            pad0: 0,
         };
         let groups = count.div_ceil(WORKGROUP_SIZE).max(1);
         rec.dispatch_pass(
