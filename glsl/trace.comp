@@ -16,13 +16,19 @@ layout(push_constant) uniform Push {
     uvec2 words_addr;   // device address of the node buffer (8 KiB aligned, §4.8)
     uint root;          // dword index of the root descriptor
     uint ray_count;
+    uint word_count;    // dwords in the node buffer: every fetch is checked against it
 } pc;
 
 struct Ray { vec4 origin_sz; vec4 dir_sz; };
 layout(std430, binding = 0) readonly buffer Rays { Ray rays[]; };
 layout(std430, binding = 1) writeonly buffer Hits { uvec4 hits[]; };
 
-uint esvo_word(uint i) { return Words(pc.words_addr).w[i]; }
+// Set by a fetch outside the node words (which then reads 0): the ray ends as a miss.
+bool esvo_fault = false;
+uint esvo_word(uint i) {
+    if (i >= pc.word_count) { esvo_fault = true; return 0u; }
+    return Words(pc.words_addr).w[i];
+}
 
 #ifdef ESVO_PROFILE
 // Profiling variants only (src/profile): divergence counters in binding 2.

@@ -1,6 +1,7 @@
 // Attribute fetch for a hit (SPEC.md §4.6, §5): the palette chain
 // page header -> BlockInfo -> AttachInfo -> PaletteNode -> value, on the exact words.
-// The including shader defines `uint esvo_word(uint i)`.
+// The including shader defines `uint esvo_word(uint i)`, which reads 0 outside the node
+// words, so malformed pointers give wrong attributes, never an out-of-range read.
 
 #ifndef ESVO_ATTRIB_GLSL
 #define ESVO_ATTRIB_GLSL
@@ -64,10 +65,12 @@ layout(buffer_reference, std430, buffer_reference_align = 4) readonly buffer Com
 // (CPU twin: format::octree::CompactAttributes). Colour as sRGB 0..1, unit normal.
 bool esvo_compact_lookup(uint node, uint c, out vec3 srgb, out vec3 normal) {
     uint valid = (esvo_word(node) >> DESC_VALID_SHIFT) & 0xFFu;
-    if (((valid >> c) & 1u) == 0u) return false;
+    if (((valid >> c) & 1u) == 0u || (node >> 1) >= frame.bounds.y) return false;
     uint base = CompactWords(frame.words_addr.zw).w[node >> 1];
     if (base == 0xFFFFFFFFu) return false;
     uint idx = base + uint(bitCount(valid & ((1u << c) - 1u)));
+    // The record array carries a word of slack, so both words of a record in range exist.
+    if (idx >= frame.bounds.z) return false;
     uint byte0 = idx * COMPACT_RECORD_BYTES;
     uint w0 = CompactWords(frame.records_addr.xy).w[byte0 >> 2];
     uint w1 = CompactWords(frame.records_addr.xy).w[(byte0 >> 2) + 1u];

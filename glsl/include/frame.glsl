@@ -18,6 +18,7 @@ layout(std140, binding = 0) uniform Frame {
     uvec4 mode;         // x: shading mode, y: attribute mode, z: frame seed, w: root dword
     uvec4 words_addr;   // xy: node buffer address; zw: compact base array address
     uvec4 records_addr; // xy: compact record array address; z: beam pass on (1) / off (0); w: contours on (1)
+    uvec4 bounds;       // x: node words; y: compact base entries; z: compact records (every fetch is checked against them)
 } frame;
 
 #define SHADING_FULL 0u
@@ -27,7 +28,12 @@ layout(std140, binding = 0) uniform Frame {
 #define SHADING_ITERATIONS 4u
 
 layout(buffer_reference, std430, buffer_reference_align = 4) readonly buffer Words { uint w[]; };
-uint esvo_word(uint i) { return Words(frame.words_addr.xy).w[i]; }
+// Set by a fetch outside the node words (which then reads 0): the ray ends as a miss.
+bool esvo_fault = false;
+uint esvo_word(uint i) {
+    if (i >= frame.bounds.x) { esvo_fault = true; return 0u; }
+    return Words(frame.words_addr.xy).w[i];
+}
 
 struct Ray { vec4 origin_sz; vec4 dir_sz; };
 

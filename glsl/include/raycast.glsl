@@ -1,7 +1,10 @@
 // ESVO castRay (SPEC.md §7) on the exact word layout of the builder.
 //
-// The including shader defines `uint esvo_word(uint i)` (dword i of the node buffer)
-// before including this file, and ESVO_CONTOURS to enable the contour slabs (§6.6).
+// The including shader defines `uint esvo_word(uint i)` (dword i of the node buffer, 0
+// and `esvo_fault = true` outside it) and `bool esvo_fault` before including this file,
+// and ESVO_CONTOURS to enable the contour slabs (§6.6). Malformed words cannot make the
+// cast read outside the buffer or its stack: such a ray ends as a miss with scale
+// S_MAX + 1 (a fetch outside the words, or non-leaf children below scale 0).
 // Float steps are marked `precise` and written in the operation order of the spec so that
 // results stay within the tolerances of §10 against the CPU reference.
 
@@ -19,7 +22,7 @@ struct CastResult {
     vec3 pos;     // hit position in octree space, strictly inside the hit voxel
     uint node;    // dword index of the hit voxel's parent descriptor
     uint child;   // real child index c of the hit voxel
-    int scale;    // hit voxel scale (edge 2^(scale-23)); >= S_MAX on a miss
+    int scale;    // hit voxel scale (edge 2^(scale-23)); >= S_MAX on a miss; S_MAX + 1: malformed words
     uint iter;    // loop iterations used
     uint face;    // entered face: axis*2 + (1 if the normal points to -axis); 6: none (origin inside or contour)
 };
@@ -28,6 +31,7 @@ CastResult esvo_cast(vec3 o, vec3 d, float orig_sz, float dir_sz, uint root) {
     const float eps = uintBitsToFloat(0x34000000u); // 2^-23
     const int s_max = int(S_MAX);
 
+    esvo_fault = false;
     uint stack_node[CAST_STACK_SIZE];
     float stack_tmax[CAST_STACK_SIZE];
     // Entry 23 is read by the final POP out of the root; its value is never used.
@@ -83,6 +87,7 @@ CastResult esvo_cast(vec3 o, vec3 d, float orig_sz, float dir_sz, uint root) {
             ESVO_EVENT(EVENT_NODE_FETCH, 1u);
             cached = uvec2(esvo_word(parent), esvo_word(parent + 1u));
         }
+        if (esvo_fault) break;
 
         // L3
         precise float tx_corner = pos.x * tx_coef - tx_bias;
@@ -127,6 +132,9 @@ CastResult esvo_cast(vec3 o, vec3 d, float orig_sz, float dir_sz, uint root) {
             if (t_min <= tv_max) {
                 if ((child_masks & 0x80u) == 0u) break; // leaf hit
 
+                // A non-leaf child at scale 0 would take the stack below its first entry.
+                if (scale == 0) { esvo_fault = true; break; }
+
                 // PUSH with the h optimisation.
                 ESVO_EVENT(EVENT_PUSH, 1u);
                 if (tc_max < h) {
@@ -169,7 +177,9 @@ CastResult esvo_cast(vec3 o, vec3 d, float orig_sz, float dir_sz, uint root) {
             if ((step_mask & 1) != 0) differing_bits |= floatBitsToUint(pos.x) ^ floatBitsToUint(pos.x + scale_exp2);
             if ((step_mask & 2) != 0) differing_bits |= floatBitsToUint(pos.y) ^ floatBitsToUint(pos.y + scale_exp2);
             if ((step_mask & 4) != 0) differing_bits |= floatBitsToUint(pos.z) ^ floatBitsToUint(pos.z + scale_exp2);
-            scale = findMSB(differing_bits);
+            // Clamped as the CPU twin does: only malformed words reach past the root's
+            // entry (or find no differing bit), and the stack has CAST_STACK_SIZE entries.
+            scale = clamp(findMSB(differing_bits), 0, s_max);
             scale_exp2 = uintBitsToFloat(uint(scale - s_max + 127) << 23);
 
             parent = stack_node[scale];
@@ -189,7 +199,7 @@ CastResult esvo_cast(vec3 o, vec3 d, float orig_sz, float dir_sz, uint root) {
     }
 
     // E1
-    if (scale >= s_max || iter > MAX_RAYCAST_ITERATIONS) t_min = 2.0;
+    if (scale >= s_max || iter > MAX_RAYCAST_ITERATIONS || esvo_fault) t_min = 2.0;
 #ifdef ESVO_PROFILE
     if (t_min > 1.0) { ESVO_EVENT(EVENT_MISS, 1u); } else { ESVO_EVENT(EVENT_HIT, 1u); }
 #endif
@@ -219,7 +229,7 @@ CastResult esvo_cast(vec3 o, vec3 d, float orig_sz, float dir_sz, uint root) {
     r.pos = min(max(p, pos + eps), pos + scale_exp2 - eps);
     r.node = parent;
     r.child = uint(idx ^ octant_mask ^ 7);
-    r.scale = scale;
+    r.scale = esvo_fault ? s_max + 1 : scale;
     r.iter = iter;
     r.face = face;
     return r;

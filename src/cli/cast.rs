@@ -78,7 +78,7 @@ pub fn run(args: &CastArgs, global: &super::Global) -> anyhow::Result<()> {
     if dir.iter().all(|&v| v == 0.0) {
         anyhow::bail!("--dir must not be zero");
     }
-    let octree = esvo::format::file::read(&args.file)?;
+    let octree = esvo::format::file::load(&args.file)?;
     let hit = match cast_device(global) {
         CastDevice::Cpu => octree.cast_world(origin, dir, Footprint::default()),
         CastDevice::Gpu => return gpu_cast(&octree, origin, dir, args, global),
@@ -95,7 +95,7 @@ pub fn run(args: &CastArgs, global: &super::Global) -> anyhow::Result<()> {
 /// The same ray through the GPU trace kernel; the voxel and position are rebuilt from the
 /// kernel's record (t, node, child, scale, entered face) exactly as the CPU cast reports them.
 fn gpu_cast(
-    octree: &esvo::format::Octree,
+    octree: &esvo::format::ValidOctree,
     origin: [f32; 3],
     dir: [f32; 3],
     args: &CastArgs,

@@ -1,4 +1,5 @@
-//! `esvo info`: what an `.esvo` file holds.
+//! `esvo info`: what an `.esvo` file holds, and whether it is a well-formed tree (a file
+//! that is not is described as far as its container allows, and the command fails).
 
 use esvo::format::file::{self, FileLayout, SECTION_REQUIRED};
 use esvo::format::Octree;
@@ -16,13 +17,25 @@ pub struct InfoArgs {
 
 pub fn run(args: &InfoArgs) -> anyhow::Result<()> {
     let (octree, layout) = file::read_with_layout(&args.file)?;
-    let report = report(&args.file, &octree, &layout);
+    let checked = octree.validate();
+    let mut report = report(&args.file, &octree, &layout);
+    report["valid"] = json!(checked.is_ok());
+    report["invalid"] = json!(checked.as_ref().err().map(|e| e.to_string()));
     if args.json {
         println!("{}", serde_json::to_string_pretty(&report)?);
     } else {
         print_text(&report);
     }
+    if let Err(e) = checked {
+        anyhow::bail!("{}: invalid: {e}", args.file.display());
+    }
     Ok(())
+}
+
+/// `s` with control characters (terminal escapes, line breaks) written as escapes, so that
+/// strings from a file cannot drive the terminal.
+fn printable(s: &str) -> String {
+    s.chars().map(|c| if c.is_control() { c.escape_default().to_string() } else { c.to_string() }).collect()
 }
 
 /// The suggested camera, when the file came from a built-in scene.
@@ -86,12 +99,17 @@ fn report(path: &std::path::Path, o: &Octree, layout: &FileLayout) -> Value {
 
 fn print_text(r: &Value) {
     let g = |k: &str| r[k].to_string();
-    println!("file          {}", r["file"].as_str().unwrap_or(""));
+    let text = |v: &Value| printable(v.as_str().unwrap_or(""));
+    println!("file          {}", text(&r["file"]));
     println!("format        version {}, {} bytes", g("format_version"), g("file_bytes"));
-    println!("source        {}", r["source"].as_str().unwrap_or(""));
+    match r["invalid"].as_str() {
+        None => println!("valid         yes"),
+        Some(why) => println!("valid         no: {}", printable(why)),
+    }
+    println!("source        {}", text(&r["source"]));
     println!("depth         {}", g("depth"));
     println!("cube          origin {}, size {}", r["cube"]["origin"], r["cube"]["size"]);
-    println!("attributes    {}", r["attributes"].as_str().unwrap_or(""));
+    println!("attributes    {}", text(&r["attributes"]));
     println!("nodes         {}", g("nodes"));
     println!("leaves        {}", g("leaves"));
     println!("far pointers  {} (+{} unused slots)", g("far_pointers"), g("far_slots_unused"));
@@ -108,15 +126,15 @@ fn print_text(r: &Value) {
         for s in secs {
             println!(
                 "  {} {:<16} offset {:>12}  {:>12} bytes  crc {}",
-                s["tag"].as_str().unwrap_or(""),
-                s["name"].as_str().unwrap_or(""),
+                text(&s["tag"]),
+                text(&s["name"]),
                 s["offset"],
                 s["bytes"],
-                s["crc32"].as_str().unwrap_or("")
+                text(&s["crc32"])
             );
         }
     }
     if let Some(c) = r["camera"].as_str() {
-        println!("camera        {c}");
+        println!("camera        {}", printable(c));
     }
 }

@@ -7,6 +7,7 @@ mod doctor;
 mod info;
 mod profile;
 mod render;
+mod validate;
 
 use clap::{Args, Parser, Subcommand};
 use std::path::PathBuf;
@@ -41,6 +42,8 @@ pub enum Command {
     Build(build::BuildArgs),
     /// Describe an .esvo file.
     Info(info::InfoArgs),
+    /// Check that an .esvo file is a well-formed tree (what every GPU command checks).
+    Validate(validate::ValidateArgs),
     /// Cast one ray through an .esvo file.
     Cast(cast::CastArgs),
     /// Show the Vulkan loader and device and run a first-light dispatch.
@@ -57,6 +60,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
     match &cli.command {
         Command::Build(a) => build::run(a),
         Command::Info(a) => info::run(a),
+        Command::Validate(a) => validate::run(a),
         Command::Cast(a) => cast::run(a, &cli.global),
         Command::Doctor(a) => doctor::run(a, &cli.global),
         Command::Render(a) => render::run(a, &cli.global),

@@ -4,7 +4,7 @@
 
 use anyhow::{bail, Context};
 use clap::Args;
-use esvo::format::{self, AttributeMode, BuildOptions, Octree};
+use esvo::format::{self, AttributeMode, BuildOptions, ValidOctree};
 use esvo::gpu::{ContextOptions, GpuContext};
 use esvo::render::{image_io, Camera, FrameSettings, GpuScene, Renderer, ShadingMode};
 use esvo::shaders::ShaderLibrary;
@@ -118,12 +118,12 @@ pub fn check_output(out: &Path) -> anyhow::Result<()> {
 }
 
 /// The octree and the camera to use when none is given.
-pub fn load_scene(args: &SceneArgs) -> anyhow::Result<(Octree, Camera)> {
+pub fn load_scene(args: &SceneArgs) -> anyhow::Result<(ValidOctree, Camera)> {
     if let Some(file) = &args.file {
         if args.scene.is_some() {
             bail!("give either FILE or --scene, not both");
         }
-        let octree = format::file::read(file)?;
+        let octree = format::file::load(file)?;
         // A file built from a built-in scene keeps that scene's framing; others get an overview.
         let cam = match esvo::scene::by_name(&octree.source, octree.depth) {
             Ok(scene) if scene.cube() == octree.cube => scene.camera(),
@@ -151,6 +151,7 @@ pub fn load_scene(args: &SceneArgs) -> anyhow::Result<(Octree, Camera)> {
     let built = format::build(&super::WithProgress { inner: scene.as_ref(), bar: &bar }, &options);
     bar.finish_and_clear();
     let octree = built.with_context(|| format!("scene '{name}': build failed"))?;
+    let octree = octree.into_valid().with_context(|| format!("scene '{name}': the built octree"))?;
     Ok((octree, scene.camera().into()))
 }
 

@@ -13,7 +13,7 @@
 //! (every length is checked against the file size before anything is allocated).
 
 use super::BlockRange;
-use super::{AttributeMode, CompactAttributes, Cube, Octree, OctreeStats};
+use super::{AttributeMode, CompactAttributes, Cube, Octree, OctreeStats, ValidOctree};
 use crate::constants::{COMPACT_RECORD_BYTES, PAGE_BYTES, PAGE_DWORDS, S_MAX};
 use serde::{Deserialize, Serialize};
 use std::fmt;
@@ -37,6 +37,9 @@ pub const SECTION_ALIGN: u64 = 8;
 pub const BLOCKS_ALIGN: u64 = PAGE_BYTES as u64;
 /// More sections than this is corruption (a v1 file has at most 5).
 const MAX_SECTIONS: u32 = 4096;
+/// A longer metadata section is corruption (a real one holds a few hundred bytes and the
+/// source name and build options).
+const MAX_METADATA_BYTES: u64 = 16 << 20;
 
 /// Section tags of format version 1.
 pub mod tag {
@@ -107,6 +110,10 @@ pub enum FileErrorKind {
     Metadata(String),
     #[error("cannot write an inconsistent octree: {0}")]
     Invalid(String),
+    #[error("invalid octree: {0}")]
+    Structure(#[source] super::ValidateError),
+    #[error("{what} needs {bytes} bytes of memory, {available} are available")]
+    Memory { what: String, bytes: u64, available: u64 },
 }
 
 /// An error of reading or writing an `.esvo` file: the file and the problem, on one line.
@@ -521,7 +528,21 @@ impl ByteSource for FileSource {
     }
 }
 
-/// Read an `.esvo` file.
+/// Read an `.esvo` file and prove it a well-formed tree ([`Octree::validate`]): what every
+/// host that casts rays through a file it did not make must use.
+pub fn load(path: &Path) -> Result<ValidOctree, FileError> {
+    let octree = read(path)?;
+    octree.into_valid().map_err(|e| FileError::at(Some(path), FileErrorKind::Structure(e)))
+}
+
+/// [`load`] for a file held in memory.
+pub fn load_from_bytes(bytes: &[u8]) -> Result<ValidOctree, FileError> {
+    let octree = read_from_bytes(bytes)?;
+    octree.into_valid().map_err(|e| FileError::at(None, FileErrorKind::Structure(e)))
+}
+
+/// Read an `.esvo` file: the container only (checksums, sections, counts). The words
+/// are not proven a tree; see [`load`].
 pub fn read(path: &Path) -> Result<Octree, FileError> {
     read_with_layout(path).map(|(o, _)| o)
 }
@@ -650,7 +671,7 @@ fn decode(src: &mut dyn ByteSource) -> R<(Octree, FileLayout)> {
                 s.name, s.offset
             ));
         }
-        let align = if s.tag == tag::BLOCKS { BLOCKS_ALIGN } else { SECTION_ALIGN };
+        let align = section_align(s.tag);
         if s.offset % align != 0 {
             return corrupt(format!("section '{}' at byte {} is not {align}-byte aligned", s.name, s.offset));
         }
@@ -665,12 +686,24 @@ fn decode(src: &mut dyn ByteSource) -> R<(Octree, FileLayout)> {
             return corrupt(format!("sections '{}' and '{}' overlap", w[0].name, w[1].name));
         }
     }
-    // Bytes outside every section are padding and must be zero, so that no flipped bit
-    // anywhere in the file goes unnoticed.
+    // Bytes outside every section are alignment padding: shorter than the alignment of
+    // the section that follows (nothing follows the last one), and zero, so that no flipped
+    // bit anywhere in the file goes unnoticed. The bound keeps the scan short.
     let mut cursor = table_end;
-    for s in order.iter().map(|s| (s.offset, s.offset + s.length)).chain([(len, len)]) {
-        check_zero(src, cursor, s.0)?;
-        cursor = cursor.max(s.1);
+    for (from, to, align, name) in order
+        .iter()
+        .map(|s| (s.offset, s.offset + s.length, section_align(s.tag), format!("section '{}'", s.name)))
+        .chain([(len, len, 1, "the end of the file".to_string())])
+    {
+        if from > cursor && from - cursor >= align {
+            return corrupt(format!(
+                "{} bytes of padding before {name} at byte {from} (at most {})",
+                from - cursor,
+                align - 1
+            ));
+        }
+        check_zero(src, cursor, from)?;
+        cursor = cursor.max(to);
     }
     for (i, s) in sections.iter().enumerate() {
         if sections[..i].iter().any(|p| p.tag == s.tag) {
@@ -683,18 +716,64 @@ fn decode(src: &mut dyn ByteSource) -> R<(Octree, FileLayout)> {
     let find = |t: [u8; 4]| sections.iter().find(|s| s.tag == t);
     let need = |t: [u8; 4]| find(t).ok_or_else(|| FileErrorKind::MissingSection(section_name(t)));
 
-    // Each section is read once into its destination and checked there.
-    let meta_bytes = read_section(src, need(tag::METADATA)?)?;
+    // Each section is read once into its destination and checked there. Sizes come from
+    // the metadata and are checked against it before anything large is allocated.
+    let meta_sec = need(tag::METADATA)?;
+    if meta_sec.length > MAX_METADATA_BYTES {
+        return corrupt(format!("metadata section has {} bytes (at most {MAX_METADATA_BYTES})", meta_sec.length));
+    }
+    let meta_bytes = read_section(src, meta_sec)?;
     let meta: Metadata =
         serde_json::from_slice(&meta_bytes).map_err(|e| FileErrorKind::Metadata(e.to_string()))?;
     drop(meta_bytes);
     if meta.format != "esvo" {
         return Err(FileErrorKind::Metadata(format!("format is {:?}, expected \"esvo\"", meta.format)));
     }
-    let btab = read_section(src, need(tag::BLOCK_TABLE)?)?;
-    if btab.len() % 8 != 0 {
-        return corrupt(format!("block table has {} bytes, not a multiple of 8", btab.len()));
+    let btab_sec = need(tag::BLOCK_TABLE)?;
+    if btab_sec.length % 8 != 0 {
+        return corrupt(format!("block table has {} bytes, not a multiple of 8", btab_sec.length));
     }
+    if btab_sec.length / 8 != meta.block_count {
+        return corrupt(format!(
+            "block table has {} blocks, metadata says {}",
+            btab_sec.length / 8,
+            meta.block_count
+        ));
+    }
+    let blks_sec = need(tag::BLOCKS)?;
+    if blks_sec.length % 4 != 0 || blks_sec.length / 4 != meta.word_count {
+        return corrupt(format!(
+            "blocks section has {} bytes, metadata says {} words",
+            blks_sec.length, meta.word_count
+        ));
+    }
+    let mut budget = btab_sec.length + blks_sec.length;
+    let compact_secs = match meta.attributes {
+        AttributeMode::Palette => None,
+        AttributeMode::Compact => {
+            let (base, rec) = (need(tag::COMPACT_BASE)?, need(tag::COMPACT_RECORDS)?);
+            let slots = meta.word_count.div_ceil(2);
+            if base.length != 4 * slots {
+                return corrupt(format!(
+                    "compact base section has {} bytes, the {} words need {}",
+                    base.length,
+                    meta.word_count,
+                    4 * slots
+                ));
+            }
+            let want = meta.compact_records.map(|n| n.saturating_mul(COMPACT_RECORD_BYTES as u64));
+            if want != Some(rec.length) {
+                return corrupt(format!(
+                    "compact records section has {} bytes, metadata says {:?} records",
+                    rec.length, meta.compact_records
+                ));
+            }
+            budget += base.length + rec.length;
+            Some((base, rec))
+        }
+    };
+    check_memory("the octree", budget)?;
+    let btab = read_section(src, btab_sec)?;
     let blocks: Vec<BlockRange> =
         btab.chunks_exact(8).map(|c| BlockRange { start: le32(c, 0), len: le32(c, 4) }).collect();
     drop(btab);
@@ -705,7 +784,7 @@ fn decode(src: &mut dyn ByteSource) -> R<(Octree, FileLayout)> {
             meta.block_count
         ));
     }
-    let words = read_words(src, need(tag::BLOCKS)?)?;
+    let words = read_words(src, blks_sec)?;
     if words.len() as u64 != meta.word_count {
         return corrupt(format!(
             "blocks section has {} words, metadata says {}",
@@ -713,18 +792,14 @@ fn decode(src: &mut dyn ByteSource) -> R<(Octree, FileLayout)> {
             meta.word_count
         ));
     }
-    let compact = match meta.attributes {
-        AttributeMode::Palette => None,
-        AttributeMode::Compact => {
-            let base = read_words(src, need(tag::COMPACT_BASE)?)?;
-            let rec_sec = need(tag::COMPACT_RECORDS)?;
-            if rec_sec.length % COMPACT_RECORD_BYTES as u64 != 0 {
-                return corrupt(format!(
-                    "compact records section has {} bytes, not a multiple of 5",
-                    rec_sec.length
-                ));
-            }
-            let mut records = vec![[0u8; 5]; (rec_sec.length / COMPACT_RECORD_BYTES as u64) as usize];
+    let compact = match compact_secs {
+        None => None,
+        Some((base_sec, rec_sec)) => {
+            let base = read_words(src, base_sec)?;
+            let mut records = zeroed(
+                (rec_sec.length / COMPACT_RECORD_BYTES as u64) as usize,
+                "section 'compact records'",
+            )?;
             read_exact_at(src, rec_sec.offset, records.as_flattened_mut(), "section 'compact records'")?;
             check_crc(rec_sec, records.as_flattened())?;
             if meta.compact_records != Some(records.len() as u64) {
@@ -780,9 +855,49 @@ fn check_crc(s: &SectionInfo, bytes: &[u8]) -> R<()> {
     Ok(())
 }
 
+fn section_align(t: [u8; 4]) -> u64 {
+    if t == tag::BLOCKS {
+        BLOCKS_ALIGN
+    } else {
+        SECTION_ALIGN
+    }
+}
+
+/// Bytes of memory the system can still give (`MemAvailable`), where it says.
+fn available_memory() -> Option<u64> {
+    let info = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let line = info.lines().find(|l| l.starts_with("MemAvailable:"))?;
+    let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib.saturating_mul(1024))
+}
+
+/// Refuse to allocate more than the machine has: a sparse file can claim terabytes of
+/// sections that its length check lets through.
+fn check_memory(what: &str, bytes: u64) -> R<()> {
+    match available_memory() {
+        Some(available) if bytes > available => {
+            Err(FileErrorKind::Memory { what: what.into(), bytes, available })
+        }
+        _ => Ok(()),
+    }
+}
+
+/// `n` default values, or an error instead of an abort when the allocation fails.
+fn zeroed<T: Clone + Default>(n: usize, what: &str) -> R<Vec<T>> {
+    let mut v = Vec::new();
+    v.try_reserve_exact(n).map_err(|_| FileErrorKind::Memory {
+        what: what.into(),
+        bytes: (n as u64).saturating_mul(std::mem::size_of::<T>() as u64),
+        available: available_memory().unwrap_or(0),
+    })?;
+    v.resize(n, T::default());
+    Ok(v)
+}
+
 fn read_section(src: &mut dyn ByteSource, s: &SectionInfo) -> R<Vec<u8>> {
-    // `length` was checked against the file size, so this allocation is bounded by it.
-    let mut buf = vec![0u8; s.length as usize];
+    // `length` was checked against the file size (and, for the large sections, against
+    // the metadata and the free memory), so this allocation is bounded by them.
+    let mut buf: Vec<u8> = zeroed(s.length as usize, &format!("section '{}'", s.name))?;
     read_exact_at(src, s.offset, &mut buf, &format!("section '{}'", s.name))?;
     check_crc(s, &buf)?;
     Ok(buf)
@@ -792,7 +907,7 @@ fn read_words(src: &mut dyn ByteSource, s: &SectionInfo) -> R<Vec<u32>> {
     if s.length % 4 != 0 {
         return corrupt(format!("section '{}' has {} bytes, not a multiple of 4", s.name, s.length));
     }
-    let mut words = vec![0u32; (s.length / 4) as usize];
+    let mut words: Vec<u32> = zeroed((s.length / 4) as usize, &format!("section '{}'", s.name))?;
     read_exact_at(src, s.offset, bytemuck::cast_slice_mut(&mut words), &format!("section '{}'", s.name))?;
     check_crc(s, bytemuck::cast_slice(&words))?;
     if cfg!(target_endian = "big") {

@@ -80,4 +80,4 @@ pub mod walk;
 
 pub use builder::{build, BuildOptions};
 pub use octree::{BlockRange, CompactAttributes, Octree, OctreeStats};
-pub use walk::{StoredAttr, ValidateError, VoxelRef, WalkError};
+pub use walk::{StoredAttr, ValidOctree, ValidSummary, ValidateError, VoxelRef, WalkError};

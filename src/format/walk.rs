@@ -98,10 +98,60 @@ pub enum ValidateError {
     Attribute(u32, u32, &'static str),
     #[error("contour words of the descriptor at dword {0} lie outside its block's contour data")]
     Contour(u32),
+    #[error("depth {0} is out of range (1..={max})", max = S_MAX)]
+    Depth(u32),
+    #[error("{0} words do not fit 32-bit dword indices")]
+    TooManyWords(usize),
+    #[error("compact base has {0} entries, the words have {1} qword slots")]
+    CompactBase(usize, usize),
+    #[error("palette {what} of the descriptor at dword {node} lies at dword {at}, outside block {block}")]
+    Palette { node: u32, what: &'static str, at: u64, block: usize },
+}
+
+/// What [`Octree::validate`] counted on its walk (every descriptor visited once).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct ValidSummary {
+    /// Descriptors (internal voxels, root included).
+    pub nodes: u64,
+    /// Leaf voxels.
+    pub leaves: u64,
+    /// Far pointers in use.
+    pub far_pointers: u64,
+    /// Deepest leaf level below the root.
+    pub max_level: u32,
+}
+
+/// An octree that passed [`Octree::validate`]: the only way to make one, and it cannot be
+/// changed afterwards (it derefs to `&Octree` only). Hosts that hand untrusted trees to a
+/// GPU take this, so that validation happens once per load and cannot be skipped.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ValidOctree {
+    octree: Octree,
+    summary: ValidSummary,
+}
+
+impl ValidOctree {
+    /// What validation counted.
+    pub fn summary(&self) -> ValidSummary {
+        self.summary
+    }
+    /// The octree, giving up the guarantee.
+    pub fn into_inner(self) -> Octree {
+        self.octree
+    }
+}
+
+impl std::ops::Deref for ValidOctree {
+    type Target = Octree;
+    fn deref(&self) -> &Octree {
+        &self.octree
+    }
 }
 
 struct BlockGeom {
     start: u32,
+    /// One past the block's last dword.
+    end: u32,
     bio: u32,
     /// Absolute dword range of the contour data (slot 0), empty when void.
     contours: std::ops::Range<u32>,
@@ -209,10 +259,29 @@ impl Octree {
     /// Check every invariant of §2.2, the page rules of §4.4 and the block records of
     /// §4.2, and that every descriptor's attributes can be read. Also checks that every
     /// other dword of a node area (padding, unused far slots) is zero.
-    pub fn validate(&self) -> Result<(), ValidateError> {
+    ///
+    /// Everything a reader (the CPU walk, the GPU ray cast and attribute fetch) follows
+    /// is proven to stay inside the words and the compact arrays: page headers, BlockInfo
+    /// and AttachInfo pointers, near and far child pointers, palette nodes and values,
+    /// contour words, compact base and record indices. One mark per dword rejects cycles
+    /// and shared children; the level bound rejects non-leaf children below the finest
+    /// scale. Linear in the size of the words.
+    pub fn validate(&self) -> Result<ValidSummary, ValidateError> {
         let words = &self.words;
         if self.blocks.is_empty() {
             return Err(ValidateError::NoBlocks);
+        }
+        if self.depth == 0 || self.depth > S_MAX {
+            return Err(ValidateError::Depth(self.depth));
+        }
+        if u32::try_from(words.len()).is_err() {
+            return Err(ValidateError::TooManyWords(words.len()));
+        }
+        if let Some(c) = &self.compact {
+            let slots = words.len().div_ceil(2);
+            if c.base.len() != slots {
+                return Err(ValidateError::CompactBase(c.base.len(), slots));
+            }
         }
         let mut geoms = Vec::with_capacity(self.blocks.len());
         let mut prev_end = 0u64;
@@ -231,8 +300,9 @@ impl Octree {
         // One mark per dword of the buffer: descriptors and far slots.
         let mut used = vec![false; words.len()];
         let mut stack: Vec<(u32, u32)> = vec![(self.root, 0)];
+        let mut summary = ValidSummary::default();
         while let Some((n, level)) = stack.pop() {
-            self.check_descriptor(n, level, &geoms, &mut used, &mut stack)?;
+            self.check_descriptor(n, level, &geoms, &mut used, &mut stack, &mut summary)?;
         }
         // Everything else in the node areas must be zero.
         for g in &geoms {
@@ -246,7 +316,13 @@ impl Octree {
                 }
             }
         }
-        Ok(())
+        Ok(summary)
+    }
+
+    /// [`validate`](Self::validate), keeping the proof: the token GPU hosts take.
+    pub fn into_valid(self) -> Result<ValidOctree, ValidateError> {
+        let summary = self.validate()?;
+        Ok(ValidOctree { octree: self, summary })
     }
 
     fn check_block(&self, i: usize, start: u32, len: u32) -> Result<BlockGeom, ValidateError> {
@@ -317,7 +393,7 @@ impl Octree {
         if c1 < c0 {
             return Err(bad("contour data ends before it starts".into()));
         }
-        Ok(BlockGeom { start, bio, contours: c0..c1 })
+        Ok(BlockGeom { start, end: start + len, bio, contours: c0..c1 })
     }
 
     fn check_descriptor(
@@ -327,6 +403,7 @@ impl Octree {
         geoms: &[BlockGeom],
         used: &mut [bool],
         stack: &mut Vec<(u32, u32)>,
+        summary: &mut ValidSummary,
     ) -> Result<(), ValidateError> {
         let words = &self.words;
         let place = |why| ValidateError::Placement(n, why);
@@ -341,10 +418,13 @@ impl Octree {
             return Err(place("on a page header"));
         }
         // The page header must lead to the block that holds n.
-        let ch = chain(words, n, ATTACH_SLOT_ATTRIB).map_err(WalkError::from)?;
-        let g =
+        if n as usize >= words.len() {
+            return Err(place("outside the words"));
+        }
+        let ch = chain(words, n, ATTACH_SLOT_ATTRIB).map_err(|_| place("its page header leads outside the words"))?;
+        let block =
             geoms.binary_search_by_key(&ch.block_start, |g| g.start).map_err(|_| place("no block here"))?;
-        let g = &geoms[g];
+        let g = &geoms[block];
         if n + 2 > g.start + g.bio {
             return Err(place("outside the node area"));
         }
@@ -371,6 +451,11 @@ impl Octree {
         let cmask = y as u8;
         if cmask == 0 && y != 0 {
             return Err(inv("a contour pointer without contourMask"));
+        }
+        summary.nodes += 1;
+        summary.leaves += (valid & !non_leaf).count_ones() as u64;
+        if valid & !non_leaf != 0 {
+            summary.max_level = summary.max_level.max(level + 1);
         }
         if cmask != 0 {
             let first = n as u64 + (y >> 8) as u64;
@@ -399,6 +484,7 @@ impl Octree {
                 if words[f as usize + 1] != 0 {
                     return Err(ValidateError::FarSlot(n, "dummy dword is not 0"));
                 }
+                summary.far_pointers += 1;
                 let same_block = base >= g.start && base < g.start + g.bio;
                 if same_block && base > n && base - n <= 0xFFFE {
                     return Err(ValidateError::FarSlot(n, "far pointer where a near one fits"));
@@ -429,9 +515,20 @@ impl Octree {
             }
         }
         if self.attributes == AttributeMode::Palette {
-            let pn = words[(ch.data + ch.q) as usize];
+            // The palette node and its values lie inside the descriptor's own block.
+            let outside = |what, at: u64| ValidateError::Palette { node: n, what, at, block };
+            let pn_at = ch.data as u64 + ch.q as u64;
+            if pn_at < g.start as u64 || pn_at >= g.end as u64 {
+                return Err(outside("node", pn_at));
+            }
+            let pn = words[pn_at as usize];
             if (pn as u8) & !valid != 0 {
                 return Err(ValidateError::Attribute(n, 0, "attribMask is not a subset of validMask"));
+            }
+            let first = ch.data.wrapping_add(pn >> 8) as u64;
+            let end = first + 2 * (pn as u8).count_ones() as u64;
+            if first < g.start as u64 || end > g.end as u64 {
+                return Err(outside("values", first));
             }
         }
         Ok(())

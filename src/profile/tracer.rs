@@ -24,7 +24,7 @@ impl ProfiledTracer {
             (false, true) => "trace.profile_clock",
             (true, true) => "trace.profile_contours_clock",
         };
-        let kernel = ctx.create_kernel(name, &[BindingKind::StorageBuffer; 3], 16)?;
+        let kernel = ctx.create_kernel(name, &[BindingKind::StorageBuffer; 3], 20)?;
         Ok(ProfiledTracer { kernel, contours, clock })
     }
 
@@ -58,7 +58,7 @@ impl ProfiledTracer {
             return Ok(());
         }
         let [lo, hi] = address_words(scene.words_address());
-        let push: [u32; 4] = [lo, hi, scene.root(), ray_count];
+        let push: [u32; 5] = [lo, hi, scene.root(), ray_count, scene.bounds()[0]];
         rec.dispatch_pass(
             "trace (profiled)",
             &self.kernel.pipeline,

@@ -1,10 +1,15 @@
 //! An octree on the GPU: the runtime words verbatim (reached through a buffer device
 //! address, so pools above the 128 MiB binding limit of lavapipe work) and, in the compact
 //! attribute mode, its two parallel arrays.
+//!
+//! Untrusted by default: [`GpuScene::upload`] takes a [`ValidOctree`] as it is and
+//! validates any other octree first, so malformed words never reach a kernel through it.
+//! The kernels are bounds-safe on their own as well (every fetch is checked against
+//! [`GpuScene::bounds`]), which is what keeps [`GpuScene::from_words`] safe.
 
 use super::error::{RenderError, RenderResult};
 use crate::constants::PAGE_BYTES;
-use crate::format::{AttributeMode, Cube, Octree};
+use crate::format::{AttributeMode, Cube, Octree, ValidOctree};
 use crate::gpu::ash::vk;
 use crate::gpu::{Buffer, GpuContext, MemoryKind};
 
@@ -12,6 +17,25 @@ use crate::gpu::{Buffer, GpuContext, MemoryKind};
 const ADDRESSED: vk::BufferUsageFlags = vk::BufferUsageFlags::from_raw(
     vk::BufferUsageFlags::STORAGE_BUFFER.as_raw() | vk::BufferUsageFlags::SHADER_DEVICE_ADDRESS.as_raw(),
 );
+
+/// What [`GpuScene::upload`] takes: an octree proven well-formed, or one it validates.
+#[derive(Clone, Copy)]
+pub enum SceneSource<'a> {
+    Valid(&'a ValidOctree),
+    Unchecked(&'a Octree),
+}
+
+impl<'a> From<&'a ValidOctree> for SceneSource<'a> {
+    fn from(v: &'a ValidOctree) -> Self {
+        SceneSource::Valid(v)
+    }
+}
+
+impl<'a> From<&'a Octree> for SceneSource<'a> {
+    fn from(o: &'a Octree) -> Self {
+        SceneSource::Unchecked(o)
+    }
+}
 
 /// An uploaded octree. Its buffers must outlive every frame recorded with it.
 pub struct GpuScene {
@@ -25,11 +49,21 @@ pub struct GpuScene {
     attributes: AttributeMode,
     has_contours: bool,
     word_count: usize,
+    base_count: usize,
+    record_count: usize,
 }
 
 impl GpuScene {
-    /// Uploads `octree` (one submission per buffer). Needs `bufferDeviceAddress`.
-    pub fn upload(ctx: &GpuContext, octree: &Octree) -> RenderResult<Self> {
+    /// Uploads `octree` (one submission per buffer), validating it first unless it is a
+    /// [`ValidOctree`] already. Needs `bufferDeviceAddress`.
+    pub fn upload<'a>(ctx: &GpuContext, octree: impl Into<SceneSource<'a>>) -> RenderResult<Self> {
+        let octree: &Octree = match octree.into() {
+            SceneSource::Valid(v) => v,
+            SceneSource::Unchecked(o) => {
+                o.validate().map_err(|e| RenderError::InvalidArgument(format!("invalid octree: {e}")))?;
+                o
+            }
+        };
         if !ctx.info().has("bufferDeviceAddress") {
             return Err(RenderError::Unsupported(format!(
                 "device '{}' has no bufferDeviceAddress (enabled): the ray cast reads the node pool by address",
@@ -70,11 +104,14 @@ impl GpuScene {
             attributes: octree.attributes,
             has_contours: octree.has_contours,
             word_count: octree.words.len(),
+            base_count: octree.compact.as_ref().map_or(0, |c| c.base.len()),
+            record_count: octree.compact.as_ref().map_or(0, |c| c.records.len()),
         })
     }
 
     /// A bare node pool without attributes (hand-built test trees such as the spec's
-    /// §7.6 trees, or ray-only use): `root` is the root descriptor's dword index.
+    /// §7.6 trees, or ray-only use): `root` is the root descriptor's dword index. Not
+    /// validated: the kernels' own bounds keep any words safe to trace.
     pub fn from_words(ctx: &GpuContext, words: &[u32], root: u32, has_contours: bool) -> RenderResult<Self> {
         if !ctx.info().has("bufferDeviceAddress") {
             return Err(RenderError::Unsupported(format!(
@@ -94,6 +131,8 @@ impl GpuScene {
             attributes: AttributeMode::Palette,
             has_contours,
             word_count: words.len(),
+            base_count: 0,
+            record_count: 0,
         })
     }
 
@@ -123,6 +162,13 @@ impl GpuScene {
     }
     pub fn word_count(&self) -> usize {
         self.word_count
+    }
+    /// What every kernel fetch is checked against: node words, compact base entries and
+    /// compact records (the frame block's `bounds`; the trace push constants carry the
+    /// first). Counts past 32 bits are clamped, which only shortens the readable range.
+    pub fn bounds(&self) -> [u32; 4] {
+        let c = |n: usize| u32::try_from(n).unwrap_or(u32::MAX);
+        [c(self.word_count), c(self.base_count), c(self.record_count), 0]
     }
     /// The node buffer (for hosts that want to name or track it).
     pub fn words_buffer(&self) -> &Buffer {

@@ -31,6 +31,9 @@ pub struct FrameParams {
     /// xy: compact record array address; z: beam pass on (1) / off (0); w: the octree
     /// has contours (1): shading uses their normals.
     pub records_addr: [u32; 4],
+    /// Counts every fetch is checked against: node words, compact base entries, compact
+    /// records (`GpuScene::bounds`).
+    pub bounds: [u32; 4],
 }
 
 impl FrameParams {
@@ -60,6 +63,7 @@ impl FrameParams {
             mode: [mode.code(), attributes_code(attributes), seed, root],
             words_addr: [0; 4],
             records_addr: [0; 4],
+            bounds: [0; 4],
         }
     }
 }
@@ -82,9 +86,9 @@ mod tests {
     use super::*;
 
     #[test]
-    fn layout_is_twelve_vec4s() {
-        // glsl/include/frame.glsl declares twelve 16-byte members in this order.
-        assert_eq!(std::mem::size_of::<FrameParams>(), 12 * 16);
+    fn layout_is_thirteen_vec4s() {
+        // glsl/include/frame.glsl declares thirteen 16-byte members in this order.
+        assert_eq!(std::mem::size_of::<FrameParams>(), 13 * 16);
         assert_eq!(std::mem::offset_of!(FrameParams, size), 8 * 16);
         assert_eq!(std::mem::offset_of!(FrameParams, records_addr), 11 * 16);
         assert_eq!(address_words(0x1234_5678_9abc_def0), [0x9abc_def0, 0x1234_5678]);

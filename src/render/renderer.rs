@@ -319,6 +319,7 @@ impl Renderer {
         let [e, f] = address_words(records);
         p.words_addr = [a, b, c, d];
         p.records_addr = [e, f, u32::from(settings.beam), u32::from(scene.has_contours())];
+        p.bounds = scene.bounds();
         Ok(p)
     }
 

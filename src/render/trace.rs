@@ -87,7 +87,7 @@ impl Tracer {
 
     pub fn with_contours(ctx: &GpuContext, contours: bool) -> RenderResult<Self> {
         let name = if contours { "trace.contours" } else { "trace" };
-        let kernel = ctx.create_kernel(name, &[BindingKind::StorageBuffer; 2], 16)?;
+        let kernel = ctx.create_kernel(name, &[BindingKind::StorageBuffer; 2], 20)?;
         Ok(Tracer { kernel, contours })
     }
 
@@ -121,7 +121,7 @@ impl Tracer {
             return Ok(());
         }
         let [lo, hi] = address_words(scene.words_address());
-        let push: [u32; 4] = [lo, hi, scene.root(), ray_count];
+        let push: [u32; 5] = [lo, hi, scene.root(), ray_count, scene.bounds()[0]];
         rec.dispatch_pass(
             label,
             &self.kernel.pipeline,
