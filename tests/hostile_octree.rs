@@ -29,7 +29,8 @@ const PAGE: usize = 2048;
 fn base_tree(mode: AttributeMode) -> Octree {
     for name in esvo::scene::names() {
         let s = esvo::scene::by_name(name, 5).expect("scene");
-        let opts = BuildOptions { attributes: mode, cube: s.cube(), source_name: name.into(), block_dwords: 256 };
+        let opts =
+            BuildOptions { attributes: mode, cube: s.cube(), source_name: name.into(), block_dwords: 256 };
         let o = build(s.as_ref(), &opts).expect("build");
         if o.stats.far_pointers > 0 && o.blocks.len() > 1 && o.stats.nodes > 8 {
             o.validate().expect("the base tree is valid");
@@ -87,10 +88,12 @@ fn block_info(o: &Octree, b: usize) -> usize {
 }
 
 type Corrupt = fn(&mut Octree);
+type Check = fn(&ValidateError) -> bool;
+type Class = (&'static str, AttributeMode, Corrupt, Check);
 
 /// The classes: a name, the corruption, and whether the error is the expected one.
-fn classes() -> Vec<(&'static str, AttributeMode, Corrupt, fn(&ValidateError) -> bool)> {
-    vec![
+fn classes() -> Vec<Class> {
+    let all: [Class; 11] = [
         (
             "far pointer out of range",
             AttributeMode::Palette,
@@ -173,7 +176,7 @@ fn classes() -> Vec<(&'static str, AttributeMode, Corrupt, fn(&ValidateError) ->
             AttributeMode::Palette,
             |o| {
                 let n = o.root as usize;
-                o.words[n] &= 0x0001_FFFF;
+                o.words[n] &= 0x0000_FFFF;
             },
             |e| matches!(e, ValidateError::Invariant(_, "near pointer does not point forward")),
         ),
@@ -189,11 +192,12 @@ fn classes() -> Vec<(&'static str, AttributeMode, Corrupt, fn(&ValidateError) ->
                     .map(|x| x.0)
                     .find_map(|a| {
                         let b = a + 2;
-                        let base = child_address(&o.words, a, o.words[a as usize].trailing_zeros() & 7).ok()?;
+                        let base =
+                            child_address(&o.words, a, o.words[a as usize].trailing_zeros() & 7).ok()?;
                         (near(a) && d.iter().any(|x| x.0 == b) && near(b) && base > b).then_some((a, b))
                     })
                     .expect("two sibling near descriptors");
-                let first = (0..8).find(|c| o.words[a as usize] >> c & 1 != 0).expect("internal child");
+                let first = (0..8u32).find(|&c| (o.words[a as usize] >> c) & 1 != 0).expect("internal child");
                 let base = child_address(&o.words, a, first).expect("child");
                 let ptr = (base - b) / 2;
                 o.words[b as usize] = (o.words[b as usize] & 0xFFFF) | (ptr << 17);
@@ -216,7 +220,8 @@ fn classes() -> Vec<(&'static str, AttributeMode, Corrupt, fn(&ValidateError) ->
             },
             |e| matches!(e, ValidateError::Attribute(..)),
         ),
-    ]
+    ];
+    all.into()
 }
 
 fn esvo() -> Command {
@@ -237,13 +242,19 @@ fn assert_refused(cmd: &mut Command, file: &Path, what: &str) -> String {
     stderr
 }
 
-fn assert_cli_refuses(file: &Path, what: &str) {
+/// `structural`: the container is fine, so `info` describes the file and says it is invalid.
+fn assert_cli_refuses(file: &Path, what: &str, structural: bool) {
     let f = file.to_str().expect("utf-8 path");
     let dir = file.parent().expect("folder");
     assert_refused(esvo().args(["validate", f]), file, &format!("{what}: validate"));
     let info = esvo().args(["info", f]).output().expect("info");
     assert_eq!(info.status.code(), Some(1), "{what}: info");
-    assert!(String::from_utf8_lossy(&info.stdout).contains("valid         no"), "{what}: info says invalid");
+    if structural {
+        assert!(
+            String::from_utf8_lossy(&info.stdout).contains("valid         no"),
+            "{what}: info says invalid"
+        );
+    }
     assert_refused(esvo().args(["info", "--json", f]), file, &format!("{what}: info --json"));
     let png = dir.join("never.png");
     assert_refused(
@@ -273,7 +284,13 @@ fn rays(rng: &mut rand_pcg::Pcg64, n: usize) -> Vec<Ray> {
 }
 
 /// Traces `words` without validation; every record must be a miss or an in-range hit.
-fn trace_raw(ctx: &esvo::gpu::GpuContext, words: &[u32], root: u32, contours: bool, rays: &[Ray]) -> Vec<TraceHit> {
+fn trace_raw(
+    ctx: &esvo::gpu::GpuContext,
+    words: &[u32],
+    root: u32,
+    contours: bool,
+    rays: &[Ray],
+) -> Vec<TraceHit> {
     let scene = GpuScene::from_words(ctx, words, root, contours).expect("upload raw words");
     let tracer = Tracer::new(ctx, &scene).expect("tracer");
     let gpu_rays: Vec<GpuRay> = rays.iter().map(|r| GpuRay::new(r.o, r.d, r.orig_sz, r.dir_sz)).collect();
@@ -300,7 +317,7 @@ fn every_corruption_class_is_refused_and_the_kernels_stay_in_bounds() {
     let test_rays = rays(&mut rng, 1500);
     let palette = base_tree(AttributeMode::Palette);
     let compact = base_tree(AttributeMode::Compact);
-    let mut all: Vec<(String, Octree, Corrupt, fn(&ValidateError) -> bool)> = classes()
+    let mut all: Vec<(String, Octree, Corrupt, Check)> = classes()
         .into_iter()
         .map(|(name, mode, f, ok)| {
             let t = if mode == AttributeMode::Palette { palette.clone() } else { compact.clone() };
@@ -310,12 +327,12 @@ fn every_corruption_class_is_refused_and_the_kernels_stay_in_bounds() {
     all.push((
         "contour pointer out of range".into(),
         contour_tree(),
-        |o| {
+        |o: &mut Octree| {
             let n = descriptors(o).into_iter().map(|d| d.0).find(|&n| o.words[n as usize + 1] & 0xFF != 0);
             let y = n.expect("a descriptor with contours") as usize + 1;
             o.words[y] = (o.words[y] & 0xFF) | (0x00FF_FF00 << 8);
         },
-        |e| matches!(e, ValidateError::Contour(_)),
+        |e: &ValidateError| matches!(e, ValidateError::Contour(_)),
     ));
     for (i, (name, mut t, corrupt, expected)) in all.into_iter().enumerate() {
         corrupt(&mut t);
@@ -331,7 +348,7 @@ fn every_corruption_class_is_refused_and_the_kernels_stay_in_bounds() {
                 assert_eq!(read, t);
                 let e = file::load(&path).expect_err("load refuses");
                 assert!(matches!(e.kind, FileErrorKind::Structure(_)), "{name}: {e}");
-                assert_cli_refuses(&path, &name);
+                assert_cli_refuses(&path, &name, true);
             }
             // The container rules already refuse some (the depth is metadata).
             Err(e) => assert!(name.contains("finest"), "{name}: the writer refused: {e}"),
@@ -350,9 +367,12 @@ fn raw_words_that_loop_or_point_anywhere_stay_in_bounds_on_the_gpu() {
     // A root whose only child is itself, through a far pointer to offset 0: the descent
     // goes on past scale 0, which ends the ray.
     let mut cycle = vec![0u32; 16];
-    cycle[4] = (1 << 17) | 0x1_0000 | 0xFF00 | 0x01; // far slot at 4 + 2
+    // Only child 0 exists; rays that start in the corner (1,1,1) go down forever.
+    cycle[4] = (1 << 17) | 0x1_0000 | 0x0100 | 0x01; // far slot at 4 + 2
     cycle[6] = 0; // relative qwords: the group starts at the root itself
-    let hits = trace_raw(&ctx, &cycle, 4, false, &test_rays);
+    let mut corner_rays = test_rays.clone();
+    corner_rays.extend((1..20).map(|k| Ray::new([1.0; 3], [0.1 * k as f32, 0.3, 0.05 * k as f32])));
+    let hits = trace_raw(&ctx, &cycle, 4, false, &corner_rays);
     assert!(hits.iter().any(|h| h.scale == 24), "the cycle is flagged");
     assert!(hits.iter().all(|h| !h.hit()), "and never hit");
     // Pointers far past the end, a root past the end, an empty buffer, random words.
@@ -484,7 +504,7 @@ fn huge_and_sparse_sections_and_gaps_are_refused_quickly() {
         let e = file::read(path).expect_err("refused");
         assert!(start.elapsed().as_secs_f64() < 2.0, "{}: refused quickly", path.display());
         assert!(e.to_string().contains(expect), "{}: {e}", path.display());
-        assert_cli_refuses(path, expect);
+        assert_cli_refuses(path, expect, false);
     }
 }
 
@@ -500,7 +520,10 @@ fn mutate(t: &mut Octree, r: &mut rand_pcg::Pcg64) {
     match r.gen_range(0..5) {
         0 => *w ^= 1 << r.gen_range(0..32),
         1 => *w = r.gen(),
-        2 => *w = w.wrapping_add(r.gen_range(1..5) * if r.gen() { 2 } else { u32::MAX - 1 }),
+        2 => {
+            let delta = 2 * r.gen_range(1..5u32);
+            *w = if r.gen() { w.wrapping_add(delta) } else { w.wrapping_sub(delta) };
+        }
         3 => *w = 0,
         // Colour bits of a palette value (accepted: the CPU and the GPU must agree on it).
         _ => *w ^= r.gen::<u32>() & 0x00FF_FFFF,
@@ -553,7 +576,9 @@ fn random_mutations_are_rejected_or_traced_alike() {
                     let c = cast_ray(&t.words, t.root, r, &options).expect("an accepted tree casts");
                     compared += 1;
                     let dt = (c.t - g.t).abs();
-                    if c.hit == g.hit() && (!c.hit || (c.node, c.child, c.scale) == (g.node, g.child, g.scale)) {
+                    if c.hit == g.hit()
+                        && (!c.hit || (c.node, c.child, c.scale) == (g.node, g.child, g.scale))
+                    {
                         same += 1;
                         assert!(dt <= 1e-5, "same voxel, |dt| = {dt}: {c:?} {g:?}");
                     } else if c.hit && g.hit() {

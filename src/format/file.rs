@@ -720,7 +720,10 @@ fn decode(src: &mut dyn ByteSource) -> R<(Octree, FileLayout)> {
     // the metadata and are checked against it before anything large is allocated.
     let meta_sec = need(tag::METADATA)?;
     if meta_sec.length > MAX_METADATA_BYTES {
-        return corrupt(format!("metadata section has {} bytes (at most {MAX_METADATA_BYTES})", meta_sec.length));
+        return corrupt(format!(
+            "metadata section has {} bytes (at most {MAX_METADATA_BYTES})",
+            meta_sec.length
+        ));
     }
     let meta_bytes = read_section(src, meta_sec)?;
     let meta: Metadata =
@@ -796,10 +799,8 @@ fn decode(src: &mut dyn ByteSource) -> R<(Octree, FileLayout)> {
         None => None,
         Some((base_sec, rec_sec)) => {
             let base = read_words(src, base_sec)?;
-            let mut records = zeroed(
-                (rec_sec.length / COMPACT_RECORD_BYTES as u64) as usize,
-                "section 'compact records'",
-            )?;
+            let mut records =
+                zeroed((rec_sec.length / COMPACT_RECORD_BYTES as u64) as usize, "section 'compact records'")?;
             read_exact_at(src, rec_sec.offset, records.as_flattened_mut(), "section 'compact records'")?;
             check_crc(rec_sec, records.as_flattened())?;
             if meta.compact_records != Some(records.len() as u64) {

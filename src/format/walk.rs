@@ -421,7 +421,8 @@ impl Octree {
         if n as usize >= words.len() {
             return Err(place("outside the words"));
         }
-        let ch = chain(words, n, ATTACH_SLOT_ATTRIB).map_err(|_| place("its page header leads outside the words"))?;
+        let ch = chain(words, n, ATTACH_SLOT_ATTRIB)
+            .map_err(|_| place("its page header leads outside the words"))?;
         let block =
             geoms.binary_search_by_key(&ch.block_start, |g| g.start).map_err(|_| place("no block here"))?;
         let g = &geoms[block];
