@@ -37,10 +37,19 @@ layout(std140, binding = 0) uniform Frame {
     uvec2 compact_records_addr; // compact record array address
     uint beam;                 // beam pass on (1) / off (0)
     uint contours;             // the octree has contours (1)
+    uint word_count;           // node words: every fetch is checked against the counts
+    uint compact_base_count;   // compact base entries
+    uint compact_record_count; // compact records
+    uint pad2;
 } frame;
 
 layout(buffer_reference, std430, buffer_reference_align = 4) readonly buffer Words { uint w[]; };
-uint esvo_word(uint i) { return Words(frame.words_addr.xy).w[i]; }
+// Set by a fetch outside the node words (which then reads 0): the ray ends as a miss.
+bool esvo_fault = false;
+uint esvo_word(uint i) {
+    if (i >= frame.word_count) { esvo_fault = true; return 0u; }
+    return Words(frame.words_addr.xy).w[i];
+}
 
 #include "ray.glsl"
 #include "hit.glsl"

@@ -59,6 +59,13 @@ pub struct FrameParams {
     pub beam: u32,
     /// The octree has contours (1): shading uses their normals.
     pub contours: u32,
+    /// Node words: every fetch is checked against this count (and the two below).
+    pub word_count: u32,
+    /// Entries of the compact base array.
+    pub compact_base_count: u32,
+    /// Records of the compact record array.
+    pub compact_record_count: u32,
+    pub pad2: u32,
 }
 
 /// A 64-bit device address as the `uvec2` (low, high) the shaders read.

@@ -68,8 +68,12 @@ pub const FRAME_BLOCK: BlockAbi = block!(FrameParams {
     compact_records_addr,
     beam,
     contours,
+    word_count,
+    compact_base_count,
+    compact_record_count,
+    pad2,
 });
-const TRACE_PUSH: BlockAbi = block!(TracePush { words_addr, root, ray_count });
+const TRACE_PUSH: BlockAbi = block!(TracePush { words_addr, root, ray_count, word_count, pad0 });
 const BIN_KEY_PUSH: BlockAbi = block!(BinKeyPush { ray_count, mode, dir_res, key_bits });
 const BIN_RADIX_PUSH: BlockAbi = block!(BinRadixPush { ray_count, shift, blocks, bins });
 const BIN_SCAN_PUSH: BlockAbi = block!(BinScanPush { count });
@@ -309,8 +313,8 @@ mod tests {
             }
             assert_eq!(end, b.size, "{}: members must fill the struct", b.rust_type);
         }
-        assert_eq!(FRAME_BLOCK.size, 192);
-        assert_eq!(Kernel::Trace.push_size(), 16);
+        assert_eq!(FRAME_BLOCK.size, 208);
+        assert_eq!(Kernel::Trace.push_size(), 24);
         assert_eq!(Kernel::RayTypes.push_size(), 32);
     }
 }

@@ -10,6 +10,10 @@ pub struct TracePush {
     /// Dword index of the root descriptor.
     pub root: u32,
     pub ray_count: u32,
+    /// Dwords in the node buffer: the kernel checks every fetch against it.
+    pub word_count: u32,
+    /// Rounds the block up to its std430 size (the `uvec2` aligns it to 8 bytes).
+    pub pad0: u32,
 }
 
 /// `glsl/bin_key.comp`.

@@ -58,7 +58,13 @@ impl ProfiledTracer {
             return Ok(());
         }
         let push =
-            TracePush { words_addr: address_words(scene.words_address()), root: scene.root(), ray_count };
+            TracePush {
+            words_addr: address_words(scene.words_address()),
+            root: scene.root(),
+            ray_count,
+            word_count: scene.bounds()[0],
+            pad0: 0,
+        };
         rec.dispatch_pass(
             "trace (profiled)",
             &self.kernel.pipeline,

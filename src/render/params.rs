@@ -67,13 +67,14 @@ mod tests {
         // std140: a vec3 is 16-aligned and the float after it fills its slot; uvec2 is
         // 8-aligned. The struct must have the offsets glslang gives `Frame`.
         use std::mem::{offset_of, size_of};
-        assert_eq!(size_of::<FrameParams>(), 192);
+        assert_eq!(size_of::<FrameParams>(), 13 * 16);
         assert_eq!(offset_of!(FrameParams, dir_sz), 12);
         assert_eq!(offset_of!(FrameParams, ground_colour), 7 * 16);
         assert_eq!(offset_of!(FrameParams, width), 8 * 16);
         assert_eq!(offset_of!(FrameParams, words_addr), 10 * 16);
         assert_eq!(offset_of!(FrameParams, compact_records_addr), 11 * 16);
         assert_eq!(offset_of!(FrameParams, contours), 11 * 16 + 12);
+        assert_eq!(offset_of!(FrameParams, word_count), 12 * 16);
         assert_eq!(address_words(0x1234_5678_9abc_def0), [0x9abc_def0, 0x1234_5678]);
     }
 }

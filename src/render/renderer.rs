@@ -338,6 +338,10 @@ impl Renderer {
         p.compact_records_addr = address_words(records);
         p.beam = u32::from(settings.beam);
         p.contours = u32::from(scene.has_contours());
+        let [words, base_entries, records, _] = scene.bounds();
+        p.word_count = words;
+        p.compact_base_count = base_entries;
+        p.compact_record_count = records;
         Ok(p)
     }
 

@@ -62,7 +62,13 @@ impl Tracer {
             return Ok(());
         }
         let push =
-            TracePush { words_addr: address_words(scene.words_address()), root: scene.root(), ray_count };
+            TracePush {
+            words_addr: address_words(scene.words_address()),
+            root: scene.root(),
+            ray_count,
+            word_count: scene.bounds()[0],
+            pad0: 0,
+        };
         rec.dispatch_pass(
             label,
             &self.kernel.pipeline,
