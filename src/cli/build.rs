@@ -4,6 +4,7 @@
 use anyhow::{bail, Context};
 use esvo::format::{self, AttributeMode, BuildOptions};
 use esvo::scene::{self, Scene};
+use esvo::voxelize::limits::{build_bytes_per_leaf, human_bytes, Limits, GIB};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -36,6 +37,69 @@ pub struct BuildArgs {
     /// Target node-area size of a block in dwords (the builder's default otherwise).
     #[arg(long, value_name = "N")]
     pub block_dwords: Option<u32>,
+    /// Refuse a model with more glTF nodes or .vox scene-graph nodes.
+    #[arg(long, value_name = "N", default_value_t = Limits::default().max_nodes)]
+    pub max_nodes: usize,
+    /// Refuse a model whose scene graph reaches more mesh/model instances or nodes.
+    #[arg(long, value_name = "N", default_value_t = Limits::default().max_instances)]
+    pub max_instances: usize,
+    /// Refuse a mesh with more triangles (all instances together).
+    #[arg(long, value_name = "N", default_value_t = Limits::default().max_triangles)]
+    pub max_triangles: usize,
+    /// Refuse a .vox model that places more voxels (all instances together).
+    #[arg(long, value_name = "N", default_value_t = Limits::default().max_voxels)]
+    pub max_voxels: usize,
+    /// Largest model file, or file it refers to, in GiB.
+    #[arg(long, value_name = "GIB", default_value_t = 4.0)]
+    pub max_file_size: f64,
+    /// Refuse a build whose estimated peak memory is larger, in GiB (default: the
+    /// machine's physical memory).
+    #[arg(long, value_name = "GIB")]
+    pub max_memory: Option<f64>,
+    /// Let a model's external files (glTF buffers and images, OBJ mtllib) lie outside its
+    /// folder; they must still be regular files within --max-file-size.
+    #[arg(long)]
+    pub allow_outside: bool,
+}
+
+/// Limits for untrusted input from the command line.
+fn limits(args: &BuildArgs) -> anyhow::Result<Limits> {
+    let gib = |flag: &str, v: f64| -> anyhow::Result<u64> {
+        if !(v.is_finite() && v > 0.0 && v < 1e9) {
+            bail!("{flag} {v} is out of range (a positive number of GiB)");
+        }
+        Ok((v * GIB as f64) as u64)
+    };
+    let defaults = Limits::default();
+    Ok(Limits {
+        max_nodes: args.max_nodes,
+        max_instances: args.max_instances,
+        max_triangles: args.max_triangles,
+        max_voxels: args.max_voxels,
+        max_file_bytes: gib("--max-file-size", args.max_file_size)?,
+        max_memory_bytes: match args.max_memory {
+            Some(v) => gib("--max-memory", v)?,
+            None => defaults.max_memory_bytes,
+        },
+        allow_outside: args.allow_outside,
+    })
+}
+
+/// Estimated leaves above which a build announces its size on stderr before it starts
+/// (a progress bar is only drawn on a terminal).
+const ANNOUNCE_LEAVES: f64 = 5e7;
+
+/// Refuse a build whose estimated memory is over the limit; announce a large one.
+fn check_size(what: &str, leaves: f64, per_leaf: u64, limits: &Limits) -> anyhow::Result<()> {
+    let needed = leaves * per_leaf as f64;
+    if needed > limits.max_memory_bytes as f64 {
+        let what = format!("{what} (about {leaves:.2e} voxels)");
+        bail!("{}", esvo::voxelize::limits::over_memory(&what, needed as u64, limits.max_memory_bytes));
+    }
+    if leaves > ANNOUNCE_LEAVES {
+        eprintln!("{what}: about {leaves:.2e} voxels, ~{} of memory", human_bytes(needed as u64));
+    }
+    Ok(())
 }
 
 fn is_mesh_path(input: &str) -> bool {
@@ -59,6 +123,11 @@ pub fn run(args: &BuildArgs) -> anyhow::Result<()> {
     let depth = args.depth.unwrap_or(entry.default_depth);
     let scene = scene::by_name(&args.input, depth)?;
     check_output(&args.output)?;
+    let leaves = entry.estimated_leaves(depth);
+    if !args.contours {
+        let what = format!("scene '{}' at depth {depth}", args.input);
+        check_size(&what, leaves, build_bytes_per_leaf(args.attributes), &limits(args)?)?;
+    }
 
     let options = build_options(args, scene.as_ref())?;
     if args.contours {
@@ -70,10 +139,13 @@ pub fn run(args: &BuildArgs) -> anyhow::Result<()> {
         let what = format!("scene '{}' with contours ({} triangles)", args.input, model.tris.len());
         return write_and_report(args, &octree, &what, t0, t0.elapsed());
     }
-    let bar = indicatif::ProgressBar::new_spinner();
+    // The estimate is the bar's length: each of the builder's two passes fills it once.
+    let bar = indicatif::ProgressBar::new(leaves.max(1.0) as u64);
     bar.set_style(
-        indicatif::ProgressStyle::with_template("{spinner} {msg} {human_pos} voxels ({per_sec}, {elapsed})")
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_spinner()),
+        indicatif::ProgressStyle::with_template(
+            "{msg} [{bar:30}] {human_pos}/~{human_len} voxels ({per_sec}, {elapsed}, eta {eta})",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
     bar.set_message(format!("building '{}' at depth {depth}", args.input));
     bar.enable_steady_tick(std::time::Duration::from_millis(120));
@@ -134,10 +206,11 @@ fn write_and_report(
 
 /// Mesh and voxel-model input through `esvo::voxelize`.
 mod mesh {
-    use super::{check_output, BuildArgs};
+    use super::{check_output, check_size, limits, BuildArgs};
     use anyhow::{bail, Context};
     use esvo::format::{self, BuildOptions};
     use esvo::format::{Cube, Octree};
+    use esvo::voxelize::limits::build_bytes_per_leaf;
     use esvo::voxelize::{self, contours::ContourOptions, Input, Mesh, VoxelizeOptions};
     use std::path::Path;
     use std::time::Instant;
@@ -161,6 +234,7 @@ mod mesh {
             depth,
             error_level: args.contour_error,
             progress: Some(bar.clone()),
+            limits: limits(args)?,
             ..Default::default()
         };
         let built = voxelize::build_contours(mesh, name, cube, &opts, args.attributes, args.block_dwords);
@@ -190,7 +264,8 @@ mod mesh {
         let spinner = indicatif::ProgressBar::new_spinner();
         spinner.set_message(format!("loading {}", args.input));
         spinner.enable_steady_tick(std::time::Duration::from_millis(120));
-        let loaded = voxelize::load(path);
+        let limits = limits(args)?;
+        let loaded = voxelize::load_with(path, &limits);
         spinner.finish_and_clear();
         let (octree, what) = match loaded? {
             Input::Mesh(mesh) => {
@@ -199,9 +274,7 @@ mod mesh {
                     bail!("--depth {depth} is out of range (1..={})", format::MAX_DEPTH);
                 }
                 if args.contours {
-                    let cube = mesh
-                        .world_cube()
-                        .ok_or_else(|| anyhow::anyhow!("{}: no triangles to build from", args.input))?;
+                    let cube = voxelize::mesh_cube(&mesh, path)?;
                     let octree = contours(args, &mesh, cube, depth, path)?;
                     let what = format!("{} triangles, with contours", mesh.tris.len());
                     return super::write_and_report(
@@ -219,7 +292,13 @@ mod mesh {
                     )
                     .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
                 );
-                let opts = VoxelizeOptions { depth, progress: Some(bar.clone()), ..Default::default() };
+                // The library refuses an oversized build; this announces a large one.
+                let cube = voxelize::mesh_cube(&mesh, path)?;
+                let leaves = voxelize::estimate_surface_leaves(&mesh, cube, depth);
+                let what = format!("{} at depth {depth}", args.input);
+                check_size(&what, leaves, build_bytes_per_leaf(args.attributes), &limits)?;
+                let opts =
+                    VoxelizeOptions { depth, progress: Some(bar.clone()), limits, ..Default::default() };
                 let built = voxelize::build_mesh(&mesh, path, &opts, args.attributes, args.block_dwords);
                 bar.finish_and_clear();
                 (built?, format!("{} triangles", mesh.tris.len()))

@@ -82,6 +82,21 @@ pub struct SceneEntry {
     /// Deepest depth accepted (dense test scenes grow as 8^depth).
     pub max_depth: u32,
     make: fn(u32) -> Box<dyn Scene>,
+    /// Leaves at a depth, estimated (within a small factor, from below) so that a build
+    /// can be sized before it starts.
+    leaves: fn(u32) -> f64,
+}
+
+impl SceneEntry {
+    /// Estimated number of leaves at `depth`.
+    pub fn estimated_leaves(&self, depth: u32) -> f64 {
+        (self.leaves)(depth)
+    }
+}
+
+/// Voxels per axis at a depth, squared: the scale of a surface's voxel count.
+fn area(depth: u32) -> f64 {
+    4f64.powi(depth as i32)
 }
 
 const ENTRIES: &[SceneEntry] = &[
@@ -91,6 +106,7 @@ const ENTRIES: &[SceneEntry] = &[
         default_depth: 10,
         max_depth: 16,
         make: |d| Box::new(scenes::DefaultScene::new(d)),
+        leaves: |d| 1.0 * area(d),
     },
     SceneEntry {
         name: "one-voxel",
@@ -98,6 +114,7 @@ const ENTRIES: &[SceneEntry] = &[
         default_depth: 3,
         max_depth: MAX_DEPTH,
         make: |d| Box::new(scenes::OneVoxel::new(d)),
+        leaves: |_| 1.0,
     },
     SceneEntry {
         name: "full-cube",
@@ -105,6 +122,7 @@ const ENTRIES: &[SceneEntry] = &[
         default_depth: 4,
         max_depth: 8,
         make: |d| Box::new(scenes::full_cube(d)),
+        leaves: |d| 8f64.powi(d as i32),
     },
     SceneEntry {
         name: "checkerboard",
@@ -112,6 +130,7 @@ const ENTRIES: &[SceneEntry] = &[
         default_depth: 4,
         max_depth: 8,
         make: |d| Box::new(scenes::checkerboard(d)),
+        leaves: |d| 8f64.powi(d as i32) / 2.0,
     },
     SceneEntry {
         name: "wall",
@@ -119,6 +138,7 @@ const ENTRIES: &[SceneEntry] = &[
         default_depth: 6,
         max_depth: MAX_DEPTH,
         make: |d| Box::new(scenes::wall(d)),
+        leaves: |d| area(d) / 4.0,
     },
     SceneEntry {
         name: "sphere",
@@ -126,6 +146,8 @@ const ENTRIES: &[SceneEntry] = &[
         default_depth: 8,
         max_depth: MAX_DEPTH,
         make: |d| Box::new(scenes::sphere(d)),
+        // Surface 4π·0.4² of the unit grid.
+        leaves: |d| 2.0 * area(d),
     },
     SceneEntry {
         name: "far-pointers",
@@ -134,6 +156,7 @@ const ENTRIES: &[SceneEntry] = &[
         default_depth: 8,
         max_depth: MAX_DEPTH,
         make: |d| Box::new(scenes::far_pointers(d)),
+        leaves: |d| (scenes::far_block_edge(d) as f64).powi(3) + 8.0,
     },
 ];
 

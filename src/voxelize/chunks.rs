@@ -30,13 +30,26 @@ pub struct VoxelizeOptions {
     pub structure_first: bool,
     /// Progress display (hidden by default).
     pub progress: Option<indicatif::ProgressBar>,
+    /// Bounds for untrusted input (the memory estimate of [`super::build_mesh`]).
+    pub limits: super::Limits,
 }
 
 impl Default for VoxelizeOptions {
     fn default() -> Self {
-        Self { depth: 8, chunk_log2: 7, threads: 0, structure_first: false, progress: None }
+        Self {
+            depth: 8,
+            chunk_log2: 7,
+            threads: 0,
+            structure_first: false,
+            progress: None,
+            limits: super::Limits::default(),
+        }
     }
 }
+
+/// Largest chunk side (log2): a chunk's occupancy bitmap is `8^chunk_log2` bits (16 MiB
+/// at 9), and up to `2 × threads` chunks are in flight.
+pub const MAX_CHUNK_LOG2: u32 = 9;
 
 /// A triangle in grid units (one voxel = 1) with its face data.
 #[derive(Clone, Copy, Debug)]
@@ -73,7 +86,7 @@ impl<'a> MeshVoxels<'a> {
     pub fn new(mesh: &'a Mesh, cube: Cube, options: &VoxelizeOptions) -> Self {
         let depth = options.depth;
         // At least 8 chunks per axis (when the depth allows) so both cores get work at small depths.
-        let shift = options.chunk_log2.min(depth.saturating_sub(3));
+        let shift = options.chunk_log2.min(MAX_CHUNK_LOG2).min(depth.saturating_sub(3));
         let scale = (1u64 << depth) as f64 / cube.size as f64;
         let origin = cube.origin.map(|o| o as f64);
         let grid: Vec<GridTri> = mesh.tris.iter().map(|t| grid_tri(t, origin, scale)).collect();

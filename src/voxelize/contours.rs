@@ -48,11 +48,13 @@ pub struct ContourOptions {
     pub threads: usize,
     /// Progress display (hidden by default): one step per parallel subtree.
     pub progress: Option<indicatif::ProgressBar>,
+    /// Bounds for untrusted input (the memory estimate of [`super::build_contours`]).
+    pub limits: super::Limits,
 }
 
 impl Default for ContourOptions {
     fn default() -> Self {
-        Self { depth: 10, error_level: 15.0, threads: 0, progress: None }
+        Self { depth: 10, error_level: 15.0, threads: 0, progress: None, limits: super::Limits::default() }
     }
 }
 
@@ -1018,7 +1020,7 @@ mod tests {
     }
 
     fn options(depth: u32, error_level: f32) -> ContourOptions {
-        ContourOptions { depth, error_level, threads: 2, progress: None }
+        ContourOptions { depth, error_level, threads: 2, progress: None, ..Default::default() }
     }
 
     /// Is `b` strictly inside `a`?

@@ -2,17 +2,24 @@
 //!
 //! Every node of the default scene (or of the first scene; with no scene at all, every
 //! node that is nobody's child) is visited with its world matrix, and every primitive of
-//! every mesh instance is added. Triangle lists, strips and fans, indexed or not, become
+//! every mesh instance is added. The walk is iterative and the node graph must be a
+//! forest (a node with two parents is an error, so instancing cannot explode); node,
+//! instance and triangle counts are bounded by [`Limits`]. Buffers and images are read
+//! through [`Resources`]: data URIs, the GLB blob, or files confined to the model's
+//! folder (see [`super::resource`]); a GLB's lengths are checked against the file first. Triangle lists, strips and fans, indexed or not, become
 //! triangles; points and lines are skipped with a warning.
 //!
 //! Bad data: accessor types the specification forbids, missing or out-of-bounds buffer
-//! data, out-of-range indices, cyclic node hierarchies and out-of-range material indices
+//! data, out-of-range indices, cyclic or shared node hierarchies, out-of-range material indices
 //! are errors (one line, naming the file). Non-finite data are skipped with a warning:
 //! triangles with a NaN or infinite world position; NaN/infinite normals (the face normal
 //! is used), UVs and colours (treated as absent). Undecodable or unusual image formats
 //! drop the texture with a warning. A panic inside the glTF crate is turned into an error.
+//! Only glTF 2.0 is read (a 1.x file says so).
 
+use super::limits::{self, Limits};
 use super::mesh::{Material, Mesh, Tri};
+use super::resource::{printable, read_regular, Resources};
 use super::texture::{Texture, Wrap};
 use super::VoxelizeError;
 use gltf::accessor::{DataType, Dimensions};
@@ -20,30 +27,89 @@ use gltf::mesh::Mode;
 use std::path::Path;
 use std::sync::Arc;
 
-/// Load a glTF file as triangles in world space.
+/// Load a glTF file as triangles in world space, under the default [`Limits`].
 pub fn load(path: &Path) -> Result<Mesh, VoxelizeError> {
-    let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| load_inner(path)));
+    load_with(path, &Limits::default())
+}
+
+/// Load a glTF file under `limits`: the file and its external buffers and images are
+/// read through [`Resources`] (confined, regular files, size-capped); node, instance and
+/// triangle counts are bounded.
+pub fn load_with(path: &Path, limits: &Limits) -> Result<Mesh, VoxelizeError> {
+    let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| load_inner(path, limits)));
     match r {
         Ok(r) => r,
         Err(_) => Err(VoxelizeError::input(path, "malformed glTF (the reader failed internally)")),
     }
 }
 
-fn load_inner(path: &Path) -> Result<Mesh, VoxelizeError> {
+/// GLB header and chunk lengths checked against the bytes actually read.
+fn check_glb(bytes: &[u8]) -> Result<(), String> {
+    let word = |at: usize| bytes.get(at..at + 4).map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]));
+    let (Some(version), Some(length)) = (word(4), word(8)) else {
+        return Err("GLB header truncated".into());
+    };
+    if version != 2 {
+        return Err(format!("GLB version {version} is not supported, only glTF 2.0"));
+    }
+    if length as usize != bytes.len() {
+        return Err(format!("GLB header says {length} bytes, the file has {}", bytes.len()));
+    }
+    let mut at = 12usize;
+    while at < bytes.len() {
+        let Some(chunk) = word(at) else { return Err(format!("GLB chunk header at byte {at} truncated")) };
+        let room = bytes.len() - at - 8.min(bytes.len() - at);
+        if chunk as usize > room || word(at + 4).is_none() {
+            return Err(format!("GLB chunk at byte {at} claims {chunk} bytes, only {room} follow"));
+        }
+        at += 8 + chunk as usize;
+    }
+    Ok(())
+}
+
+/// The `asset.version` of a glTF JSON or GLB file, when it can be read at all.
+fn declared_version(bytes: &[u8]) -> Option<String> {
+    let json = if bytes.starts_with(b"glTF") {
+        let len = u32::from_le_bytes(bytes.get(12..16)?.try_into().ok()?) as usize;
+        bytes.get(20..20 + len)?
+    } else {
+        bytes
+    };
+    let v: serde_json::Value = serde_json::from_slice(json).ok()?;
+    let version = v.get("asset")?.get("version")?;
+    Some(version.as_str().map(str::to_string).unwrap_or_else(|| version.to_string()))
+}
+
+fn unsupported_version(v: &str) -> Option<String> {
+    (!v.starts_with("2.")).then(|| format!("glTF {} is not supported, only 2.0", printable(v)))
+}
+
+fn load_inner(path: &Path, limits: &Limits) -> Result<Mesh, VoxelizeError> {
     let err = |msg: String| VoxelizeError::input(path, msg);
-    let (doc, buffers, images) = gltf::import(path).map_err(|e| {
-        let what = match &e {
-            gltf::Error::Io(_) => {
-                missing_files(path).map(|m| format!("cannot read {m}: ")).unwrap_or_default()
-            }
-            _ => String::new(),
-        };
+    let bytes = read_regular(path, limits.max_file_bytes).map_err(err)?;
+    if bytes.starts_with(b"glTF") {
+        check_glb(&bytes).map_err(err)?;
+    }
+    let gltf::Gltf { document: doc, blob } = gltf::Gltf::from_slice(&bytes).map_err(|e| {
+        if let Some(msg) = declared_version(&bytes).as_deref().and_then(unsupported_version) {
+            return err(msg);
+        }
         let msg = e.to_string().replace('\n', " ");
-        err(format!("glTF: {what}{}", msg.trim().trim_end_matches(';')))
+        err(format!("glTF: {}", msg.trim().trim_end_matches(';')))
     })?;
+    if let Some(msg) = unsupported_version(&doc.as_json().asset.version) {
+        return Err(err(msg));
+    }
+    drop(bytes);
+    if doc.nodes().len() > limits.max_nodes {
+        return Err(err(limits::over("nodes", limits.max_nodes, "--max-nodes")));
+    }
+    let resources = Resources::new(path, limits).map_err(err)?;
+    let buffers = load_buffers(&doc, blob, &resources).map_err(err)?;
 
     let mut materials: Vec<Material> = Vec::new();
     let mut textures: Vec<Option<Arc<Texture>>> = vec![None; doc.textures().len()];
+    let mut images: Vec<Option<Option<image::DynamicImage>>> = vec![None; doc.images().len()];
     for m in doc.materials() {
         let pbr = m.pbr_metallic_roughness();
         let mut base = pbr.base_color_factor();
@@ -61,7 +127,14 @@ fn load_inner(path: &Path) -> Result<Mesh, VoxelizeError> {
                 let slot =
                     textures.get_mut(t.index()).ok_or_else(|| err("texture index out of range".into()))?;
                 if slot.is_none() {
-                    *slot = convert_texture(path, &t, &images).map(Arc::new);
+                    let src = t.source().index();
+                    let img =
+                        images.get_mut(src).ok_or_else(|| err(format!("image {src} does not exist")))?;
+                    if img.is_none() {
+                        *img = Some(decode_image(path, &t.source(), &buffers, &resources).map_err(err)?);
+                    }
+                    let img = img.as_ref().and_then(Option::as_ref);
+                    *slot = img.map(|img| Arc::new(convert_texture(img, &t)));
                 }
                 slot.clone()
             }
@@ -72,27 +145,10 @@ fn load_inner(path: &Path) -> Result<Mesh, VoxelizeError> {
     let default_material = materials.len() as u32;
     materials.push(Material::default());
 
-    // Roots: the scene's nodes, or every node without a parent.
-    let roots: Vec<gltf::Node> = match doc.default_scene().or_else(|| doc.scenes().next()) {
-        Some(s) => s.nodes().collect(),
-        None => {
-            let mut is_child = vec![false; doc.nodes().len()];
-            for n in doc.nodes() {
-                for c in n.children() {
-                    if let Some(f) = is_child.get_mut(c.index()) {
-                        *f = true;
-                    }
-                }
-            }
-            doc.nodes().filter(|n| !is_child[n.index()]).collect()
-        }
-    };
-
-    let mut ctx = Ctx { path, buffers: &buffers, tris: Vec::new(), skipped_nonfinite: 0, default_material };
-    let mut on_path = vec![false; doc.nodes().len()];
-    for root in roots {
-        visit(&mut ctx, &root, &IDENTITY, &mut on_path)?;
-    }
+    let roots = scene_roots(&doc).map_err(err)?;
+    let mut ctx =
+        Ctx { path, buffers: &buffers, tris: Vec::new(), skipped_nonfinite: 0, default_material, limits };
+    walk(&mut ctx, &doc, &roots)?;
     if ctx.skipped_nonfinite > 0 {
         log::warn!(
             "{}: skipped {} triangles with NaN or infinite world positions",
@@ -104,24 +160,121 @@ fn load_inner(path: &Path) -> Result<Mesh, VoxelizeError> {
     Ok(Mesh { tris, materials })
 }
 
-/// External buffer and image files a `.gltf` names that do not exist (for the message).
-fn missing_files(path: &Path) -> Option<String> {
-    let g = gltf::Gltf::open(path).ok()?;
-    let dir = path.parent().unwrap_or(Path::new("."));
-    let mut uris: Vec<String> = Vec::new();
-    for b in g.buffers() {
-        if let gltf::buffer::Source::Uri(u) = b.source() {
-            uris.push(u.to_string());
+/// Every buffer's bytes: the GLB blob, a data URI, or an external file read through
+/// `resources`; each at least as long as the buffer's declared `byteLength`.
+fn load_buffers(
+    doc: &gltf::Document,
+    mut blob: Option<Vec<u8>>,
+    resources: &Resources,
+) -> Result<Vec<gltf::buffer::Data>, String> {
+    let mut out = Vec::with_capacity(doc.buffers().len());
+    for b in doc.buffers() {
+        let i = b.index();
+        let mut data = match b.source() {
+            gltf::buffer::Source::Uri(uri) if !uri.starts_with("data:") => {
+                resources.read_uri(uri).map_err(|e| format!("buffer {i}: {e}"))?
+            }
+            source => {
+                gltf::buffer::Data::from_source_and_blob(source, None, &mut blob)
+                    .map_err(|e| format!("buffer {i}: {e}"))?
+                    .0
+            }
+        };
+        if data.len() < b.length() {
+            return Err(format!("buffer {i} has {} bytes, {} declared", data.len(), b.length()));
+        }
+        // Accessor reads expect 4-byte aligned buffer ends, as the glTF importer pads them.
+        data.resize(data.len().next_multiple_of(4), 0);
+        out.push(gltf::buffer::Data(data));
+    }
+    Ok(out)
+}
+
+/// An image decoded (format guessed from the content). An image that is missing or
+/// cannot be decoded is `None` with a warning (the texture is dropped, the geometry
+/// still loads); one the file policy refuses is an error.
+fn decode_image(
+    path: &Path,
+    img: &gltf::Image,
+    buffers: &[gltf::buffer::Data],
+    resources: &Resources,
+) -> Result<Option<image::DynamicImage>, String> {
+    let i = img.index();
+    let encoded: Result<std::borrow::Cow<[u8]>, String> = match img.source() {
+        gltf::image::Source::Uri { uri, .. } if uri.starts_with("data:") => {
+            gltf::buffer::Data::from_source(gltf::buffer::Source::Uri(uri), None)
+                .map(|d| d.0.into())
+                .map_err(|e| e.to_string())
+        }
+        gltf::image::Source::Uri { uri, .. } => match resources.read_uri(uri) {
+            Ok(b) => Ok(b.into()),
+            Err(e) if e.missing => Err(e.msg),
+            Err(e) => return Err(format!("image {i}: {e}")),
+        },
+        gltf::image::Source::View { view, .. } => buffers
+            .get(view.buffer().index())
+            .and_then(|b| b.0.get(view.offset()..view.offset().checked_add(view.length())?))
+            .map(Into::into)
+            .ok_or_else(|| "buffer view outside its buffer".to_string()),
+    };
+    let decoded = encoded.and_then(|bytes| image::load_from_memory(&bytes).map_err(|e| e.to_string()));
+    Ok(match decoded {
+        Ok(d) => Some(d),
+        Err(e) => {
+            log::warn!("{}: image {i}: {}; texture ignored", path.display(), e.replace('\n', " "));
+            None
+        }
+    })
+}
+
+/// The nodes to walk: the default scene's (or the first scene's), or with no scene every
+/// node that is nobody's child. The hierarchy must be a forest (glTF §3.5.3): a node
+/// with two parents, listed twice, or a root that is somebody's child is an error, so
+/// the walk visits each node at most once and no instancing can multiply.
+fn scene_roots(doc: &gltf::Document) -> Result<Vec<usize>, String> {
+    let n = doc.nodes().len();
+    let mut parent: Vec<Option<usize>> = vec![None; n];
+    for node in doc.nodes() {
+        for c in node.children() {
+            let ci = c.index();
+            let slot = parent
+                .get_mut(ci)
+                .ok_or_else(|| format!("node {} names missing child {ci}", node.index()))?;
+            match *slot {
+                Some(p) if p == node.index() => {
+                    return Err(format!("node {ci} is listed twice as a child of node {p}"));
+                }
+                Some(p) => {
+                    return Err(format!(
+                        "node {ci} has two parents (nodes {p} and {}): glTF node hierarchies must be trees",
+                        node.index()
+                    ));
+                }
+                None => *slot = Some(node.index()),
+            }
         }
     }
-    for i in g.images() {
-        if let gltf::image::Source::Uri { uri, .. } = i.source() {
-            uris.push(uri.to_string());
+    let roots: Vec<usize> = match doc.default_scene().or_else(|| doc.scenes().next()) {
+        Some(s) => s.nodes().map(|n| n.index()).collect(),
+        None => (0..n).filter(|&i| parent[i].is_none()).collect(),
+    };
+    let mut seen = vec![false; n];
+    for &r in &roots {
+        match (parent.get(r), seen.get(r)) {
+            (Some(Some(p)), _) if *p == r => {
+                return Err(format!("node {r} is its own child (cyclic node hierarchy)"))
+            }
+            (Some(Some(p)), _) => {
+                return Err(format!(
+                    "scene root node {r} is a child of node {p} (cyclic or shared node hierarchy)"
+                ))
+            }
+            (_, Some(true)) => return Err(format!("node {r} is listed twice in the scene")),
+            (None, _) => return Err(format!("scene names missing node {r}")),
+            _ => seen[r] = true,
         }
     }
-    let missing: Vec<String> =
-        uris.into_iter().filter(|u| !u.starts_with("data:") && !dir.join(u).exists()).collect();
-    (!missing.is_empty()).then(|| missing.join(", "))
+    Ok(roots)
 }
 
 type Mat4 = [[f64; 4]; 4];
@@ -176,36 +329,44 @@ struct Ctx<'a> {
     tris: Vec<Tri>,
     skipped_nonfinite: usize,
     default_material: u32,
+    limits: &'a Limits,
 }
 
-fn visit(
-    ctx: &mut Ctx,
-    node: &gltf::Node,
-    parent: &Mat4,
-    on_path: &mut Vec<bool>,
-) -> Result<(), VoxelizeError> {
-    let i = node.index();
-    if on_path.get(i).copied().unwrap_or(true) {
-        return Err(VoxelizeError::input(
-            ctx.path,
-            format!("node {i} is its own ancestor (cyclic node hierarchy)"),
-        ));
-    }
-    on_path[i] = true;
-    let local = node.transform().matrix().map(|c| c.map(|v| v as f64));
-    let world = mul(parent, &local);
-    if world.iter().flatten().any(|v| !v.is_finite()) {
-        return Err(VoxelizeError::input(ctx.path, format!("node {i} has a non-finite transform")));
-    }
-    if let Some(mesh) = node.mesh() {
-        for prim in mesh.primitives() {
-            add_primitive(ctx, &world, mesh.index(), &prim)?;
+/// Depth-first over the forest below `roots` with an explicit stack (a node chain as deep
+/// as the file is long cannot overflow the thread's stack), in the order a recursive
+/// pre-order walk would visit, so triangles keep their file order.
+fn walk(ctx: &mut Ctx, doc: &gltf::Document, roots: &[usize]) -> Result<(), VoxelizeError> {
+    let nodes: Vec<gltf::Node> = doc.nodes().collect();
+    let mut visited = vec![false; nodes.len()];
+    let mut instances = 0usize;
+    let mut stack: Vec<(usize, Mat4)> = roots.iter().rev().map(|&r| (r, IDENTITY)).collect();
+    while let Some((i, parent)) = stack.pop() {
+        let node = &nodes[i];
+        // Unreachable for a forest; a guard should the checks above ever miss a case.
+        if std::mem::replace(&mut visited[i], true) {
+            return Err(VoxelizeError::input(
+                ctx.path,
+                format!("node {i} is reached twice (cyclic node hierarchy)"),
+            ));
         }
+        let local = node.transform().matrix().map(|c| c.map(|v| v as f64));
+        let world = mul(&parent, &local);
+        if world.iter().flatten().any(|v| !v.is_finite()) {
+            return Err(VoxelizeError::input(ctx.path, format!("node {i} has a non-finite transform")));
+        }
+        if let Some(mesh) = node.mesh() {
+            instances += 1;
+            if instances > ctx.limits.max_instances {
+                let msg = limits::over("mesh instances", ctx.limits.max_instances, "--max-instances");
+                return Err(VoxelizeError::input(ctx.path, msg));
+            }
+            for prim in mesh.primitives() {
+                add_primitive(ctx, &world, mesh.index(), &prim)?;
+            }
+        }
+        let children: Vec<usize> = node.children().map(|c| c.index()).collect();
+        stack.extend(children.into_iter().rev().map(|c| (c, world)));
     }
-    for child in node.children() {
-        visit(ctx, &child, &world, on_path)?;
-    }
-    on_path[i] = false;
     Ok(())
 }
 
@@ -323,6 +484,20 @@ fn add_primitive(
     };
 
     let corners = assemble(mode, &indices);
+    if ctx.tris.len().saturating_add(corners.len()) > ctx.limits.max_triangles {
+        return Err(VoxelizeError::input(
+            path,
+            limits::over("triangles", ctx.limits.max_triangles, "--max-triangles"),
+        ));
+    }
+    let needed = (ctx.tris.len() + corners.len()) as u64 * std::mem::size_of::<Tri>() as u64;
+    if needed > ctx.limits.max_memory_bytes {
+        let what = format!("{} triangles", ctx.tris.len() + corners.len());
+        return Err(VoxelizeError::input(
+            path,
+            limits::over_memory(&what, needed, ctx.limits.max_memory_bytes),
+        ));
+    }
     let finite3 = |v: [f32; 3]| v.iter().all(|x| x.is_finite());
     let world_pos: Vec<Option<[f32; 3]>> = positions
         .iter()
@@ -398,56 +573,24 @@ pub fn assemble(mode: Mode, idx: &[u32]) -> Vec<[u32; 3]> {
     }
 }
 
-fn convert_texture(path: &Path, t: &gltf::Texture, images: &[gltf::image::Data]) -> Option<Texture> {
-    use gltf::image::Format;
-    let src = t.source().index();
-    let Some(img) = images.get(src) else {
-        log::warn!("{}: image {src} missing, texture ignored", path.display());
-        return None;
-    };
-    let (ch, bytes) = match img.format {
-        Format::R8 => (1, 1),
-        Format::R8G8 => (2, 1),
-        Format::R8G8B8 => (3, 1),
-        Format::R8G8B8A8 => (4, 1),
-        Format::R16 => (1, 2),
-        Format::R16G16 => (2, 2),
-        Format::R16G16B16 => (3, 2),
-        Format::R16G16B16A16 => (4, 2),
-        f => {
-            log::warn!("{}: image {src} has format {f:?}, texture ignored", path.display());
-            return None;
-        }
-    };
-    let (w, h) = (img.width as usize, img.height as usize);
-    if w == 0 || h == 0 || img.pixels.len() != w * h * ch * bytes {
-        log::warn!("{}: image {src} has inconsistent size, texture ignored", path.display());
-        return None;
-    }
-    // 16-bit channels keep their high byte (little-endian storage in gltf's decoder).
-    let get = |px: &[u8], c: usize| px[c * bytes + bytes - 1];
-    let texels = img
-        .pixels
-        .chunks_exact(ch * bytes)
-        .map(|px| match ch {
-            1 => [get(px, 0), get(px, 0), get(px, 0), 255],
-            2 => [get(px, 0), get(px, 0), get(px, 0), get(px, 1)],
-            3 => [get(px, 0), get(px, 1), get(px, 2), 255],
-            _ => [get(px, 0), get(px, 1), get(px, 2), get(px, 3)],
-        })
-        .collect();
+/// An image as a texture with the sampler of `t`: RGBA8 (grey replicated, missing alpha
+/// opaque, 16-bit channels rounded to 8 bits), RGB left sRGB-encoded.
+fn convert_texture(img: &image::DynamicImage, t: &gltf::Texture) -> Texture {
+    let rgba = img.to_rgba8();
+    let (w, h) = rgba.dimensions();
+    let texels = rgba.pixels().map(|p| p.0).collect();
     let s = t.sampler();
     let wrap = |m: gltf::texture::WrappingMode| match m {
         gltf::texture::WrappingMode::ClampToEdge => Wrap::Clamp,
         gltf::texture::WrappingMode::MirroredRepeat => Wrap::Mirror,
         gltf::texture::WrappingMode::Repeat => Wrap::Repeat,
     };
-    Some(Texture {
-        width: w as u32,
-        height: h as u32,
+    Texture {
+        width: w,
+        height: h,
         texels,
         wrap_s: wrap(s.wrap_s()),
         wrap_t: wrap(s.wrap_t()),
         nearest: s.mag_filter() == Some(gltf::texture::MagFilter::Nearest),
-    })
+    }
 }

@@ -5,15 +5,34 @@
 //! Faces with fewer than 3 corners (points, line segments) are skipped with a warning.
 //! Bad data: a malformed number or an index of zero or out of range is an error naming
 //! the file and line; faces with NaN/infinite corners are skipped with a warning; an
-//! unknown material name or a missing MTL file falls back to white with a warning.
+//! unknown material name or a missing MTL file falls back to white with a warning. An MTL
+//! file outside the model's folder, or not a regular file, is refused the same way
+//! ([`super::resource`]); the triangle count is bounded by [`Limits`]. A UTF-8 byte-order
+//! mark at the start is skipped.
 
+use super::limits::{self, Limits};
 use super::mesh::{Material, Mesh, Tri};
+use super::resource::{read_regular, Resources};
 use super::VoxelizeError;
 use std::collections::HashMap;
 use std::path::Path;
 
+/// Load an OBJ file under the default [`Limits`].
 pub fn load(path: &Path) -> Result<Mesh, VoxelizeError> {
-    let text = std::fs::read_to_string(path).map_err(|e| VoxelizeError::input(path, e.to_string()))?;
+    load_with(path, &Limits::default())
+}
+
+/// Load an OBJ file under `limits`.
+pub fn load_with(path: &Path, limits: &Limits) -> Result<Mesh, VoxelizeError> {
+    let bytes = read_regular(path, limits.max_file_bytes).map_err(|e| VoxelizeError::input(path, e))?;
+    let text = String::from_utf8(bytes).map_err(|e| {
+        VoxelizeError::input(
+            path,
+            format!("not UTF-8 text (invalid byte at offset {})", e.utf8_error().valid_up_to()),
+        )
+    })?;
+    let text = text.strip_prefix('\u{feff}').unwrap_or(&text);
+    let resources = Resources::new(path, limits).map_err(|e| VoxelizeError::input(path, e))?;
     let err = |line: usize, msg: &str| VoxelizeError::input(path, format!("line {line}: {msg}"));
     let mut pos: Vec<[f32; 3]> = Vec::new();
     let mut col: Vec<[f32; 4]> = Vec::new();
@@ -70,6 +89,10 @@ pub fn load(path: &Path) -> Result<Mesh, VoxelizeError> {
                     lines += 1;
                     continue;
                 }
+                if tris.len() + corners.len() - 2 > limits.max_triangles {
+                    let msg = limits::over("triangles", limits.max_triangles, "--max-triangles");
+                    return Err(VoxelizeError::input(path, msg));
+                }
                 for k in 1..corners.len() - 1 {
                     let ids = [corners[0], corners[k], corners[k + 1]];
                     let p = ids.map(|(v, _)| pos[v]);
@@ -91,10 +114,21 @@ pub fn load(path: &Path) -> Result<Mesh, VoxelizeError> {
             }
             "mtllib" => {
                 let name = line[tag.len()..].trim();
-                let mtl = path.parent().unwrap_or(Path::new(".")).join(name);
-                match std::fs::read_to_string(&mtl) {
-                    Ok(t) => parse_mtl(&t, &mut materials, &mut by_name, &mut warned_maps, path),
-                    Err(e) => log::warn!("{}: material library {name}: {e}; using white", path.display()),
+                match resources.read_path(name) {
+                    Ok(t) => {
+                        let t = String::from_utf8_lossy(&t);
+                        parse_mtl(
+                            t.strip_prefix('\u{feff}').unwrap_or(&t),
+                            &mut materials,
+                            &mut by_name,
+                            &mut warned_maps,
+                            path,
+                        )
+                    }
+                    Err(e) if e.missing => {
+                        log::warn!("{}: material library {e}; using white", path.display())
+                    }
+                    Err(e) => return Err(VoxelizeError::input(path, format!("material library {e}"))),
                 }
             }
             "usemtl" => {
