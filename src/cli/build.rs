@@ -87,7 +87,7 @@ fn limits(args: &BuildArgs) -> anyhow::Result<Limits> {
 
 /// Estimated leaves above which a build announces its size on stderr before it starts
 /// (a progress bar is only drawn on a terminal).
-const ANNOUNCE_LEAVES: f64 = 5e7;
+const ANNOUNCE_LEAVES: f64 = 1e7;
 
 /// Refuse a build whose estimated memory is over the limit; announce a large one.
 fn check_size(what: &str, leaves: f64, per_leaf: u64, limits: &Limits) -> anyhow::Result<()> {

@@ -106,7 +106,7 @@ const ENTRIES: &[SceneEntry] = &[
         default_depth: 10,
         max_depth: 16,
         make: |d| Box::new(scenes::DefaultScene::new(d)),
-        leaves: |d| 1.0 * area(d),
+        leaves: |d| 1.5 * area(d),
     },
     SceneEntry {
         name: "one-voxel",

@@ -51,10 +51,12 @@ pub fn default_memory_limit() -> u64 {
     total.filter(|&b| b > 0).unwrap_or(16 * GIB)
 }
 
-/// A byte count for a message: "3.2 GiB", "512 MiB", "700 bytes".
+/// A byte count for a message: "2.0 TiB", "3.2 GiB", "512 MiB", "700 bytes".
 pub fn human_bytes(bytes: u64) -> String {
     let b = bytes as f64;
-    if b >= GIB as f64 {
+    if b >= (GIB << 10) as f64 {
+        format!("{:.1} TiB", b / (GIB << 10) as f64)
+    } else if b >= GIB as f64 {
         format!("{:.1} GiB", b / GIB as f64)
     } else if b >= (1u64 << 20) as f64 {
         format!("{:.0} MiB", b / (1u64 << 20) as f64)

@@ -58,6 +58,13 @@ pub fn load_with(path: &Path, limits: &Limits) -> Result<Mesh, VoxelizeError> {
                 if v.len() < 3 {
                     return Err(err(ln, "a vertex needs 3 coordinates"));
                 }
+                // Position and colour: 28 bytes for as few as 8 bytes of text.
+                if (pos.len() as u64 + 1) * 28 > limits.max_memory_bytes {
+                    let what = format!("{} vertices", pos.len() + 1);
+                    let msg =
+                        limits::over_memory(&what, (pos.len() as u64 + 1) * 28, limits.max_memory_bytes);
+                    return Err(VoxelizeError::input(path, msg));
+                }
                 pos.push([v[0], v[1], v[2]]);
                 col.push(if v.len() >= 6 { [v[3], v[4], v[5], 1.0] } else { [1.0; 4] });
             }
