@@ -75,14 +75,9 @@ fn models(names: &[String]) -> Vec<Model> {
 
 /// A camera in front of the model (+z), slightly raised, filling most of the frame.
 fn front_camera(cube: Cube) -> Camera {
-    let c = cube.origin.map(|o| o + 0.5 * cube.size);
+    let c = glam::Vec3::from(cube.origin) + glam::Vec3::splat(0.5 * cube.size);
     let s = cube.size;
-    Camera {
-        eye: [c[0] + 0.35 * s, c[1] + 0.25 * s, c[2] + 1.25 * s],
-        target: c,
-        up: [0.0, 1.0, 0.0],
-        fov_deg: 45.0,
-    }
+    Camera { fov_deg: 45.0, ..Camera::new(c + glam::Vec3::new(0.35, 0.25, 1.25) * s, c) }
 }
 
 /// The two kinds of build compared.
@@ -117,7 +112,7 @@ fn contoured(m: &Model, depth: u32) -> Octree {
 }
 
 fn render(o: &Octree, camera: Camera, w: u32, h: u32) -> RenderOutput {
-    let mut settings = FrameSettings::new(camera.into());
+    let mut settings = FrameSettings::new(camera);
     settings.lighting.ao_rays = 0;
     render_cpu(o, &settings, w, h).expect("render")
 }

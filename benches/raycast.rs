@@ -143,7 +143,13 @@ fn main() {
         };
         let cam = scene.camera();
         let to_oct = |p: [f32; 3]| cube.to_octree(p).map(|v| v as f64);
-        (octree.words, octree.root, to_oct(cam.eye), to_oct(cam.target), cam.fov_deg as f64)
+        (
+            octree.words,
+            octree.root,
+            to_oct(cam.eye.to_array()),
+            to_oct(cam.target.to_array()),
+            cam.fov_deg as f64,
+        )
     };
     let build_s = t0.elapsed().as_secs_f64();
     let rays = camera_rays(eye, target, fov, args.width, args.height);

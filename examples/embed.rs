@@ -10,7 +10,7 @@
 use esvo::format::{build, BuildOptions};
 use esvo::gpu::ash::{self, vk};
 use esvo::gpu::{BorrowedDevice, ContextOptions, GpuContext, OptionalFeatures, Recorder};
-use esvo::render::{Camera, FrameSettings, GpuScene, RenderTarget, Renderer};
+use esvo::render::{FrameSettings, GpuScene, RenderTarget, Renderer};
 use std::ffi::{c_void, CStr};
 use std::sync::Mutex;
 
@@ -181,13 +181,7 @@ pub fn run_host(width: u32, height: u32, validation: bool) -> HostFrame {
             .expect("build");
         let scene = GpuScene::upload(&ctx, &octree).expect("upload");
         let mut renderer = Renderer::new(&ctx, &scene, width, height, 4).expect("renderer");
-        let cam = source.camera();
-        let settings = FrameSettings::new(Camera {
-            eye: cam.eye.into(),
-            target: cam.target.into(),
-            up: cam.up.into(),
-            fov_deg: cam.fov_deg,
-        });
+        let settings = FrameSettings::new(source.camera());
 
         // ---- Record: host barrier, esvo's frame, host barrier, host copy. ----
         // SAFETY: fresh command buffer.

@@ -9,7 +9,7 @@ mod embed;
 mod gpu_common;
 
 use esvo::format::{build, BuildOptions};
-use esvo::render::{render_to_rgba8, Camera, FrameSettings, GpuScene};
+use esvo::render::{render_to_rgba8, FrameSettings, GpuScene};
 
 #[test]
 fn host_device_host_command_buffer_host_image() {
@@ -26,13 +26,7 @@ fn host_device_host_command_buffer_host_image() {
     let octree =
         build(source.as_ref(), &BuildOptions { cube: source.cube(), ..Default::default() }).expect("build");
     let scene = GpuScene::upload(&ctx, &octree).expect("upload");
-    let cam = source.camera();
-    let settings = FrameSettings::new(Camera {
-        eye: cam.eye.into(),
-        target: cam.target.into(),
-        up: cam.up.into(),
-        fov_deg: cam.fov_deg,
-    });
+    let settings = FrameSettings::new(source.camera());
     let own = render_to_rgba8(&ctx, &scene, &settings, w, h).expect("render");
     assert_eq!(own.rgba, frame.rgba, "host image differs from the standalone render");
     let distinct: std::collections::HashSet<_> =

@@ -34,7 +34,7 @@ fn every_mode_keeps_every_hit_and_the_report_validates() {
         modes: BinningMode::ALL.to_vec(),
         dir_res: 8,
         camera_set: "orbit:2".into(),
-        cameras: camera_set("orbit:2", &esvo::render::Camera::from(cam)).expect("cameras"),
+        cameras: camera_set("orbit:2", &cam).expect("cameras"),
         repetitions: 1,
         sun_dir: glam::Vec3::new(0.45, 0.8, 0.35).normalize(),
         seed: 1,

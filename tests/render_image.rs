@@ -94,7 +94,7 @@ fn check_build(
     let gpu_scene = GpuScene::upload(ctx, &octree).expect("upload");
     let (w, h) = (48, 36);
     for &mode in modes {
-        let mut settings = FrameSettings::new(esvo::render::Camera::from(scene.camera()));
+        let mut settings = FrameSettings::new(scene.camera());
         settings.shading = mode;
         // The CPU twin traces the plain primary rays.
         settings.beam = false;
@@ -164,7 +164,9 @@ fn default_scene_matches_the_reference_png() {
     let ctx = gpu_common::context();
     let (octree, cam) = render_common::build_scene("default", 8);
     let scene = GpuScene::upload(&ctx, &octree).expect("upload");
-    let settings = FrameSettings::new(esvo::render::Camera::from(cam));
+    let mut settings = FrameSettings::new(cam);
+    // The reference shows the plain primary rays (the beam pre-pass is checked below).
+    settings.beam = false;
     let (w, h) = (160, 120);
     let out = render_to_rgba8(&ctx, &scene, &settings, w, h).expect("render");
     gpu_common::assert_clean(&ctx);
@@ -193,7 +195,7 @@ fn beam_pre_pass_keeps_the_hits() {
     let ctx = gpu_common::context();
     let (octree, cam) = render_common::build_scene("default", 8);
     let scene = GpuScene::upload(&ctx, &octree).expect("upload");
-    let mut settings = FrameSettings::new(esvo::render::Camera::from(cam));
+    let mut settings = FrameSettings::new(cam);
     settings.beam = false;
     let off = render_to_rgba8(&ctx, &scene, &settings, 160, 120).expect("render");
     settings.beam = true;
@@ -235,7 +237,7 @@ fn binned_frames_equal_the_unbinned_frame() {
     let ctx = gpu_common::context();
     let (octree, cam) = render_common::build_scene("default", 7);
     let scene = GpuScene::upload(&ctx, &octree).expect("upload");
-    let mut settings = FrameSettings::new(esvo::render::Camera::from(cam));
+    let mut settings = FrameSettings::new(cam);
     let (w, h) = (72, 48);
     let reference = render_to_rgba8(&ctx, &scene, &settings, w, h).expect("render");
     assert!(reference.hits.iter().any(|h| h.hit()), "the frame shows the scene");

@@ -152,7 +152,7 @@ fn test_rays(
         rays.push(Ray::new(o, d));
     }
     // Camera rays of the scene's own camera with the pixel footprint (LOD cut-off).
-    let gen = RayGen::new(&esvo::render::Camera::from(*cam), &octree.cube, 64, 48);
+    let gen = RayGen::new(cam, &octree.cube, 64, 48);
     for j in 0..48 {
         for i in 0..64 {
             let (o, d) = gen.ray(i, j);

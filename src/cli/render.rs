@@ -129,7 +129,7 @@ pub fn load_scene(args: &SceneArgs) -> anyhow::Result<(Octree, Camera)> {
             Ok(scene) if scene.cube() == octree.cube => scene.camera(),
             _ => esvo::scene::Camera::overview(octree.cube),
         };
-        return Ok((octree, cam.into()));
+        return Ok((octree, cam));
     }
     let name = args.scene.as_deref().unwrap_or("default");
     let entry = esvo::scene::entry(name)?;
@@ -151,7 +151,7 @@ pub fn load_scene(args: &SceneArgs) -> anyhow::Result<(Octree, Camera)> {
     let built = format::build(&super::WithProgress { inner: scene.as_ref(), bar: &bar }, &options);
     bar.finish_and_clear();
     let octree = built.with_context(|| format!("scene '{name}': build failed"))?;
-    Ok((octree, scene.camera().into()))
+    Ok((octree, scene.camera()))
 }
 
 pub fn gpu_context(global: &super::Global) -> anyhow::Result<GpuContext> {

@@ -1,10 +1,15 @@
 //! Ray types of a study and the named, deterministic camera sets.
+//!
+//! Secondary rays of a study are generated on the GPU by `glsl/ray_types.comp`;
+//! [`secondary_rays_cpu`] generates them on the CPU by the renderer's rule
+//! ([`crate::render::secondary`]), the one CPU generator of shadow, AO and diffuse rays.
 
 use super::error::{ProfileError, ProfileResult};
 use crate::constants::WORKGROUP_SIZE;
-use crate::format::Cube;
+use crate::format::{Cube, Octree};
 use crate::gpu::{BindingKind, Buffer, ComputeKernel, DescriptorSet, GpuContext, Recorder, Resource};
-use crate::render::{pixel_of_ray, tiled_ray_count, Camera, GpuRay, RayGen, RenderResult};
+use crate::render::secondary::{sample_bits, PrimaryHit, SecondaryFrame, FULL_LENGTH};
+use crate::render::{cpu, pixel_of_ray, tiled_ray_count, Camera, GpuRay, RayGen, RenderResult, TraceHit};
 use glam::Vec3;
 use std::fmt;
 use std::str::FromStr;
@@ -106,6 +111,51 @@ pub fn primary_rays(camera: &Camera, cube: &Cube, width: u32, height: u32) -> Ve
         .collect()
 }
 
+/// Rays of `kind` (not `Primary`) from a primary G-buffer, one per primary ray, on the CPU
+/// by the renderer's rule: the start point and hemisphere of [`SecondaryFrame`] (shading
+/// normal, contour step), sample 0 of [`sample_bits`] (AO and diffuse rays share a
+/// direction and differ in length), shadow rays toward `sun_dir`. Pixels without a hit
+/// get empty rays.
+pub fn secondary_rays_cpu(
+    octree: &Octree,
+    kind: RayType,
+    primary: &[GpuRay],
+    hits: &[TraceHit],
+    sun_dir: Vec3,
+    seed: u32,
+) -> Vec<GpuRay> {
+    let sun = sun_dir.normalize_or_zero();
+    primary
+        .iter()
+        .zip(hits)
+        .enumerate()
+        .map(|(i, (r, h))| {
+            let dir = Vec3::from_slice(&r.dir_sz[..3]);
+            if !h.hit() || dir == Vec3::ZERO || kind == RayType::Primary {
+                return GpuRay::default();
+            }
+            let n_face = Vec3::from(h.face_normal());
+            let a = cpu::attributes(octree, h.node, h.child, n_face);
+            let frame = SecondaryFrame::new(&PrimaryHit {
+                origin: Vec3::from_slice(&r.origin_sz[..3]),
+                dir,
+                t: h.t,
+                scale: h.scale,
+                face: h.face,
+                internal: (octree.words.get(h.node as usize).copied().unwrap_or(0) >> h.child) & 1 != 0,
+                normal: a.normal,
+                on_contour: a.on_contour,
+            });
+            let ray = match kind {
+                RayType::Shadow => frame.shadow(sun),
+                RayType::Ao => frame.hemisphere(sample_bits(i as u32, 0, seed), AO_LENGTH),
+                _ => frame.hemisphere(sample_bits(i as u32, 0, seed), FULL_LENGTH),
+            };
+            GpuRay::new(ray.o, ray.d, 0.0, 0.0)
+        })
+        .collect()
+}
+
 /// `glsl/ray_types.comp`: secondary rays from the primary G-buffer on the GPU.
 pub struct SecondaryRays {
     kernel: ComputeKernel,
@@ -177,5 +227,55 @@ mod tests {
         assert!(camera_set("orbit:0", &base).is_err());
         assert!(camera_set("spiral", &base).is_err());
         assert!("laser".parse::<RayType>().is_err());
+    }
+
+    #[test]
+    fn cpu_secondary_rays_leave_every_hit_above_its_face() {
+        use crate::format::raycast::{cast_ray, CastOptions, Ray};
+        let scene = crate::scene::by_name("sphere", 5).expect("scene");
+        let options = crate::format::BuildOptions { cube: scene.cube(), ..Default::default() };
+        let octree = crate::format::build(scene.as_ref(), &options).expect("build");
+        let prim = primary_rays(&scene.camera(), &octree.cube, 24, 16);
+        let hits: Vec<TraceHit> = prim
+            .iter()
+            .map(|g| {
+                let ray = Ray {
+                    o: [g.origin_sz[0], g.origin_sz[1], g.origin_sz[2]],
+                    d: [g.dir_sz[0], g.dir_sz[1], g.dir_sz[2]],
+                    orig_sz: 0.0,
+                    dir_sz: g.dir_sz[3],
+                };
+                let r = cast_ray(&octree.words, octree.root, &ray, &CastOptions::default()).expect("cast");
+                let face = if r.hit { cpu::entered_face(&ray, &r) } else { crate::constants::FACE_NONE };
+                TraceHit {
+                    t: r.t,
+                    node: r.node,
+                    child: r.child,
+                    scale: r.scale,
+                    face,
+                    iterations: r.iterations,
+                }
+            })
+            .collect();
+        let live_hits = hits.iter().zip(&prim).filter(|(h, p)| h.hit() && p.dir_sz[..3] != [0.0; 3]).count();
+        assert!(live_hits > 20, "only {live_hits} hits");
+        let sun = Vec3::new(0.3, 0.9, 0.3).normalize();
+        for kind in [RayType::Shadow, RayType::Ao, RayType::Diffuse] {
+            let rays = secondary_rays_cpu(&octree, kind, &prim, &hits, sun, 5);
+            let live: Vec<_> = rays.iter().zip(&hits).filter(|(r, _)| r.dir_sz[..3] != [0.0; 3]).collect();
+            assert_eq!(live.len(), live_hits, "{kind}: one ray per hit");
+            for (r, h) in live {
+                let d = Vec3::from_slice(&r.dir_sz[..3]);
+                let len = match kind {
+                    RayType::Shadow => FULL_LENGTH,
+                    RayType::Ao => AO_LENGTH,
+                    _ => FULL_LENGTH,
+                };
+                assert!((d.length() - len).abs() < 1e-4 * len.max(1.0), "{kind}: length {}", d.length());
+                if kind != RayType::Shadow {
+                    assert!(d.dot(Vec3::from(h.face_normal())) >= 0.0, "{kind}: below the face");
+                }
+            }
+        }
     }
 }

@@ -4,17 +4,10 @@
 
 use super::camera::RayGen;
 use super::renderer::{FrameSettings, RenderOutput};
+use super::secondary::{sample_bits, PrimaryHit, SecondaryFrame};
 use super::shade::{self, ShadingMode};
 use super::trace::{face_normal, TraceHit};
 use crate::constants::{FACE_NONE, S_MAX};
-
-/// Secondary-ray start offsets along the face normal, in edges of the hit voxel (the
-/// literals of `glsl/secondary.comp`).
-const SECONDARY_OFFSET_LEAF: f32 = 0.05;
-const SECONDARY_OFFSET_INTERNAL: f32 = 1.0;
-/// The further step along the shading normal that keeps secondary rays off the next stair
-/// of a sloped voxel surface.
-const SECONDARY_OFFSET_NORMAL: f32 = 1.5;
 use crate::format::attrib::decode_compact;
 use crate::format::block::lookup_palette_decoded;
 use crate::format::contour::decode_contour;
@@ -210,47 +203,23 @@ fn secondary(
     ray: u32,
 ) -> Result<(f32, f32), RaycastError> {
     let l = &settings.lighting;
-    let n_face = Vec3::from(face_normal(p.face));
-    let edge = f32::from_bits((p.hit.scale + 127 - S_MAX) << 23);
-    let internal = (octree.words.get(p.hit.node as usize).copied().unwrap_or(0) >> p.hit.child) & 1 != 0;
-    let k = if internal { SECONDARY_OFFSET_INTERNAL } else { SECONDARY_OFFSET_LEAF };
-    let mut o = Vec3::from(p.ray.o) + p.hit.t * Vec3::from(p.ray.d) + n_face * (edge * k + 1e-6);
-    // A hit on a contour lies inside its slab, possibly below the surface even where it
-    // entered through a face: step off along the contour normal, on the side the ray came
-    // from (a slab has two sides), and sample AO around that.
-    let (n, on_contour) = (a.normal, a.on_contour);
-    let n = if on_contour && n.dot(Vec3::from(p.ray.d)) > 0.0 { -n } else { n };
-    if on_contour || n.dot(n_face) > 0.0 {
-        o += n * (edge * SECONDARY_OFFSET_NORMAL);
-    }
-    let shadow = cast(octree, &Ray::new(o.to_array(), (l.sun_dir * 3.0).to_array()))?;
-    let visible = if shadow.t > 1.0 { 1.0 } else { 0.0 };
-    if l.ao_rays == 0 {
-        return Ok((visible, 1.0));
-    }
-    let t0 = if n.x.abs() > 0.5 { Vec3::Y } else { Vec3::X };
-    let b1 = n.cross(t0).normalize();
-    let b2 = n.cross(b1);
+    let frame = SecondaryFrame::new(&PrimaryHit {
+        origin: Vec3::from(p.ray.o),
+        dir: Vec3::from(p.ray.d),
+        t: p.hit.t,
+        scale: p.hit.scale,
+        face: p.face,
+        internal: (octree.words.get(p.hit.node as usize).copied().unwrap_or(0) >> p.hit.child) & 1 != 0,
+        normal: a.normal,
+        on_contour: a.on_contour,
+    });
+    let visible = if cast(octree, &frame.shadow(l.sun_dir))?.t > 1.0 { 1.0 } else { 0.0 };
     let mut open = 0;
     for k in 0..l.ao_rays {
-        let s = shade::hash_u32(
-            ray.wrapping_mul(0x9E37_79B9)
-                .wrapping_add(k.wrapping_mul(0x85EB_CA6B))
-                .wrapping_add(settings.seed),
-        );
-        let u1 = (s & 0xFFFF) as f32 / 65536.0;
-        let u2 = (s >> 16) as f32 / 65536.0;
-        let rad = u1.sqrt();
-        // The same f32 as the GLSL literal 6.2831853.
-        let phi = std::f32::consts::TAU * u2;
-        let mut dir = b1 * (rad * phi.cos()) + b2 * (rad * phi.sin()) + n * (1.0 - u1).max(0.0).sqrt();
-        if dir.dot(n_face) < 0.0 {
-            dir -= 2.0 * dir.dot(n_face) * n_face;
-        }
-        let r = cast(octree, &Ray::new(o.to_array(), (dir * l.ao_radius).to_array()))?;
-        if r.t > 1.0 {
+        if cast(octree, &frame.hemisphere(sample_bits(ray, k, settings.seed), l.ao_radius))?.t > 1.0 {
             open += 1;
         }
     }
-    Ok((visible, open as f32 / l.ao_rays as f32))
+    let ao = if l.ao_rays == 0 { 1.0 } else { open as f32 / l.ao_rays as f32 };
+    Ok((visible, ao))
 }

@@ -16,6 +16,7 @@ pub mod gpu_scene;
 pub mod image_io;
 pub mod params;
 pub mod renderer;
+pub mod secondary;
 pub mod shade;
 pub mod trace;
 

@@ -29,8 +29,8 @@ pub struct FrameSettings {
     /// Seed of the AO sample sequence.
     pub seed: u32,
     /// Beam pre-pass (spec §8.4): primary rays start at a conservative t from a coarse
-    /// pass over 4x4 pixel blocks. On by default (it measures faster on lavapipe); turn it
-    /// off to trace exactly the rays of the CPU reference.
+    /// pass over 4x4 pixel blocks. On by default, as in `esvo render` (it measures faster
+    /// on lavapipe); turn it off to trace exactly the rays of the CPU reference.
     pub beam: bool,
     /// Ray binning before every trace dispatch (`None` or mode `none`: rays are traced in
     /// the order they were generated). Hits are scattered back to the original order, so
@@ -45,7 +45,7 @@ impl FrameSettings {
             shading: ShadingMode::Full,
             lighting: Lighting::default(),
             seed: 0,
-            beam: false,
+            beam: true,
             binning: None,
         }
     }

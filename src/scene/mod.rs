@@ -7,6 +7,7 @@
 //! gives a closed shell one voxel thick, and a one-voxel-thick shape stays exactly one
 //! voxel thick.
 
+pub mod camera;
 pub mod descent;
 pub mod scenes;
 pub mod shape;
@@ -14,37 +15,8 @@ pub mod tessellate;
 
 use crate::format::{Cube, VoxelSource, MAX_DEPTH};
 
+pub use camera::{Camera, CameraError, RayGen};
 pub use scenes::{DefaultScene, ThinFeatures};
-
-/// A pinhole camera a scene suggests (docs/ARCHITECTURE.md, "Command line": camera `SPEC`).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Camera {
-    pub eye: [f32; 3],
-    pub target: [f32; 3],
-    pub up: [f32; 3],
-    /// Vertical field of view in degrees.
-    pub fov_deg: f32,
-}
-
-impl Camera {
-    /// The camera as a command-line `SPEC` (`eye=X,Y,Z,target=X,Y,Z,up=X,Y,Z,fov=DEG`).
-    pub fn to_spec(&self) -> String {
-        let v = |a: [f32; 3]| format!("{},{},{}", a[0], a[1], a[2]);
-        format!("eye={},target={},up={},fov={}", v(self.eye), v(self.target), v(self.up), self.fov_deg)
-    }
-
-    /// A camera looking at the centre of `cube` from a raised diagonal, 60° field of view.
-    pub fn overview(cube: Cube) -> Self {
-        let c = cube.origin.map(|o| o + cube.size * 0.5);
-        let s = cube.size;
-        Camera {
-            eye: [c[0] + 1.1 * s, c[1] + 0.8 * s, c[2] + 1.3 * s],
-            target: c,
-            up: [0.0, 1.0, 0.0],
-            fov_deg: 60.0,
-        }
-    }
-}
 
 /// A built-in scene: a voxel source that also knows its place in the world.
 pub trait Scene: VoxelSource + Send + Sync {

@@ -4,6 +4,7 @@ use super::descent::Union;
 use super::shape::{Cuboid, HeightBounds, HeightField, Pyramid, Shape, Smooth, Sphere, Terraces, V3};
 use super::{Camera, Scene};
 use crate::format::{morton_encode, Attributes, BuildError, Cube, LeafVoxel, VoxelSource};
+use glam::Vec3;
 
 type Sink<'a> = dyn FnMut(LeafVoxel) -> Result<(), BuildError> + 'a;
 
@@ -236,8 +237,7 @@ impl DefaultScene {
             material::ROOF,
         ));
         let cube = Cube { origin: [-10.0, -5.0, -10.0], size: 20.0 };
-        let camera =
-            Camera { eye: [1.0, 7.0, 15.0], target: [-1.5, 0.5, -2.0], up: [0.0, 1.0, 0.0], fov_deg: 60.0 };
+        let camera = Camera::new(Vec3::new(1.0, 7.0, 15.0), Vec3::new(-1.5, 0.5, -2.0));
         Self {
             inner: SurfaceScene {
                 name: "default",
