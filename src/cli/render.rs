@@ -117,7 +117,7 @@ pub fn load_scene(args: &SceneArgs) -> anyhow::Result<(ValidOctree, Camera)> {
             Ok(scene) if scene.cube() == octree.cube => scene.camera(),
             _ => esvo::scene::Camera::overview(octree.cube),
         };
-        return Ok((octree, cam.into()));
+        return Ok((octree, cam));
     }
     let name = args.scene.as_deref().unwrap_or("default");
     let entry = esvo::scene::entry(name)?;
@@ -140,7 +140,7 @@ pub fn load_scene(args: &SceneArgs) -> anyhow::Result<(ValidOctree, Camera)> {
     bar.finish_and_clear();
     let octree = built.with_context(|| format!("scene '{name}': build failed"))?;
     let octree = octree.into_valid().with_context(|| format!("scene '{name}': the built octree"))?;
-    Ok((octree, scene.camera().into()))
+    Ok((octree, scene.camera()))
 }
 
 pub fn gpu_context(global: &super::Global) -> anyhow::Result<GpuContext> {
