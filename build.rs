@@ -1,17 +1,30 @@
 //! Compiles every `glsl/*.comp` kernel (and its variants) into SPIR-V in `OUT_DIR` and
-//! writes `embedded_shaders.rs`, the table `src/shaders/embedded.rs` embeds.
+//! writes `embedded_shaders.rs`, the table `src/shaders/embedded.rs` embeds. Without the
+//! `vulkan` feature there are no kernels to compile and it does nothing.
 
+// Named first so that its archives link after shaderc's own (see shaderc-link/src/lib.rs).
+#[cfg(feature = "vulkan")]
+extern crate esvo_shaderc_link;
+
+#[cfg(feature = "vulkan")]
 use std::fmt::Write as _;
+#[cfg(feature = "vulkan")]
 use std::path::{Path, PathBuf};
 
+#[cfg(feature = "vulkan")]
 #[path = "src/shaders/compile.rs"]
 #[allow(dead_code)]
 mod compile;
 
+#[cfg(feature = "vulkan")]
 #[path = "src/constants.rs"]
 #[allow(dead_code)]
 mod constants;
 
+#[cfg(not(feature = "vulkan"))]
+fn main() {}
+
+#[cfg(feature = "vulkan")]
 fn main() {
     println!("cargo:rerun-if-changed=glsl");
     println!("cargo:rerun-if-changed=src/constants.rs");
@@ -19,6 +32,11 @@ fn main() {
     let Some(out_dir) = std::env::var_os("OUT_DIR").map(PathBuf::from) else {
         panic!("OUT_DIR is not set: build.rs runs under cargo only");
     };
+    // The library compiles kernels at run time only with `runtime-shaders`; compile.rs is
+    // shared with this script, which always has the compiler.
+    if std::env::var_os("CARGO_FEATURE_RUNTIME_SHADERS").is_none() {
+        println!("cargo::rustc-cfg=esvo_embedded_only");
+    }
     if let Err(message) = build(&out_dir) {
         // cargo:warning lines show even without -vv; the panic fails the build.
         for line in message.lines() {
@@ -28,6 +46,7 @@ fn main() {
     }
 }
 
+#[cfg(feature = "vulkan")]
 fn build(out_dir: &Path) -> Result<(), String> {
     let glsl = Path::new("glsl");
     let names: Vec<&str> = constants::SHARED_CONSTANTS.iter().map(|(n, _)| *n).collect();

@@ -7,6 +7,9 @@
 //!
 //! Every host-side Vulkan call is `unsafe` by nature; each states why it is sound.
 
+// Plays the host application: its own Vulkan instance and device, in raw `ash`.
+#![allow(unsafe_code)]
+
 use esvo::format::{build, BuildOptions};
 use esvo::gpu::ash::{self, vk};
 use esvo::gpu::{BorrowedDevice, ContextOptions, GpuContext, OptionalFeatures, Recorder};

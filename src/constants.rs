@@ -59,13 +59,21 @@ pub const FACE_NONE: u32 = 6;
 pub const BEAM_BLOCK: u32 = 4;
 
 /// Divergence counter events (SPEC.md §8.1), the index of each in the counter buffer.
+/// One L1 iteration.
 pub const EVENT_ITERATION: u32 = 0;
+/// A PUSH (descent into a child).
 pub const EVENT_PUSH: u32 = 1;
+/// A POP (ascent to an ancestor).
 pub const EVENT_POP: u32 = 2;
+/// An ADVANCE to a sibling.
 pub const EVENT_ADVANCE: u32 = 3;
+/// A child descriptor fetch.
 pub const EVENT_NODE_FETCH: u32 = 4;
+/// A contour intersection.
 pub const EVENT_CONTOUR: u32 = 5;
+/// A ray ending in a hit.
 pub const EVENT_HIT: u32 = 6;
+/// A ray ending in a miss.
 pub const EVENT_MISS: u32 = 7;
 /// Number of counted events.
 pub const EVENT_COUNT: u32 = 8;
@@ -77,6 +85,7 @@ pub const COUNTER_CLOCK_WORD: u32 = EVENT_COUNT * 2;
 /// Radix sort digit width in bits, and bins per digit (= invocations of a binning workgroup
 /// and rays per histogram block).
 pub const RADIX_BITS: u32 = 8;
+/// Bins per radix digit: `1 << RADIX_BITS`.
 pub const RADIX_BINS: u32 = 256;
 /// Invocations per workgroup of the one-ray-per-invocation binning kernels (key, gather,
 /// scatter back) and of the prefix sum.

@@ -8,13 +8,39 @@
 //!   twins, image and AOV output (embedding: `docs/EMBEDDING.md`);
 //! - [`shaders`]: the GLSL kernels, compiled at build time or from disk.
 //! - [`voxelize`]: glTF meshes and MagicaVoxel models to voxel streams.
+//!
+//! Cargo features (all on by default): `vulkan` (`gpu`, `render`, `profile`, `shaders`),
+//! `voxelize` (the glTF and MagicaVoxel loaders), `plots` (profile charts), `runtime-shaders`
+//! (kernels compiled from a folder at run time), `cli` (the `esvo` program). With
+//! `default-features = false` the crate is the format alone: builder, `.esvo` files, the CPU
+//! ray cast and queries, the procedural scenes, the voxelizer; no Vulkan, no C++.
 
+// Named before any other crate so that its archives link after shaderc's (see its docs).
+#[cfg(feature = "runtime-shaders")]
+extern crate esvo_shaderc_link;
+
+#[allow(missing_docs)] // public items still to document
 pub mod abi;
 pub mod constants;
+#[allow(missing_docs)] // public items still to document
 pub mod format;
+// The one home of `unsafe`: Vulkan calls, each with a `// SAFETY:` line.
+#[cfg(feature = "vulkan")]
+#[allow(unsafe_code)]
+#[allow(missing_docs)] // public items still to document
 pub mod gpu;
+#[cfg(feature = "vulkan")]
+#[allow(missing_docs)] // public items still to document
 pub mod profile;
+pub mod progress;
+#[cfg(feature = "vulkan")]
+#[allow(missing_docs)] // public items still to document
 pub mod render;
+#[allow(missing_docs)] // public items still to document
 pub mod scene;
+#[cfg(feature = "vulkan")]
 pub mod shaders;
+#[allow(missing_docs)] // public items still to document
 pub mod voxelize;
+
+pub use progress::Progress;

@@ -2,6 +2,9 @@
 //! synchronization validation: keys, per-pass histogram, prefix sum, scatter, the tile sort
 //! and the final permutation, which must hold every ray exactly once.
 
+// GPU tests: the Vulkan renderer is behind the `vulkan` feature.
+#![cfg(feature = "vulkan")]
+
 mod gpu_common;
 
 use esvo::render::binning::{

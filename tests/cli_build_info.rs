@@ -1,5 +1,8 @@
 //! `esvo build` and `esvo info` as users run them: outputs, JSON contract, one-line errors.
 
+// Runs the `esvo` program, built only with the `cli` feature.
+#![cfg(feature = "cli")]
+
 use std::path::Path;
 use std::process::{Command, Output};
 

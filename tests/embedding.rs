@@ -3,6 +3,9 @@
 //! esvo's frame recorded into the host's command buffer, written into the host's image;
 //! the pixels must equal esvo's own standalone render of the same frame.
 
+// GPU tests: the Vulkan renderer is behind the `vulkan` feature.
+#![cfg(feature = "vulkan")]
+
 #[path = "../examples/embed.rs"]
 mod embed;
 

@@ -4,6 +4,11 @@
 //!
 //! Host-side Vulkan calls are `unsafe` by nature; each states why it is sound.
 
+// GPU tests: the Vulkan renderer is behind the `vulkan` feature.
+#![cfg(feature = "vulkan")]
+// Plays the host application: its own Vulkan instance and device, in raw `ash`.
+#![allow(unsafe_code)]
+
 use esvo::gpu::ash::{self, vk};
 use esvo::gpu::{BorrowedDevice, ContextOptions, FirstLightPass, GpuContext, OptionalFeatures, Recorder};
 use std::ffi::{c_void, CStr};

@@ -1,6 +1,9 @@
 //! Buffers (upload, device-local, readback), push constants, timestamps, pipeline
 //! statistics and the submission timeout.
 
+// GPU tests: the Vulkan renderer is behind the `vulkan` feature.
+#![cfg(feature = "vulkan")]
+
 mod gpu_common;
 
 use esvo::gpu::{

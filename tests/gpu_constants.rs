@@ -1,6 +1,9 @@
 //! The shared constants reach the shaders with the values of `esvo::constants`, and a
 //! `// variants:` define takes effect.
 
+// GPU tests: the Vulkan renderer is behind the `vulkan` feature.
+#![cfg(feature = "vulkan")]
+
 mod gpu_common;
 
 use esvo::constants::SHARED_CONSTANTS;
@@ -35,6 +38,7 @@ fn variant_define_takes_effect() {
 }
 
 #[test]
+#[cfg(feature = "runtime-shaders")]
 fn folder_compiled_probe_matches_too() {
     let shaders = ShaderLibrary::from_dir("glsl").expect("compile glsl/");
     let ctx = context_with(esvo::gpu::ContextOptions { shaders: Some(shaders), ..Default::default() });

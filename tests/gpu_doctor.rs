@@ -1,5 +1,8 @@
 //! `esvo doctor` end to end, and one-line errors for bad devices and a missing loader.
 
+// Runs the `esvo` program, built only with the `cli` feature.
+#![cfg(feature = "cli")]
+
 use std::path::Path;
 use std::process::{Command, Output};
 
@@ -71,6 +74,7 @@ fn doctor_selects_by_index_and_name() {
 }
 
 #[test]
+#[cfg(feature = "runtime-shaders")]
 fn doctor_with_shader_dir_compiles_glsl() {
     let dir = tempfile::tempdir().expect("tempdir");
     let png = dir.path().join("b.png");
@@ -83,6 +87,7 @@ fn doctor_with_shader_dir_compiles_glsl() {
 }
 
 #[test]
+#[cfg(feature = "runtime-shaders")]
 fn broken_shader_dir_names_file_and_line() {
     let dir = tempfile::tempdir().expect("tempdir");
     std::fs::write(

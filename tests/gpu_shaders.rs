@@ -1,5 +1,8 @@
 //! Embedded versus folder-compiled kernels, variants, includes and located errors.
 
+// Compiles kernels from a folder: the `runtime-shaders` feature (which implies `vulkan`).
+#![cfg(feature = "runtime-shaders")]
+
 mod gpu_common;
 
 use esvo::gpu::{first_light, ContextOptions};

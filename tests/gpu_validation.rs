@@ -1,6 +1,9 @@
 //! The validation hook: a deliberate misuse is reported through
 //! `take_validation_messages`, and correct work leaves the log empty.
 
+// GPU tests: the Vulkan renderer is behind the `vulkan` feature.
+#![cfg(feature = "vulkan")]
+
 mod gpu_common;
 
 use esvo::gpu::{ash::vk, first_light, GpuError, MemoryKind};

@@ -3,6 +3,9 @@
 //! lanes = n·(W+1)/2 and subgroup executions = (n/W)·W, efficiency (W+1)/(2W), computed
 //! exactly from the device's subgroup size. The event outside the loop runs at 100 %.
 
+// GPU tests: the Vulkan renderer is behind the `vulkan` feature.
+#![cfg(feature = "vulkan")]
+
 mod gpu_common;
 
 use esvo::constants::{EVENT_HIT, EVENT_ITERATION, EVENT_PUSH};

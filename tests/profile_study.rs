@@ -3,6 +3,9 @@
 //! holds every ray once, the counters are consistent, and report.json validates against
 //! docs/report.schema.json. Also the `esvo profile` command line.
 
+// Runs the `esvo` program, built only with the `cli` feature.
+#![cfg(feature = "cli")]
+
 mod gpu_common;
 mod render_common;
 

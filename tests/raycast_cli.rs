@@ -1,6 +1,9 @@
 //! `esvo cast` end to end: an `.esvo` file written through `esvo::format::file`, cast by
 //! the program, and its error contract (one line on stderr, non-zero exit).
 
+// Runs the `esvo` program, built only with the `cli` feature.
+#![cfg(feature = "cli")]
+
 mod raycast_util;
 
 use esvo::format::{AttributeMode, BlockRange, Cube, Octree, OctreeStats};

@@ -1,6 +1,9 @@
 //! `esvo render` and `esvo bench` as a user runs them: outputs, AOV files, JSON keys, and
 //! one-line errors without partial output.
 
+// Runs the `esvo` program, built only with the `cli` feature.
+#![cfg(feature = "cli")]
+
 use std::process::Command;
 
 fn esvo() -> Command {

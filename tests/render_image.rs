@@ -12,6 +12,9 @@
 //!   `ESVO_UPDATE_REFERENCE=1`): mean absolute error ≤ 1.0/255 and 99th percentile of the
 //!   per-pixel max channel error ≤ 8/255, in sRGB space.
 
+// GPU tests: the Vulkan renderer is behind the `vulkan` feature.
+#![cfg(feature = "vulkan")]
+
 mod gpu_common;
 mod render_common;
 

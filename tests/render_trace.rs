@@ -9,6 +9,9 @@
 //!   CPU hit point within 1e-4 octree units (the ray grazes a voxel edge or face);
 //! - iteration counts within ±1 for ≥ 99.9 % of rays.
 
+// GPU tests: the Vulkan renderer is behind the `vulkan` feature.
+#![cfg(feature = "vulkan")]
+
 mod gpu_common;
 mod render_common;
 

@@ -1,6 +1,9 @@
 //! `esvo build` with mesh and voxel-model input: success writes a readable file; bad input
 //! gives a one-line error naming the file, a non-zero status and no output file.
 
+// Runs the `esvo` program, built only with the `cli` feature.
+#![cfg(feature = "cli")]
+
 mod voxelize_common;
 
 use std::path::Path;

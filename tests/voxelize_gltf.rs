@@ -2,6 +2,9 @@
 //! Expected values are computed here from the glTF crate's raw data (own traversal,
 //! own matrices with glam, own texture filtering), not from the library's mesh.
 
+// Reads glTF/MagicaVoxel files: the loaders are behind the `voxelize` feature.
+#![cfg(feature = "voxelize")]
+
 mod voxelize_common;
 
 use esvo::format::{morton_decode, Cube, LeafVoxel, VoxelSource};

@@ -3,6 +3,9 @@
 //! for the README; otherwise only checked (the model fills a good part of the frame and
 //! shows more than one colour).
 
+// Reads glTF/MagicaVoxel files: the loaders are behind the `voxelize` feature.
+#![cfg(feature = "voxelize")]
+
 mod voxelize_common;
 
 use esvo::format::AttributeMode;

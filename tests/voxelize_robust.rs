@@ -1,6 +1,9 @@
 //! Broken and hostile glTF input: a one-line error naming the file, or a documented skip
 //! with a warning; never a panic.
 
+// Reads glTF/MagicaVoxel files: the loaders are behind the `voxelize` feature.
+#![cfg(feature = "voxelize")]
+
 mod voxelize_common;
 
 use esvo::format::AttributeMode;

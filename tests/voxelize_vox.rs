@@ -1,5 +1,8 @@
 //! MagicaVoxel input: voxel counts and palette colours, scene-graph transforms.
 
+// Reads glTF/MagicaVoxel files: the loaders are behind the `voxelize` feature.
+#![cfg(feature = "voxelize")]
+
 mod voxelize_common;
 
 use esvo::format::{morton_decode, AttributeMode, VoxelSource};

@@ -3,6 +3,9 @@
 //! counts every heap allocation (working set and output), not code or stacks.
 //! `GlobalAlloc` is an unsafe trait: each method forwards to `System` unchanged.
 
+// The allocator wrapper is `unsafe` by its trait, and only that.
+#![allow(unsafe_code)]
+
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicUsize, Ordering};
 

@@ -160,7 +160,7 @@ mod mesh {
         let opts = ContourOptions {
             depth,
             error_level: args.contour_error,
-            progress: Some(bar.clone()),
+            progress: Some(crate::cli::Bar::shared(&bar)),
             ..Default::default()
         };
         let built = voxelize::build_contours(mesh, name, cube, &opts, args.attributes, args.block_dwords);
@@ -219,7 +219,11 @@ mod mesh {
                     )
                     .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
                 );
-                let opts = VoxelizeOptions { depth, progress: Some(bar.clone()), ..Default::default() };
+                let opts = VoxelizeOptions {
+                    depth,
+                    progress: Some(crate::cli::Bar::shared(&bar)),
+                    ..Default::default()
+                };
                 let built = voxelize::build_mesh(&mesh, path, &opts, args.attributes, args.block_dwords);
                 bar.finish_and_clear();
                 (built?, format!("{} triangles", mesh.tris.len()))

@@ -77,6 +77,27 @@ pub fn one_line(err: &anyhow::Error) -> String {
     parts.join(": ")
 }
 
+/// A terminal progress bar as the library's [`esvo::Progress`].
+pub struct Bar(pub indicatif::ProgressBar);
+
+impl Bar {
+    /// The bar, shared, for an options struct's `progress` field.
+    pub fn shared(bar: &indicatif::ProgressBar) -> esvo::progress::ProgressRef {
+        std::sync::Arc::new(Bar(bar.clone()))
+    }
+}
+
+impl esvo::Progress for Bar {
+    fn start(&self, stage: &str, total: u64) {
+        self.0.set_length(total);
+        self.0.set_position(0);
+        self.0.set_message(stage.to_string());
+    }
+    fn advance(&self, steps: u64) {
+        self.0.inc(steps);
+    }
+}
+
 /// A voxel source that advances a progress bar as the builder pulls voxels from it.
 pub struct WithProgress<'a> {
     pub inner: &'a dyn esvo::format::VoxelSource,

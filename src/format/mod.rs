@@ -57,7 +57,8 @@ impl Cube {
 }
 
 /// How colour/normal/material are stored.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
 pub enum AttributeMode {
     /// The exact ESVO palette colour+normal attachment (type 3) in slot 1 of every block.

@@ -10,6 +10,7 @@
 
 pub mod counters;
 pub mod error;
+#[cfg(feature = "plots")]
 pub mod plots;
 pub mod probe;
 pub mod rays;

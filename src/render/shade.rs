@@ -4,9 +4,8 @@
 use glam::Vec3;
 
 /// Shading modes of `esvo render --shading`.
-#[derive(
-    Clone, Copy, Debug, PartialEq, Eq, Default, clap::ValueEnum, serde::Serialize, serde::Deserialize,
-)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
 pub enum ShadingMode {
     /// Sun with shadow rays, sky and ambient light with ambient occlusion, tone mapped.

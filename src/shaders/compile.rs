@@ -27,8 +27,11 @@ const MAX_INCLUDE_DEPTH: usize = 32;
 /// A compile failure, located at a file and (when the compiler says) a line.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct CompileError {
+    /// The file (or stage, such as `shaderc`) the error is in.
     pub file: String,
+    /// The line, when the compiler names one.
     pub line: Option<u32>,
+    /// What went wrong.
     pub message: String,
 }
 
@@ -57,6 +60,7 @@ pub type Define = (String, Option<String>);
 pub struct Variant {
     /// Full name: the stem for the base variant, `STEM.NAME` otherwise.
     pub name: String,
+    /// Defines added to the shared ones for this variant.
     pub defines: Vec<Define>,
 }
 
@@ -70,6 +74,7 @@ pub struct KernelSource {
 }
 
 impl KernelSource {
+    /// The path as error messages show it.
     pub fn label(&self) -> String {
         self.path.display().to_string()
     }
@@ -78,9 +83,11 @@ impl KernelSource {
 /// One compiled variant.
 #[derive(Debug, Clone)]
 pub struct CompiledKernel {
+    /// Kernel or variant name (`first_light`, `constants_probe.marked`).
     pub name: String,
     /// Label of the source file (`glsl/first_light.comp`).
     pub file: String,
+    /// The SPIR-V words.
     pub words: Vec<u32>,
 }
 
@@ -161,13 +168,16 @@ pub fn shared_constant_defines(values: &[(String, String)], names: &[&str]) -> V
     defines
 }
 
+#[cfg(not(esvo_embedded_only))]
 /// A shaderc compiler with the defines every kernel gets.
 pub struct GlslCompiler {
     compiler: shaderc::Compiler,
     base_defines: Vec<Define>,
 }
 
+#[cfg(not(esvo_embedded_only))]
 impl GlslCompiler {
+    /// A compiler giving every kernel `base_defines`.
     pub fn new(base_defines: Vec<Define>) -> Result<Self, CompileError> {
         let compiler =
             shaderc::Compiler::new().map_err(|e| CompileError::at("shaderc", None, e.to_string()))?;
@@ -219,6 +229,28 @@ impl GlslCompiler {
     }
 }
 
+/// Stands in for the compiler in builds without the `runtime-shaders` feature: kernels come
+/// embedded only, and asking for a shader folder is an error.
+#[cfg(esvo_embedded_only)]
+pub struct GlslCompiler {
+    never: std::convert::Infallible,
+}
+
+#[cfg(esvo_embedded_only)]
+impl GlslCompiler {
+    /// Always an error: this build has no compiler.
+    pub fn new(_base_defines: Vec<Define>) -> Result<Self, CompileError> {
+        let why = "this build compiles no kernels at run time (cargo feature `runtime-shaders` is off)";
+        Err(CompileError::at("shader folder", None, why))
+    }
+
+    /// Never runs: no value of this type exists.
+    pub fn compile_kernel(&self, _: &KernelSource, _: &Path) -> Result<Vec<CompiledKernel>, CompileError> {
+        match self.never {}
+    }
+}
+
+#[cfg(not(esvo_embedded_only))]
 fn read_source(path: &Path, label: &str) -> Result<String, CompileError> {
     let text = std::fs::read_to_string(path).map_err(|e| CompileError::at(label, None, e.to_string()))?;
     // shaderc panics on interior NUL bytes: refuse them here.
@@ -229,6 +261,7 @@ fn read_source(path: &Path, label: &str) -> Result<String, CompileError> {
     Ok(text)
 }
 
+#[cfg(not(esvo_embedded_only))]
 fn resolve_include(
     include_dir: &Path,
     requested: &str,
@@ -256,6 +289,7 @@ fn resolve_include(
     Err(format!("cannot find include `{requested}` (looked in {})", include_dir.display()))
 }
 
+#[cfg(not(esvo_embedded_only))]
 /// shaderc reports `FILE:LINE: error: MESSAGE` lines; keep the first error, located.
 fn from_shaderc(label: &str, err: shaderc::Error) -> CompileError {
     let (count, text) = match err {

@@ -35,7 +35,9 @@ pub enum ShaderError {
 /// Where a library's kernels came from.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum ShaderOrigin {
+    /// The SPIR-V compiled by `build.rs` into the library.
     Embedded,
+    /// Compiled at start-up from this folder.
     Folder(PathBuf),
 }
 
@@ -139,6 +141,7 @@ impl ShaderLibrary {
         self.shaders.keys().map(String::as_str)
     }
 
+    /// Where the kernels came from.
     pub fn origin(&self) -> &ShaderOrigin {
         &self.origin
     }

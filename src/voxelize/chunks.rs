@@ -29,7 +29,7 @@ pub struct VoxelizeOptions {
     /// pass reads only the structure, so the attribute work is done once.
     pub structure_first: bool,
     /// Progress display (hidden by default).
-    pub progress: Option<indicatif::ProgressBar>,
+    pub progress: Option<crate::progress::ProgressRef>,
 }
 
 impl Default for VoxelizeOptions {
@@ -65,7 +65,7 @@ pub struct MeshVoxels<'a> {
     threads: usize,
     structure_first: bool,
     visits: AtomicU32,
-    progress: Option<indicatif::ProgressBar>,
+    progress: Option<crate::progress::ProgressRef>,
 }
 
 impl<'a> MeshVoxels<'a> {
@@ -319,13 +319,15 @@ impl VoxelSource for MeshVoxels<'_> {
         let attributes = !(self.structure_first && pass == 0);
         let n = self.chunks.len();
         if let Some(bar) = &self.progress {
-            bar.set_length(n as u64);
-            bar.set_position(0);
-            bar.set_message(if attributes { "voxelising (attributes)" } else { "voxelising (structure)" });
+            bar.start(
+                if attributes { "voxelising (attributes)" } else { "voxelising (structure)" },
+                n as u64,
+            );
         }
-        let tick = |i: usize| {
+        // Chunks are emitted in order, one step each.
+        let tick = |_: usize| {
             if let Some(bar) = &self.progress {
-                bar.set_position(i as u64 + 1);
+                bar.advance(1);
             }
         };
         if self.threads <= 1 || n <= 1 {

@@ -47,7 +47,7 @@ pub struct ContourOptions {
     /// Worker threads; 0 = all available cores.
     pub threads: usize,
     /// Progress display (hidden by default): one step per parallel subtree.
-    pub progress: Option<indicatif::ProgressBar>,
+    pub progress: Option<crate::progress::ProgressRef>,
 }
 
 impl Default for ContourOptions {
@@ -159,9 +159,7 @@ impl ContourNodes {
         let mut results: Vec<Vec<SourceNode>> = Vec::new();
         if !tasks.is_empty() {
             if let Some(bar) = &options.progress {
-                bar.set_length(tasks.len() as u64);
-                bar.set_position(0);
-                bar.set_message("contours");
+                bar.start("contours", tasks.len() as u64);
             }
             let next = AtomicUsize::new(0);
             let done: Mutex<Vec<(usize, Vec<SourceNode>)>> = Mutex::new(Vec::with_capacity(tasks.len()));
@@ -183,7 +181,7 @@ impl ContourNodes {
                             ctx.voxel(&mut s, ctx.split, task.xyz, 0..nt, 0..np, &mut out, None);
                             done.lock().unwrap_or_else(|e| e.into_inner()).push((i, out));
                             if let Some(bar) = &options.progress {
-                                bar.inc(1);
+                                bar.advance(1);
                             }
                         }
                         dropped_total.fetch_add(s.dropped, Ordering::Relaxed);

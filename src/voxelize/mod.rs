@@ -17,6 +17,7 @@
 pub mod assets;
 pub mod chunks;
 pub mod contours;
+#[cfg(feature = "voxelize")]
 pub mod gltf;
 pub mod mesh;
 pub mod obj;
@@ -24,6 +25,7 @@ pub mod overlap;
 pub mod preview;
 pub mod raster;
 pub mod texture;
+#[cfg(feature = "voxelize")]
 pub mod vox;
 
 pub use chunks::{MeshVoxels, VoxelizeOptions};
@@ -74,11 +76,17 @@ fn extension(path: &Path) -> Option<String> {
 /// logged as warnings with `log::warn!`.
 pub fn load(path: &Path) -> Result<Input, VoxelizeError> {
     match extension(path).as_deref() {
+        #[cfg(feature = "voxelize")]
         Some("gltf" | "glb") => Ok(Input::Mesh(gltf::load(path)?)),
         Some("obj") => Ok(Input::Mesh(obj::load(path)?)),
+        #[cfg(feature = "voxelize")]
         Some("vox") => {
             let (set, cube) = vox::load(path)?;
             Ok(Input::Voxels { set, cube })
+        }
+        #[cfg(not(feature = "voxelize"))]
+        Some(ext @ ("gltf" | "glb" | "vox")) => {
+            Err(VoxelizeError::input(path, format!(".{ext} files need the cargo feature `voxelize`")))
         }
         _ => Err(VoxelizeError::Unsupported { path: path.to_path_buf() }),
     }
