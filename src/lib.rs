@@ -15,6 +15,10 @@
 //! `default-features = false` the crate is the format alone: builder, `.esvo` files, the CPU
 //! ray cast and queries, the procedural scenes, the voxelizer; no Vulkan, no C++.
 
+// No `unwrap` on anything a user controls: library code returns typed errors (tests may
+// unwrap: clippy.toml).
+#![deny(clippy::unwrap_used)]
+
 // Named before any other crate so that its archives link after shaderc's (see its docs).
 #[cfg(feature = "runtime-shaders")]
 extern crate esvo_shaderc_link;
