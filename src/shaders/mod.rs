@@ -23,10 +23,20 @@ pub enum ShaderError {
     Compile(#[from] CompileError),
     /// The shader folder could not be read.
     #[error("shader folder {path}: {reason}")]
-    Folder { path: PathBuf, reason: String },
+    Folder {
+        /// The folder.
+        path: PathBuf,
+        /// Why it could not be used.
+        reason: String,
+    },
     /// No kernel of that name.
     #[error("no shader named `{name}` (available: {available})")]
-    NotFound { name: String, available: String },
+    NotFound {
+        /// The name asked for.
+        name: String,
+        /// The names there are, comma-separated.
+        available: String,
+    },
     /// Embedded SPIR-V is not a whole number of aligned words (a build problem).
     #[error("embedded shader `{0}` is not valid SPIR-V words")]
     BadEmbedded(String),
