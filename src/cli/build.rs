@@ -233,7 +233,7 @@ mod mesh {
         let opts = ContourOptions {
             depth,
             error_level: args.contour_error,
-            progress: Some(bar.clone()),
+            progress: Some(crate::cli::Bar::shared(&bar)),
             limits: limits(args)?,
             ..Default::default()
         };
@@ -298,7 +298,7 @@ mod mesh {
                 let what = format!("{} at depth {depth}", args.input);
                 check_size(&what, leaves, build_bytes_per_leaf(args.attributes), &limits)?;
                 let opts =
-                    VoxelizeOptions { depth, progress: Some(bar.clone()), limits, ..Default::default() };
+                    VoxelizeOptions { depth, progress: Some(crate::cli::Bar::shared(&bar)), limits, ..Default::default() };
                 let built = voxelize::build_mesh(&mesh, path, &opts, args.attributes, args.block_dwords);
                 bar.finish_and_clear();
                 (built?, format!("{} triangles", mesh.tris.len()))

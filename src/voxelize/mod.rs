@@ -18,6 +18,7 @@
 pub mod assets;
 pub mod chunks;
 pub mod contours;
+#[cfg(feature = "voxelize")]
 pub mod gltf;
 pub mod limits;
 pub mod mesh;
@@ -27,6 +28,7 @@ pub mod preview;
 pub mod raster;
 pub mod resource;
 pub mod texture;
+#[cfg(feature = "voxelize")]
 pub mod vox;
 
 pub use chunks::{MeshVoxels, VoxelizeOptions};
@@ -83,11 +85,17 @@ pub fn load(path: &Path) -> Result<Input, VoxelizeError> {
 /// Load a model under `limits` (sizes, counts and the file policy of [`resource`]).
 pub fn load_with(path: &Path, limits: &Limits) -> Result<Input, VoxelizeError> {
     match extension(path).as_deref() {
+        #[cfg(feature = "voxelize")]
         Some("gltf" | "glb") => Ok(Input::Mesh(gltf::load_with(path, limits)?)),
         Some("obj") => Ok(Input::Mesh(obj::load_with(path, limits)?)),
+        #[cfg(feature = "voxelize")]
         Some("vox") => {
             let (set, cube) = vox::load_with(path, limits)?;
             Ok(Input::Voxels { set, cube })
+        }
+        #[cfg(not(feature = "voxelize"))]
+        Some(ext @ ("gltf" | "glb" | "vox")) => {
+            Err(VoxelizeError::input(path, format!(".{ext} files need the cargo feature `voxelize`")))
         }
         _ => Err(VoxelizeError::Unsupported { path: path.to_path_buf() }),
     }
