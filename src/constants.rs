@@ -115,25 +115,37 @@ pub const BIN_MAX_DIR_RES: u32 = 16;
 /// Bits per axis of the origin Morton code of the `sort` key.
 pub const BIN_MORTON_BITS: u32 = 3;
 
-/// Shading modes (`FrameParams::shading_mode`, `render::ShadingMode`).
+/// Shading mode (`FrameParams::shading_mode`, `render::ShadingMode`): full lighting.
 pub const SHADING_FULL: u32 = 0;
+/// Shading mode: albedo only.
 pub const SHADING_ALBEDO: u32 = 1;
+/// Shading mode: the shading normal as colour.
 pub const SHADING_NORMAL: u32 = 2;
+/// Shading mode: depth as grey.
 pub const SHADING_DEPTH: u32 = 3;
+/// Shading mode: iterations per ray as a heat map.
 pub const SHADING_ITERATIONS: u32 = 4;
-/// Attribute modes (`FrameParams::attribute_mode`, `format::AttributeMode`).
+/// Attribute mode (`FrameParams::attribute_mode`, `format::AttributeMode`): palette attachment.
 pub const ATTRIB_PALETTE: u32 = 0;
+/// Attribute mode: the compact record array.
 pub const ATTRIB_COMPACT: u32 = 1;
-/// Binning modes (`BinKeyPush::mode`, `render::binning::BinningMode`).
+/// Binning mode (`BinKeyPush::mode`, `render::binning::BinningMode`): rays in dispatch order.
 pub const BIN_MODE_NONE: u32 = 0;
+/// Binning mode: by direction octant.
 pub const BIN_MODE_OCTANT: u32 = 1;
+/// Binning mode: by octahedral direction bin.
 pub const BIN_MODE_DIRECTION: u32 = 2;
+/// Binning mode: radix sort by direction and origin Morton code.
 pub const BIN_MODE_SORT: u32 = 3;
+/// Binning mode: per screen tile.
 pub const BIN_MODE_TILE: u32 = 4;
-/// Ray types (`RayTypesPush::ray_type`, `profile::RayType`).
+/// Ray type (`RayTypesPush::ray_type`, `profile::RayType`): primary camera rays.
 pub const RAY_PRIMARY: u32 = 0;
+/// Ray type: shadow rays toward the sun.
 pub const RAY_SHADOW: u32 = 1;
+/// Ray type: short ambient-occlusion rays.
 pub const RAY_AO: u32 = 2;
+/// Ray type: long diffuse bounce rays.
 pub const RAY_DIFFUSE: u32 = 3;
 
 /// Every constant above, by the name the shaders see (`#define NAME VALUEu`).

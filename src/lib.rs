@@ -35,6 +35,7 @@ pub mod format;
 #[allow(unsafe_code)]
 #[allow(missing_docs)] // public items still to document
 pub mod gpu;
+#[allow(missing_docs)] // public items still to document
 pub mod output;
 #[cfg(feature = "vulkan")]
 #[allow(missing_docs)] // public items still to document

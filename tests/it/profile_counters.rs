@@ -6,7 +6,7 @@
 // GPU tests: the Vulkan renderer is behind the `vulkan` feature.
 #![cfg(feature = "vulkan")]
 
-mod gpu_common;
+use crate::common::gpu as gpu_common;
 
 use esvo::constants::{EVENT_HIT, EVENT_ITERATION, EVENT_PUSH};
 use esvo::profile::probe::{expected_probe_efficiency, run_divergence_probe};

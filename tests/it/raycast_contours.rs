@@ -14,7 +14,7 @@
 //! robust hit (+ tol_t); a cast miss needs no robust hit. Disagreements that satisfy this
 //! are ties, counted and bounded; all others fail.
 
-mod raycast_util;
+use crate::common::raycast as raycast_util;
 
 use esvo::format::contour::encode_contour;
 use esvo::format::raycast::{cast_ray, voxel_coords, CastOptions, Ray};

@@ -6,10 +6,10 @@
 // GPU tests: the Vulkan renderer is behind the `vulkan` feature.
 #![cfg(feature = "vulkan")]
 
-#[path = "../examples/embed.rs"]
+#[path = "../../examples/embed.rs"]
 mod embed;
 
-mod gpu_common;
+use crate::common::gpu as gpu_common;
 
 use esvo::format::{build, BuildOptions};
 use esvo::render::{render_to_rgba8, FrameSettings, GpuScene};

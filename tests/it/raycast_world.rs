@@ -1,7 +1,7 @@
 //! The world-space wrapper `Octree::cast_world` and the point queries, on trees written by
 //! the tests' own writer from dense grids (`raycast_util`).
 
-mod raycast_util;
+use crate::common::raycast as raycast_util;
 
 use esvo::format::query::{locate, occupied, voxel_at, Lookup};
 use esvo::format::raycast::{Footprint, RaycastError};

@@ -5,7 +5,7 @@
 // Reads glTF/MagicaVoxel files: the loaders are behind the `voxelize` feature.
 #![cfg(feature = "voxelize")]
 
-mod voxelize_common;
+use crate::common::voxelize as voxelize_common;
 
 use esvo::format::{morton_decode, Cube, LeafVoxel, VoxelSource};
 use esvo::voxelize::{self, Input, Mesh, MeshVoxels, Tri, VoxelizeOptions};

@@ -12,8 +12,8 @@
 // GPU tests: the Vulkan renderer is behind the `vulkan` feature.
 #![cfg(feature = "vulkan")]
 
-mod gpu_common;
-mod render_common;
+use crate::common::gpu as gpu_common;
+use crate::common::render as render_common;
 
 use esvo::format::query::voxel_at;
 use esvo::format::raycast::{cast_ray, CastOptions, CastResult, Ray};

@@ -15,7 +15,7 @@
 //! Every other disagreement fails the test, ties must stay under 0.5 % of the rays, and
 //! agreeing hits must agree in t (within the f32 error of the entry plane's t).
 
-mod raycast_util;
+use crate::common::raycast as raycast_util;
 
 use esvo::format::raycast::{cast_ray, voxel_coords, CastOptions, Ray};
 use esvo::format::{Attributes, BuildOptions, VoxelSet};

@@ -4,7 +4,7 @@
 // GPU tests: the Vulkan renderer is behind the `vulkan` feature.
 #![cfg(feature = "vulkan")]
 
-mod gpu_common;
+use crate::common::gpu as gpu_common;
 
 use esvo::gpu::{ash::vk, first_light, GpuError, MemoryKind};
 use gpu_common::{assert_clean, context};

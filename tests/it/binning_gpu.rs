@@ -5,7 +5,7 @@
 // GPU tests: the Vulkan renderer is behind the `vulkan` feature.
 #![cfg(feature = "vulkan")]
 
-mod gpu_common;
+use crate::common::gpu as gpu_common;
 
 use esvo::render::binning::{
     exclusive_scan, histogram, is_permutation, keys, permutation, scatter, Binner, BinningConfig, BinningMode,

@@ -4,7 +4,7 @@
 // Runs the `esvo` program, built only with the `cli` feature.
 #![cfg(feature = "cli")]
 
-mod voxelize_common;
+use crate::common::voxelize as voxelize_common;
 
 use std::path::Path;
 use std::process::Command;

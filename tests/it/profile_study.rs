@@ -6,8 +6,8 @@
 // Runs the `esvo` program, built only with the `cli` feature.
 #![cfg(feature = "cli")]
 
-mod gpu_common;
-mod render_common;
+use crate::common::gpu as gpu_common;
+use crate::common::render as render_common;
 
 use esvo::constants::EVENT_ITERATION;
 use esvo::profile::plots::{write_heatmaps, write_plots};

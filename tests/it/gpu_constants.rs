@@ -4,7 +4,7 @@
 // GPU tests: the Vulkan renderer is behind the `vulkan` feature.
 #![cfg(feature = "vulkan")]
 
-mod gpu_common;
+use crate::common::gpu as gpu_common;
 
 use esvo::constants::SHARED_CONSTANTS;
 use esvo::shaders::ShaderLibrary;

@@ -1,6 +1,6 @@
 //! The `.esvo` file: round trips, layout, and clear errors on damaged input.
 
-mod file_common;
+use crate::common::file as file_common;
 
 use esvo::format::file::{self, ExtraSection, FileErrorKind, BLOCKS_ALIGN, HEADER_BYTES, MAGIC};
 use esvo::format::AttributeMode;

@@ -3,7 +3,7 @@
 // Compiles kernels from a folder: the `runtime-shaders` feature (which implies `vulkan`).
 #![cfg(feature = "runtime-shaders")]
 
-mod gpu_common;
+use crate::common::gpu as gpu_common;
 
 use esvo::gpu::{first_light, ContextOptions};
 use esvo::shaders::{ShaderError, ShaderLibrary, ShaderOrigin};

@@ -3,7 +3,7 @@
 //! validate, ray cast) and compared with the source, with their fixed-depth expansion
 //! and with the independent word writer of the ray-cast tests.
 
-mod raycast_util;
+use crate::common::raycast as raycast_util;
 
 use esvo::format::attrib::{encode_compact, palette_value};
 use esvo::format::contour::encode_contour;

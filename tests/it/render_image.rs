@@ -15,8 +15,8 @@
 // GPU tests: the Vulkan renderer is behind the `vulkan` feature.
 #![cfg(feature = "vulkan")]
 
-mod gpu_common;
-mod render_common;
+use crate::common::gpu as gpu_common;
+use crate::common::render as render_common;
 
 use esvo::format::{build, AttributeMode, BuildOptions};
 use esvo::render::{cpu, render_to_rgba8, FrameSettings, GpuScene, RenderOutput, ShadingMode};

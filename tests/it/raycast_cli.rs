@@ -4,7 +4,7 @@
 // Runs the `esvo` program, built only with the `cli` feature.
 #![cfg(feature = "cli")]
 
-mod raycast_util;
+use crate::common::raycast as raycast_util;
 
 use esvo::format::{AttributeMode, BlockRange, Cube, Octree, OctreeStats};
 use raycast_util::{write_tree, Grid};

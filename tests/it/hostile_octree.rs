@@ -12,7 +12,7 @@
 //! - random mutations of valid words are rejected by `validate()` or, when accepted,
 //!   traced alike by the CPU reference and the GPU kernel.
 
-mod gpu_common;
+use crate::common::gpu as gpu_common;
 
 use esvo::format::descriptor::child_address;
 use esvo::format::file::{self, FileErrorKind};

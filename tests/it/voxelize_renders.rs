@@ -6,7 +6,7 @@
 // Reads glTF/MagicaVoxel files: the loaders are behind the `voxelize` feature.
 #![cfg(feature = "voxelize")]
 
-mod voxelize_common;
+use crate::common::voxelize as voxelize_common;
 
 use esvo::format::AttributeMode;
 use esvo::voxelize::{self, Input, VoxelizeOptions};

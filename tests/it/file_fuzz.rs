@@ -3,7 +3,7 @@
 //! Half of the mutants get their header, table and section CRCs recomputed so that the
 //! structural checks behind the checksums are exercised too.
 
-mod file_common;
+use crate::common::file as file_common;
 
 use esvo::format::file;
 use esvo::format::AttributeMode;

@@ -1,0 +1,43 @@
+//! The integration tests, one binary: linking the C++ shader compiler once instead of
+//! once per test file keeps the suite's build short.
+
+#[path = "../common/mod.rs"]
+mod common;
+
+mod abi_check;
+mod binning_gpu;
+mod cli_build_info;
+mod contours_mesh;
+mod embedding;
+mod file_format;
+mod file_fuzz;
+mod file_measure;
+mod format_adaptive;
+mod format_roundtrip;
+mod gpu_borrowed;
+mod gpu_buffers;
+mod gpu_constants;
+mod gpu_doctor;
+mod gpu_shaders;
+mod gpu_validation;
+mod hostile_mesh;
+mod hostile_octree;
+mod hostile_output;
+mod profile_counters;
+mod profile_study;
+mod raycast_cli;
+mod raycast_contours;
+mod raycast_dda;
+mod raycast_vectors;
+mod raycast_world;
+mod render_cli;
+mod render_image;
+mod render_trace;
+mod scene_contract;
+mod scene_measure;
+mod voxelize_cli;
+mod voxelize_gltf;
+mod voxelize_reference;
+mod voxelize_renders;
+mod voxelize_robust;
+mod voxelize_vox;
