@@ -10,7 +10,7 @@
 //! pass casts every ray once. The iteration cap (10000) stays on, as in every kernel of
 //! the project (spec §7.4). Prints a human summary and, last, one JSON line.
 
-#[path = "../tests/raycast_util/mod.rs"]
+#[path = "../tests/common/raycast.rs"]
 mod raycast_util;
 
 use esvo::format::raycast::{cast_ray, CastOptions, Ray};

@@ -39,8 +39,11 @@ unsafe extern "system" fn host_callback(
 
 /// What the host got back.
 pub struct HostFrame {
+    /// Image width in pixels.
     pub width: u32,
+    /// Image height in pixels.
     pub height: u32,
+    /// The host image read back, RGBA8, row 0 at the top.
     pub rgba: Vec<u8>,
     /// Validation messages esvo's own messenger collected while it lived.
     pub esvo_messages: Vec<String>,

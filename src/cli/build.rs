@@ -297,8 +297,12 @@ mod mesh {
                 let leaves = voxelize::estimate_surface_leaves(&mesh, cube, depth);
                 let what = format!("{} at depth {depth}", args.input);
                 check_size(&what, leaves, build_bytes_per_leaf(args.attributes), &limits)?;
-                let opts =
-                    VoxelizeOptions { depth, progress: Some(crate::cli::Bar::shared(&bar)), limits, ..Default::default() };
+                let opts = VoxelizeOptions {
+                    depth,
+                    progress: Some(crate::cli::Bar::shared(&bar)),
+                    limits,
+                    ..Default::default()
+                };
                 let built = voxelize::build_mesh(&mesh, path, &opts, args.attributes, args.block_dwords);
                 bar.finish_and_clear();
                 (built?, format!("{} triangles", mesh.tris.len()))

@@ -61,8 +61,7 @@ impl Tracer {
         if ray_count == 0 {
             return Ok(());
         }
-        let push =
-            TracePush {
+        let push = TracePush {
             words_addr: address_words(scene.words_address()),
             root: scene.root(),
             ray_count,

@@ -98,7 +98,7 @@ fn bad_inputs_give_one_line_errors_and_no_output() {
         &esvo(&["build", "one-voxel", "-o", o, "--depth", "99"]),
         "depth 99 is out of range",
     );
-    assert_one_line_error(&esvo(&["build", "model.glb", "-o", o]), "model.glb: glTF: No such file");
+    assert_one_line_error(&esvo(&["build", "model.glb", "-o", o]), "model.glb: No such file");
     assert_one_line_error(
         &esvo(&["build", "one-voxel", "-o", o, "--contours"]),
         "scene 'one-voxel' has no triangle model",

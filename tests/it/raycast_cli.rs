@@ -4,33 +4,20 @@
 // Runs the `esvo` program, built only with the `cli` feature.
 #![cfg(feature = "cli")]
 
-use crate::common::raycast as raycast_util;
-
-use esvo::format::{AttributeMode, BlockRange, Cube, Octree, OctreeStats};
-use raycast_util::{write_tree, Grid};
+use esvo::format::{self, Attributes, BuildOptions, Cube, VoxelSet};
 use std::path::Path;
 use std::process::Command;
 
 /// A depth-3 tree in the world cube origin (10, 0, -4), size 8: voxels are 1 unit. The
-/// occupied voxels are the column x = 2, z = 5 for y <= 3.
+/// occupied voxels are the column x = 2, z = 5 for y <= 3. Built by the builder: `cast`
+/// validates every file before it casts.
 fn write_file(path: &Path) {
-    let grid = Grid::new(3, |[x, y, z]| x == 2 && z == 5 && y <= 3);
-    let words = write_tree(3, &|l, c| grid.any(l, c), false);
-    let len = words.len() as u32;
-    let octree = Octree {
-        words,
-        blocks: vec![BlockRange { start: 0, len }],
-        root: 0,
-        depth: 3,
-        cube: Cube { origin: [10.0, 0.0, -4.0], size: 8.0 },
-        attributes: AttributeMode::Palette,
-        compact: None,
-        has_contours: false,
-        stats: OctreeStats::default(),
-        source: "cli test".into(),
-        build_options: String::new(),
-    };
-    esvo::format::file::write(&octree, path).expect("write .esvo");
+    let attr = Attributes { rgba: [200, 120, 40, 255], normal: [0.0, 1.0, 0.0], material: 0 };
+    let set = VoxelSet::from_coords(3, (0..=3u32).map(|y| [2, y, 5]), attr);
+    let options =
+        BuildOptions { cube: Cube { origin: [10.0, 0.0, -4.0], size: 8.0 }, ..BuildOptions::default() };
+    let octree = format::build(&set, &options).expect("build");
+    format::file::write(&octree, path).expect("write .esvo");
 }
 
 fn esvo(args: &[&str]) -> (i32, String, String) {
