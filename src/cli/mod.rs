@@ -205,7 +205,7 @@ impl WithProgress<'_> {
         let res = visit(&mut || {
             n += 1;
             // Updating the bar per item would cost more than the build step itself.
-            if n % 65536 == 0 {
+            if n.is_multiple_of(65536) {
                 self.bar.set_position(n);
             }
             Ok(())

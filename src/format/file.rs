@@ -438,7 +438,7 @@ fn validate(o: &Octree) -> Result<(), String> {
     }
     let b0 = o.blocks[0];
     let root = o.root as u64;
-    if root % 2 != 0 || root < b0.start as u64 || root + 2 > b0.start as u64 + b0.len as u64 {
+    if !root.is_multiple_of(2) || root < b0.start as u64 || root + 2 > b0.start as u64 + b0.len as u64 {
         return Err(format!("root dword {root} is not an even dword inside block 0"));
     }
     match (o.attributes, &o.compact) {
@@ -607,7 +607,7 @@ fn decode(src: &mut dyn ByteSource) -> R<(Octree, FileLayout)> {
     if count > MAX_SECTIONS {
         return corrupt(format!("{count} sections (at most {MAX_SECTIONS})"));
     }
-    if table_off < HEADER_BYTES as u64 || table_off % SECTION_ALIGN != 0 {
+    if table_off < HEADER_BYTES as u64 || !table_off.is_multiple_of(SECTION_ALIGN) {
         return corrupt(format!("section table at byte {table_off}"));
     }
     let table_len = count as u64 * SECTION_ENTRY_BYTES as u64;
@@ -880,7 +880,7 @@ fn read_section(src: &mut dyn ByteSource, s: &SectionInfo) -> R<Vec<u8>> {
 }
 
 fn read_words(src: &mut dyn ByteSource, s: &SectionInfo) -> R<Vec<u32>> {
-    if s.length % 4 != 0 {
+    if !s.length.is_multiple_of(4) {
         return corrupt(format!("section '{}' has {} bytes, not a multiple of 4", s.name, s.length));
     }
     let mut words: Vec<u32> = zeroed((s.length / 4) as usize, &format!("section '{}'", s.name))?;

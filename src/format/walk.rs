@@ -333,7 +333,10 @@ impl Octree {
             return Err(bad(format!("length {len} is too short")));
         }
         let bio = words[start as usize];
-        if bio % NODE_ALIGN != 0 || bio < NODE_ALIGN || bio as u64 + ATTACH_DATA_OFS as u64 > len as u64 {
+        if !bio.is_multiple_of(NODE_ALIGN)
+            || bio < NODE_ALIGN
+            || bio as u64 + ATTACH_DATA_OFS as u64 > len as u64
+        {
             return Err(bad(format!("BlockInfo offset {bio} does not fit the block")));
         }
         let mut page = 0;
@@ -412,7 +415,7 @@ impl Octree {
         if level >= self.depth.min(S_MAX) {
             return Err(WalkError::TooDeep(self.depth, n).into());
         }
-        if n % 2 != 0 {
+        if !n.is_multiple_of(2) {
             return Err(place("odd dword"));
         }
         if n % PAGE_DWORDS < NODE_ALIGN {

@@ -31,7 +31,7 @@ impl GpuContext {
             return Err(GpuError::InvalidArgument(format!("pipeline `{name}`: not SPIR-V (bad magic)")));
         }
         let max = self.info().max_push_constants_size;
-        if push_constant_size % 4 != 0 || push_constant_size > max {
+        if !push_constant_size.is_multiple_of(4) || push_constant_size > max {
             return Err(GpuError::InvalidArgument(format!(
                 "pipeline `{name}`: {push_constant_size} push-constant bytes (multiple of 4, at most {max})"
             )));

@@ -99,7 +99,7 @@ impl<'a> Recorder<'a> {
 
     /// Pushes `bytes` at offset 0 (must fit the pipeline's push-constant range).
     pub fn push_constants(&mut self, pipeline: &ComputePipeline, bytes: &[u8]) -> GpuResult<()> {
-        if bytes.len() as u32 > pipeline.push_constant_size() || bytes.len() % 4 != 0 {
+        if bytes.len() as u32 > pipeline.push_constant_size() || !bytes.len().is_multiple_of(4) {
             return Err(GpuError::InvalidArgument(format!(
                 "{} push-constant bytes for pipeline `{}` ({} declared)",
                 bytes.len(),
@@ -308,8 +308,8 @@ impl<'a> Recorder<'a> {
         let len = data.len() as u64;
         if len == 0
             || len > 65536
-            || len % 4 != 0
-            || offset % 4 != 0
+            || !len.is_multiple_of(4)
+            || !offset.is_multiple_of(4)
             || offset.saturating_add(len) > dst.size()
         {
             return Err(GpuError::InvalidArgument(format!(

@@ -131,7 +131,7 @@ fn fill(words: &mut Vec<u32>, node: usize, far_slot: usize, level: u32, coords: 
         assert!(rel < 1 << 24, "contour pointer out of reach");
         let mask = contours.iter().fold(0u32, |m, &(c, _)| m | 1 << c);
         words.extend(contours.iter().map(|&(_, w)| w));
-        if words.len() % 2 != 0 {
+        if !words.len().is_multiple_of(2) {
             words.push(0);
         }
         words[node + 1] = rel << 8 | mask;

@@ -281,7 +281,7 @@ fn malformed_lengths_versions_and_coordinates() {
     // A GLB whose header claims 4 GiB.
     let json = gltf_json(&data_uri(&tri_bytes(&TRI)), r#"[{"mesh":0}]"#, "[0]");
     let mut json = json.into_bytes();
-    while json.len() % 4 != 0 {
+    while !json.len().is_multiple_of(4) {
         json.push(b' ');
     }
     let glb = |total: u32, chunk: u32| {

@@ -192,7 +192,7 @@ fn check_against_model(internal: bool) {
             let tie = match got {
                 Some(v) if grid.occupied(v) => {
                     let (a, b) = leaf_interval(depth, v, &contour_at, of, df);
-                    b - a >= -tol_t && first_robust.map_or(true, |(_, t)| a <= t + tol_t)
+                    b - a >= -tol_t && first_robust.is_none_or(|(_, t)| a <= t + tol_t)
                 }
                 Some(_) => false,
                 None => first_robust.is_none(),

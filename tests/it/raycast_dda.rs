@@ -203,7 +203,7 @@ fn check_case(case: &Case, stats: &mut Stats) {
                 let (lo, hi) = cell_box(n, v);
                 let (lo, hi) = grown(lo, hi, tol);
                 match segment_box(o, d, lo, hi, 0.0, 1.0) {
-                    Some(t_touch) => first_robust.map_or(true, |t_robust| t_touch <= t_robust + 1e-12),
+                    Some(t_touch) => first_robust.is_none_or(|t_robust| t_touch <= t_robust + 1e-12),
                     None => false,
                 }
             }

@@ -86,7 +86,7 @@ fn voxelize_with(
     let mut out = BTreeSet::new();
     let mut prev = None;
     src.visit(&mut |v| {
-        assert!(prev.map_or(true, |p| v.morton > p), "not strictly increasing");
+        assert!(prev.is_none_or(|p| v.morton > p), "not strictly increasing");
         prev = Some(v.morton);
         out.insert(morton_decode(v.morton));
         Ok(())
