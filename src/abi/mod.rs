@@ -13,6 +13,7 @@
 //! This module depends on nothing but `core`, `bytemuck` and `crate::constants`: the
 //! build script includes it to check the compiled kernels against it.
 
+#[cfg(feature = "vulkan")]
 pub mod check;
 pub mod descriptor;
 pub mod frame;

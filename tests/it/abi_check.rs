@@ -2,6 +2,9 @@
 //! declared correctly, then with one mistake at a time, each reported naming the kernel and
 //! the binding or field; and every real kernel agrees with `src/abi/kernels.rs`.
 
+// Compiles probe kernels at run time.
+#![cfg(feature = "runtime-shaders")]
+
 use esvo::abi::check::{check_kernel, check_library};
 use esvo::abi::interface::{BindingAbi, BlockAbi, DescriptorKind, FieldAbi, KernelAbi};
 use esvo::abi::kernels::KERNELS;

@@ -4,6 +4,9 @@
 //! stderr, exit status 1 (never a panic, an abort or a hang) and no output file; the
 //! legal variants build, with the same voxels as their plain equivalents.
 
+// Runs the `esvo` program and the GPU kernels.
+#![cfg(feature = "cli")]
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};

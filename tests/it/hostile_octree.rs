@@ -12,6 +12,9 @@
 //! - random mutations of valid words are rejected by `validate()` or, when accepted,
 //!   traced alike by the CPU reference and the GPU kernel.
 
+// Runs the `esvo` program and the GPU kernels.
+#![cfg(feature = "cli")]
+
 use crate::common::gpu as gpu_common;
 
 use esvo::format::descriptor::child_address;

@@ -6,6 +6,9 @@
 //! (128 + SIGPIPE) when standard output's reader went away (quietly, empty stderr), 130 and
 //! 143 after SIGINT and SIGTERM.
 
+// Runs the `esvo` program and the GPU kernels.
+#![cfg(feature = "cli")]
+
 use std::path::Path;
 use std::process::{Command, Output, Stdio};
 
