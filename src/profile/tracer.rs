@@ -2,10 +2,9 @@
 //! `glsl/include/counters.glsl` in binding 2 and, where the device has
 //! `VK_KHR_shader_clock`, the subgroup clock around each traversal.
 
-use crate::abi::push::TracePush;
-use crate::abi::{address_words, Kernel};
+use crate::abi::Kernel;
 use crate::gpu::{Buffer, ComputeKernel, DescriptorSet, GpuContext, Recorder, Resource};
-use crate::render::trace::trace_groups;
+use crate::render::trace::{trace_groups, trace_push};
 use crate::render::{GpuScene, RenderError, RenderResult};
 
 pub struct ProfiledTracer {
@@ -57,13 +56,7 @@ impl ProfiledTracer {
         if ray_count == 0 {
             return Ok(());
         }
-        let push = TracePush {
-            words_addr: address_words(scene.words_address()),
-            root: scene.root(),
-            ray_count,
-            word_count: scene.bounds()[0],
-            pad0: 0,
-        };
+        let push = trace_push(scene, ray_count);
         rec.dispatch_pass(
             "trace (profiled)",
             &self.kernel.pipeline,

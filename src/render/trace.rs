@@ -61,13 +61,7 @@ impl Tracer {
         if ray_count == 0 {
             return Ok(());
         }
-        let push = TracePush {
-            words_addr: address_words(scene.words_address()),
-            root: scene.root(),
-            ray_count,
-            word_count: scene.bounds()[0],
-            pad0: 0,
-        };
+        let push = trace_push(scene, ray_count);
         rec.dispatch_pass(
             label,
             &self.kernel.pipeline,
@@ -104,6 +98,17 @@ impl Tracer {
         })?;
         let words: Vec<u32> = hit_buf.read()?;
         Ok(words.chunks_exact(4).map(|c| [c[0], c[1], c[2], c[3]]).collect())
+    }
+}
+
+/// The push constants of the trace kernels (production and profiled) for `scene`.
+pub(crate) fn trace_push(scene: &GpuScene, ray_count: u32) -> TracePush {
+    TracePush {
+        words_addr: address_words(scene.words_address()),
+        root: scene.root(),
+        ray_count,
+        word_count: scene.bounds()[0],
+        pad0: 0,
     }
 }
 
