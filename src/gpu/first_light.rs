@@ -77,7 +77,7 @@ impl FirstLightPass {
             vk::BufferUsageFlags::empty(),
             MemoryKind::Readback,
         )?;
-        let set = kernel.descriptor_set(&[Resource::Image(&image)])?;
+        let set = kernel.descriptor_set_named(&[("target", Resource::Image(&image))])?;
         Ok(FirstLightPass { kernel, set, image, readback })
     }
 

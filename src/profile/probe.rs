@@ -20,7 +20,7 @@ pub fn run_divergence_probe(ctx: &GpuContext, invocations: u32) -> ProfileResult
         vk::BufferUsageFlags::STORAGE_BUFFER,
         MemoryKind::Readback,
     )?;
-    let set = kernel.descriptor_set(&[Resource::Buffer(&counters)])?;
+    let set = kernel.descriptor_set_named(&[("Counters", Resource::Buffer(&counters))])?;
     let groups = invocations.div_ceil(WORKGROUP_SIZE).max(1);
     ctx.one_shot("divergence probe", |rec| {
         rec.fill_buffer(&counters, 0)?;

@@ -35,10 +35,10 @@ impl ProfiledTracer {
 
     /// A set that traces `rays` into `hits` and counts into `counters`.
     pub fn bind(&self, rays: &Buffer, hits: &Buffer, counters: &Buffer) -> RenderResult<DescriptorSet> {
-        Ok(self.kernel.descriptor_set(&[
-            Resource::Buffer(rays),
-            Resource::Buffer(hits),
-            Resource::Buffer(counters),
+        Ok(self.kernel.descriptor_set_named(&[
+            ("Rays", Resource::Buffer(rays)),
+            ("Hits", Resource::Buffer(hits)),
+            ("Counters", Resource::Buffer(counters)),
         ])?)
     }
 

@@ -145,7 +145,10 @@ impl GpuQueries {
                 vk::BufferUsageFlags::STORAGE_BUFFER,
                 MemoryKind::Readback,
             )?;
-            let set = self.kernel.descriptor_set(&[Resource::Buffer(&input), Resource::Buffer(&answers)])?;
+            let set = self.kernel.descriptor_set_named(&[
+                ("Queries", Resource::Buffer(&input)),
+                ("Answers", Resource::Buffer(&answers)),
+            ])?;
             let push = QueryPush {
                 words_addr: address_words(scene.words_address()),
                 root: scene.root(),

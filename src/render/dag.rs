@@ -195,7 +195,9 @@ impl DagTracer {
 
     /// The descriptor set binding `rays` (read) and `hits` (written).
     pub fn bind(&self, rays: &Buffer, hits: &Buffer) -> RenderResult<DescriptorSet> {
-        Ok(self.kernel.descriptor_set(&[Resource::Buffer(rays), Resource::Buffer(hits)])?)
+        Ok(self
+            .kernel
+            .descriptor_set_named(&[("Rays", Resource::Buffer(rays)), ("Hits", Resource::Buffer(hits))])?)
     }
 
     /// Records one labelled dispatch of `ray_count` rays through `set` (the caller orders

@@ -40,7 +40,9 @@ impl Tracer {
 
     /// The descriptor set binding `rays` (read) and `hits` (written).
     pub fn bind(&self, rays: &Buffer, hits: &Buffer) -> RenderResult<DescriptorSet> {
-        Ok(self.kernel.descriptor_set(&[Resource::Buffer(rays), Resource::Buffer(hits)])?)
+        Ok(self
+            .kernel
+            .descriptor_set_named(&[("Rays", Resource::Buffer(rays)), ("Hits", Resource::Buffer(hits))])?)
     }
 
     /// Records one labelled trace dispatch of `ray_count` rays through `set`. The caller

@@ -108,27 +108,21 @@ impl Binner {
         let sorted_hits = buf("binning sorted hits", n * HIT_BYTES)?;
         let b = Resource::Buffer;
         let hist_sets = [
-            hist.descriptor_set(&[b(&keys[0]), b(&histogram)])?,
-            hist.descriptor_set(&[b(&keys[1]), b(&histogram)])?,
+            hist.descriptor_set_named(&[("Keys", b(&keys[0])), ("Hist", b(&histogram))])?,
+            hist.descriptor_set_named(&[("Keys", b(&keys[1])), ("Hist", b(&histogram))])?,
         ];
-        let scan_set = scan.descriptor_set(&[b(&histogram), b(&offsets)])?;
-        let scatter_sets = [
-            scatter.descriptor_set(&[
-                b(&keys[0]),
-                b(&indices[0]),
-                b(&offsets),
-                b(&keys[1]),
-                b(&indices[1]),
-            ])?,
-            scatter.descriptor_set(&[
-                b(&keys[1]),
-                b(&indices[1]),
-                b(&offsets),
-                b(&keys[0]),
-                b(&indices[0]),
-            ])?,
-        ];
-        let tile_set = tile.descriptor_set(&[b(&keys[0]), b(&indices[1])])?;
+        let scan_set = scan.descriptor_set_named(&[("Input", b(&histogram)), ("Output", b(&offsets))])?;
+        let scatter_set = |from: usize, to: usize| {
+            scatter.descriptor_set_named(&[
+                ("KeysIn", b(&keys[from])),
+                ("IndicesIn", b(&indices[from])),
+                ("Offsets", b(&offsets)),
+                ("KeysOut", b(&keys[to])),
+                ("IndicesOut", b(&indices[to])),
+            ])
+        };
+        let scatter_sets = [scatter_set(0, 1)?, scatter_set(1, 0)?];
+        let tile_set = tile.descriptor_set_named(&[("Keys", b(&keys[0])), ("Perm", b(&indices[1]))])?;
         Ok(Binner {
             key,
             hist,
@@ -184,14 +178,34 @@ impl Binner {
     pub fn bind(&self, rays: &Buffer, hits: &Buffer) -> RenderResult<BinningBinding> {
         let b = Resource::Buffer;
         Ok(BinningBinding {
-            key: self.key.descriptor_set(&[b(rays), b(&self.keys[0]), b(&self.indices[0])])?,
+            key: self.key.descriptor_set_named(&[
+                ("Rays", b(rays)),
+                ("Keys", b(&self.keys[0])),
+                ("Indices", b(&self.indices[0])),
+            ])?,
             gather: [
-                self.gather.descriptor_set(&[b(rays), b(&self.indices[0]), b(&self.sorted_rays)])?,
-                self.gather.descriptor_set(&[b(rays), b(&self.indices[1]), b(&self.sorted_rays)])?,
+                self.gather.descriptor_set_named(&[
+                    ("Input", b(rays)),
+                    ("Perm", b(&self.indices[0])),
+                    ("Output", b(&self.sorted_rays)),
+                ])?,
+                self.gather.descriptor_set_named(&[
+                    ("Input", b(rays)),
+                    ("Perm", b(&self.indices[1])),
+                    ("Output", b(&self.sorted_rays)),
+                ])?,
             ],
             unpermute: [
-                self.unpermute.descriptor_set(&[b(&self.sorted_hits), b(&self.indices[0]), b(hits)])?,
-                self.unpermute.descriptor_set(&[b(&self.sorted_hits), b(&self.indices[1]), b(hits)])?,
+                self.unpermute.descriptor_set_named(&[
+                    ("Input", b(&self.sorted_hits)),
+                    ("Perm", b(&self.indices[0])),
+                    ("Output", b(hits)),
+                ])?,
+                self.unpermute.descriptor_set_named(&[
+                    ("Input", b(&self.sorted_hits)),
+                    ("Perm", b(&self.indices[1])),
+                    ("Output", b(hits)),
+                ])?,
             ],
         })
     }
