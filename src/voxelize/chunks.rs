@@ -8,10 +8,10 @@
 //! does not grow with the final resolution beyond the bins.
 
 use super::mesh::{Mesh, Tri};
-use super::overlap::{cross, sub};
 use super::raster::raster;
 use super::texture::linear_to_srgb;
 use crate::format::{morton_decode, morton_encode, Attributes, BuildError, Cube, LeafVoxel, VoxelSource};
+use glam::{DVec3, Vec3, Vec4};
 use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicU32, AtomicUsize, Ordering};
 use std::sync::{Condvar, Mutex};
@@ -54,9 +54,9 @@ pub const MAX_CHUNK_LOG2: u32 = 9;
 /// A triangle in grid units (one voxel = 1) with its face data.
 #[derive(Clone, Copy, Debug)]
 pub(crate) struct GridTri {
-    pub(crate) v: [[f64; 3]; 3],
+    pub(crate) v: [DVec3; 3],
     /// Unit face normal, zero for a degenerate triangle.
-    pub(crate) face: [f32; 3],
+    pub(crate) face: Vec3,
     /// Area in voxel faces.
     pub(crate) area: f64,
 }
@@ -88,7 +88,7 @@ impl<'a> MeshVoxels<'a> {
         // At least 8 chunks per axis (when the depth allows) so both cores get work at small depths.
         let shift = options.chunk_log2.min(MAX_CHUNK_LOG2).min(depth.saturating_sub(3));
         let scale = (1u64 << depth) as f64 / cube.size as f64;
-        let origin = cube.origin.map(|o| o as f64);
+        let origin = DVec3::from(cube.origin.map(|o| o as f64));
         let grid: Vec<GridTri> = mesh.tris.iter().map(|t| grid_tri(t, origin, scale)).collect();
 
         // Bin: raster each triangle at chunk resolution (scaling by 2^-shift is exact).
@@ -97,7 +97,7 @@ impl<'a> MeshVoxels<'a> {
         let n = 1i64 << k;
         let mut pairs: Vec<(u64, u32)> = Vec::with_capacity(grid.len());
         for (i, g) in grid.iter().enumerate() {
-            let v = g.v.map(|p| p.map(|c| c * inv));
+            let v = g.v.map(|p| p * inv);
             raster(&v, [0; 3], [n; 3], &mut |c| {
                 pairs.push((morton_encode(c[0] as u32, c[1] as u32, c[2] as u32), i as u32))
             });
@@ -198,7 +198,7 @@ impl<'a> MeshVoxels<'a> {
                     self.mesh,
                     &self.grid,
                     keys[i..j].iter().map(|&k| k as u32),
-                    morton_decode(morton).map(|v| v as f64 + 0.5),
+                    DVec3::from(morton_decode(morton).map(|v| v as f64 + 0.5)),
                     1.0,
                 ),
             });
@@ -222,52 +222,47 @@ pub(crate) fn blend_attributes(
     mesh: &Mesh,
     grid: &[GridTri],
     tris: impl IntoIterator<Item = u32>,
-    centre: [f64; 3],
+    centre: DVec3,
     area_scale: f64,
 ) -> Attributes {
-    let c = centre;
-    let mut rgba = [0.0f32; 4];
-    let mut normal = [0.0f32; 3];
+    let mut rgba = Vec4::ZERO;
+    let mut normal = Vec3::ZERO;
     let mut wsum = 0.0f32;
     let (mut best, mut best_w) = (0u32, -1.0f32);
     for t in tris {
         let g = &grid[t as usize];
         let tri = &mesh.tris[t as usize];
         let w = (g.area * area_scale).clamp(1e-12, 1.0) as f32;
-        let b = barycentric(&g.v, c);
-        let col = surface_colour(mesh, tri, b);
-        for k in 0..4 {
-            rgba[k] += col[k] * w;
-        }
-        let mut n = [0.0f32; 3];
-        for (corner, bk) in tri.n.iter().zip(b) {
-            for a in 0..3 {
-                n[a] += corner[a] * bk;
-            }
-        }
-        let len = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
-        let n = if len > 1e-12 && len.is_finite() { n.map(|x| x / len) } else { g.face };
-        for a in 0..3 {
-            normal[a] += n[a] * w;
-        }
+        let b = barycentric(&g.v, centre);
+        rgba += Vec4::from(surface_colour(mesh, tri, b)) * w;
+        let n = tri.n.iter().zip(b).fold(Vec3::ZERO, |n, (corner, bk)| n + Vec3::from(*corner) * bk);
+        normal += unit_or(n, g.face) * w;
         wsum += w;
         if w > best_w {
             best_w = w;
             best = tri.material;
         }
     }
-    let rgba = rgba.map(|x| x / wsum);
-    let len = (normal[0] * normal[0] + normal[1] * normal[1] + normal[2] * normal[2]).sqrt();
-    let normal = if len > 1e-12 && len.is_finite() { normal.map(|x| x / len) } else { [0.0; 3] };
+    let rgba = rgba / wsum;
     Attributes {
         rgba: [
-            linear_to_srgb(rgba[0]),
-            linear_to_srgb(rgba[1]),
-            linear_to_srgb(rgba[2]),
-            (rgba[3].clamp(0.0, 1.0) * 255.0 + 0.5) as u8,
+            linear_to_srgb(rgba.x),
+            linear_to_srgb(rgba.y),
+            linear_to_srgb(rgba.z),
+            (rgba.w.clamp(0.0, 1.0) * 255.0 + 0.5) as u8,
         ],
-        normal,
+        normal: unit_or(normal, Vec3::ZERO).to_array(),
         material: best.min(255) as u8,
+    }
+}
+
+/// `v` normalised, or `fallback` when `v` is (nearly) zero or not finite.
+fn unit_or(v: Vec3, fallback: Vec3) -> Vec3 {
+    let len = v.length();
+    if len > 1e-12 && len.is_finite() {
+        v / len
+    } else {
+        fallback
     }
 }
 
@@ -292,26 +287,23 @@ pub fn surface_colour(mesh: &Mesh, tri: &Tri, b: [f32; 3]) -> [f32; 4] {
     col
 }
 
-pub(crate) fn grid_tri(t: &Tri, origin: [f64; 3], scale: f64) -> GridTri {
-    let v = t.p.map(|p| std::array::from_fn(|a| (p[a] as f64 - origin[a]) * scale));
-    let n = cross(sub(v[1], v[0]), sub(v[2], v[0]));
-    let len = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
-    let face = if len > 0.0 && len.is_finite() { n.map(|x| (x / len) as f32) } else { [0.0; 3] };
+pub(crate) fn grid_tri(t: &Tri, origin: DVec3, scale: f64) -> GridTri {
+    let v = t.p.map(|p| (DVec3::from(p.map(f64::from)) - origin) * scale);
+    let n = (v[1] - v[0]).cross(v[2] - v[0]);
+    let len = n.length();
+    let face = if len > 0.0 && len.is_finite() { (n / len).as_vec3() } else { Vec3::ZERO };
     GridTri { v, face, area: 0.5 * len }
 }
 
 /// Barycentric coordinates of the projection of `p` onto the triangle's plane, clamped
 /// into the triangle (negative weights zeroed, renormalised); the centroid for a
 /// degenerate triangle.
-fn barycentric(v: &[[f64; 3]; 3], p: [f64; 3]) -> [f32; 3] {
-    let e0 = sub(v[1], v[0]);
-    let e1 = sub(v[2], v[0]);
-    let ep = sub(p, v[0]);
-    let d00 = e0[0] * e0[0] + e0[1] * e0[1] + e0[2] * e0[2];
-    let d01 = e0[0] * e1[0] + e0[1] * e1[1] + e0[2] * e1[2];
-    let d11 = e1[0] * e1[0] + e1[1] * e1[1] + e1[2] * e1[2];
-    let d20 = ep[0] * e0[0] + ep[1] * e0[1] + ep[2] * e0[2];
-    let d21 = ep[0] * e1[0] + ep[1] * e1[1] + ep[2] * e1[2];
+fn barycentric(v: &[DVec3; 3], p: DVec3) -> [f32; 3] {
+    let e0 = v[1] - v[0];
+    let e1 = v[2] - v[0];
+    let ep = p - v[0];
+    let (d00, d01, d11) = (e0.dot(e0), e0.dot(e1), e1.dot(e1));
+    let (d20, d21) = (ep.dot(e0), ep.dot(e1));
     let den = d00 * d11 - d01 * d01;
     if den.abs() <= 1e-18 * (d00 * d11).max(1e-300) || !den.is_finite() {
         return [1.0 / 3.0; 3];

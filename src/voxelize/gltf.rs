@@ -22,6 +22,7 @@ use super::mesh::{Material, Mesh, Tri};
 use super::resource::{printable, read_regular, Resources};
 use super::texture::{Texture, Wrap};
 use super::VoxelizeError;
+use glam::{DMat4, DVec3, Mat4, Vec3};
 use gltf::accessor::{DataType, Dimensions};
 use gltf::mesh::Mode;
 use std::path::Path;
@@ -277,47 +278,26 @@ fn scene_roots(doc: &gltf::Document) -> Result<Vec<usize>, String> {
     Ok(roots)
 }
 
-type Mat4 = [[f64; 4]; 4];
-const IDENTITY: Mat4 =
-    [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]];
-
-/// Column-major product `a * b`.
-fn mul(a: &Mat4, b: &Mat4) -> Mat4 {
-    std::array::from_fn(|c| std::array::from_fn(|r| (0..4).map(|k| a[k][r] * b[c][k]).sum()))
+/// A point through a node's world transform, in f64.
+fn apply(m: &DMat4, p: [f32; 3]) -> DVec3 {
+    m.transform_point3(Vec3::from(p).as_dvec3())
 }
 
-fn apply(m: &Mat4, p: [f32; 3]) -> [f64; 3] {
-    std::array::from_fn(|r| m[0][r] * p[0] as f64 + m[1][r] * p[1] as f64 + m[2][r] * p[2] as f64 + m[3][r])
-}
-
-/// Normal matrix applied to a normal: the inverse transpose of the upper 3×3 (by the
-/// cofactor matrix, which is the inverse transpose up to a positive or negative scale;
-/// the result is normalised and flipped by the determinant's sign).
-fn apply_normal(m: &Mat4, n: [f32; 3]) -> [f32; 3] {
-    let a = |r: usize, c: usize| m[c][r];
-    let cof = [
-        [
-            a(1, 1) * a(2, 2) - a(1, 2) * a(2, 1),
-            a(1, 2) * a(2, 0) - a(1, 0) * a(2, 2),
-            a(1, 0) * a(2, 1) - a(1, 1) * a(2, 0),
-        ],
-        [
-            a(0, 2) * a(2, 1) - a(0, 1) * a(2, 2),
-            a(0, 0) * a(2, 2) - a(0, 2) * a(2, 0),
-            a(0, 1) * a(2, 0) - a(0, 0) * a(2, 1),
-        ],
-        [
-            a(0, 1) * a(1, 2) - a(0, 2) * a(1, 1),
-            a(0, 2) * a(1, 0) - a(0, 0) * a(1, 2),
-            a(0, 0) * a(1, 1) - a(0, 1) * a(1, 0),
-        ],
-    ];
-    let det = a(0, 0) * cof[0][0] + a(0, 1) * cof[0][1] + a(0, 2) * cof[0][2];
+/// Normal matrix applied to a normal: the inverse transpose of the upper 3×3, as the
+/// cofactor matrix (columns `c1×c2, c2×c0, c0×c1` of the columns `c`), which is the inverse
+/// transpose up to a positive or negative scale; the result is normalised and flipped by
+/// the determinant's sign.
+fn apply_normal(m: &DMat4, n: [f32; 3]) -> [f32; 3] {
+    let (c0, c1, c2) = (m.x_axis.truncate(), m.y_axis.truncate(), m.z_axis.truncate());
+    let cof = [c1.cross(c2), c2.cross(c0), c0.cross(c1)];
+    // Expanded along the first row, as the cofactors' first components give it.
+    let det = c0.x * cof[0].x + c1.x * cof[1].x + c2.x * cof[2].x;
     let s = if det < 0.0 { -1.0 } else { 1.0 };
-    let v: [f64; 3] = std::array::from_fn(|r| s * (0..3).map(|c| cof[r][c] * n[c] as f64).sum::<f64>());
-    let len = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+    let n = Vec3::from(n).as_dvec3();
+    let v = s * (cof[0] * n.x + cof[1] * n.y + cof[2] * n.z);
+    let len = v.length();
     if len > 0.0 && len.is_finite() {
-        v.map(|x| (x / len) as f32)
+        (v / len).as_vec3().to_array()
     } else {
         [0.0; 3]
     }
@@ -339,7 +319,7 @@ fn walk(ctx: &mut Ctx, doc: &gltf::Document, roots: &[usize]) -> Result<(), Voxe
     let nodes: Vec<gltf::Node> = doc.nodes().collect();
     let mut visited = vec![false; nodes.len()];
     let mut instances = 0usize;
-    let mut stack: Vec<(usize, Mat4)> = roots.iter().rev().map(|&r| (r, IDENTITY)).collect();
+    let mut stack: Vec<(usize, DMat4)> = roots.iter().rev().map(|&r| (r, DMat4::IDENTITY)).collect();
     while let Some((i, parent)) = stack.pop() {
         let node = &nodes[i];
         // Unreachable for a forest; a guard should the checks above ever miss a case.
@@ -349,9 +329,9 @@ fn walk(ctx: &mut Ctx, doc: &gltf::Document, roots: &[usize]) -> Result<(), Voxe
                 format!("node {i} is reached twice (cyclic node hierarchy)"),
             ));
         }
-        let local = node.transform().matrix().map(|c| c.map(|v| v as f64));
-        let world = mul(&parent, &local);
-        if world.iter().flatten().any(|v| !v.is_finite()) {
+        let local = Mat4::from_cols_array_2d(&node.transform().matrix()).as_dmat4();
+        let world = parent * local;
+        if !world.is_finite() {
             return Err(VoxelizeError::input(ctx.path, format!("node {i} has a non-finite transform")));
         }
         if let Some(mesh) = node.mesh() {
@@ -396,7 +376,7 @@ fn check_type(
 
 fn add_primitive(
     ctx: &mut Ctx,
-    world: &Mat4,
+    world: &DMat4,
     mesh: usize,
     prim: &gltf::Primitive,
 ) -> Result<(), VoxelizeError> {
@@ -502,7 +482,7 @@ fn add_primitive(
     let world_pos: Vec<Option<[f32; 3]>> = positions
         .iter()
         .map(|&p| {
-            let w = apply(world, p).map(|x| x as f32);
+            let w = apply(world, p).as_vec3().to_array();
             finite3(w).then_some(w)
         })
         .collect();

@@ -9,11 +9,12 @@
 //! tilted triangles are cheap. A degenerate triangle (zero normal) falls back to its
 //! bounding box, column by column.
 
-use super::overlap::{cross, dot, sub, Prepared};
+use super::overlap::{max_abs, Prepared};
+use glam::DVec3;
 
 /// Cells per axis are `lo[a]..hi[a]`. Calls `f([x, y, z])` for every cell whose closed
 /// unit cube `[x, x+1] × [y, y+1] × [z, z+1]` overlaps the triangle `v` (grid units).
-pub fn raster(v: &[[f64; 3]; 3], lo: [i64; 3], hi: [i64; 3], f: &mut dyn FnMut([i64; 3])) {
+pub fn raster(v: &[DVec3; 3], lo: [i64; 3], hi: [i64; 3], f: &mut dyn FnMut([i64; 3])) {
     // Closed cells touched along each axis: a coordinate exactly at k touches k-1 and k.
     let mut clo = [0i64; 3];
     let mut chi = [0i64; 3];
@@ -26,7 +27,7 @@ pub fn raster(v: &[[f64; 3]; 3], lo: [i64; 3], hi: [i64; 3], f: &mut dyn FnMut([
             return;
         }
     }
-    let n = cross(sub(v[1], v[0]), sub(v[2], v[0]));
+    let n = (v[1] - v[0]).cross(v[2] - v[0]);
     let w = if n[0].abs() >= n[1].abs() && n[0].abs() >= n[2].abs() {
         0
     } else if n[1].abs() >= n[2].abs() {
@@ -35,15 +36,15 @@ pub fn raster(v: &[[f64; 3]; 3], lo: [i64; 3], hi: [i64; 3], f: &mut dyn FnMut([
         2
     };
     let (u, t) = ((w + 1) % 3, (w + 2) % 3);
-    let d = dot(n, v[0]);
+    let d = n.dot(v[0]);
     let plane = n[w] != 0.0 && n[w].is_finite() && d.is_finite();
     // Relative slack for the plane evaluation; the exact test decides afterwards.
-    let slack = 1e-9 * (1.0 + v.iter().flat_map(|p| p.iter()).fold(0.0f64, |m, c| m.max(c.abs())));
+    let slack = 1e-9 * (1.0 + max_abs(v));
     let prep = Prepared::new(v);
     let mut cell = [0i64; 3];
     for a in clo[u]..=chi[u] {
         for b in clo[t]..=chi[t] {
-            let mut centre = [0.0; 3];
+            let mut centre = DVec3::ZERO;
             centre[u] = a as f64 + 0.5;
             centre[t] = b as f64 + 0.5;
             if !prep.column_ok(w, centre) {

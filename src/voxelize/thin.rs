@@ -4,6 +4,7 @@
 //! into one voxel). Reported by `esvo build` so that a user sees what a depth loses.
 
 use super::mesh::Mesh;
+use glam::Vec3;
 
 /// How many triangles are thinner than a leaf, and where.
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -21,14 +22,11 @@ const FIRST: usize = 5;
 
 /// The smallest height of a triangle: 2·area / longest edge (0 for a degenerate one).
 pub fn min_height(p: &[[f32; 3]; 3]) -> f64 {
-    let v = |i: usize| p[i].map(|x| x as f64);
-    let sub = |a: [f64; 3], b: [f64; 3]| [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
-    let len = |a: [f64; 3]| (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt();
-    let (e1, e2) = (sub(v(1), v(0)), sub(v(2), v(0)));
-    let c = [e1[1] * e2[2] - e1[2] * e2[1], e1[2] * e2[0] - e1[0] * e2[2], e1[0] * e2[1] - e1[1] * e2[0]];
-    let longest = len(e1).max(len(e2)).max(len(sub(v(2), v(1))));
+    let v = p.map(|q| Vec3::from(q).as_dvec3());
+    let (e1, e2) = (v[1] - v[0], v[2] - v[0]);
+    let longest = e1.length().max(e2.length()).max((v[2] - v[1]).length());
     if longest > 0.0 {
-        len(c) / longest
+        e1.cross(e2).length() / longest
     } else {
         0.0
     }

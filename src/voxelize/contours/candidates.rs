@@ -6,22 +6,22 @@ use super::*;
 
 #[derive(Clone, Copy, Debug)]
 pub(super) struct Cand {
-    pub(super) n: [f64; 3],
+    pub(super) n: DVec3,
     pub(super) weight: f64,
 }
 
 /// Add a candidate plane unless a similar one (|cos| ≥ 0.98) exists; a heavier one replaces it.
-pub(super) fn add_candidate(cands: &mut Vec<Cand>, n: [f64; 3], weight: f64) {
-    let len = norm(n);
+pub(super) fn add_candidate(cands: &mut Vec<Cand>, n: DVec3, weight: f64) {
+    let len = n.length();
     if !(len > 1e-300 && len.is_finite()) {
         return;
     }
     let n = n.map(|x| x / len);
-    if n.iter().any(|x| !x.is_finite()) || norm(n) < 0.5 {
+    if !n.is_finite() || n.length() < 0.5 {
         return;
     }
     for c in cands.iter_mut() {
-        if dot(n, c.n).abs() >= 0.98 {
+        if n.dot(c.n).abs() >= 0.98 {
             if weight > c.weight {
                 *c = Cand { n, weight };
             }
@@ -34,29 +34,25 @@ pub(super) fn add_candidate(cands: &mut Vec<Cand>, n: [f64; 3], weight: f64) {
 /// The two half-spaces of a contour's decoded slab `|n·x − pos| ≤ thick/2`.
 pub(super) fn slab_planes(w: u32) -> impl Iterator<Item = Plane> {
     let d = decode_contour(w);
-    let n = d.normal.map(f64::from);
+    let n = Vec3::from(d.normal).as_dvec3();
     let (pos, half) = (d.pos as f64, d.thick as f64 * 0.5);
-    [Plane::new(n, pos + half), Plane::new(n.map(|x| -x), -(pos - half))].into_iter().flatten()
+    [Plane::new(n, pos + half), Plane::new(-n, -(pos - half))].into_iter().flatten()
 }
 
 /// Min and max of `n·p` over the points.
-pub(super) fn extent(pts: &[[f64; 3]], n: [f64; 3]) -> (f64, f64) {
+pub(super) fn extent(pts: &[DVec3], n: DVec3) -> (f64, f64) {
     let mut lo = f64::INFINITY;
     let mut hi = f64::NEG_INFINITY;
     for &p in pts {
-        let d = dot(n, p);
+        let d = n.dot(p);
         lo = lo.min(d);
         hi = hi.max(d);
     }
     (lo, hi)
 }
 
-pub(super) fn norm(a: [f64; 3]) -> f64 {
-    dot(a, a).sqrt()
-}
-
 /// Does some point lie farther than `dev` from every triangle?
-pub(super) fn needs_refine(verts: &[[f64; 3]], tris: &[[[f64; 3]; 3]], dev: f64) -> bool {
+pub(super) fn needs_refine(verts: &[DVec3], tris: &[[DVec3; 3]], dev: f64) -> bool {
     let dev2 = dev * dev;
     verts.iter().any(|&p| {
         !tris.iter().any(|t| {
@@ -75,71 +71,67 @@ pub(super) fn needs_refine(verts: &[[f64; 3]], tris: &[[[f64; 3]; 3]], dev: f64)
 
 /// Squared distance from `p` to the closed triangle `t` (Ericson, closest point on a
 /// triangle); a degenerate triangle falls back to its edges.
-pub(super) fn point_triangle_dist2(p: [f64; 3], t: &[[f64; 3]; 3]) -> f64 {
+pub(super) fn point_triangle_dist2(p: DVec3, t: &[DVec3; 3]) -> f64 {
     let [a, b, c] = *t;
-    let ab = sub(b, a);
-    let ac = sub(c, a);
-    let n = cross(ab, ac);
-    let closest = |q: [f64; 3]| {
-        let d = sub(p, q);
-        dot(d, d)
+    let ab = b - a;
+    let ac = c - a;
+    let n = ab.cross(ac);
+    let closest = |q: DVec3| {
+        let d = p - q;
+        d.dot(d)
     };
-    if dot(n, n) <= 1e-30 * dot(ab, ab).max(dot(ac, ac)).max(1e-300) {
+    if n.dot(n) <= 1e-30 * ab.dot(ab).max(ac.dot(ac)).max(1e-300) {
         return segment_dist2(p, a, b).min(segment_dist2(p, b, c)).min(segment_dist2(p, c, a));
     }
-    let ap = sub(p, a);
-    let d1 = dot(ab, ap);
-    let d2 = dot(ac, ap);
+    let ap = p - a;
+    let d1 = ab.dot(ap);
+    let d2 = ac.dot(ap);
     if d1 <= 0.0 && d2 <= 0.0 {
         return closest(a);
     }
-    let bp = sub(p, b);
-    let d3 = dot(ab, bp);
-    let d4 = dot(ac, bp);
+    let bp = p - b;
+    let d3 = ab.dot(bp);
+    let d4 = ac.dot(bp);
     if d3 >= 0.0 && d4 <= d3 {
         return closest(b);
     }
     let vc = d1 * d4 - d3 * d2;
     if vc <= 0.0 && d1 >= 0.0 && d3 <= 0.0 {
         let v = d1 / (d1 - d3);
-        return closest(add_scaled(a, ab, v));
+        return closest(a + ab * v);
     }
-    let cp = sub(p, c);
-    let d5 = dot(ab, cp);
-    let d6 = dot(ac, cp);
+    let cp = p - c;
+    let d5 = ab.dot(cp);
+    let d6 = ac.dot(cp);
     if d6 >= 0.0 && d5 <= d6 {
         return closest(c);
     }
     let vb = d5 * d2 - d1 * d6;
     if vb <= 0.0 && d2 >= 0.0 && d6 <= 0.0 {
         let w = d2 / (d2 - d6);
-        return closest(add_scaled(a, ac, w));
+        return closest(a + ac * w);
     }
     let va = d3 * d6 - d5 * d4;
     if va <= 0.0 && (d4 - d3) >= 0.0 && (d5 - d6) >= 0.0 {
         let w = (d4 - d3) / ((d4 - d3) + (d5 - d6));
-        return closest(add_scaled(b, sub(c, b), w));
+        return closest(b + (c - b) * w);
     }
     let den = 1.0 / (va + vb + vc);
     let v = vb * den;
     let w = vc * den;
-    closest(add_scaled(add_scaled(a, ab, v), ac, w))
+    closest((a + ab * v) + ac * w)
 }
 
-pub(super) fn segment_dist2(p: [f64; 3], a: [f64; 3], b: [f64; 3]) -> f64 {
-    let ab = sub(b, a);
-    let l2 = dot(ab, ab);
-    let t = if l2 > 0.0 { (dot(sub(p, a), ab) / l2).clamp(0.0, 1.0) } else { 0.0 };
-    let d = sub(p, add_scaled(a, ab, t));
-    dot(d, d)
-}
-
-pub(super) fn add_scaled(a: [f64; 3], d: [f64; 3], t: f64) -> [f64; 3] {
-    [a[0] + d[0] * t, a[1] + d[1] * t, a[2] + d[2] * t]
+pub(super) fn segment_dist2(p: DVec3, a: DVec3, b: DVec3) -> f64 {
+    let ab = b - a;
+    let l2 = ab.dot(ab);
+    let t = if l2 > 0.0 { ((p - a).dot(ab) / l2).clamp(0.0, 1.0) } else { 0.0 };
+    let d = p - (a + ab * t);
+    d.dot(d)
 }
 
 /// Does the segment `pq` touch the closed cube [−½,½]³?
-pub(super) fn segment_touches_cube(p: [f64; 3], q: [f64; 3]) -> bool {
+pub(super) fn segment_touches_cube(p: DVec3, q: DVec3) -> bool {
     let (mut t0, mut t1) = (0.0f64, 1.0f64);
     for a in 0..3 {
         let d = q[a] - p[a];
@@ -164,13 +156,8 @@ pub(super) fn segment_touches_cube(p: [f64; 3], q: [f64; 3]) -> bool {
 
 /// Append the corners of triangle `t` clipped to the closed cube [−½,½]³ (Sutherland–Hodgman,
 /// points on the boundary kept) to `out`.
-pub(super) fn clip_to_cube(
-    t: &[[f64; 3]; 3],
-    out: &mut Vec<[f64; 3]>,
-    a: &mut Vec<[f64; 3]>,
-    b: &mut Vec<[f64; 3]>,
-) {
-    if t.iter().all(|p| p.iter().all(|c| c.abs() <= 0.5)) {
+pub(super) fn clip_to_cube(t: &[DVec3; 3], out: &mut Vec<DVec3>, a: &mut Vec<DVec3>, b: &mut Vec<DVec3>) {
+    if t.iter().all(|p| p.abs().max_element() <= 0.5) {
         out.extend_from_slice(t);
         return;
     }
@@ -194,7 +181,7 @@ pub(super) fn clip_to_cube(
                 }
                 if (dp < 0.0 && dq > 0.0) || (dp > 0.0 && dq < 0.0) {
                     let t = dp / (dp - dq);
-                    let mut x = add_scaled(p, sub(q, p), t);
+                    let mut x = p + (q - p) * t;
                     x[axis] = sign * 0.5;
                     b.push(x);
                 }

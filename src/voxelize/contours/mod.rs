@@ -29,9 +29,10 @@
 
 use super::chunks::{blend_attributes, grid_tri, GridTri};
 use super::mesh::Mesh;
-use super::overlap::{cross, dot, sub, tri_box_overlap};
+use super::overlap::tri_box_overlap;
 use crate::format::contour::{decode_contour, encode_contour_bounds, encode_contour_normal};
 use crate::format::{morton_encode, BuildError, Cube, LeafVoxel, SourceNode, VoxelSource, MAX_DEPTH};
+use glam::{DVec3, UVec3, Vec3};
 use std::ops::Range;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
@@ -123,7 +124,7 @@ impl ContourNodes {
         }
         let threads = super::worker_threads(options.threads);
         let scale = (1u64 << depth) as f64 / cube.size as f64;
-        let origin = cube.origin.map(|o| o as f64);
+        let origin = DVec3::from(cube.origin.map(|o| o as f64));
         let ctx = Ctx {
             mesh,
             grid: mesh.tris.iter().map(|t| grid_tri(t, origin, scale)).collect(),
@@ -147,7 +148,7 @@ impl ContourNodes {
         let root_size = (1u64 << depth) as f64;
         for c in 0..8u32 {
             let xyz = [c & 1, (c >> 1) & 1, (c >> 2) & 1];
-            let centre = xyz.map(|v| (v as f64 + 0.5) * root_size * 0.5);
+            let centre = cell_centre(xyz, root_size * 0.5);
             let start = s.tris.len();
             for &t in &all {
                 if tri_box_overlap(&ctx.grid[t as usize].v, centre, root_size * 0.25) {
@@ -291,6 +292,11 @@ struct Task {
 }
 
 /// Per-thread buffers, reused from voxel to voxel.
+/// Centre of grid cell `xyz` of edge `size`.
+fn cell_centre(xyz: [u32; 3], size: f64) -> DVec3 {
+    (UVec3::from(xyz).as_dvec3() + 0.5) * size
+}
+
 #[derive(Default)]
 struct Scratch {
     /// Stack of triangle lists (a voxel's list, then its current child's, ...).
@@ -298,12 +304,12 @@ struct Scratch {
     /// Stack of constraint lists.
     planes: Vec<Plane>,
     poly: Polyhedron,
-    local: Vec<[[f64; 3]; 3]>,
-    pts: Vec<[f64; 3]>,
-    clip_a: Vec<[f64; 3]>,
-    clip_b: Vec<[f64; 3]>,
+    local: Vec<[DVec3; 3]>,
+    pts: Vec<DVec3>,
+    clip_a: Vec<DVec3>,
+    clip_b: Vec<DVec3>,
     cands: Vec<Cand>,
-    pverts: Vec<[f64; 3]>,
+    pverts: Vec<DVec3>,
     /// Stack of per-triangle masks: the children a triangle's bounding box reaches.
     octants: Vec<u8>,
     dropped: usize,
@@ -347,7 +353,7 @@ impl Ctx<'_> {
         }
         let size = (1u64 << (self.depth - level)) as f64;
         let inv = 1.0 / size;
-        let centre = xyz.map(|v| (v as f64 + 0.5) * size);
+        let centre = cell_centre(xyz, size);
         let code = morton_encode(xyz[0], xyz[1], xyz[2]);
 
         // Triangles in voxel-local coordinates, and their parts inside the cube.
@@ -355,7 +361,7 @@ impl Ctx<'_> {
         s.pts.clear();
         for i in tris.clone() {
             let g = &self.grid[s.tris[i] as usize];
-            let l = g.v.map(|p| std::array::from_fn(|a| (p[a] - centre[a]) * inv));
+            let l = g.v.map(|p| (p - centre) * inv);
             s.local.push(l);
             clip_to_cube(&l, &mut s.pts, &mut s.clip_a, &mut s.clip_b);
         }
@@ -366,8 +372,8 @@ impl Ctx<'_> {
         s.cands.clear();
         for k in (0..n).step_by(step) {
             let t = s.tris[tris.start + k] as usize;
-            let f = self.grid[t].face.map(f64::from);
-            if f == [0.0; 3] {
+            let f = self.grid[t].face.as_dvec3();
+            if f == DVec3::ZERO {
                 continue;
             }
             add_candidate(&mut s.cands, f, 1.0);
@@ -378,7 +384,7 @@ impl Ctx<'_> {
                 }
                 let (p, q) = (s.local[k][e], s.local[k][(e + 1) % 3]);
                 if segment_touches_cube(p, q) {
-                    add_candidate(&mut s.cands, cross(f, sub(q, p)), 0.5);
+                    add_candidate(&mut s.cands, f.cross(q - p), 0.5);
                 }
             }
         }
@@ -388,12 +394,12 @@ impl Ctx<'_> {
         let mut best: Option<(f64, u32, f64, f64)> = None;
         if !s.pts.is_empty() {
             for cand in &s.cands {
-                let w0 = encode_contour_normal(cand.n.map(|x| x as f32));
-                let nd = decode_contour(w0).normal.map(f64::from);
+                let w0 = encode_contour_normal(cand.n.as_vec3().to_array());
+                let nd = Vec3::from(decode_contour(w0).normal).as_dvec3();
                 let (lo, hi) = extent(&s.pts, nd);
                 let (lo, hi) = (lo.clamp(-48.0, 48.0), hi.clamp(-48.0, 48.0));
                 let (plo, phi) = extent(&s.pverts, nd);
-                let score = (phi - hi).max(lo - plo) / norm(nd) * cand.weight;
+                let score = (phi - hi).max(lo - plo) / nd.length() * cand.weight;
                 let better = match best {
                     None => true,
                     Some(b) => score >= b.0,
@@ -471,7 +477,7 @@ impl Ctx<'_> {
         for c in 0..8u32 {
             let bits = [c & 1, (c >> 1) & 1, (c >> 2) & 1];
             let cxyz: [u32; 3] = std::array::from_fn(|a| 2 * xyz[a] + bits[a]);
-            let ccentre = cxyz.map(|v| (v as f64 + 0.5) * child_size);
+            let ccentre = cell_centre(cxyz, child_size);
             let ts = s.tris.len();
             for (k, i) in tris.clone().enumerate() {
                 let t = s.tris[i];
@@ -604,13 +610,13 @@ mod tests {
     }
 
     /// The corners of all mesh triangles clipped to a node's cube, in its local frame.
-    fn voxel_points(grid: &[GridTri], depth: u32, n: &SourceNode) -> Vec<[f64; 3]> {
+    fn voxel_points(grid: &[GridTri], depth: u32, n: &SourceNode) -> Vec<DVec3> {
         let size = (1u64 << (depth - n.level)) as f64;
-        let centre = morton_decode(n.code).map(|v| (v as f64 + 0.5) * size);
+        let centre = cell_centre(morton_decode(n.code), size);
         let (mut pts, mut a, mut b) = (Vec::new(), Vec::new(), Vec::new());
         for g in grid {
             if tri_box_overlap(&g.v, centre, size * 0.5) {
-                let l = g.v.map(|p| std::array::from_fn(|k| (p[k] - centre[k]) / size));
+                let l = g.v.map(|p| (p - centre) / size);
                 clip_to_cube(&l, &mut pts, &mut a, &mut b);
             }
         }
@@ -648,7 +654,7 @@ mod tests {
     }
 
     fn grid(mesh: &Mesh, depth: u32) -> Vec<GridTri> {
-        mesh.tris.iter().map(|t| grid_tri(t, [0.0; 3], (1u64 << depth) as f64)).collect()
+        mesh.tris.iter().map(|t| grid_tri(t, DVec3::ZERO, (1u64 << depth) as f64)).collect()
     }
 
     /// A quad of the plane z = 0.45 + 0.2x + 0.1y over x, y ∈ [lo, hi].
@@ -658,7 +664,7 @@ mod tests {
         mesh(vec![[c[0], c[1], c[2]], [c[0], c[2], c[3]]])
     }
 
-    fn plane_distance(p: [f64; 3]) -> f64 {
+    fn plane_distance(p: DVec3) -> f64 {
         (p[2] - 0.45 - 0.2 * p[0] - 0.1 * p[1]).abs() / (1.0f64 + 0.04 + 0.01).sqrt()
     }
 
@@ -675,12 +681,12 @@ mod tests {
         for n in nodes {
             let Some(w) = n.contour else { continue };
             let d = decode_contour(w);
-            let nd = d.normal.map(f64::from);
+            let nd = Vec3::from(d.normal).as_dvec3();
             let (lo, hi) = ((d.pos - d.thick / 2.0) as f64, (d.pos + d.thick / 2.0) as f64);
             let pts = voxel_points(&g, depth, n);
             assert!(!pts.is_empty());
             for p in pts {
-                let x = dot(nd, p);
+                let x = nd.dot(p);
                 assert!(x >= lo - 1e-4 && x <= hi + 1e-4, "{n:?}: {x} outside [{lo}, {hi}]");
             }
             checked += 1;
@@ -704,11 +710,11 @@ mod tests {
             early += 1;
             assert!(!p.is_empty(), "{n:?}");
             let size = 1.0 / (1u64 << n.level) as f64;
-            let centre = morton_decode(n.code).map(|v| (v as f64 + 0.5) * size);
+            let centre = cell_centre(morton_decode(n.code), size);
             let mut verts = Vec::new();
             p.vertices(&mut verts);
             for v in verts {
-                let world = std::array::from_fn(|a| centre[a] + v[a] * size);
+                let world = centre + v * size;
                 let dist = plane_distance(world);
                 assert!(dist <= dev * (1.0 + 1e-6), "{n:?}: vertex {v:?} at {dist} > {dev}");
             }
@@ -739,9 +745,9 @@ mod tests {
     }
 
     /// An icosphere: the icosahedron subdivided `subdiv` times, vertices shared exactly.
-    fn icosphere(subdiv: u32, centre: [f64; 3], r: f64) -> Mesh {
+    fn icosphere(subdiv: u32, centre: DVec3, r: f64) -> Mesh {
         let t = (1.0 + 5f64.sqrt()) / 2.0;
-        let mut v: Vec<[f64; 3]> = [
+        let mut v: Vec<DVec3> = [
             [-1.0, t, 0.0],
             [1.0, t, 0.0],
             [-1.0, -t, 0.0],
@@ -755,9 +761,11 @@ mod tests {
             [-t, 0.0, -1.0],
             [-t, 0.0, 1.0],
         ]
-        .iter()
-        .map(|p| p.map(|c| c / norm(*p)))
-        .collect();
+        .map(|p| {
+            let p = DVec3::from(p);
+            p / p.length()
+        })
+        .to_vec();
         let mut f: Vec<[usize; 3]> = vec![
             [0, 11, 5],
             [0, 5, 1],
@@ -782,10 +790,10 @@ mod tests {
         ];
         for _ in 0..subdiv {
             let mut mid: HashMap<(usize, usize), usize> = HashMap::new();
-            let mut m = |a: usize, b: usize, v: &mut Vec<[f64; 3]>| {
+            let mut m = |a: usize, b: usize, v: &mut Vec<DVec3>| {
                 *mid.entry((a.min(b), a.max(b))).or_insert_with(|| {
-                    let p: [f64; 3] = std::array::from_fn(|k| v[a][k] + v[b][k]);
-                    v.push(p.map(|c| c / norm(p)));
+                    let p = v[a] + v[b];
+                    v.push(p / p.length());
                     v.len() - 1
                 })
             };
@@ -796,12 +804,12 @@ mod tests {
             }
             f = next;
         }
-        let p = |i: usize| std::array::from_fn(|k| (centre[k] + r * v[i][k]) as f32);
+        let p = |i: usize| (centre + r * v[i]).as_vec3().to_array();
         mesh(f.iter().map(|t| t.map(p)).collect())
     }
 
     fn sphere() -> Mesh {
-        icosphere(4, [0.5, 0.49, 0.51], 0.4)
+        icosphere(4, DVec3::new(0.5, 0.49, 0.51), 0.4)
     }
 
     /// The fixed-depth voxelizer's voxels of the unit cube.
@@ -838,9 +846,9 @@ mod tests {
         for n in built.nodes().iter().step_by(7) {
             let Some(w) = n.contour else { continue };
             let d = decode_contour(w);
-            let nd = d.normal.map(f64::from);
+            let nd = Vec3::from(d.normal).as_dvec3();
             for p in voxel_points(&g, depth, n) {
-                let x = dot(nd, p) as f32;
+                let x = nd.dot(p) as f32;
                 assert!((x - d.pos).abs() <= d.thick / 2.0 + 1e-4, "{n:?}: {x} vs {d:?}");
             }
         }
@@ -877,12 +885,12 @@ mod tests {
         let built = ContourNodes::build(&m, UNIT, &options(depth, 15.0)).expect("build");
         check_order(built.nodes(), depth);
         let g = grid(&m, depth);
-        let face = g[0].face.map(f64::from);
+        let face = g[0].face.as_dvec3();
         let mut edge_wins = 0;
         for n in built.nodes() {
             let Some(w) = n.contour else { continue };
-            let nd = decode_contour(w).normal.map(f64::from);
-            let cos = dot(nd, face).abs() / norm(nd);
+            let nd = Vec3::from(decode_contour(w).normal).as_dvec3();
+            let cos = nd.dot(face).abs() / nd.length();
             if cos < 0.05 {
                 edge_wins += 1;
             }
@@ -965,7 +973,7 @@ mod tests {
     fn polyhedron_cut_to_empty() {
         for (n, d) in [([1.0, 0.0, 0.0], -0.6), ([1.0, 0.0, 0.0], -0.5), ([1.0, 1.0, 1.0], -1.5)] {
             let mut p = Polyhedron::cube();
-            p.clip(Plane::new(n, d * norm(n)).expect("plane"));
+            p.clip(Plane::new(n, d * DVec3::from(n).length()).expect("plane"));
             assert!(p.is_empty() && p.volume() == 0.0, "{n:?} {d}");
         }
         // Two disjoint half-spaces.
@@ -1001,7 +1009,7 @@ mod tests {
             eprintln!("{name}: {} nodes in {:?}", built.stats().nodes, t.elapsed());
         }
         let t = std::time::Instant::now();
-        let m = icosphere(8, [0.5, 0.49, 0.51], 0.4);
+        let m = icosphere(8, DVec3::new(0.5, 0.49, 0.51), 0.4);
         eprintln!("{} triangles in {:?}", m.tris.len(), t.elapsed());
         for depth in [11, 12] {
             let t = std::time::Instant::now();

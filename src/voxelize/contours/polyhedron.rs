@@ -6,14 +6,15 @@ use super::*;
 /// The half-space `n·x ≤ d` with a unit normal.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub(super) struct Plane {
-    pub(super) n: [f64; 3],
+    pub(super) n: DVec3,
     pub(super) d: f64,
 }
 
 impl Plane {
     /// Normalised; `None` for a zero or non-finite normal.
-    pub(super) fn new(n: [f64; 3], d: f64) -> Option<Self> {
-        let len = norm(n);
+    pub(super) fn new(n: impl Into<DVec3>, d: f64) -> Option<Self> {
+        let n = n.into();
+        let len = n.length();
         if !(len > 1e-300 && len.is_finite() && d.is_finite()) {
             return None;
         }
@@ -23,8 +24,8 @@ impl Plane {
     /// The same half-space in child `c`'s frame: parent x = x'/2 + o with
     /// o_a = (bit_a(c) − ½)/2, so `n·x' ≤ 2(d − n·o)`.
     pub(super) fn to_child(self, c: u32) -> Self {
-        let o: [f64; 3] = std::array::from_fn(|a| (((c >> a) & 1) as f64 - 0.5) * 0.5);
-        Self { n: self.n, d: 2.0 * (self.d - dot(self.n, o)) }
+        let o = DVec3::from_array(std::array::from_fn(|a| (((c >> a) & 1) as f64 - 0.5) * 0.5));
+        Self { n: self.n, d: 2.0 * (self.d - self.n.dot(o)) }
     }
 }
 
@@ -44,12 +45,12 @@ pub(super) const CUBE_PLANES: usize = 6;
 /// polygon from the cut points.
 #[derive(Clone, Debug, Default)]
 pub(super) struct Polyhedron {
-    pub(super) verts: Vec<[f64; 3]>,
+    pub(super) verts: Vec<DVec3>,
     pub(super) faces: Vec<Face>,
     pub(super) planes: Vec<Plane>,
-    pub(super) next_verts: Vec<[f64; 3]>,
+    pub(super) next_verts: Vec<DVec3>,
     pub(super) next_faces: Vec<Face>,
-    pub(super) cap: Vec<[f64; 3]>,
+    pub(super) cap: Vec<DVec3>,
     pub(super) dist: Vec<f64>,
 }
 
@@ -69,11 +70,11 @@ impl Polyhedron {
         for a in 0..3 {
             let (u, v) = ((a + 1) % 3, (a + 2) % 3);
             for sign in [-1.0f64, 1.0] {
-                let mut n = [0.0; 3];
+                let mut n = DVec3::ZERO;
                 n[a] = sign;
                 let start = self.verts.len();
                 for (su, sv) in [(-0.5, -0.5), (0.5, -0.5), (0.5, 0.5), (-0.5, 0.5)] {
-                    let mut p = [0.0; 3];
+                    let mut p = DVec3::ZERO;
                     p[a] = sign * 0.5;
                     p[u] = su;
                     p[v] = sv;
@@ -97,7 +98,7 @@ impl Polyhedron {
         self.dist.clear();
         let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
         for &v in &self.verts {
-            let d = dot(pl.n, v) - pl.d;
+            let d = pl.n.dot(v) - pl.d;
             lo = lo.min(d);
             hi = hi.max(d);
             self.dist.push(d);
@@ -128,7 +129,7 @@ impl Polyhedron {
                     }
                 }
                 if (dp < -EPS && dq > EPS) || (dp > EPS && dq < -EPS) {
-                    let x = add_scaled(p, sub(q, p), dp / (dp - dq));
+                    let x = p + (q - p) * (dp / (dp - dq));
                     push_distinct(&mut self.next_verts, start, x);
                     self.cap.push(x);
                 }
@@ -157,14 +158,13 @@ impl Polyhedron {
         }
         if self.cap.len() >= 3 {
             let m = self.cap.len() as f64;
-            let c =
-                self.cap.iter().fold([0.0; 3], |s, p| [s[0] + p[0], s[1] + p[1], s[2] + p[2]]).map(|x| x / m);
-            let helper = if pl.n[0].abs() < 0.6 { [1.0, 0.0, 0.0] } else { [0.0, 1.0, 0.0] };
-            let u = cross(pl.n, helper);
-            let v = cross(pl.n, u);
-            let angle = |p: &[f64; 3]| {
-                let d = sub(*p, c);
-                pseudo_angle(dot(d, u), dot(d, v))
+            let c = self.cap.iter().fold(DVec3::ZERO, |s, p| s + *p) / m;
+            let helper = if pl.n.x.abs() < 0.6 { DVec3::X } else { DVec3::Y };
+            let u = pl.n.cross(helper);
+            let v = pl.n.cross(u);
+            let angle = |p: &DVec3| {
+                let d = *p - c;
+                pseudo_angle(d.dot(u), d.dot(v))
             };
             self.cap.sort_by(|a, b| angle(a).total_cmp(&angle(b)));
             let start = self.next_verts.len();
@@ -185,12 +185,11 @@ impl Polyhedron {
             return 0.0;
         }
         let m = self.verts.len() as f64;
-        let c =
-            self.verts.iter().fold([0.0; 3], |s, p| [s[0] + p[0], s[1] + p[1], s[2] + p[2]]).map(|x| x / m);
+        let c = self.verts.iter().fold(DVec3::ZERO, |s, p| s + *p) / m;
         let mut vol = 0.0;
         for f in &self.faces {
             let pl = self.planes[f.plane];
-            let h = (pl.d - dot(pl.n, c)).max(0.0);
+            let h = (pl.d - pl.n.dot(c)).max(0.0);
             vol += self.face_area(f) * h / 3.0;
         }
         vol
@@ -198,16 +197,16 @@ impl Polyhedron {
 
     pub(super) fn face_area(&self, f: &Face) -> f64 {
         let v0 = self.verts[f.start];
-        let mut a = [0.0; 3];
+        let mut a = DVec3::ZERO;
         for i in 1..f.len.saturating_sub(1) {
-            let x = cross(sub(self.verts[f.start + i], v0), sub(self.verts[f.start + i + 1], v0));
-            a = [a[0] + x[0], a[1] + x[1], a[2] + x[2]];
+            let x = (self.verts[f.start + i] - v0).cross(self.verts[f.start + i + 1] - v0);
+            a += x;
         }
-        0.5 * norm(a)
+        0.5 * a.length()
     }
 
     /// The distinct vertices.
-    pub(super) fn vertices(&self, out: &mut Vec<[f64; 3]>) {
+    pub(super) fn vertices(&self, out: &mut Vec<DVec3>) {
         out.clear();
         for &v in &self.verts {
             if !out.iter().any(|&q| close(v, q)) {
@@ -241,13 +240,13 @@ pub(super) fn pseudo_angle(x: f64, y: f64) -> f64 {
     }
 }
 
-pub(super) fn close(a: [f64; 3], b: [f64; 3]) -> bool {
-    let d = sub(a, b);
-    dot(d, d) <= 1e-20
+pub(super) fn close(a: DVec3, b: DVec3) -> bool {
+    let d = a - b;
+    d.dot(d) <= 1e-20
 }
 
 /// Push `p` unless it equals the last vertex pushed since `start`.
-pub(super) fn push_distinct(v: &mut Vec<[f64; 3]>, start: usize, p: [f64; 3]) {
+pub(super) fn push_distinct(v: &mut Vec<DVec3>, start: usize, p: DVec3) {
     if v.len() > start && close(v[v.len() - 1], p) {
         return;
     }
