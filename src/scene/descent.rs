@@ -10,6 +10,7 @@
 
 use super::shape::Shape;
 use crate::format::{BuildError, LeafVoxel};
+use glam::UVec3;
 use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::{Condvar, Mutex};
@@ -68,8 +69,8 @@ impl Union {
         sink: &mut Sink<'_>,
     ) -> Result<(), BuildError> {
         let scale = 1.0 / (1u64 << level) as f64;
-        let lo = pos.map(|v| v as f64 * scale);
-        let hi = pos.map(|v| (v + 1) as f64 * scale);
+        let lo = UVec3::from(pos).as_dvec3() * scale;
+        let hi = (UVec3::from(pos) + 1).as_dvec3() * scale;
         let mut next = Active { ids: [0; MAX_SHAPES], len: 0 };
         for &id in &active.ids[..active.len] {
             let (meets_in, meets_out) = self.shapes[id as usize].classify(lo, hi);
@@ -85,7 +86,7 @@ impl Union {
             return Ok(());
         }
         if level == self.depth {
-            let p = std::array::from_fn(|a| (lo[a] + hi[a]) * 0.5);
+            let p = (lo + hi) * 0.5;
             let attr = self.shapes[next.ids[0] as usize].attributes(p, scale);
             return sink(LeafVoxel { morton: code, attr });
         }

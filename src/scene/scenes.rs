@@ -199,9 +199,12 @@ impl DefaultScene {
             slope: HILL_AMP * (HILL_KX.powi(2) + HILL_KZ.powi(2)).sqrt(),
             curvature: HILL_AMP * HILL_KX.max(HILL_KZ).powi(2),
         });
-        let sphere =
-            |c: V3, r: f64, paint, material| Box::new(Sphere { centre: c, radius: r, paint, material });
-        let cuboid = |lo: V3, hi: V3, paint, material| Box::new(Cuboid { lo, hi, paint, material });
+        let sphere = |c: [f64; 3], r: f64, paint, material| {
+            Box::new(Sphere { centre: c.into(), radius: r, paint, material })
+        };
+        let cuboid = |lo: [f64; 3], hi: [f64; 3], paint, material| {
+            Box::new(Cuboid { lo: lo.into(), hi: hi.into(), paint, material })
+        };
         let mut shapes: Vec<Box<dyn Shape>> = vec![
             Box::new(HeightField { height: terrain, paint: paint_terrain, material: material::TERRAIN }),
             Box::new(Pyramid {
@@ -400,13 +403,14 @@ pub fn wall(depth: u32) -> SurfaceScene {
     let (a, b) = wall_span(depth);
     let k = (1u32 << depth) / 2;
     let (a, b, k) = (a as f64 / n, b as f64 / n, k as f64 / n);
-    let shape = Cuboid { lo: [k, a, a], hi: [k + 1.0 / n, b, b], paint: paint_white, material: 1 };
+    let shape =
+        Cuboid { lo: V3::new(k, a, a), hi: V3::new(k + 1.0 / n, b, b), paint: paint_white, material: 1 };
     SurfaceScene { name: "wall", cube: UNIT, camera: None, union: Union::new(depth, vec![Box::new(shape)]) }
 }
 
 /// A sphere shell of radius 0.4 at the centre; world cube [-1,1]³.
 pub fn sphere(depth: u32) -> SurfaceScene {
-    let shape = Sphere { centre: [0.5; 3], radius: 0.4, paint: paint_red, material: 1 };
+    let shape = Sphere { centre: V3::splat(0.5), radius: 0.4, paint: paint_red, material: 1 };
     let cube = Cube { origin: [-1.0; 3], size: 2.0 };
     SurfaceScene { name: "sphere", cube, camera: None, union: Union::new(depth, vec![Box::new(shape)]) }
 }

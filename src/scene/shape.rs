@@ -8,7 +8,7 @@
 use crate::format::Attributes;
 
 /// A point or vector in grid-normalised coordinates.
-pub type V3 = [f64; 3];
+pub type V3 = glam::DVec3;
 
 /// A solid shape of a scene; it can also give its surface as triangles.
 pub trait Shape: Send + Sync + super::tessellate::Tessellate {
@@ -22,9 +22,9 @@ pub trait Shape: Send + Sync + super::tessellate::Tessellate {
 pub type Paint = fn(p: V3, n: [f32; 3]) -> [u8; 4];
 
 fn unit(v: V3) -> [f32; 3] {
-    let l = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+    let l = v.length();
     if l > 0.0 {
-        [(v[0] / l) as f32, (v[1] / l) as f32, (v[2] / l) as f32]
+        (v / l).as_vec3().to_array()
     } else {
         [0.0, 1.0, 0.0]
     }
@@ -58,7 +58,7 @@ impl Shape for Sphere {
     }
 
     fn attributes(&self, p: V3, _e: f64) -> Attributes {
-        let n = unit(std::array::from_fn(|a| p[a] - self.centre[a]));
+        let n = unit(p - self.centre);
         Attributes { rgba: (self.paint)(p, n), normal: n, material: self.material }
     }
 }
@@ -125,7 +125,7 @@ impl<H: HeightBounds> Shape for HeightField<H> {
 
     fn attributes(&self, p: V3, _e: f64) -> Attributes {
         let (_, gx, gz) = self.height.eval(p[0], p[2]);
-        let n = unit([-gx, 1.0, -gz]);
+        let n = unit(V3::new(-gx, 1.0, -gz));
         Attributes { rgba: (self.paint)(p, n), normal: n, material: self.material }
     }
 }

@@ -12,6 +12,7 @@ use super::shape::{Cuboid, HeightBounds, HeightField, Paint, Pyramid, Sphere, V3
 use crate::format::Cube;
 use crate::voxelize::texture::srgb_to_linear;
 use crate::voxelize::{Material, Mesh, Tri};
+use glam::Vec3;
 
 /// Quads per axis of a height field's grid over the unit square.
 pub const HEIGHT_GRID: u32 = 256;
@@ -23,9 +24,9 @@ fn linear(c: [u8; 4]) -> [f32; 4] {
 }
 
 fn unit(v: V3) -> [f32; 3] {
-    let l = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+    let l = v.length();
     if l > 0.0 {
-        v.map(|x| (x / l) as f32)
+        (v / l).as_vec3().to_array()
     } else {
         [0.0, 1.0, 0.0]
     }
@@ -33,12 +34,12 @@ fn unit(v: V3) -> [f32; 3] {
 
 /// Push the triangle `p` with corner normals `n`, painted at its centroid.
 fn push(out: &mut Vec<Tri>, p: [V3; 3], n: [[f32; 3]; 3], paint: Paint, material: u8) {
-    let pf = p.map(|v| v.map(|x| x as f32));
+    let pf = p.map(|v| v.as_vec3().to_array());
     if pf[0] == pf[1] || pf[1] == pf[2] || pf[0] == pf[2] {
         return; // a pole of a sphere: no area
     }
-    let c: V3 = std::array::from_fn(|a| (p[0][a] + p[1][a] + p[2][a]) / 3.0);
-    let nc = unit(std::array::from_fn(|a| (n[0][a] + n[1][a] + n[2][a]) as f64));
+    let c = (p[0] + p[1] + p[2]) / 3.0;
+    let nc = unit((Vec3::from(n[0]) + Vec3::from(n[1]) + Vec3::from(n[2])).as_dvec3());
     let colour = linear(paint(c, nc));
     out.push(Tri { p: pf, n, uv: [[0.0; 2]; 3], color: [colour; 3], material: material as u32 });
 }
@@ -61,9 +62,9 @@ impl Tessellate for Sphere {
         let dir = |i: u32, j: u32| -> V3 {
             let phi = std::f64::consts::TAU * (i % seg) as f64 / seg as f64;
             let theta = std::f64::consts::PI * j as f64 / rings as f64;
-            [theta.sin() * phi.cos(), theta.cos(), theta.sin() * phi.sin()]
+            V3::new(theta.sin() * phi.cos(), theta.cos(), theta.sin() * phi.sin())
         };
-        let at = |d: V3| -> V3 { std::array::from_fn(|a| self.centre[a] + self.radius * d[a]) };
+        let at = |d: V3| -> V3 { self.centre + self.radius * d };
         for j in 0..rings {
             for i in 0..seg {
                 let d = [dir(i, j + 1), dir(i, j), dir(i + 1, j), dir(i + 1, j + 1)];
@@ -89,7 +90,7 @@ fn box_faces(out: &mut Vec<Tri>, lo: V3, hi: V3, paint: Paint, material: u8, fac
                 continue;
             }
             let corner = |s: f64, t: f64| {
-                let mut p = [0.0; 3];
+                let mut p = V3::ZERO;
                 p[a] = k;
                 p[u] = s;
                 p[v] = t;
@@ -113,7 +114,7 @@ impl<H: HeightBounds> Tessellate for HeightField<H> {
         let vertex = |i: u32, k: u32| -> (V3, [f32; 3]) {
             let (x, z) = (i as f64 / g as f64, k as f64 / g as f64);
             let (h, dx, dz) = self.height.eval(x, z);
-            ([x, h, z], unit([-dx, 1.0, -dz]))
+            (V3::new(x, h, z), unit(V3::new(-dx, 1.0, -dz)))
         };
         for k in 0..g {
             for i in 0..g {
@@ -132,8 +133,8 @@ impl Tessellate for Pyramid {
         for k in 0..t.steps {
             let r = (k + 1) as f64 * t.step_w;
             let top = t.base + t.step_h * (t.steps - k) as f64;
-            let lo = [t.cx - r, t.base, t.cz - r];
-            let hi = [t.cx + r, top, t.cz + r];
+            let lo = V3::new(t.cx - r, t.base, t.cz - r);
+            let hi = V3::new(t.cx + r, top, t.cz + r);
             box_faces(out, lo, hi, self.paint, self.material, [true, true, false, true, true, true]);
         }
     }
@@ -155,13 +156,19 @@ mod tests {
     use super::*;
     use crate::scene::shape::Shape;
 
+    /// The (unnormalised) geometric normal of a triangle, in f64.
+    fn normal(p: &[[f32; 3]; 3]) -> V3 {
+        let v = p.map(|q| Vec3::from(q).as_dvec3());
+        (v[1] - v[0]).cross(v[2] - v[0])
+    }
+
     fn red(_: V3, _: [f32; 3]) -> [u8; 4] {
         [255, 0, 0, 255]
     }
 
     #[test]
     fn sphere_mesh_lies_on_the_sphere_and_is_closed() {
-        let s = Sphere { centre: [0.5; 3], radius: 0.3, paint: red, material: 2 };
+        let s = Sphere { centre: V3::splat(0.5), radius: 0.3, paint: red, material: 2 };
         let mut tris = Vec::new();
         s.tessellate(&mut tris);
         assert!(tris.len() > 10_000);
@@ -179,11 +186,8 @@ mod tests {
                 *edges.entry(if a < b { (a, b) } else { (b, a) }).or_insert(0) += 1;
             }
             // The winding faces outwards.
-            let e1: [f64; 3] = std::array::from_fn(|a| (t.p[1][a] - t.p[0][a]) as f64);
-            let e2: [f64; 3] = std::array::from_fn(|a| (t.p[2][a] - t.p[0][a]) as f64);
-            let n =
-                [e1[1] * e2[2] - e1[2] * e2[1], e1[2] * e2[0] - e1[0] * e2[2], e1[0] * e2[1] - e1[1] * e2[0]];
-            let out: f64 = (0..3).map(|a| n[a] * (t.p[0][a] as f64 - 0.5)).sum();
+            let n = normal(&t.p);
+            let out = n.dot(Vec3::from(t.p[0]).as_dvec3() - 0.5);
             assert!(out > 0.0, "inward triangle");
             assert_eq!(t.material, 2);
         }
@@ -192,24 +196,17 @@ mod tests {
 
     #[test]
     fn cuboid_mesh_is_its_six_faces() {
-        let c = Cuboid { lo: [0.1, 0.2, 0.3], hi: [0.4, 0.6, 0.9], paint: red, material: 1 };
+        let c = Cuboid { lo: V3::new(0.1, 0.2, 0.3), hi: V3::new(0.4, 0.6, 0.9), paint: red, material: 1 };
         let mut tris = Vec::new();
         c.tessellate(&mut tris);
         assert_eq!(tris.len(), 12);
         let area: f64 = tris
             .iter()
             .map(|t| {
-                let e1: [f64; 3] = std::array::from_fn(|a| (t.p[1][a] - t.p[0][a]) as f64);
-                let e2: [f64; 3] = std::array::from_fn(|a| (t.p[2][a] - t.p[0][a]) as f64);
-                let n = [
-                    e1[1] * e2[2] - e1[2] * e2[1],
-                    e1[2] * e2[0] - e1[0] * e2[2],
-                    e1[0] * e2[1] - e1[1] * e2[0],
-                ];
+                let n = normal(&t.p);
                 // Geometric normal agrees with the stored one (outward winding).
-                let d: f64 = (0..3).map(|a| n[a] * t.n[0][a] as f64).sum();
-                assert!(d > 0.0);
-                0.5 * (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt()
+                assert!(n.dot(Vec3::from(t.n[0]).as_dvec3()) > 0.0);
+                0.5 * n.length()
             })
             .sum();
         let want = 2.0 * (0.3 * 0.4 + 0.4 * 0.6 + 0.3 * 0.6);
@@ -217,9 +214,9 @@ mod tests {
         // Every vertex is on the box's boundary, where the shape says inside meets outside.
         for t in &tris {
             for p in &t.p {
-                let p = p.map(|v| v as f64);
+                let p = Vec3::from(*p).as_dvec3();
                 let e = 1e-4;
-                let (_, out) = c.classify(p.map(|v| v - e), p.map(|v| v + e));
+                let (_, out) = c.classify(p - e, p + e);
                 assert!(out);
             }
         }
