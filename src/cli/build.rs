@@ -39,7 +39,8 @@ pub struct BuildArgs {
     #[arg(long, value_name = "L", default_value_t = 15.0, requires = "contours")]
     pub contour_error: f32,
     /// Write a DAG instead of an octree: `svdag`, a sparse voxel DAG with identical
-    /// subtrees stored once (spec §11).
+    /// subtrees stored once (spec §11); `esvo`, the ESVO layout with identical subtrees
+    /// shared through far pointers, a normal `.esvo` octree file (spec §11.5).
     #[arg(long, value_enum, value_name = "KIND")]
     pub dag: Option<DagKind>,
     /// Target node-area size of a block in dwords (the builder's default otherwise).
@@ -129,7 +130,9 @@ pub fn run(args: &BuildArgs) -> anyhow::Result<()> {
         bail!("--contour-error {} is out of range (a level in 1..=30)", args.contour_error);
     }
     match args.dag {
-        Some(DagKind::Esvo) => bail!("--dag esvo is not available yet (use --dag svdag)"),
+        Some(DagKind::Esvo) if args.block_dwords.is_some() => {
+            bail!("--block-dwords applies to octrees, not to --dag esvo (it keeps its own blocks)")
+        }
         Some(DagKind::Svdag) if args.contours => {
             bail!("--contours cannot be combined with --dag svdag (an SVDAG stores no contours)")
         }
@@ -214,6 +217,24 @@ fn write_and_report(
     t0: Instant,
     t_build: std::time::Duration,
 ) -> anyhow::Result<()> {
+    // `--dag esvo`: the octree with its identical subtrees shared (spec §11.5).
+    let shared;
+    let octree = if args.dag == Some(DagKind::Esvo) {
+        let t = Instant::now();
+        shared = esvo::dag::esvo::share_subtrees(octree)
+            .with_context(|| format!("{source}: sharing subtrees failed"))?;
+        errln!(
+            "shared identical subtrees: {} nodes stored for {} ({:.1}%), topology {} bytes, in {:.2} s",
+            shared.stats.nodes,
+            shared.stats.tree_nodes,
+            100.0 * shared.stats.nodes as f64 / shared.stats.tree_nodes.max(1) as f64,
+            shared.stats.topology_bytes,
+            t.elapsed().as_secs_f64()
+        );
+        &shared
+    } else {
+        octree
+    };
     let spinner = indicatif::ProgressBar::new_spinner();
     spinner.set_message(format!("writing {}", args.output.display()));
     spinner.enable_steady_tick(std::time::Duration::from_millis(120));
@@ -377,7 +398,7 @@ mod model {
     pub fn run(args: &BuildArgs) -> anyhow::Result<()> {
         let path = Path::new(&args.input);
         check_output(&args.output)?;
-        if args.dag.is_some() {
+        if args.dag == Some(super::DagKind::Svdag) {
             return dag(args, path);
         }
         let request = ModelBuild {

@@ -87,6 +87,7 @@ fn report(path: &std::path::Path, o: &Octree, layout: &FileLayout) -> Value {
         "words": o.words.len(),
         "blocks": o.blocks.len(),
         "nodes": s.nodes,
+        "nodes_before_sharing": (s.tree_nodes != 0).then_some(s.tree_nodes),
         "leaves": s.leaves,
         "far_pointers": s.far_pointers,
         "far_slots_unused": s.far_slots_unused,
@@ -120,7 +121,10 @@ fn print_text(r: &Value) -> Result<(), super::StdoutError> {
     outln!("depth         {}", g("depth"));
     outln!("cube          origin {}, size {}", r["cube"]["origin"], r["cube"]["size"]);
     outln!("attributes    {}", text(&r["attributes"]));
-    outln!("nodes         {}", g("nodes"));
+    match r["nodes_before_sharing"].as_u64() {
+        Some(before) => outln!("nodes         {} (ESVO-DAG: {before} before sharing subtrees)", g("nodes")),
+        None => outln!("nodes         {}", g("nodes")),
+    }
     outln!("leaves        {}", g("leaves"));
     outln!("far pointers  {} (+{} unused slots)", g("far_pointers"), g("far_slots_unused"));
     outln!("pages         {} ({} padding dwords)", g("pages"), g("padding_dwords"));

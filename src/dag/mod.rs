@@ -71,6 +71,7 @@ pub struct Svdag {
 }
 
 pub mod build;
+pub mod esvo;
 pub mod file;
 pub mod stats;
 pub mod trace;

@@ -87,6 +87,10 @@ pub struct OctreeStats {
     /// Blocks (relocatable units, spec §4.2).
     #[serde(default)]
     pub blocks: u64,
+    /// Descriptors of the tree before identical subtrees were shared; nonzero exactly in
+    /// an ESVO-DAG (spec §11.5), whose `nodes` are the descriptors stored.
+    #[serde(default)]
+    pub tree_nodes: u64,
 }
 
 /// A complete octree in the exact ESVO runtime format.

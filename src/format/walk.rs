@@ -303,6 +303,11 @@ impl Octree {
     /// contour words, compact base and record indices. One mark per dword rejects cycles
     /// and shared children; the level bound rejects non-leaf children below the finest
     /// scale. Linear in the size of the words.
+    ///
+    /// An ESVO-DAG (`stats.tree_nodes ≠ 0`, spec §11.5) is checked in the DAG-aware mode:
+    /// a sibling group may have several parents, if every parent reaches it at the same
+    /// level with the same number of descriptors; it is checked once. Levels grow by one
+    /// along every pointer and a group keeps one level, so a cycle is still an error.
     pub fn validate(&self) -> Result<ValidSummary, ValidateError> {
         let words = &self.words;
         if self.blocks.is_empty() {
@@ -334,12 +339,15 @@ impl Octree {
         if self.root != expect_root {
             return Err(ValidateError::Root(self.root, expect_root));
         }
-        // One mark per dword of the buffer: descriptors and far slots.
+        // One mark per dword of the buffer: descriptors and far slots. An ESVO-DAG
+        // (spec §11.5) may reach a sibling group from several parents: each group is then
+        // checked once, and must be reached at one level with one size every time.
         let mut used = vec![false; words.len()];
+        let mut groups = (self.stats.tree_nodes != 0).then(std::collections::HashMap::new);
         let mut stack: Vec<(u32, u32)> = vec![(self.root, 0)];
         let mut summary = ValidSummary::default();
         while let Some((n, level)) = stack.pop() {
-            self.check_descriptor(n, level, &geoms, &mut used, &mut stack, &mut summary)?;
+            self.check_descriptor(n, level, &geoms, &mut used, &mut groups, &mut stack, &mut summary)?;
         }
         // Everything else in the node areas must be zero.
         for g in &geoms {
@@ -442,6 +450,7 @@ impl Octree {
         level: u32,
         geoms: &[BlockGeom],
         used: &mut [bool],
+        groups: &mut Option<std::collections::HashMap<u32, (u32, u32)>>,
         stack: &mut Vec<(u32, u32)>,
         summary: &mut ValidSummary,
     ) -> Result<(), ValidateError> {
@@ -540,8 +549,18 @@ impl Octree {
             if base / PAGE_DWORDS != end as u32 / PAGE_DWORDS {
                 return Err(ValidateError::GroupStraddles(base, num));
             }
-            for r in (0..num).rev() {
-                stack.push((base + 2 * r, level + 1));
+            let first_visit = match groups {
+                None => true,
+                Some(seen) => match seen.insert(base, (num, level + 1)) {
+                    None => true,
+                    Some(prev) if prev == (num, level + 1) => false,
+                    Some(_) => return Err(ValidateError::Overlap(base)),
+                },
+            };
+            if first_visit {
+                for r in (0..num).rev() {
+                    stack.push((base + 2 * r, level + 1));
+                }
             }
         }
         // Attributes: every valid child must be readable; the builder stores all of them.

@@ -9,6 +9,7 @@ mod binning_gpu;
 mod cli_build_info;
 mod contours_mesh;
 mod dag_cli;
+mod dag_esvo;
 mod dag_format;
 mod dag_render;
 mod dag_trace;
