@@ -223,12 +223,19 @@ fn write_and_report(
         let t = Instant::now();
         shared = esvo::dag::esvo::share_subtrees(octree)
             .with_context(|| format!("{source}: sharing subtrees failed"))?;
+        let (a, b) = (&octree.stats, &shared.stats);
         errln!(
-            "shared identical subtrees: {} nodes stored for {} ({:.1}%), topology {} bytes, in {:.2} s",
-            shared.stats.nodes,
-            shared.stats.tree_nodes,
-            100.0 * shared.stats.nodes as f64 / shared.stats.tree_nodes.max(1) as f64,
-            shared.stats.topology_bytes,
+            "shared identical subtrees: {} nodes stored for {} ({:.1}%), topology {} -> {} bytes, \
+             attributes {} -> {} bytes, contours {} -> {} bytes, in {:.2} s",
+            b.nodes,
+            b.tree_nodes,
+            100.0 * b.nodes as f64 / b.tree_nodes.max(1) as f64,
+            a.topology_bytes,
+            b.topology_bytes,
+            a.attribute_bytes,
+            b.attribute_bytes,
+            a.contour_bytes,
+            b.contour_bytes,
             t.elapsed().as_secs_f64()
         );
         &shared

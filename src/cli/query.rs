@@ -51,7 +51,13 @@ pub fn run(args: &QueryArgs, global: &super::Global) -> anyhow::Result<()> {
         Some(n) => n.min(256),
         None => std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1),
     };
-    let octree = esvo::format::file::load(&args.file)?;
+    // An SVDAG file is answered through its geometry's ESVO-DAG view (spec §11.5).
+    let octree = if esvo::dag::file::is_svdag(&args.file) {
+        let dag = esvo::dag::file::load(&args.file)?;
+        esvo::query::dag::view(&dag).with_context(|| format!("{}: no query view", args.file.display()))?
+    } else {
+        esvo::format::file::load(&args.file)?
+    };
     let input: Box<dyn BufRead> = match &args.input {
         Some(p) => Box::new(std::io::BufReader::new(
             std::fs::File::open(p).with_context(|| format!("{}: cannot open", p.display()))?,

@@ -77,6 +77,19 @@ fn bad(what: impl std::fmt::Display) -> DagError {
 }
 
 impl Graph {
+    fn new() -> Self {
+        Graph {
+            nodes: Vec::new(),
+            attrs: Vec::new(),
+            contours: Vec::new(),
+            node_ids: HashMap::new(),
+            groups: Vec::new(),
+            members: Vec::new(),
+            group_ids: HashMap::new(),
+            tree_nodes: 0,
+        }
+    }
+
     fn node(&mut self, o: &Octree, n: u32, level: u32) -> Result<u32, DagError> {
         if level >= o.depth {
             return Err(bad(format!("descriptor at dword {n} lies below the tree's depth")));
@@ -108,26 +121,33 @@ impl Graph {
                 }
             }
         }
-        let attr_words = key.len() - 3;
         for c in (0..8).filter(|c| contour >> c & 1 != 0) {
             key.push(o.contour_word(n, c).map_err(bad)?.unwrap_or(0));
         }
+        Ok(self.intern_node(key))
+    }
+
+    /// The id of the descriptor `key` (`[level, masks, group, attribute words…, contour
+    /// words…]`, as [`Self::node`] writes it): its first copy, or a new one.
+    fn intern_node(&mut self, key: Vec<u32>) -> u32 {
         if let Some(&id) = self.node_ids.get(&key) {
-            return Ok(id);
+            return id;
         }
+        let (valid, non_leaf, contour) = (key[1] as u8, (key[1] >> 8) as u8, (key[1] >> 16) as u8);
+        let attr_words = 2 * valid.count_ones() as usize;
         let id = self.nodes.len() as u32;
         self.nodes.push(Node {
             valid,
             non_leaf,
             contour,
-            group,
+            group: key[2],
             attr: self.attrs.len() as u32,
             contours: self.contours.len() as u32,
         });
         self.attrs.extend_from_slice(&key[3..3 + attr_words]);
         self.contours.extend_from_slice(&key[3 + attr_words..]);
         self.node_ids.insert(key, id);
-        Ok(id)
+        id
     }
 
     fn group(&mut self, ids: Vec<u32>) -> u32 {
@@ -226,26 +246,119 @@ fn pointer(p: &Placement, gi: u32, k: u32, cg: u32) -> (u32, PointerKind) {
     (n, if same_block { pointer_kind(d) } else { PointerKind::Far })
 }
 
+/// What the output octree takes from its source.
+struct Meta<'a> {
+    depth: u32,
+    cube: crate::format::Cube,
+    palette: bool,
+    has_contours: bool,
+    leaves: u64,
+    source: &'a str,
+    build_options: &'a str,
+}
+
 /// Share the identical subtrees of `o` (validated first): the ESVO-DAG of spec §11.5, an
 /// [`Octree`] whose `stats.tree_nodes` counts the descriptors before sharing.
 pub fn share_subtrees(o: &Octree) -> Result<Octree, DagError> {
     o.validate().map_err(|e| bad(format!("invalid octree: {e}")))?;
-    let mut g = Graph {
-        nodes: Vec::new(),
-        attrs: Vec::new(),
-        contours: Vec::new(),
-        node_ids: HashMap::new(),
-        groups: Vec::new(),
-        members: Vec::new(),
-        group_ids: HashMap::new(),
-        tree_nodes: 0,
-    };
+    let mut g = Graph::new();
     let root = g.node(o, o.root, 0)?;
+    let meta = Meta {
+        depth: o.depth,
+        cube: o.cube,
+        palette: matches!(o.attributes, AttributeStore::Palette),
+        has_contours: o.has_contours,
+        leaves: o.stats.leaves,
+        source: &o.source,
+        build_options: &o.build_options,
+    };
+    lay_out(g, root, &meta)
+}
+
+/// The geometry of a valid SVDAG as an ESVO-DAG (spec §11.5) in compact mode with zero
+/// records: the view through which the octree queries (`esvo::query`) and their GPU
+/// kernel answer on an SVDAG. Each unique SVDAG node becomes one sibling group (the
+/// descriptors of its children), a brick the group of its level-`D−1` voxels, so the
+/// words stay proportional to the SVDAG's pointers, not to the tree.
+pub fn from_svdag(d: &super::Svdag) -> Result<Octree, DagError> {
+    super::validate(d)?;
+    let mut g = Graph::new();
+    // The descriptor of each SVDAG node (by word index), with its tree descriptor count.
+    let mut memo: HashMap<u32, (u32, u64)> = HashMap::new();
+    let root = svdag_node(d, &mut g, &mut memo, d.root, 0)?;
+    g.tree_nodes = memo.get(&d.root).map_or(0, |m| m.1);
+    let meta = Meta {
+        depth: d.depth,
+        cube: d.cube,
+        palette: false,
+        has_contours: false,
+        leaves: d.leaf_count,
+        source: "",
+        build_options: "",
+    };
+    lay_out(g, root, &meta)
+}
+
+/// The descriptor (node id) of the SVDAG node at word `n` on `level` (a validated DAG:
+/// every word read exists).
+fn svdag_node(
+    d: &super::Svdag,
+    g: &mut Graph,
+    memo: &mut HashMap<u32, (u32, u64)>,
+    n: u32,
+    level: u32,
+) -> Result<u32, DagError> {
+    if let Some(&(id, _)) = memo.get(&n) {
+        return Ok(id);
+    }
+    let w = |i: u32| {
+        d.words.get(i as usize).copied().ok_or_else(|| DagError::Dag(format!("word {i} is outside")))
+    };
+    let mut ids = Vec::with_capacity(8);
+    let mut tree = 1u64;
+    let valid;
+    if level + 2 >= d.depth {
+        // A brick: its level-(D−1) voxels are descriptors whose children are all leaves.
+        let mask = w(n)? as u64 | (w(n + 1)? as u64) << 32;
+        let mut m = 0u8;
+        for c1 in 0..8 {
+            let byte = (mask >> (8 * c1)) as u8;
+            if byte != 0 {
+                m |= 1 << c1;
+                let mut key = vec![level + 1, byte as u32, NONE];
+                key.resize(3 + 2 * byte.count_ones() as usize, 0);
+                ids.push(g.intern_node(key));
+                tree += 1;
+            }
+        }
+        valid = m;
+    } else {
+        let mask = w(n)? as u8;
+        for r in 0..mask.count_ones() {
+            let child = w(n + super::INTERIOR_HEADER_WORDS + r)?;
+            ids.push(svdag_node(d, g, memo, child, level + 1)?);
+            tree += memo.get(&child).map_or(0, |m| m.1);
+        }
+        valid = mask;
+    }
+    let group = g.group(ids);
+    let mut key = vec![level, valid as u32 | (valid as u32) << 8, group];
+    key.resize(3 + 2 * valid.count_ones() as usize, 0);
+    let id = g.intern_node(key);
+    memo.insert(n, (id, tree));
+    Ok(id)
+}
+
+/// Place the groups of `g` (the root descriptor `root` as a group of one) and assemble the
+/// octree (module comment, "Layout").
+fn lay_out(mut g: Graph, root: u32, meta: &Meta) -> Result<Octree, DagError> {
     let root_group = g.group(vec![root]);
     g.node_ids = HashMap::new();
     g.group_ids = HashMap::new();
 
-    // Depth-first pre-order of first visits (each group once).
+    // Depth-first pre-order of first visits (each group once), as a stack visits it: a
+    // group's later children are pushed first, so its first child's group follows it
+    // directly (near pointers forward).
     let mut order = Vec::with_capacity(g.groups.len());
     let mut seen = vec![false; g.groups.len()];
     let mut stack = vec![root_group];
@@ -259,21 +372,16 @@ pub fn share_subtrees(o: &Octree) -> Result<Octree, DagError> {
             }
         }
     }
-    // Pre-order as a stack visits it: a group's later children are pushed first, so its
-    // first child's group follows it directly (near pointers forward).
 
-    let palette = matches!(o.attributes, AttributeStore::Palette);
     let mut reserve = vec![0u8; g.groups.len()];
     let p = loop {
-        let p = place(&g, &order, &reserve, palette)?;
+        let p = place(&g, &order, &reserve, meta.palette)?;
         let mut changed = false;
         for &gi in &order {
             for (k, &m) in g.members(gi).iter().enumerate() {
                 let cg = g.nodes[m as usize].group;
-                if cg != NONE
-                    && pointer(&p, gi, k as u32, cg).1 == PointerKind::Far
-                    && reserve[gi as usize] >> k & 1 == 0
-                {
+                let far = cg != NONE && pointer(&p, gi, k as u32, cg).1 == PointerKind::Far;
+                if far && reserve[gi as usize] >> k & 1 == 0 {
                     reserve[gi as usize] |= 1 << k;
                     changed = true;
                 }
@@ -283,16 +391,16 @@ pub fn share_subtrees(o: &Octree) -> Result<Octree, DagError> {
             break p;
         }
     };
-    assemble(o, &g, &order, &reserve, &p)
+    assemble(meta, &g, &order, &reserve, &p)
 }
 
-fn assemble(o: &Octree, g: &Graph, order: &[u32], reserve: &[u8], p: &Placement) -> Result<Octree, DagError> {
+fn assemble(o: &Meta, g: &Graph, order: &[u32], reserve: &[u8], p: &Placement) -> Result<Octree, DagError> {
     let total = usize::try_from(p.total).map_err(|_| limit())?;
-    let palette = matches!(o.attributes, AttributeStore::Palette);
+    let palette = o.palette;
     let mut words = vec![0u32; total];
     let mut base = if palette { Vec::new() } else { vec![u32::MAX; total.div_ceil(2)] };
     let mut records: Vec<[u8; 5]> = Vec::new();
-    let mut stats = OctreeStats { leaves: o.stats.leaves, tree_nodes: g.tree_nodes, ..Default::default() };
+    let mut stats = OctreeStats { leaves: o.leaves, tree_nodes: g.tree_nodes, ..Default::default() };
 
     // Descriptors and far slots.
     for &gi in order {
@@ -418,8 +526,8 @@ fn assemble(o: &Octree, g: &Graph, order: &[u32], reserve: &[u8], p: &Placement)
         attributes,
         has_contours: o.has_contours,
         stats,
-        source: o.source.clone(),
-        build_options: o.build_options.clone(),
+        source: o.source.to_string(),
+        build_options: o.build_options.to_string(),
     };
     out.validate().map_err(|e| DagError::Dag(format!("internal: the ESVO-DAG does not validate: {e}")))?;
     Ok(out)

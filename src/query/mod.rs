@@ -13,6 +13,7 @@
 //! descriptor and child index).
 
 mod boxes;
+pub mod dag;
 #[cfg(feature = "vulkan")]
 pub mod gpu;
 mod nearest;

@@ -97,8 +97,8 @@ fn bad_inputs_give_one_line_errors_and_no_output() {
         "--contour-error NaN is out of range",
     );
     assert_one_line_error(
-        &esvo(&["build", "sphere", "-o", o, "--dag", "esvo"]),
-        "--dag esvo is not available yet",
+        &esvo(&["build", "sphere", "-o", o, "--dag", "esvo", "--block-dwords", "64"]),
+        "--block-dwords applies to octrees, not to --dag esvo",
     );
     assert_one_line_error(&esvo(&["build", "sphere", "-o", o, "--block-dwords", "1"]), "--block-dwords 1");
     let nowhere = dir.path().join("missing/dir/out.esvo");

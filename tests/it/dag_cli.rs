@@ -66,7 +66,10 @@ fn dag_options_are_checked() {
     let dir = tempfile::tempdir().unwrap();
     let o = dir.path().join("x.esvo");
     let o = o.to_str().unwrap();
-    one_line_error(&esvo(&["build", "sphere", "-o", o, "--dag", "esvo"]), "--dag esvo is not available yet");
+    one_line_error(
+        &esvo(&["build", "sphere", "-o", o, "--dag", "esvo", "--block-dwords", "64"]),
+        "--block-dwords applies to octrees, not to --dag esvo",
+    );
     one_line_error(
         &esvo(&["build", "sphere", "-o", o, "--dag", "svdag", "--contours"]),
         "--contours cannot be combined with --dag svdag",

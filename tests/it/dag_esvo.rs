@@ -205,3 +205,47 @@ fn gpu_trace_of_the_dag_equals_the_cpu_cast() {
     }
     crate::common::gpu::assert_clean(&ctx);
 }
+
+#[test]
+fn esvo_build_dag_esvo_writes_an_octree_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let (plain, shared) = (dir.path().join("o.esvo"), dir.path().join("d.esvo"));
+    let run = |args: &[&std::ffi::OsStr]| {
+        let out = crate::common::cli::esvo().args(args).output().unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        out
+    };
+    run(&[
+        "build".as_ref(),
+        "default".as_ref(),
+        "--depth".as_ref(),
+        "7".as_ref(),
+        "-o".as_ref(),
+        plain.as_ref(),
+    ]);
+    let out = run(&[
+        "build".as_ref(),
+        "default".as_ref(),
+        "--depth".as_ref(),
+        "7".as_ref(),
+        "--dag".as_ref(),
+        "esvo".as_ref(),
+        "-o".as_ref(),
+        shared.as_ref(),
+    ]);
+    assert!(String::from_utf8_lossy(&out.stderr).contains("shared identical subtrees"));
+    let o = format::file::load(&plain).unwrap();
+    let d = format::file::load(&shared).unwrap();
+    assert_eq!(d.stats.tree_nodes, o.stats.nodes);
+    assert!(d.stats.nodes < o.stats.nodes);
+    assert_eq!(d.leaves().unwrap(), o.leaves().unwrap());
+    let info = run(&["info".as_ref(), "--json".as_ref(), shared.as_ref()]);
+    let v: serde_json::Value = serde_json::from_slice(&info.stdout).unwrap();
+    assert_eq!(v["kind"], "octree");
+    assert_eq!(v["valid"], true);
+    assert_eq!(v["nodes"].as_u64(), Some(d.stats.nodes));
+    assert_eq!(v["nodes_before_sharing"].as_u64(), Some(o.stats.nodes));
+    let text = run(&["info".as_ref(), shared.as_ref()]);
+    assert!(String::from_utf8_lossy(&text.stdout).contains("before sharing subtrees"));
+    run(&["validate".as_ref(), shared.as_ref()]);
+}

@@ -11,6 +11,7 @@ mod contours_mesh;
 mod dag_cli;
 mod dag_esvo;
 mod dag_format;
+mod dag_query;
 mod dag_render;
 mod dag_trace;
 mod device_bench;
