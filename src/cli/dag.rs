@@ -136,7 +136,7 @@ pub fn bench(
 
     let info = ctx.info();
     let report = serde_json::json!({
-        "bench_version": 1,
+        "bench_version": 2,
         "provenance": esvo::provenance::Provenance::collect(Some(ctx.validation_enabled())),
         "timing": super::bench::timing_json(&timings, &beam_timings, pixels),
         "device": info.name,

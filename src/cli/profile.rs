@@ -1,5 +1,5 @@
 //! `esvo profile [FILE | --scene NAME] --out DIR [--rays TYPES] [--binning MODES]
-//! [--camera-set NAME] [--size WxH] [--depth N]`: the divergence study of docs/PROFILING.md.
+//! [--camera-set NAME | --camera-path FILE] [--size WxH] [--depth N]`: the divergence study of docs/PROFILING.md.
 //! Writes DIR/report.json, DIR/report.csv, heatmaps and plots.
 
 use super::render::{gpu_context, load_scene, parse_size, SceneArgs};
@@ -8,15 +8,17 @@ use clap::Args;
 use esvo::profile::plots::{write_heatmaps, write_plots};
 use esvo::profile::report::SceneSection;
 use esvo::profile::simulate::MAX_SIMULATED_WIDTH;
-use esvo::profile::{camera_set, ProfileOptions, Profiler, RayType, Report};
+use esvo::profile::{ProfileOptions, Profiler, RayType, Report};
 use esvo::render::binning::BinningMode;
+use esvo::render::camera_path::{self, CameraSource};
 use esvo::render::{GpuScene, Lighting};
 use std::path::PathBuf;
 
 #[derive(Args, Debug)]
 #[command(after_help = "Ray types: primary, shadow, ao, diffuse. Binning modes: none, octant, direction, \
                   sort, tile (`none` is always measured first: speedups are against it). \
-                  Camera sets: orbit:K (K cameras around the scene's camera target), default.")]
+                  Camera sets: orbit:K (K cameras around the scene's camera target), default; \
+                  --camera-path FILE: one camera per JSON line.")]
 pub struct ProfileArgs {
     #[command(flatten)]
     pub scene: SceneArgs,
@@ -32,6 +34,10 @@ pub struct ProfileArgs {
     /// Camera set NAME (orbit:K or default).
     #[arg(long = "camera-set", default_value = "orbit:10")]
     pub camera_set: String,
+    /// Camera path instead of a set: a JSON-lines file, one camera per line:
+    /// {"eye": [X,Y,Z], "target": [X,Y,Z], "up": [X,Y,Z], "fov": DEG} (up and fov optional).
+    #[arg(long = "camera-path", value_name = "FILE", conflicts_with = "camera_set")]
+    pub camera_path: Option<PathBuf>,
     /// Image size WxH.
     #[arg(long, default_value = "320x240")]
     pub size: String,
@@ -81,8 +87,17 @@ pub fn run(args: &ProfileArgs, global: &super::Global) -> anyhow::Result<()> {
     if let Some(w) = simulate_widths.iter().find(|&&w| w == 0 || w > MAX_SIMULATED_WIDTH) {
         bail!("--simulate-width: {w} is not a width in 1..={MAX_SIMULATED_WIDTH}");
     }
+    let source = CameraSource::from_options(Some(&args.camera_set), args.camera_path.as_deref())?;
+    // A path is read (every line checked) before the scene is built.
+    let path = match &source {
+        CameraSource::Path(p) => Some(camera_path::read_camera_path(p)?),
+        _ => None,
+    };
     let (octree, default_camera) = load_scene(&args.scene)?;
-    let cameras = camera_set(&args.camera_set, &default_camera)?;
+    let cameras = match path {
+        Some(cams) => cams,
+        None => camera_path::cameras(&source, &default_camera)?,
+    };
     let ctx = gpu_context(global)?;
     let scene = GpuScene::upload(&ctx, &octree)?;
     let opts = ProfileOptions {
@@ -91,7 +106,7 @@ pub fn run(args: &ProfileArgs, global: &super::Global) -> anyhow::Result<()> {
         ray_types: ray_types.clone(),
         modes: modes.clone(),
         dir_res: args.dir_res,
-        camera_set: args.camera_set.clone(),
+        camera_set: source.name(),
         cameras,
         repetitions: args.repetitions.clamp(1, 100),
         sun_dir: Lighting::default().sun_dir,

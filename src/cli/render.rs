@@ -1,12 +1,15 @@
-//! `esvo render [FILE | --scene NAME] [-o OUT.png] [--size WxH] [--camera SPEC] [--aov KIND=PATH]
-//! [--shading MODE] [--depth N] [--ao-rays K]`: one frame on the GPU, written as PNG (and EXR
-//! / PNG AOVs). Also the scene loading shared with `esvo bench`.
+//! `esvo render [FILE | --scene NAME] [-o OUT.png] [--size WxH] [--camera SPEC]
+//! [--camera-set SET | --camera-path FILE] [--aov KIND=PATH] [--shading MODE] [--depth N]
+//! [--ao-rays K]`: one frame on the GPU (or one numbered frame per camera of a set or path),
+//! written as PNG (and EXR / PNG AOVs). Also the scene and camera options shared with
+//! `esvo bench`.
 
 use anyhow::{bail, Context};
 use clap::Args;
 use esvo::format::{self, AttributeMode, BuildOptions, ValidOctree};
 use esvo::gpu::{ContextOptions, GpuContext};
 use esvo::output::{OutputId, OutputSet};
+use esvo::render::camera_path::{self, CameraSource};
 use esvo::render::{image_io, Camera, FrameSettings, Renderer, ShadingMode};
 use esvo::shaders::ShaderLibrary;
 use std::path::PathBuf;
@@ -53,12 +56,8 @@ pub struct RenderArgs {
     /// Image size WxH.
     #[arg(long, default_value = "1024x768")]
     pub size: String,
-    /// Camera SPEC (see below).
-    #[arg(long)]
-    pub camera: Option<String>,
-    /// A camera set NAME:K (not available yet).
-    #[arg(long = "camera-set")]
-    pub camera_set: Option<String>,
+    #[command(flatten)]
+    pub cameras: CameraArgs,
     /// Extra outputs: depth=PATH.exr, normal=PATH.exr, iterations=PATH.png (repeatable).
     #[arg(long = "aov")]
     pub aov: Vec<String>,
@@ -82,6 +81,67 @@ pub struct RenderArgs {
     /// (0: off, always the leaves).
     #[arg(long = "lod-scale", value_name = "S", default_value_t = 1.0, value_parser = parse_lod_scale)]
     pub lod_scale: f32,
+}
+
+/// The cameras of a run (shared by `render` and `bench`): one SPEC, a set around it, or a path.
+#[derive(Args, Debug, Clone)]
+pub struct CameraArgs {
+    /// Camera SPEC (see below; default: the scene's camera).
+    #[arg(long, conflicts_with = "camera_path")]
+    pub camera: Option<String>,
+    /// Camera set: orbit:K (K cameras around the camera's target; frame 0 is the camera) or
+    /// default. One numbered frame per camera.
+    #[arg(long = "camera-set", value_name = "SET", conflicts_with = "camera_path")]
+    pub camera_set: Option<String>,
+    /// Camera path: a JSON-lines file, one camera per line: {"eye": [X,Y,Z], "target":
+    /// [X,Y,Z], "up": [X,Y,Z], "fov": DEG} (up and fov optional). One numbered frame per line.
+    #[arg(long = "camera-path", value_name = "FILE")]
+    pub camera_path: Option<PathBuf>,
+}
+
+/// The checked camera options: everything but the scene's own camera is known.
+pub struct CameraPlan {
+    /// Where the cameras come from.
+    pub source: CameraSource,
+    base: Option<Camera>,
+    path: Option<Vec<Camera>>,
+}
+
+impl CameraArgs {
+    /// Checks the SPEC, the set name and every line of a path, before any work.
+    pub fn plan(&self) -> anyhow::Result<CameraPlan> {
+        let base = self.camera.as_deref().map(Camera::parse).transpose()?;
+        let source = CameraSource::from_options(self.camera_set.as_deref(), self.camera_path.as_deref())?;
+        let path = match &source {
+            CameraSource::Path(p) => Some(camera_path::read_camera_path(p)?),
+            _ => None,
+        };
+        Ok(CameraPlan { source, base, path })
+    }
+}
+
+impl CameraPlan {
+    /// The cameras, around the --camera SPEC or else `scene_camera`. Never empty.
+    pub fn cameras(&self, scene_camera: Camera) -> anyhow::Result<Vec<Camera>> {
+        match &self.path {
+            Some(cams) => Ok(cams.clone()),
+            None => Ok(camera_path::cameras(&self.source, &self.base.unwrap_or(scene_camera))?),
+        }
+    }
+
+    /// How many cameras [`CameraPlan::cameras`] gives.
+    pub fn count(&self) -> usize {
+        match (&self.source, &self.path) {
+            (_, Some(cams)) => cams.len(),
+            (CameraSource::Orbit(k), None) => *k as usize,
+            _ => 1,
+        }
+    }
+
+    /// Whether the outputs are numbered frames (a set or a path was given).
+    pub fn numbered(&self) -> bool {
+        self.source != CameraSource::Single
+    }
 }
 
 /// `--lod-scale S`: a finite footprint multiplier >= 0.
@@ -176,9 +236,6 @@ pub fn gpu_context(global: &super::Global) -> anyhow::Result<GpuContext> {
 }
 
 pub fn run(args: &RenderArgs, global: &super::Global) -> anyhow::Result<()> {
-    if args.camera_set.is_some() {
-        bail!("--camera-set is not available yet (camera sets come with `esvo profile`)");
-    }
     let binning = match args.binning.as_deref() {
         Some(mode) => Some(
             esvo::render::binning::BinningConfig::new(mode.parse()?, args.dir_res).context("--dir-res")?,
@@ -190,60 +247,88 @@ pub fn run(args: &RenderArgs, global: &super::Global) -> anyhow::Result<()> {
     if args.ao_rays > 64 {
         bail!("--ao-rays {}: at most 64", args.ao_rays);
     }
-    let camera = args.camera.as_deref().map(Camera::parse).transpose()?;
-    // Every output is checked (and two on one file refused) before any work; all of them
-    // are written, or none.
+    let plan = args.cameras.plan()?;
+    let count = plan.count();
+    // Every output of every frame is checked (and two on one file refused) before any
+    // work; all of them are written, or none.
     let mut outputs = OutputSet::new();
-    let image = outputs.add(&args.output).context("-o")?;
-    let mut aov = |kind: &str, path: &Option<PathBuf>| -> anyhow::Result<Option<OutputId>> {
-        path.as_ref().map(|p| outputs.add(p).with_context(|| format!("--aov {kind}"))).transpose()
-    };
-    let depth = aov("depth", &aovs.depth)?;
-    let normal = aov("normal", &aovs.normal)?;
-    let iterations = aov("iterations", &aovs.iterations)?;
-
+    let mut frames = Vec::with_capacity(count);
+    for k in 0..count {
+        let name =
+            |p: &PathBuf| if plan.numbered() { camera_path::numbered_path(p, k, count) } else { p.clone() };
+        let mut aov = |kind: &str, path: &Option<PathBuf>| -> anyhow::Result<Option<OutputId>> {
+            path.as_ref().map(|p| outputs.add(&name(p)).with_context(|| format!("--aov {kind}"))).transpose()
+        };
+        let ids = FrameOutputs {
+            depth: aov("depth", &aovs.depth)?,
+            normal: aov("normal", &aovs.normal)?,
+            iterations: aov("iterations", &aovs.iterations)?,
+            image: outputs.add(&name(&args.output)).context("-o")?,
+            image_path: name(&args.output),
+        };
+        frames.push(ids);
+    }
     let (loaded, default_camera) = super::dag::load_any(&args.scene)?;
+    let cameras = plan.cameras(default_camera)?;
+
     let ctx = gpu_context(global)?;
     let scene = loaded.upload(&ctx)?;
-    let mut settings = FrameSettings::new(camera.unwrap_or(default_camera));
+    let mut settings = FrameSettings::new(cameras[0]);
     settings.shading = args.shading;
     settings.lighting.ao_rays = args.ao_rays;
     settings.beam = !args.no_beam;
     settings.binning = binning;
     settings.lod_scale = args.lod_scale;
     let mut renderer = Renderer::new(&ctx, &scene, w, h, args.ao_rays)?;
-    let t0 = std::time::Instant::now();
-    let out = renderer.render(&scene, &settings)?;
-    let elapsed = t0.elapsed();
-    // A frame the validation layer objected to is not written.
-    super::validation_clean(&ctx)?;
+    for (camera, ids) in cameras.iter().zip(&frames) {
+        settings.camera = *camera;
+        let t0 = std::time::Instant::now();
+        let out = renderer.render(&scene, &settings)?;
+        let elapsed = t0.elapsed();
+        // A frame the validation layer objected to is not written.
+        super::validation_clean(&ctx)?;
 
-    // Encode everything first, then stage each file and commit them together.
-    let mut files: Vec<(OutputId, Vec<u8>)> = vec![(image, image_io::encode_png(w, h, &out.rgba)?)];
-    if let Some(id) = depth {
-        files.push((id, image_io::encode_depth_exr(w, h, &out.depth)?));
-    }
-    if let Some(id) = normal {
-        files.push((id, image_io::encode_exr_rgb(w, h, &out.normal)?));
-    }
-    if let Some(id) = iterations {
-        files.push((id, image_io::encode_iterations_png(w, h, &out.iterations)?));
-    }
-    for (id, bytes) in &files {
-        outputs.write(*id, |w| w.write_all(bytes))?;
+        // Encode everything first, then stage each file; all frames are committed together.
+        let mut files: Vec<(OutputId, Vec<u8>)> = vec![(ids.image, image_io::encode_png(w, h, &out.rgba)?)];
+        if let Some(id) = ids.depth {
+            files.push((id, image_io::encode_depth_exr(w, h, &out.depth)?));
+        }
+        if let Some(id) = ids.normal {
+            files.push((id, image_io::encode_exr_rgb(w, h, &out.normal)?));
+        }
+        if let Some(id) = ids.iterations {
+            files.push((id, image_io::encode_iterations_png(w, h, &out.iterations)?));
+        }
+        for (id, bytes) in &files {
+            outputs.write(*id, |w| w.write_all(bytes))?;
+        }
+        let hits = out.hits.iter().filter(|h| h.hit()).count();
+        outln!(
+            "wrote {} ({w}x{h}, {:?} shading, {hits} of {} pixels hit) in {:.3} s on {}",
+            ids.image_path.display(),
+            args.shading,
+            w * h,
+            elapsed.as_secs_f64(),
+            ctx.info().name
+        );
+        if cameras.len() == 1 {
+            outln!("{}", lod_in_effect(args.lod_scale, loaded.depth(), &out.hits));
+        }
     }
     outputs.commit()?;
-    let hits = out.hits.iter().filter(|h| h.hit()).count();
-    outln!(
-        "wrote {} ({w}x{h}, {:?} shading, {hits} of {} pixels hit) in {:.3} s on {}",
-        args.output.display(),
-        args.shading,
-        w * h,
-        elapsed.as_secs_f64(),
-        ctx.info().name
-    );
-    outln!("{}", lod_in_effect(args.lod_scale, loaded.depth(), &out.hits));
+    if plan.numbered() {
+        outln!("{} frames, cameras {}", cameras.len(), plan.source.name());
+    }
     Ok(())
+}
+
+/// The outputs of one frame.
+struct FrameOutputs {
+    image: OutputId,
+    image_path: PathBuf,
+    depth: Option<OutputId>,
+    normal: Option<OutputId>,
+    iterations: Option<OutputId>,
 }
 
 /// The LOD line of `esvo render`: the footprint and the levels the rays stopped at.

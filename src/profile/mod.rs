@@ -3,7 +3,8 @@
 //! - [`counters`]: the per-event counter buffer of the profiling kernels and SIMD efficiency;
 //! - [`probe`]: the synthetic kernel with planted divergence that checks the counters;
 //! - [`tracer`]: the profiling variants of `glsl/trace.comp` (counters, subgroup clock);
-//! - [`rays`]: ray types (primary, shadow, AO, diffuse) and the camera sets;
+//! - [`rays`]: ray types (primary, shadow, AO, diffuse); camera sets are
+//!   [`crate::scene::camera_path`]'s ([`camera_set`] is re-exported here);
 //! - [`runner`]: the study: every camera × ray type × binning mode, timed and counted;
 //! - [`report`]: `report.json` / `report.csv` (schema: `docs/report.schema.json`);
 //! - [`simulate`]: wide-warp predictions from the CPU twin's per-ray events;
@@ -20,10 +21,11 @@ pub mod runner;
 pub mod simulate;
 pub mod tracer;
 
+pub use crate::scene::camera_path::camera_set;
 pub use counters::{EventCounts, EVENT_NAMES};
 pub use error::{ProfileError, ProfileResult};
 pub use probe::run_divergence_probe;
-pub use rays::{camera_set, RayType};
+pub use rays::RayType;
 pub use report::Report;
 pub use runner::{ProfileOptions, Profiler};
 pub use tracer::ProfiledTracer;

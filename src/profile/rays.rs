@@ -1,11 +1,11 @@
-//! Ray types of a study and the named, deterministic camera sets.
+//! Ray types of a study (the camera sets live in [`crate::scene::camera_path`]).
 //!
 //! Secondary rays of a study are generated on the GPU by `glsl/ray_types.comp` and on the
 //! CPU by [`secondary_rays_cpu`], both by the renderer's one rule: `secondary_frame` in
 //! `glsl/include/sampling.glsl` and its twin [`crate::render::secondary`] (start offsets,
 //! the shading normal as hemisphere axis, the mirror above the face, [`sample_bits`]).
 
-use super::error::{ProfileError, ProfileResult};
+use super::error::ProfileError;
 use crate::abi::push::RayTypesPush;
 use crate::abi::Kernel;
 use crate::constants::{RAY_AO, RAY_DIFFUSE, RAY_PRIMARY, RAY_SHADOW, WORKGROUP_SIZE};
@@ -75,33 +75,6 @@ impl FromStr for RayType {
             ProfileError::InvalidArgument(format!("ray type `{s}`: expected primary, shadow, ao or diffuse"))
         })
     }
-}
-
-/// A named camera set around `base`:
-/// - `orbit:K` (K ≥ 1): K eyes on the horizontal circle through `base.eye` around
-///   `base.target`, at angles 2πk/K (k = 0 is `base`), same target, up and field of view;
-/// - `default`: `base` alone.
-pub fn camera_set(name: &str, base: &Camera) -> ProfileResult<Vec<Camera>> {
-    let bad = || {
-        ProfileError::InvalidArgument(format!("camera set `{name}`: expected orbit:K (K >= 1) or default"))
-    };
-    if name.trim() == "default" {
-        return Ok(vec![*base]);
-    }
-    let k: u32 = name.trim().strip_prefix("orbit:").ok_or_else(bad)?.parse().map_err(|_| bad())?;
-    if k == 0 || k > 1000 {
-        return Err(bad());
-    }
-    let offset = base.eye - base.target;
-    Ok((0..k)
-        .map(|i| {
-            let a = std::f32::consts::TAU * i as f32 / k as f32;
-            let (s, c) = a.sin_cos();
-            let eye =
-                base.target + Vec3::new(offset.x * c + offset.z * s, offset.y, -offset.x * s + offset.z * c);
-            Camera { eye, ..*base }
-        })
-        .collect())
 }
 
 /// Primary rays of `camera` in the tiled order (empty slots past the image edge), with a
@@ -236,16 +209,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn orbit_is_deterministic_and_keeps_distance() {
-        let base = Camera::new(Vec3::new(3.0, 2.0, 1.0), Vec3::new(0.5, 0.5, 0.5));
-        let set = camera_set("orbit:10", &base).unwrap();
-        assert_eq!(set.len(), 10);
-        assert!((set[0].eye - base.eye).length() < 1e-5);
-        for c in &set {
-            assert!(((c.eye - c.target).length() - (base.eye - base.target).length()).abs() < 1e-4);
-        }
-        assert!(camera_set("orbit:0", &base).is_err());
-        assert!(camera_set("spiral", &base).is_err());
+    fn unknown_ray_types_are_refused() {
         assert!("laser".parse::<RayType>().is_err());
     }
 

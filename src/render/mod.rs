@@ -22,6 +22,8 @@ pub mod secondary;
 pub mod shade;
 pub mod trace;
 
+/// Camera sets and paths (GPU-free: they live with the camera in [`crate::scene`]).
+pub use crate::scene::camera_path;
 pub use camera::{pixel_of_ray, tiled_ray_count, Camera, RayGen};
 pub use dag::{DagTracer, SceneTracer};
 pub use error::{RenderError, RenderResult};

@@ -120,7 +120,9 @@ impl Camera {
         Ok(cam)
     }
 
-    fn check(&self) -> Result<(), String> {
+    /// Why the camera cannot make an image (eye on the target, up along the view, fov
+    /// outside (0, 180)), if it cannot.
+    pub(crate) fn check(&self) -> Result<(), String> {
         let fwd = self.target - self.eye;
         if fwd.length_squared() == 0.0 {
             return Err("eye and target coincide".into());

@@ -8,6 +8,7 @@
 //! voxel thick.
 
 pub mod camera;
+pub mod camera_path;
 pub mod descent;
 pub mod scenes;
 pub mod shape;

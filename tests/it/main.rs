@@ -6,6 +6,7 @@ mod common;
 
 mod abi_check;
 mod binning_gpu;
+mod camera_paths;
 mod cli_build_info;
 mod contours_mesh;
 mod dag_cli;

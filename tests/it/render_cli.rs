@@ -54,7 +54,7 @@ fn render_errors_are_one_line_and_leave_nothing() {
         vec!["render", "--scene", "nope"],
         vec!["render", "--scene", "sphere", "--size", "0x4"],
         vec!["render", "--scene", "sphere", "--camera", "eye=1,2"],
-        vec!["render", "--scene", "sphere", "--camera-set", "orbit:4"],
+        vec!["render", "--scene", "sphere", "--camera-set", "spiral"],
         vec!["render", "--scene", "sphere", "--aov", "colour=a.png"],
         vec!["render", "/nonexistent/file.esvo"],
     ] {

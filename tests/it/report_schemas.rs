@@ -107,3 +107,57 @@ fn bench_report_matches_its_schema_and_carries_spread() {
     broken["timing"]["frame_gpu_ms"]["reps"] = Value::from(0);
     assert!(!v.is_valid(&broken), "a summary of zero repetitions must not validate");
 }
+
+#[test]
+fn bench_report_of_a_camera_set_matches_its_schema() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let path = dir.path().join("cams.jsonl");
+    std::fs::write(
+        &path,
+        "{\"eye\": [0.5, 0.8, -1.5], \"target\": [0.5, 0.5, 0.5]}\n{\"eye\": [2, 1, 0.5], \"target\": [0.5, 0.5, 0.5], \"fov\": 45}\n",
+    )
+    .expect("write camera path");
+    let v = schema("bench.schema.json");
+    let set = run_json(&[
+        "bench",
+        "--scene",
+        "sphere",
+        "--depth",
+        "4",
+        "--size",
+        "16x16",
+        "--frames",
+        "2",
+        "--camera-set",
+        "orbit:2",
+        "--json",
+    ]);
+    assert_valid(&v, &set, "esvo bench --camera-set --json");
+    let walk = run_json(&[
+        "bench",
+        "--scene",
+        "sphere",
+        "--depth",
+        "4",
+        "--size",
+        "16x16",
+        "--frames",
+        "2",
+        "--camera-path",
+        path.to_str().expect("utf-8 path"),
+        "--json",
+    ]);
+    assert_valid(&v, &walk, "esvo bench --camera-path --json");
+    assert_eq!(walk["cameras"].as_array().map(Vec::len), Some(2));
+    assert!(walk["camera_source"].as_str().is_some_and(|s| s.starts_with("path:")));
+    assert_eq!(walk["cameras"][1]["camera"], "eye=2,1,0.5,target=0.5,0.5,0.5,up=0,1,0,fov=45");
+    let mut lost = set.clone();
+    lost.as_object_mut().expect("object").remove("cameras");
+    assert!(!v.is_valid(&lost), "an octree bench report without its cameras must not validate");
+    let mut bad_camera = set.clone();
+    bad_camera["cameras"][0]["timing"]["frame_gpu_ms"]["reps"] = Value::from(0);
+    assert!(!v.is_valid(&bad_camera), "per-camera timing is checked like the aggregate's");
+    let mut old = set;
+    old["bench_version"] = Value::from(1);
+    assert!(!v.is_valid(&old));
+}
