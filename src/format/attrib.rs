@@ -1,5 +1,6 @@
 //! Attribute codecs: ABGR colour (spec §5.2), the raw 32-bit normal (§5.3), the palette
-//! node (§5.4), the compact 5-byte record, and the LOD filter of internal voxels.
+//! node (§5.4), the compact 5-byte record, its 6-byte variant at the named precision
+//! ([`encode_compact6`]), and the LOD filter of internal voxels.
 //!
 //! # Compact record (5 bytes, little-endian 40-bit word)
 //!
@@ -40,6 +41,17 @@
 //! the one whose decoded direction is closest. A zero or non-finite normal is stored as
 //! +z. Measured max angular error (test `octahedral_error_bound`): ≤
 //! [`COMPACT_NORMAL_MAX_ERR_DEG`] degrees.
+//!
+//! # 6-byte record (`compact6`, the named precision)
+//!
+//! `[Y, Co, Cg, oct u, oct v, material]`, one byte each: the same transforms at 8 bits per
+//! field. Chroma: half range 127, centre 128, step `127.5/127 = 255/254`,
+//! `q_co = rnd((R − B)·127/255) + 128`, `q_cg = rnd((2G − R − B)·127/510) + 128`, luma
+//! chosen after chroma quantisation as above (all evaluated ×254 in integers). Normal: 255
+//! steps per axis, `x = u·2/255 − 1`, the same fold and neighbour search. Measured bounds:
+//! [`COMPACT6_COLOUR_MAX_ERR`] per channel over the whole RGB cube and
+//! [`COMPACT6_NORMAL_MAX_ERR_DEG`] degrees (test `compact6_error_bounds`; the errors on real
+//! scenes are in docs/FORMAT.md).
 
 use super::voxel::Attributes;
 
@@ -166,20 +178,43 @@ fn round_div(n: i32, d: i32) -> i32 {
 
 /// Encode RGB (8-bit sRGB) as (Y 8, Co 6, Cg 6); see the module comment.
 pub fn ycocg_encode(rgb: [u8; 3]) -> (u8, u8, u8) {
-    let [r, g, b] = rgb.map(|v| v as i32);
-    let co = (round_div((r - b) * 31, 255) + 32).clamp(0, 63);
-    let cg = (round_div((2 * g - r - b) * 31, 510) + 32).clamp(0, 63);
-    // 62·Co' and 62·Cg'.
-    let (c, k) = (255 * (co - 32), 255 * (cg - 32));
-    let (yr, yg, yb) = (62 * r - c + k, 62 * g - k, 62 * b + c + k);
-    let y = round_div(yr.max(yg).max(yb) + yr.min(yg).min(yb), 124).clamp(0, 255);
-    (y as u8, co as u8, cg as u8)
+    ycocg_encode_h(rgb, 31)
 }
 
 /// Decode (Y 8, Co 6, Cg 6) to RGB bytes.
 pub fn ycocg_decode(y: u8, co: u8, cg: u8) -> [u8; 3] {
-    let (y, c, k) = (62 * y as i32, 255 * ((co & 63) as i32 - 32), 255 * ((cg & 63) as i32 - 32));
-    let ch = |v: i32| round_div(v, 62).clamp(0, 255) as u8;
+    ycocg_decode_h(y, co, cg, 31)
+}
+
+/// Encode RGB (8-bit sRGB) as (Y 8, Co 8, Cg 8), the colour of the 6-byte record: the
+/// rule of [`ycocg_encode`] with chroma step `127.5/127 = 255/254` and centre 128.
+pub fn ycocg8_encode(rgb: [u8; 3]) -> (u8, u8, u8) {
+    ycocg_encode_h(rgb, 127)
+}
+
+/// Decode (Y 8, Co 8, Cg 8) to RGB bytes.
+pub fn ycocg8_decode(y: u8, co: u8, cg: u8) -> [u8; 3] {
+    ycocg_decode_h(y, co, cg, 127)
+}
+
+/// YCoCg with chroma fields of half range `h` (31: 6 bits, 127: 8 bits), centre `h + 1`,
+/// step `127.5/h`; evaluated ×2h in integers.
+fn ycocg_encode_h(rgb: [u8; 3], h: i32) -> (u8, u8, u8) {
+    let [r, g, b] = rgb.map(|v| v as i32);
+    let (centre, m) = (h + 1, 2 * h);
+    let co = (round_div((r - b) * h, 255) + centre).clamp(0, 2 * h + 1);
+    let cg = (round_div((2 * g - r - b) * h, 510) + centre).clamp(0, 2 * h + 1);
+    // 2h·Co' and 2h·Cg'.
+    let (c, k) = (255 * (co - centre), 255 * (cg - centre));
+    let (yr, yg, yb) = (m * r - c + k, m * g - k, m * b + c + k);
+    let y = round_div(yr.max(yg).max(yb) + yr.min(yg).min(yb), 2 * m).clamp(0, 255);
+    (y as u8, co as u8, cg as u8)
+}
+
+fn ycocg_decode_h(y: u8, co: u8, cg: u8, h: i32) -> [u8; 3] {
+    let (centre, m, mask) = (h + 1, 2 * h, 2 * h + 1);
+    let (y, c, k) = (m * y as i32, 255 * ((co as i32 & mask) - centre), 255 * ((cg as i32 & mask) - centre));
+    let ch = |v: i32| round_div(v, m).clamp(0, 255) as u8;
     [ch(y + c - k), ch(y + k), ch(y - c - k)]
 }
 
@@ -200,7 +235,12 @@ fn oct_decode_f(p: [f32; 2]) -> [f32; 3] {
 }
 
 fn oct_dq(q: u32) -> f32 {
-    (q & 63) as f32 * (2.0 / 63.0) - 1.0
+    oct_dq_l(q, 63)
+}
+
+/// A quantised octahedral coordinate back in [-1, 1]: `levels` is 63 (6 bits) or 255.
+fn oct_dq_l(q: u32, levels: u32) -> f32 {
+    (q & levels) as f32 * (2.0 / levels as f32) - 1.0
 }
 
 /// Decode a 6+6-bit octahedral normal to a unit vector.
@@ -208,13 +248,28 @@ pub fn oct_decode(u: u8, v: u8) -> [f32; 3] {
     oct_decode_f([oct_dq(u as u32), oct_dq(v as u32)])
 }
 
+/// Decode an 8+8-bit octahedral normal (the 6-byte record's) to a unit vector.
+pub fn oct8_decode(u: u8, v: u8) -> [f32; 3] {
+    oct_decode_f([oct_dq_l(u as u32, 255), oct_dq_l(v as u32, 255)])
+}
+
 /// Encode a normal (any length) as 6+6-bit octahedral coordinates; zero/non-finite → +z.
 pub fn oct_encode(n: [f32; 3]) -> (u8, u8) {
+    oct_encode_l(n, 63)
+}
+
+/// Encode a normal as 8+8-bit octahedral coordinates (the rule of [`oct_encode`] with 255
+/// steps per axis); zero/non-finite → +z.
+pub fn oct8_encode(n: [f32; 3]) -> (u8, u8) {
+    oct_encode_l(n, 255)
+}
+
+fn oct_encode_l(n: [f32; 3], levels: u32) -> (u8, u8) {
     // The projection and the candidate comparison are both scale-invariant, so n need
     // not be normalised.
     let s = n[0].abs() + n[1].abs() + n[2].abs();
     if !(s.is_finite() && s > 1e-30) {
-        return oct_encode([0.0, 0.0, 1.0]);
+        return oct_encode_l([0.0, 0.0, 1.0], levels);
     }
     let r = 1.0 / s;
     let (mut px, mut py) = (n[0] * r, n[1] * r);
@@ -223,17 +278,18 @@ pub fn oct_encode(n: [f32; 3]) -> (u8, u8) {
         px = (1.0 - oy.abs()) * if ox >= 0.0 { 1.0 } else { -1.0 };
         py = (1.0 - ox.abs()) * if oy >= 0.0 { 1.0 } else { -1.0 };
     }
-    let fx = ((px + 1.0) * 0.5 * 63.0).clamp(0.0, 63.0);
-    let fy = ((py + 1.0) * 0.5 * 63.0).clamp(0.0, 63.0);
-    // fx, fy ≥ 0, so `as u32` is the floor; the upper neighbour is clamped to 63.
+    let top = levels as f32;
+    let fx = ((px + 1.0) * 0.5 * top).clamp(0.0, top);
+    let fy = ((py + 1.0) * 0.5 * top).clamp(0.0, top);
+    // fx, fy ≥ 0, so `as u32` is the floor; the upper neighbour is clamped to `levels`.
     let (x0, y0) = (fx as u32, fy as u32);
     // Keep the candidate with the smallest angle to n: the largest dot/|d|, compared as
     // signed dot² / |d|² by cross-multiplication (no square roots).
     let mut best = (0u8, 0u8);
     let (mut best_s, mut best_l) = (f32::NEG_INFINITY, 1.0f32);
-    for qx in [x0, (x0 + 1).min(63)] {
-        for qy in [y0, (y0 + 1).min(63)] {
-            let d = oct_unfold([oct_dq(qx), oct_dq(qy)]);
+    for qx in [x0, (x0 + 1).min(levels)] {
+        for qy in [y0, (y0 + 1).min(levels)] {
+            let d = oct_unfold([oct_dq_l(qx, levels), oct_dq_l(qy, levels)]);
             let dot = d[0] * n[0] + d[1] * n[1] + d[2] * n[2];
             let (s, l) = (dot * dot.abs(), d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
             if s * best_l > best_s * l {
@@ -277,6 +333,28 @@ pub fn decode_compact(r: [u8; 5]) -> Attributes {
     let [cr, cgr, cb] = ycocg_decode(y, co, cg);
     Attributes { rgba: [cr, cgr, cb, 255], normal: oct_decode(ou, ov), material }
 }
+
+/// Bytes of the 6-byte compact record (YCoCg 8:8:8, octahedral normal 8+8, material 8).
+pub const COMPACT6_RECORD_BYTES: usize = 6;
+
+/// Encode source attributes as a 6-byte record `[Y, Co, Cg, oct u, oct v, material]`
+/// (alpha dropped): [`ycocg8_encode`] and [`oct8_encode`].
+pub fn encode_compact6(a: &Attributes) -> [u8; COMPACT6_RECORD_BYTES] {
+    let (y, co, cg) = ycocg8_encode([a.rgba[0], a.rgba[1], a.rgba[2]]);
+    let (ou, ov) = oct8_encode(a.normal);
+    [y, co, cg, ou, ov, a.material]
+}
+
+/// Decode a 6-byte record: alpha is 255, the normal unit length.
+pub fn decode_compact6(r: [u8; COMPACT6_RECORD_BYTES]) -> Attributes {
+    let [cr, cg, cb] = ycocg8_decode(r[0], r[1], r[2]);
+    Attributes { rgba: [cr, cg, cb, 255], normal: oct8_decode(r[3], r[4]), material: r[5] }
+}
+
+/// Measured bound of the 6-byte record's colour error per channel (0..255 units).
+pub const COMPACT6_COLOUR_MAX_ERR: u8 = 1;
+/// Measured bound of the 6-byte record's octahedral normal error (degrees).
+pub const COMPACT6_NORMAL_MAX_ERR_DEG: f32 = 0.65;
 
 // ---------------------------------------------------------------------------------------
 // LOD filter
@@ -599,6 +677,42 @@ mod tests {
         let (u, v) = oct_encode([0.0; 3]);
         assert_eq!((u, v), oct_encode([0.0, 0.0, 1.0]));
         assert!(oct_decode(u, v)[2] > 0.999);
+    }
+
+    #[test]
+    fn compact6_error_bounds() {
+        let mut worst = 0u8;
+        for r in 0..=255u8 {
+            for g in 0..=255u8 {
+                for b in 0..=255u8 {
+                    let (y, co, cg) = ycocg8_encode([r, g, b]);
+                    let d = ycocg8_decode(y, co, cg);
+                    worst = worst.max(d[0].abs_diff(r)).max(d[1].abs_diff(g)).max(d[2].abs_diff(b));
+                }
+            }
+        }
+        eprintln!("YCoCg 8:8:8 worst channel error: {worst}");
+        assert!(worst <= COMPACT6_COLOUR_MAX_ERR, "worst {worst}");
+        let mut worst = 0f32;
+        for i in 0..20_000 {
+            let z = 1.0 - 2.0 * (i as f32 + 0.5) / 20_000.0;
+            let r = (1.0 - z * z).sqrt();
+            let phi = i as f32 * 2.399_963;
+            let n = [r * phi.cos(), r * phi.sin(), z];
+            let (u, v) = oct8_encode(n);
+            worst = worst.max(angle_deg(oct8_decode(u, v), n));
+        }
+        eprintln!("octahedral 8+8 worst error: {worst} degrees");
+        assert!(worst <= COMPACT6_NORMAL_MAX_ERR_DEG, "worst {worst}");
+        let a = Attributes { rgba: [200, 40, 90, 17], normal: [0.0, 0.0, -1.0], material: 9 };
+        let d = decode_compact6(encode_compact6(&a));
+        assert_eq!((d.material, d.rgba[3]), (9, 255));
+        assert!(d.rgba.iter().zip(&a.rgba).take(3).all(|(x, y)| x.abs_diff(*y) <= COMPACT6_COLOUR_MAX_ERR));
+        assert!(d.normal[2] < -0.9999);
+        assert_eq!(encode_compact6(&Attributes { normal: [0.0; 3], ..a })[3..5], {
+            let (u, v) = oct8_encode([0.0, 0.0, 1.0]);
+            [u, v]
+        });
     }
 
     #[test]
