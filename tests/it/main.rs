@@ -45,6 +45,7 @@ mod raycast_contours;
 mod raycast_dda;
 mod raycast_vectors;
 mod raycast_world;
+mod readme_gallery;
 mod render_cli;
 mod render_image;
 mod render_trace;
