@@ -6,7 +6,9 @@ mod common;
 
 mod abi_check;
 mod binning_gpu;
+mod camera_paths;
 mod cli_build_info;
+mod compact_error;
 mod contours_mesh;
 mod dag_cli;
 mod dag_esvo;
@@ -45,6 +47,7 @@ mod raycast_contours;
 mod raycast_dda;
 mod raycast_vectors;
 mod raycast_world;
+mod readme_gallery;
 mod render_cli;
 mod render_image;
 mod render_trace;
