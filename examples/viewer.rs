@@ -187,20 +187,22 @@ impl Drop for Window {
 // ---------------------------------------------------------------------------------------
 // Input and the fly camera.
 
+/// Keys held and pressed, mouse movement, and whether to quit.
 #[derive(Default)]
-struct Input {
+pub struct Input {
     held: std::collections::HashSet<u32>,
     dragging: bool,
     last_mouse: Option<(i32, i32)>,
     /// Mouse movement (pixels) since the last frame.
-    look: (f32, f32),
+    pub look: (f32, f32),
     /// Keys pressed since the last frame.
     pressed: Vec<u32>,
     quit: bool,
 }
 
 impl Input {
-    fn key(&mut self, sym: u32, down: bool) {
+    /// A key (an Xlib key symbol) went down or up.
+    pub fn key(&mut self, sym: u32, down: bool) {
         if down {
             if self.held.insert(sym) {
                 self.pressed.push(sym);
@@ -217,7 +219,7 @@ impl Input {
 /// Moves `camera` by the held keys and the mouse: eye and target move together; looking
 /// turns the target about the eye. The camera is untouched while there is no input, so the
 /// first frame is exactly the requested camera.
-fn fly(camera: &mut Camera, input: &mut Input, dt: f32, scale: f32) {
+pub fn fly(camera: &mut Camera, input: &mut Input, dt: f32, scale: f32) {
     use glam::Vec3;
     use x11_dl::keysym::*;
     let mut look = std::mem::take(&mut input.look);
