@@ -201,9 +201,9 @@ enum EsvoStatus esvo_scene_load(const struct EsvoContext *ctx,
                                 const char *path,
                                 struct EsvoScene **out);
 
-// Builds the built-in scene `name` (`esvo scenes` lists them) at `depth` levels (0: the
-// scene's default), palette attributes, exactly as `esvo build --scene NAME` does, and
-// uploads it.
+// Builds the built-in scene `name` (default, one-voxel, full-cube, checkerboard, wall,
+// sphere, far-pointers) at `depth` levels (0: the scene's default), palette attributes,
+// exactly as `esvo build NAME --depth DEPTH` does, and uploads it.
 //
 // # Safety
 // `ctx` is NULL or a live context; `name` NULL or a NUL-terminated string; `out` writable.

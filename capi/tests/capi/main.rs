@@ -14,8 +14,8 @@ pub fn target_dir() -> PathBuf {
     exe.parent().and_then(Path::parent).expect("target folder").to_path_buf()
 }
 
-/// The default scene at depth 6 as an `.esvo` file, built as `esvo build --scene default
-/// --depth 6` builds it.
+/// The default scene at depth 6 as an `.esvo` file, built as `esvo build default --depth 6`
+/// builds it.
 pub fn default_scene_file(dir: &Path) -> PathBuf {
     let source = esvo::scene::by_name("default", 6).expect("default scene");
     let options = esvo::format::BuildOptions {
