@@ -14,7 +14,8 @@
 //! the HUD: Mrays/s, mean iterations per primary ray, GPU frame time, modes.
 //!
 //! `--frames N` quits after N frames; `--screenshot PATH` writes the first frame as the
-//! swapchain image holds it (copied before it is presented). `tests/it/viewer.rs` runs it
+//! swapchain image holds it (copied before it is presented); `--xwd PATH` captures the window
+//! after the last frame as the X server shows it (`xwd`). `tests/it/viewer.rs` runs it
 //! under Xvfb and compares that frame with esvo's headless render of the same camera.
 
 // Plays the host application: raw Xlib and Vulkan calls are `unsafe` by nature; each
@@ -60,6 +61,9 @@ pub struct Options {
     pub frames: Option<u32>,
     /// Write the first frame (read from the swapchain image) to this PNG.
     pub screenshot: Option<PathBuf>,
+    /// After the last frame, capture the window as the X server shows it (`xwd`) to this
+    /// file; `Report::window_frame` holds its pixels.
+    pub xwd: Option<PathBuf>,
     /// The Khronos validation layer (with synchronization validation) and a messenger.
     pub validation: bool,
 }
@@ -74,6 +78,8 @@ pub struct Report {
     pub first_frame: Vec<u8>,
     /// The settings of the first frame.
     pub first_settings: FrameSettings,
+    /// The window after the last frame as `xwd` captured it (RGBA8), with `Options::xwd`.
+    pub window_frame: Option<Vec<u8>>,
     /// Frames presented.
     pub frames: u32,
     /// The last HUD line.
@@ -937,6 +943,10 @@ fn run_frames(window: &Window, host: &Host, options: &Options) -> Result<Report,
         dev.destroy_fence(fence, None);
         dev.destroy_command_pool(pool, None);
     }
+    let window_frame = match (&options.xwd, &result) {
+        (Some(path), Ok(())) => Some(capture_xwd(options.display.as_deref(), window, path)),
+        _ => None,
+    };
     if let Some(rb) = &readback {
         rb.destroy(host);
     }
@@ -948,11 +958,88 @@ fn run_frames(window: &Window, host: &Host, options: &Options) -> Result<Report,
     let (width, height) = (frames.width, frames.height);
     frames.destroy(host);
     result?;
+    let window_frame = window_frame.transpose()?;
     let (first_frame, first_settings) = first.unwrap_or((Vec::new(), settings));
     if let Some(path) = &options.screenshot {
         esvo::render::image_io::write_png(path, width, height, &first_frame)?;
     }
-    Ok(Report { width, height, first_frame, first_settings, frames: frame, hud, messages: esvo_messages })
+    Ok(Report {
+        width,
+        height,
+        first_frame,
+        first_settings,
+        window_frame,
+        frames: frame,
+        hud,
+        messages: esvo_messages,
+    })
+}
+
+/// The window's contents as the X server holds them (`xwd -id`), RGBA8. A presented image
+/// may reach the server a moment after the queue is idle, so a uniform (not yet drawn)
+/// capture is taken again, for up to 3 s.
+fn capture_xwd(display: Option<&str>, window: &Window, path: &std::path::Path) -> Result<Vec<u8>, Error> {
+    let mut last = Vec::new();
+    for _ in 0..30 {
+        // SAFETY: live display.
+        unsafe { (window.x.XSync)(window.display, xlib::False) };
+        let mut cmd = std::process::Command::new("xwd");
+        cmd.args(["-silent", "-id", &window.window.to_string(), "-out"]).arg(path);
+        if let Some(d) = display {
+            cmd.args(["-display", d]);
+        }
+        let status = cmd.status().map_err(|e| format!("running xwd: {e}"))?;
+        if !status.success() {
+            return Err(format!("xwd failed ({status})").into());
+        }
+        let (_, _, rgba) = read_xwd(path)?;
+        if rgba.chunks_exact(4).any(|p| p != &rgba[..4]) {
+            return Ok(rgba);
+        }
+        last = rgba;
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    Ok(last)
+}
+
+/// An XWD file as `xwd` writes it (big-endian header, ZPixmap, 24 or 32 bits per pixel with
+/// colour masks) as width, height and RGBA8 pixels.
+pub fn read_xwd(path: &std::path::Path) -> Result<(u32, u32, Vec<u8>), Error> {
+    let b = std::fs::read(path)?;
+    let word = |i: usize| -> Result<u32, Error> {
+        let w = b.get(i * 4..i * 4 + 4).ok_or("XWD: truncated header")?;
+        Ok(u32::from_be_bytes([w[0], w[1], w[2], w[3]]))
+    };
+    let header_size = word(0)? as usize;
+    let (format, width, height) = (word(2)?, word(4)?, word(5)?);
+    let lsb_first = word(7)? == 0;
+    let (bits, line) = (word(11)?, word(12)? as usize);
+    let masks = [word(14)?, word(15)?, word(16)?];
+    let colours = word(19)? as usize;
+    if format != 2 || !(bits == 24 || bits == 32) {
+        return Err(format!(
+            "XWD: pixmap format {format}, {bits} bits per pixel (expected ZPixmap, 24 or 32)"
+        )
+        .into());
+    }
+    let start = header_size + colours * 12;
+    let bytes = (bits / 8) as usize;
+    if b.len() < start + line * height as usize || line < bytes * width as usize {
+        return Err("XWD: truncated pixels".into());
+    }
+    let mut rgba = Vec::with_capacity(width as usize * height as usize * 4);
+    for y in 0..height as usize {
+        for x in 0..width as usize {
+            let p = &b[start + y * line + x * bytes..][..bytes];
+            let v = p.iter().enumerate().fold(0u32, |v, (k, &byte)| {
+                let shift = if lsb_first { 8 * k } else { 8 * (bytes - 1 - k) };
+                v | (byte as u32) << shift
+            });
+            rgba.extend(masks.map(|m| (v & m).checked_shr(m.trailing_zeros()).unwrap_or(0) as u8));
+            rgba.push(255);
+        }
+    }
+    Ok((width, height, rgba))
 }
 
 /// Swapchain bytes as RGBA (B8G8R8A8 images swap red and blue).
@@ -975,6 +1062,7 @@ fn parse_args() -> Result<Options, Error> {
         camera: None,
         frames: None,
         screenshot: None,
+        xwd: None,
         validation: esvo::gpu::validation_default(),
     };
     let mut args = std::env::args().skip(1);
@@ -1001,9 +1089,10 @@ fn parse_args() -> Result<Options, Error> {
                 o.frames = Some(value("--frames")?.parse().map_err(|_| "--frames: expected a count")?)
             }
             "--screenshot" => o.screenshot = Some(value("--screenshot")?.into()),
+            "--xwd" => o.xwd = Some(value("--xwd")?.into()),
             "--display" => o.display = Some(value("--display")?),
             "-h" | "--help" => {
-                println!("usage: viewer [FILE.esvo | --scene NAME[:DEPTH]] [--size WxH] [--camera SPEC] [--frames N] [--screenshot PATH.png] [--display NAME]");
+                println!("usage: viewer [FILE.esvo | --scene NAME[:DEPTH]] [--size WxH] [--camera SPEC] [--frames N] [--screenshot PATH.png] [--xwd PATH.xwd] [--display NAME]");
                 std::process::exit(0);
             }
             f if f.starts_with('-') => return Err(format!("unknown option {f}").into()),

@@ -1,10 +1,11 @@
 //! The viewer (`examples/viewer.rs`, compiled into this test) under Xvfb, validation and
 //! synchronization validation on: its first frame, read from the swapchain image before it
-//! is presented, equals esvo's headless render of the same camera within 2/255. Also the
-//! fly camera's arithmetic.
+//! is presented, equals esvo's headless render of the same camera within 2/255, and so does
+//! the window as the X server shows it (captured with `xwd`). Also the fly camera's
+//! arithmetic.
 //!
-//! Without an `Xvfb` program the window test says so and passes, unless
-//! `ESVO_REQUIRE_XVFB=1` (scripts/test sets it, so CI runs it).
+//! Without an `Xvfb` program the window test says so and passes (without `xwd`, it skips the
+//! X capture), unless `ESVO_REQUIRE_XVFB=1` (scripts/test sets it, so CI runs both).
 
 // GPU tests: the Vulkan renderer is behind the `vulkan` feature.
 #![cfg(feature = "vulkan")]
@@ -83,6 +84,14 @@ fn first_frame_under_xvfb_equals_the_headless_render() {
     let (w, h) = (160, 120);
     let dir = tempfile::tempdir().expect("temp dir");
     let shot = dir.path().join("viewer.png");
+    let xwd = dir.path().join("viewer.xwd");
+    let required = std::env::var_os("ESVO_REQUIRE_XVFB").is_some();
+    let has_xwd =
+        Command::new("xwd").arg("-help").stdout(Stdio::null()).stderr(Stdio::null()).status().is_ok();
+    assert!(
+        has_xwd || !required,
+        "ESVO_REQUIRE_XVFB is set but there is no xwd program (scripts/setup installs x11-apps)"
+    );
     let options = Options {
         display: Some(x.display.clone()),
         width: w,
@@ -91,6 +100,7 @@ fn first_frame_under_xvfb_equals_the_headless_render() {
         camera: None,
         frames: Some(3),
         screenshot: Some(shot.clone()),
+        xwd: has_xwd.then(|| xwd.clone()),
         validation: true,
     };
     let report = viewer_example::run(&options).expect("the viewer runs under Xvfb");
