@@ -1,5 +1,5 @@
 #version 460
-// variants: dag=ESVO_DAG
+// variants: dag=ESVO_DAG; hdr=ESVO_HDR; dag_hdr=ESVO_DAG,ESVO_HDR
 // Deferred shading: reads the minimal G-buffer of the primary rays and the hits of their
 // shadow and AO rays, fetches attributes only for hits, and writes the output image
 // (tone mapped, sRGB encoded) plus the depth and normal AOVs. CPU twin: render::cpu with
@@ -20,7 +20,19 @@ layout(std430, binding = 2) readonly buffer PrimaryHits { uvec4 primary_hits[]; 
 layout(std430, binding = 3) readonly buffer ShadowHits { uvec4 shadow_hits[]; };
 layout(std430, binding = 4) readonly buffer AoHits { uvec4 ao_hits[]; };
 layout(std430, binding = 5) writeonly buffer Aov { vec4 aov[]; }; // per pixel: normal xyz, depth
+#ifdef ESVO_HDR
+layout(rgba16f, binding = 6) uniform writeonly image2D out_image; // linear colour (hdr variants)
+#else
 layout(rgba8, binding = 6) uniform writeonly image2D out_image;
+#endif
+// Depth compositing (push.depth_test != DEPTH_TEST_NONE): the host's depth per pixel
+// (row-major), replaced where a voxel wins the test; other pixels keep the host's colour.
+layout(std430, binding = 7) buffer HostDepth { float host_depth[]; };
+layout(push_constant, std430) uniform Push {
+    mat4 clip_from_octree;
+    uint depth_test;
+    uint pad0, pad1, pad2;
+} push;
 
 #include "pixel_order.glsl"
 #include "shading.glsl"
@@ -38,9 +50,10 @@ void main() {
 
     if (h.t > 1.0) {
         aov[pixel] = vec4(0.0, 0.0, 0.0, uintBitsToFloat(0x7F800000u)); // depth +inf on a miss
+        if (push.depth_test != DEPTH_TEST_NONE) return; // the host's background stays
         vec3 c = frame.shading_mode == SHADING_ITERATIONS ? heatmap(h.iter) : sky(normalize(dir));
         if (frame.shading_mode == SHADING_ALBEDO || frame.shading_mode == SHADING_NORMAL || frame.shading_mode == SHADING_DEPTH) c = vec3(0.0);
-        imageStore(out_image, ivec2(px), vec4(output_encode(c, frame.shading_mode), 1.0));
+        imageStore(out_image, ivec2(px), vec4(target_encode(c, frame.shading_mode), 1.0));
         return;
     }
 
@@ -54,6 +67,15 @@ void main() {
     // World distance from the eye; a beam-pass ray starts on the pixel ray past the eye.
     float depth = (length(r.origin_sz.xyz - frame.origin) + h.t * length(dir)) * frame.cube_size;
     aov[pixel] = vec4(n, depth);
+    if (push.depth_test != DEPTH_TEST_NONE) {
+        // The hit in the host's clip space; clipped as raster would clip it.
+        vec4 clip = push.clip_from_octree * vec4(r.origin_sz.xyz + h.t * dir, 1.0);
+        float z = clip.z / clip.w;
+        bool inside = clip.w > 0.0 && z >= 0.0 && z <= 1.0;
+        float host = host_depth[pixel];
+        if (!inside || !(push.depth_test == DEPTH_TEST_LESS ? z < host : z > host)) return;
+        host_depth[pixel] = z;
+    }
 
     vec3 c;
     if (frame.shading_mode == SHADING_ALBEDO) c = albedo;
@@ -69,5 +91,5 @@ void main() {
         float ao = frame.ao_rays == 0u ? 1.0 : float(open) / float(frame.ao_rays);
         c = lighting(albedo, n, visible, ao);
     }
-    imageStore(out_image, ivec2(px), vec4(output_encode(c, frame.shading_mode), 1.0));
+    imageStore(out_image, ivec2(px), vec4(target_encode(c, frame.shading_mode), 1.0));
 }

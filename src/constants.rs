@@ -154,6 +154,12 @@ pub const RAY_SHADOW: u32 = 1;
 pub const RAY_AO: u32 = 2;
 /// Ray type: long diffuse bounce rays.
 pub const RAY_DIFFUSE: u32 = 3;
+/// Depth compositing of the shade pass (`ShadePush::depth_test`): off, every pixel written.
+pub const DEPTH_TEST_NONE: u32 = 0;
+/// Depth compositing: a voxel is kept where its depth is less than the host's (standard Z).
+pub const DEPTH_TEST_LESS: u32 = 1;
+/// Depth compositing: kept where its depth is greater than the host's (reversed Z).
+pub const DEPTH_TEST_GREATER: u32 = 2;
 
 /// Query kernel op: point occupancy (`glsl/query.comp`, `abi::query`).
 pub const QUERY_OCCUPIED: u32 = 0;
@@ -237,6 +243,9 @@ pub const SHARED_CONSTANTS: &[(&str, u32)] = &[
     ("QUERY_SEGMENT", QUERY_SEGMENT),
     ("QUERY_FAULT", QUERY_FAULT),
     ("RAY_DIFFUSE", RAY_DIFFUSE),
+    ("DEPTH_TEST_NONE", DEPTH_TEST_NONE),
+    ("DEPTH_TEST_LESS", DEPTH_TEST_LESS),
+    ("DEPTH_TEST_GREATER", DEPTH_TEST_GREATER),
 ];
 
 /// `(name, value)` pairs as GLSL macro definitions (`value` carries the `u` suffix).

@@ -31,4 +31,14 @@ vec3 output_encode(vec3 c, uint mode) {
     c = clamp(c, 0.0, 1.0);
     return mix(c * 12.92, 1.055 * pow(c, vec3(1.0 / 2.4)) - 0.055, greaterThan(c, vec3(0.0031308)));
 }
+
+// What the target stores: 8-bit targets the encoded colour above; HDR targets (hdr
+// variants) linear colour, tone mapping and encoding left to the host.
+vec3 target_encode(vec3 c, uint mode) {
+#ifdef ESVO_HDR
+    return mode == SHADING_FULL || mode == SHADING_ALBEDO ? max(c, vec3(0.0)) : clamp(c, 0.0, 1.0);
+#else
+    return output_encode(c, mode);
+#endif
+}
 #endif

@@ -5,7 +5,7 @@ use super::frame::FrameParams;
 use super::interface::{BindingAbi, BlockAbi, DescriptorKind, FieldAbi, KernelAbi};
 use super::push::{
     BinKeyPush, BinPermutePush, BinRadixPush, BinScanPush, BinTilePush, DagTracePush, DivergenceProbePush,
-    FirstLightPush, QueryPush, RayTypesPush, SpinPush, TracePush,
+    FirstLightPush, QueryPush, RayTypesPush, ShadePush, SpinPush, TracePush,
 };
 
 /// Size of a struct member, named through an accessor (the type is all that is used).
@@ -88,6 +88,7 @@ const BIN_PERMUTE_PUSH: BlockAbi = block!(BinPermutePush { count, vec4s_per_item
 const RAY_TYPES_PUSH: BlockAbi = block!(RayTypesPush { sun_dir, ray_count, ray_type, seed, ao_length, pad0 });
 const PROBE_PUSH: BlockAbi = block!(DivergenceProbePush { invocations });
 const FIRST_LIGHT_PUSH: BlockAbi = block!(FirstLightPush { width, height });
+const SHADE_PUSH: BlockAbi = block!(ShadePush { clip_from_octree, depth_test, pad0, pad1, pad2 });
 const SPIN_PUSH: BlockAbi = block!(SpinPush { iterations, count });
 
 const FRAME_UNIFORM: &[(u32, BlockAbi)] = &[(0, FRAME_BLOCK)];
@@ -113,6 +114,7 @@ const SHADE_BINDINGS: &[BindingAbi] = bindings![
     (4, StorageBuffer, "AoHits"),
     (5, StorageBuffer, "Aov"),
     (6, StorageImage, "out_image"),
+    (7, StorageBuffer, "HostDepth"),
 ];
 
 const fn kernel(
@@ -169,6 +171,10 @@ pub enum Kernel {
     Shade,
     /// `shade.comp` (dag variant): shading with the SVDAG leaf attributes.
     ShadeDag,
+    /// `shade.comp` (dag_hdr variant): SVDAG shading into an HDR (`rgba16f`) target.
+    ShadeDagHdr,
+    /// `shade.comp` (hdr variant): linear colour into an HDR (`rgba16f`) target.
+    ShadeHdr,
     /// `spin.comp`: a busy loop (timeouts and timing tests).
     Spin,
     /// `trace.comp`: the ray cast.
@@ -187,7 +193,7 @@ pub enum Kernel {
 
 impl Kernel {
     /// Every kernel, in the order of [`KERNELS`].
-    pub const ALL: [Kernel; 28] = [
+    pub const ALL: [Kernel; 30] = [
         Kernel::Beam,
         Kernel::BeamDag,
         Kernel::BinHistogram,
@@ -209,6 +215,8 @@ impl Kernel {
         Kernel::SecondaryDag,
         Kernel::Shade,
         Kernel::ShadeDag,
+        Kernel::ShadeDagHdr,
+        Kernel::ShadeHdr,
         Kernel::Spin,
         Kernel::Trace,
         Kernel::TraceContours,
@@ -314,8 +322,10 @@ pub const KERNELS: &[KernelAbi] = &[
     ),
     kernel("secondary", SECONDARY_BINDINGS, None, FRAME_UNIFORM),
     kernel("secondary.dag", SECONDARY_BINDINGS, None, FRAME_UNIFORM),
-    kernel("shade", SHADE_BINDINGS, None, FRAME_UNIFORM),
-    kernel("shade.dag", SHADE_BINDINGS, None, FRAME_UNIFORM),
+    kernel("shade", SHADE_BINDINGS, Some(SHADE_PUSH), FRAME_UNIFORM),
+    kernel("shade.dag", SHADE_BINDINGS, Some(SHADE_PUSH), FRAME_UNIFORM),
+    kernel("shade.dag_hdr", SHADE_BINDINGS, Some(SHADE_PUSH), FRAME_UNIFORM),
+    kernel("shade.hdr", SHADE_BINDINGS, Some(SHADE_PUSH), FRAME_UNIFORM),
     kernel("spin", bindings![(0, StorageBuffer, "Data")], Some(SPIN_PUSH), &[]),
     kernel("trace", TRACE_BINDINGS, Some(TRACE_PUSH), &[]),
     kernel("trace.contours", TRACE_BINDINGS, Some(TRACE_PUSH), &[]),

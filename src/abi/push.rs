@@ -139,6 +139,23 @@ pub struct FirstLightPush {
     pub height: u32,
 }
 
+/// `glsl/shade.comp`: depth compositing into a host's depth image.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct ShadePush {
+    /// Octree space to the host's clip space (column-major `mat4`): projection * view *
+    /// instance * the cube's octree-to-world map.
+    pub clip_from_octree: [[f32; 4]; 4],
+    /// `DEPTH_TEST_*`: off, or the comparison a voxel's depth must win against the host's.
+    pub depth_test: u32,
+    /// Padding (std430 block of 16-byte multiple).
+    pub pad0: u32,
+    /// Padding.
+    pub pad1: u32,
+    /// Padding.
+    pub pad2: u32,
+}
+
 /// `glsl/spin.comp`.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, bytemuck::Pod, bytemuck::Zeroable)]

@@ -107,7 +107,13 @@ impl GpuContext {
         let raw = unsafe { self.device().create_descriptor_pool(&info, None) }
             .map_err(|r| self.vk_err("vkCreateDescriptorPool", r))?;
         self.name_object(raw, name);
-        Ok(DescriptorPool { inner: Arc::new(PoolInner { ctx: self.clone(), raw }) })
+        Ok(DescriptorPool { inner: Arc::new(PoolInner { ctx: self.clone(), raw, owned: true }) })
+    }
+
+    /// The host's pool of [`DescriptorPoolPolicy::Host`](super::DescriptorPoolPolicy), as a
+    /// [`DescriptorPool`] esvo allocates from but never destroys.
+    pub(crate) fn host_descriptor_pool(&self, raw: vk::DescriptorPool) -> DescriptorPool {
+        DescriptorPool { inner: Arc::new(PoolInner { ctx: self.clone(), raw, owned: false }) }
     }
 }
 
@@ -133,12 +139,16 @@ impl Drop for DescriptorSetLayout {
 struct PoolInner {
     ctx: GpuContext,
     raw: vk::DescriptorPool,
+    /// esvo created it; a host's pool is never destroyed here.
+    owned: bool,
 }
 
 impl Drop for PoolInner {
     fn drop(&mut self) {
         // Its sets die with it; every DescriptorSet holds this Arc, so none is alive.
-        self.ctx.shared.release([Retired::DescriptorPool(self.raw)]);
+        if self.owned {
+            self.ctx.shared.release([Retired::DescriptorPool(self.raw)]);
+        }
     }
 }
 
@@ -237,10 +247,20 @@ impl DescriptorPool {
         let layouts = [layout.raw];
         let alloc =
             vk::DescriptorSetAllocateInfo::default().descriptor_pool(self.inner.raw).set_layouts(&layouts);
-        // SAFETY: pool and layout are live objects of this device; the pool is only used
-        // through `&self` of its single owner here, and sets are never freed individually.
+        // SAFETY: pool and layout are live objects of this device; an esvo pool is only used
+        // through `&self` of its single owner here, a host pool is not used by the host while
+        // esvo creates objects (EMBEDDING.md, threading), and sets are never freed individually.
         let raw = unsafe { ctx.device().allocate_descriptor_sets(&alloc) }
-            .map_err(|r| ctx.vk_err("vkAllocateDescriptorSets", r))?
+            .map_err(|r| match r {
+                vk::Result::ERROR_OUT_OF_POOL_MEMORY | vk::Result::ERROR_FRAGMENTED_POOL
+                    if !self.inner.owned =>
+                {
+                    GpuError::InvalidArgument(format!(
+                        "set `{name}`: the host's descriptor pool is full ({r})"
+                    ))
+                }
+                r => ctx.vk_err("vkAllocateDescriptorSets", r),
+            })?
             .first()
             .copied()
             .ok_or_else(|| GpuError::InvalidArgument("no descriptor set allocated".into()))?;

@@ -22,12 +22,16 @@ mod first_light;
 mod image;
 mod loader;
 mod pipeline;
+mod pipeline_cache;
 mod query;
+mod requirements;
+mod staging;
 mod submit;
 
 pub use buffer::{Buffer, MemoryKind};
 pub use context::{
-    validation_default, BorrowedDevice, ContextOptions, GpuContext, DEFAULT_SUBMIT_TIMEOUT, VALIDATION_ENV,
+    validation_default, BorrowedDevice, ContextOptions, DescriptorPoolPolicy, GpuContext, HostResources,
+    DEFAULT_SUBMIT_TIMEOUT, VALIDATION_ENV,
 };
 pub use debug::ValidationLog;
 pub use descriptor::{BindingKind, DescriptorPool, DescriptorSet, DescriptorSetLayout, Resource};
@@ -38,7 +42,10 @@ pub use first_light::{first_light, first_light_pixel, FirstLight, FirstLightPass
 pub use image::{ImageFormat, StorageImage};
 pub use loader::{version_string, LoaderInfo, LIBRARY_ENV};
 pub use pipeline::{ComputeKernel, ComputePipeline};
+pub use pipeline_cache::{PipelineCacheSource, MAX_CACHE_FILE_BYTES};
 pub use query::{QueryKind, QueryPool};
+pub use requirements::{requirements, Requirement, RequirementKind, Requirements};
+pub use staging::StagingRing;
 pub use submit::Recorder;
 
 /// Re-exported so hosts and passes name the same `ash` version.

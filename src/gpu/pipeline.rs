@@ -81,8 +81,9 @@ impl GpuContext {
             .module(module)
             .name(c"main");
         let info = [vk::ComputePipelineCreateInfo::default().stage(stage).layout(layout)];
-        // SAFETY: module and layout are live; one create info, no pipeline cache.
-        let created = unsafe { device.create_compute_pipelines(vk::PipelineCache::null(), &info, None) };
+        // SAFETY: module and layout are live; one create info; the context's pipeline cache
+        // is live for its lifetime and internally synchronised.
+        let created = unsafe { device.create_compute_pipelines(self.shared.pipeline_cache, &info, None) };
         pipeline.raw = match created {
             Ok(p) => p.first().copied().unwrap_or_default(),
             Err((_, r)) => return Err(self.vk_err("vkCreateComputePipelines", r)),
@@ -173,8 +174,12 @@ impl ComputeKernel {
     pub fn descriptor_set(&self, resources: &[Resource<'_>]) -> GpuResult<DescriptorSet> {
         let ctx = self.pipeline.context();
         let name = format!("{} set", self.pipeline.name());
-        let pool: DescriptorPool =
-            ctx.create_descriptor_pool(&format!("{name} pool"), &self.set_layout, 1)?;
+        let pool: DescriptorPool = match ctx.descriptor_pool_policy() {
+            super::DescriptorPoolPolicy::Owned => {
+                ctx.create_descriptor_pool(&format!("{name} pool"), &self.set_layout, 1)?
+            }
+            super::DescriptorPoolPolicy::Host(raw) => ctx.host_descriptor_pool(raw),
+        };
         pool.allocate(&name, &self.set_layout, resources)
     }
 

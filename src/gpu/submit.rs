@@ -346,6 +346,73 @@ impl<'a> Recorder<'a> {
         Ok(())
     }
 
+    /// Copies `size` bytes from `src` at `src_offset` to `dst` at `dst_offset`.
+    pub fn copy_buffer_region(
+        &mut self,
+        src: &Buffer,
+        src_offset: u64,
+        dst: &Buffer,
+        dst_offset: u64,
+        size: u64,
+    ) -> GpuResult<()> {
+        self.ctx.same_device(src.context())?;
+        self.ctx.same_device(dst.context())?;
+        let fits = |off: u64, b: &Buffer| off.checked_add(size).is_some_and(|e| e <= b.size());
+        if size == 0 || !fits(src_offset, src) || !fits(dst_offset, dst) {
+            return Err(GpuError::InvalidArgument(format!(
+                "copy of {size} bytes from `{}` at {src_offset} ({} bytes) to `{}` at {dst_offset} ({} bytes)",
+                src.name(),
+                src.size(),
+                dst.name(),
+                dst.size()
+            )));
+        }
+        let region = [vk::BufferCopy { src_offset, dst_offset, size }];
+        // SAFETY: recording; both buffers live with TRANSFER usage; the region fits both.
+        unsafe { self.ctx.device().cmd_copy_buffer(self.cmd, src.raw(), dst.raw(), &region) };
+        Ok(())
+    }
+
+    /// Copies the depth aspect of a host's `D32_SFLOAT` image (`GENERAL` layout, one mip
+    /// level and layer, `width` x `height`) into `dst` (`to_image` false) or back from it
+    /// (`to_image` true), tightly packed floats, row 0 first. By the embedding contract
+    /// (`RenderTarget`, docs/EMBEDDING.md) `image` is a live image of this device with that
+    /// format, size and layout when the commands execute, with `TRANSFER_SRC | TRANSFER_DST`
+    /// usage.
+    pub(crate) fn copy_host_depth(
+        &mut self,
+        image: vk::Image,
+        width: u32,
+        height: u32,
+        buffer: &Buffer,
+        to_image: bool,
+    ) -> GpuResult<()> {
+        self.ctx.same_device(buffer.context())?;
+        if buffer.size() < width as u64 * height as u64 * 4 {
+            return Err(GpuError::InvalidArgument(format!(
+                "buffer `{}` ({} bytes) too small for a {width}x{height} depth image",
+                buffer.name(),
+                buffer.size()
+            )));
+        }
+        let region = [vk::BufferImageCopy::default()
+            .image_subresource(
+                vk::ImageSubresourceLayers::default().aspect_mask(vk::ImageAspectFlags::DEPTH).layer_count(1),
+            )
+            .image_extent(vk::Extent3D { width, height, depth: 1 })];
+        let d = self.ctx.device();
+        // SAFETY: recording; the host guarantees the image (embedding contract); the buffer is live with
+        // TRANSFER usage (always added) and large enough (checked).
+        unsafe {
+            if to_image {
+                d.cmd_copy_buffer_to_image(self.cmd, buffer.raw(), image, vk::ImageLayout::GENERAL, &region);
+            } else {
+                d.cmd_copy_image_to_buffer(self.cmd, image, vk::ImageLayout::GENERAL, buffer.raw(), &region);
+            }
+        }
+        Ok(())
+    }
+
     /// Copies a whole image (in `GENERAL` layout, written by compute or transfer) into
     /// `dst`, rows tightly packed; the image is back in `GENERAL` afterwards.
     pub fn copy_image_to_buffer(&mut self, image: &StorageImage, dst: &Buffer) -> GpuResult<()> {

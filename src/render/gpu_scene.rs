@@ -11,7 +11,8 @@ use super::error::{RenderError, RenderResult};
 use crate::constants::PAGE_BYTES;
 use crate::format::{AttributeMode, AttributeStore, Cube, Octree, ValidOctree};
 use crate::gpu::ash::vk;
-use crate::gpu::{Buffer, GpuContext, MemoryKind};
+use crate::gpu::{Buffer, GpuContext, MemoryKind, Recorder, StagingRing};
+use std::collections::VecDeque;
 
 /// Usage of every buffer the shaders reach by address.
 const ADDRESSED: vk::BufferUsageFlags = vk::BufferUsageFlags::from_raw(
@@ -61,40 +62,88 @@ impl GpuScene {
     /// Uploads `octree` (one submission per buffer), validating it first unless it is a
     /// [`ValidOctree`] already. Needs `bufferDeviceAddress`.
     pub fn upload<'a>(ctx: &GpuContext, octree: impl Into<SceneSource<'a>>) -> RenderResult<Self> {
-        let octree: &Octree = match octree.into() {
-            SceneSource::Valid(v) => v,
-            SceneSource::Unchecked(o) => {
-                o.validate().map_err(|e| RenderError::InvalidArgument(format!("invalid octree: {e}")))?;
-                o
-            }
-        };
-        if !ctx.info().has("bufferDeviceAddress") {
-            return Err(RenderError::Unsupported(format!(
-                "device '{}' has no bufferDeviceAddress (enabled): the ray cast reads the node pool by address",
-                ctx.info().name
-            )));
-        }
-        if octree.words.is_empty() {
-            return Err(RenderError::InvalidArgument("the octree has no words".into()));
-        }
+        let octree = checked(ctx, octree.into())?;
         let (words, words_addr) = upload_aligned(ctx, "esvo nodes", &octree.words, PAGE_BYTES as u64)?;
         let (base, records) = match &octree.attributes {
             AttributeStore::Compact(c) => {
                 let base = upload_aligned(ctx, "esvo compact base", nonempty(&c.base), 16)?;
-                // Records are 5 bytes; the shader reads them as words (two per record, so
-                // one word of slack at the end).
-                let mut bytes: Vec<u8> = c.records.iter().flatten().copied().collect();
-                bytes.resize(bytes.len().div_ceil(4) * 4 + 8, 0);
-                let packed: Vec<u32> =
-                    bytes.chunks_exact(4).map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
-                let records = upload_aligned(ctx, "esvo compact records", &packed, 16)?;
+                let records = upload_aligned(ctx, "esvo compact records", &packed_records(c), 16)?;
                 (Some(base), Some(records))
             }
             AttributeStore::Palette => (None, None),
         };
-        Ok(GpuScene {
-            words,
-            words_addr,
+        Ok(GpuScene::assemble(octree, (words, words_addr), base, records))
+    }
+
+    /// Starts an upload recorded into the host's command buffers: validates `octree` (as
+    /// [`GpuScene::upload`] does), creates the device-local buffers and keeps a copy of
+    /// the data, which [`SceneUpload::record`] streams through a [`StagingRing`] over one
+    /// or more frames. No submission of esvo's own.
+    pub fn begin_upload<'a>(
+        ctx: &GpuContext,
+        octree: impl Into<SceneSource<'a>>,
+    ) -> RenderResult<SceneUpload> {
+        let octree = checked(ctx, octree.into())?;
+        let mut pending = VecDeque::new();
+        let mut target = |name: &str, data: &[u32], align: u64, slot: usize| -> RenderResult<(Buffer, u64)> {
+            let (buffer, addr, pad) = create_aligned(ctx, name, data.len() as u64 * 4, align)?;
+            pending.push_back(PendingCopy {
+                buffer: slot,
+                offset: pad,
+                bytes: bytemuck::cast_slice(data).to_vec(),
+            });
+            Ok((buffer, addr + pad))
+        };
+        let words = target("esvo nodes", &octree.words, PAGE_BYTES as u64, 0)?;
+        let (base, records) = match &octree.attributes {
+            AttributeStore::Compact(c) => (
+                Some(target("esvo compact base", nonempty(&c.base), 16, 1)?),
+                Some(target("esvo compact records", &packed_records(c), 16, 2)?),
+            ),
+            AttributeStore::Palette => (None, None),
+        };
+        let scene = GpuScene::assemble(octree, words, base, records);
+        Ok(SceneUpload { scene, pending, recorded_any: false })
+    }
+
+    /// [`GpuScene::begin_upload`] recorded whole into `rec` through `ring` in one frame:
+    /// the scene may be used by frames recorded after it in the same command buffer (the
+    /// copies end with a transfer-to-compute barrier) or in later submissions on the queue.
+    /// Fails, recording nothing, when the ring has no room for the whole scene this frame
+    /// (use [`SceneUpload`] to spread a large scene over several frames).
+    pub fn record_upload<'a>(
+        ctx: &GpuContext,
+        rec: &mut Recorder<'_>,
+        ring: &mut StagingRing,
+        octree: impl Into<SceneSource<'a>>,
+    ) -> RenderResult<Self> {
+        let mut upload = GpuScene::begin_upload(ctx, octree)?;
+        let need: u64 = upload.pending.iter().map(|p| (p.bytes.len() as u64).next_multiple_of(16)).sum();
+        if need > ring.free_bytes() {
+            return Err(RenderError::InvalidArgument(format!(
+                "the scene needs {need} staging bytes; the ring has {} free of {} (a larger ring, or SceneUpload over several frames)",
+                ring.free_bytes(),
+                ring.capacity()
+            )));
+        }
+        if !upload.record(rec, ring)? {
+            return Err(RenderError::InvalidArgument(format!(
+                "the scene's {need} staging bytes do not fit contiguously in the ring this frame ({} free)",
+                ring.free_bytes()
+            )));
+        }
+        upload.finish()
+    }
+
+    fn assemble(
+        octree: &Octree,
+        words: (Buffer, u64),
+        base: Option<(Buffer, u64)>,
+        records: Option<(Buffer, u64)>,
+    ) -> Self {
+        GpuScene {
+            words: words.0,
+            words_addr: words.1,
             base,
             records,
             root: octree.root,
@@ -106,7 +155,7 @@ impl GpuScene {
             base_count: octree.attributes.compact().map_or(0, |c| c.base.len()),
             record_count: octree.attributes.compact().map_or(0, |c| c.records.len()),
             dag: false,
-        })
+        }
     }
 
     /// A bare node pool without attributes (hand-built test trees such as the spec's
@@ -221,6 +270,109 @@ impl GpuScene {
     }
 }
 
+/// One copy still to record: `bytes` to buffer `buffer` (0 nodes, 1 base, 2 records) at
+/// `offset`.
+struct PendingCopy {
+    buffer: usize,
+    offset: u64,
+    bytes: Vec<u8>,
+}
+
+/// A scene upload streamed through a [`StagingRing`] in the host's command buffers
+/// ([`GpuScene::begin_upload`]): call [`SceneUpload::record`] once per frame until it
+/// returns `true`, then [`SceneUpload::finish`]. The scene is usable by work recorded after
+/// the last `record` (same command buffer or later submissions on the queue).
+pub struct SceneUpload {
+    scene: GpuScene,
+    pending: VecDeque<PendingCopy>,
+    recorded_any: bool,
+}
+
+impl SceneUpload {
+    /// Bytes not yet recorded.
+    pub fn remaining_bytes(&self) -> u64 {
+        self.pending.iter().map(|p| p.bytes.len() as u64).sum()
+    }
+
+    /// Records as many copies as the ring has room for this frame (splitting the data into
+    /// pieces), then a transfer-to-compute barrier. Returns `true` when everything has been
+    /// recorded.
+    pub fn record(&mut self, rec: &mut Recorder<'_>, ring: &mut StagingRing) -> RenderResult<bool> {
+        let mut recorded = false;
+        while let Some(copy) = self.pending.front_mut() {
+            let dst = match copy.buffer {
+                0 => &self.scene.words,
+                1 => &self.scene.base.as_ref().ok_or_else(|| missing("base"))?.0,
+                _ => &self.scene.records.as_ref().ok_or_else(|| missing("records"))?.0,
+            };
+            // The largest piece the ring takes: the free bytes, halved while they are not
+            // contiguous (the ring's end is skipped on a wrap).
+            let mut piece = (ring.free_bytes() / 16 * 16).min(copy.bytes.len() as u64);
+            while piece > 0 && !ring.record_copy(rec, &copy.bytes[..piece as usize], dst, copy.offset)? {
+                piece = if piece > 16 { (piece / 2).next_multiple_of(16) } else { 0 };
+            }
+            if piece == 0 {
+                break;
+            }
+            recorded = true;
+            copy.offset += piece;
+            copy.bytes.drain(..piece as usize);
+            if copy.bytes.is_empty() {
+                self.pending.pop_front();
+            }
+        }
+        if recorded {
+            self.recorded_any = true;
+            rec.transfer_to_compute_barrier();
+        }
+        Ok(self.pending.is_empty())
+    }
+
+    /// The scene, once every copy has been recorded.
+    pub fn finish(self) -> RenderResult<GpuScene> {
+        if !self.pending.is_empty() {
+            return Err(RenderError::InvalidArgument(format!(
+                "scene upload finished with {} bytes not recorded",
+                self.remaining_bytes()
+            )));
+        }
+        Ok(self.scene)
+    }
+}
+
+fn missing(what: &str) -> RenderError {
+    RenderError::InvalidArgument(format!("scene upload: no {what} buffer"))
+}
+
+/// `octree` proven well-formed, on a device that can trace it.
+fn checked<'a>(ctx: &GpuContext, source: SceneSource<'a>) -> RenderResult<&'a Octree> {
+    let octree: &Octree = match source {
+        SceneSource::Valid(v) => v,
+        SceneSource::Unchecked(o) => {
+            o.validate().map_err(|e| RenderError::InvalidArgument(format!("invalid octree: {e}")))?;
+            o
+        }
+    };
+    if !ctx.info().has("bufferDeviceAddress") {
+        return Err(RenderError::Unsupported(format!(
+            "device '{}' has no bufferDeviceAddress (enabled): the ray cast reads the node pool by address",
+            ctx.info().name
+        )));
+    }
+    if octree.words.is_empty() {
+        return Err(RenderError::InvalidArgument("the octree has no words".into()));
+    }
+    Ok(octree)
+}
+
+/// Records are 5 bytes; the shader reads them as words (two per record, so one word of
+/// slack at the end).
+fn packed_records(c: &crate::format::CompactAttributes) -> Vec<u32> {
+    let mut bytes: Vec<u8> = c.records.iter().flatten().copied().collect();
+    bytes.resize(bytes.len().div_ceil(4) * 4 + 8, 0);
+    bytes.chunks_exact(4).map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect()
+}
+
 pub(super) fn nonempty(v: &[u32]) -> &[u32] {
     if v.is_empty() {
         &[u32::MAX]
@@ -238,11 +390,7 @@ pub(super) fn upload_aligned(
     align: u64,
 ) -> RenderResult<(Buffer, u64)> {
     let bytes = data.len() as u64 * 4;
-    let buffer = ctx.create_buffer(name, bytes + align, ADDRESSED, MemoryKind::DeviceLocal)?;
-    let addr = buffer
-        .device_address()
-        .ok_or_else(|| RenderError::Unsupported(format!("buffer `{name}` has no device address")))?;
-    let pad = addr.next_multiple_of(align) - addr;
+    let (buffer, addr, pad) = create_aligned(ctx, name, bytes, align)?;
     let mut staging = ctx.create_buffer(
         &format!("{name} (staging)"),
         pad + bytes,
@@ -257,4 +405,15 @@ pub(super) fn upload_aligned(
         Ok(())
     })?;
     Ok((buffer, addr + pad))
+}
+
+/// A device-local buffer for `bytes` starting at an `align`-byte aligned device address:
+/// the buffer, its address and the padding before the aligned start.
+fn create_aligned(ctx: &GpuContext, name: &str, bytes: u64, align: u64) -> RenderResult<(Buffer, u64, u64)> {
+    let buffer = ctx.create_buffer(name, bytes + align, ADDRESSED, MemoryKind::DeviceLocal)?;
+    let addr = buffer
+        .device_address()
+        .ok_or_else(|| RenderError::Unsupported(format!("buffer `{name}` has no device address")))?;
+    let pad = addr.next_multiple_of(align) - addr;
+    Ok((buffer, addr, pad))
 }

@@ -22,11 +22,14 @@ pub mod secondary;
 pub mod shade;
 pub mod trace;
 
-pub use camera::{pixel_of_ray, tiled_ray_count, Camera, RayGen};
+pub use camera::{pixel_of_ray, tiled_ray_count, Camera, DepthConvention, MatrixCamera, RayGen};
 pub use dag::{DagTracer, SceneTracer};
 pub use error::{RenderError, RenderResult};
-pub use gpu_scene::GpuScene;
+pub use gpu_scene::{GpuScene, SceneUpload};
 pub use params::FrameParams;
-pub use renderer::{render_to_rgba8, FrameSettings, FrameTimings, RenderOutput, RenderTarget, Renderer};
+pub use renderer::{
+    render_to_rgba8, FrameRequest, FrameSettings, FrameTimings, HostDepth, RenderOutput, RenderTarget,
+    Renderer, RendererOptions, TargetFormat, MAX_FRAMES_IN_FLIGHT,
+};
 pub use shade::{Lighting, ShadingMode};
 pub use trace::{GpuRay, TraceHit, Tracer};

@@ -6,15 +6,16 @@
 //! `docs/EMBEDDING.md`.
 
 use super::binning::{Binner, BinningBinding, BinningConfig, BinningMode};
-use super::camera::{pixel_of_ray, tiled_ray_count, Camera, RayGen};
+use super::camera::{pixel_of_ray, tiled_ray_count, Camera, DepthConvention, MatrixCamera, RayGen};
 use super::dag::SceneTracer;
 use super::error::{RenderError, RenderResult};
 use super::gpu_scene::GpuScene;
 use super::params::FrameParams;
 use super::shade::{Lighting, ShadingMode};
 use super::trace::{TraceHit, HIT_BYTES, RAY_BYTES};
+use crate::abi::push::ShadePush;
 use crate::abi::Kernel;
-use crate::constants::{BEAM_BLOCK, WORKGROUP_SIZE};
+use crate::constants::{BEAM_BLOCK, DEPTH_TEST_GREATER, DEPTH_TEST_LESS, DEPTH_TEST_NONE, WORKGROUP_SIZE};
 use crate::gpu::ash::vk;
 use crate::gpu::{
     Buffer, ComputeKernel, DescriptorSet, GpuContext, ImageFormat, MemoryKind, QueryKind, QueryPool,
@@ -76,7 +77,87 @@ pub enum RenderTarget<'a> {
         /// Its height in pixels.
         height: u32,
     },
+    /// A host's image view of `format` (otherwise as `HostView`).
+    HostImage {
+        /// The host's view.
+        view: vk::ImageView,
+        /// Its width in pixels.
+        width: u32,
+        /// Its height in pixels.
+        height: u32,
+        /// Its format (the view's).
+        format: TargetFormat,
+    },
 }
+
+/// Formats of a host colour target ([`RenderTarget::HostImage`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum TargetFormat {
+    /// `R8G8B8A8_UNORM`: tone mapped, sRGB-encoded colour (as `esvo render` writes).
+    #[default]
+    Rgba8Unorm,
+    /// `R16G16B16A16_SFLOAT`: linear HDR colour, neither tone mapped nor encoded.
+    Rgba16Float,
+}
+
+/// A host's depth image the frame composites into: voxels are drawn only where they are
+/// nearer than what the image holds, and their depth is written there.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct HostDepth {
+    /// `D32_SFLOAT`, 2D, one mip level and layer, of the renderer's size, created with
+    /// `TRANSFER_SRC | TRANSFER_DST` usage, in `GENERAL` layout while the frame executes.
+    pub image: vk::Image,
+    /// Its width in pixels.
+    pub width: u32,
+    /// Its height in pixels.
+    pub height: u32,
+}
+
+/// One frame as a host engine records it: where it goes, which frame-in-flight slot it
+/// uses, and (optionally) the host's camera matrices, depth image and the octree's place
+/// in the host's world. [`FrameRequest::new`] gives the plain [`Renderer::record`] frame.
+#[derive(Clone, Copy)]
+pub struct FrameRequest<'a> {
+    /// The colour target.
+    pub target: RenderTarget<'a>,
+    /// Frame-in-flight slot, `0..frames_in_flight` of the renderer: the host cycles it and
+    /// re-uses a slot only after the last submission that used it has completed.
+    pub slot: u32,
+    /// The host's camera; `None` uses `FrameSettings::camera`.
+    pub camera: Option<MatrixCamera>,
+    /// Depth compositing into the host's depth image (needs `camera`, whose
+    /// [`DepthConvention`] decides the test). Pixels where no voxel wins keep the host's
+    /// colour and depth; without it every pixel is written (sky on a miss).
+    pub depth: Option<HostDepth>,
+    /// Places the octree's world (the space of its cube) in the host's world.
+    pub instance: glam::Mat4,
+}
+
+impl<'a> FrameRequest<'a> {
+    /// A frame into `target` in slot 0, with the settings' camera, no depth, no transform.
+    pub fn new(target: RenderTarget<'a>) -> Self {
+        FrameRequest { target, slot: 0, camera: None, depth: None, instance: glam::Mat4::IDENTITY }
+    }
+}
+
+/// How a renderer is built ([`Renderer::with_options`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct RendererOptions {
+    /// The most AO rays per pixel a frame may ask for (at most 64).
+    pub ao_capacity: u32,
+    /// Frames that may be recorded before the first of them completes (1..=8): each slot
+    /// has its own uniform block, depth exchange buffer and descriptor sets.
+    pub frames_in_flight: u32,
+}
+
+impl Default for RendererOptions {
+    fn default() -> Self {
+        RendererOptions { ao_capacity: 4, frames_in_flight: 1 }
+    }
+}
+
+/// Most frame-in-flight slots of one renderer.
+pub const MAX_FRAMES_IN_FLIGHT: u32 = 8;
 
 /// GPU time of each pass of one frame (milliseconds), from timestamps.
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
@@ -168,21 +249,19 @@ pub struct Renderer {
     beam: ComputeKernel,
     secondary: ComputeKernel,
     shade: ComputeKernel,
-    frame: Buffer,
+    /// The HDR variant of `shade`, made on the first HDR frame.
+    shade_hdr: Option<ComputeKernel>,
+    /// Per frame-in-flight slot.
+    slots: Vec<FrameSlot>,
     primary_rays: Buffer,
     primary_hits: Buffer,
     shadow_hits: Buffer,
     ao_hits: Buffer,
     aov: Buffer,
-    raygen_set: DescriptorSet,
-    beam_set: DescriptorSet,
     beam_rays: u32,
     primary_set: DescriptorSet,
-    secondary_set: DescriptorSet,
     shadow_set: DescriptorSet,
     ao_set: DescriptorSet,
-    /// Shade sets per target view (the image binding differs).
-    shade_sets: Vec<(vk::ImageView, DescriptorSet)>,
     shadow_rays: Buffer,
     ao_rays: Buffer,
     // Kept alive for the beam sets.
@@ -195,9 +274,22 @@ pub struct Renderer {
     ao_capacity: u32,
 }
 
+/// What one frame-in-flight slot owns: the uniform block and the depth exchange buffer,
+/// and the sets that bind them.
+struct FrameSlot {
+    frame: Buffer,
+    /// The host's depth, copied in before shade and back after it (depth compositing).
+    depth: Buffer,
+    raygen_set: DescriptorSet,
+    beam_set: DescriptorSet,
+    secondary_set: DescriptorSet,
+    /// Shade sets per target view and HDR flag (the image binding differs).
+    shade_sets: Vec<(vk::ImageView, bool, DescriptorSet)>,
+}
+
 impl Renderer {
     /// Passes and buffers for `width` x `height` images of scenes like `scene` (same
-    /// contour flag), with room for `ao_capacity` AO rays per pixel.
+    /// contour flag), with room for `ao_capacity` AO rays per pixel; one frame in flight.
     pub fn new(
         ctx: &GpuContext,
         scene: &GpuScene,
@@ -205,6 +297,27 @@ impl Renderer {
         height: u32,
         ao_capacity: u32,
     ) -> RenderResult<Self> {
+        Self::with_options(ctx, scene, width, height, &RendererOptions { ao_capacity, frames_in_flight: 1 })
+    }
+
+    /// [`Renderer::new`] with every option: AO capacity and frames in flight. The ray and
+    /// hit buffers are shared by all slots (frames of one renderer execute one after the
+    /// other on the queue, ordered by the barrier each frame begins with); what the host
+    /// could overwrite while an earlier frame still runs is per slot.
+    pub fn with_options(
+        ctx: &GpuContext,
+        scene: &GpuScene,
+        width: u32,
+        height: u32,
+        options: &RendererOptions,
+    ) -> RenderResult<Self> {
+        let ao_capacity = options.ao_capacity;
+        if options.frames_in_flight == 0 || options.frames_in_flight > MAX_FRAMES_IN_FLIGHT {
+            return Err(RenderError::InvalidArgument(format!(
+                "{} frames in flight (1..={MAX_FRAMES_IN_FLIGHT})",
+                options.frames_in_flight
+            )));
+        }
         let max = ctx.info().max_image_dimension_2d.min(16384);
         if width == 0 || height == 0 || width > max || height > max {
             return Err(RenderError::InvalidArgument(format!(
@@ -246,11 +359,6 @@ impl Renderer {
         let shade = ctx.kernel(shade)?;
         let buf =
             |name: &str, bytes: u64, usage| ctx.create_buffer(name, bytes, usage, MemoryKind::DeviceLocal);
-        let frame = buf(
-            "esvo frame params",
-            std::mem::size_of::<FrameParams>() as u64,
-            vk::BufferUsageFlags::UNIFORM_BUFFER,
-        )?;
         let primary_rays = buf("esvo primary rays", n * RAY_BYTES, STORAGE)?;
         let primary_hits = buf("esvo primary hits", n * HIT_BYTES, STORAGE)?;
         let shadow_rays = buf("esvo shadow rays", n * RAY_BYTES, STORAGE)?;
@@ -261,21 +369,38 @@ impl Renderer {
         let beam_rays = (width.div_ceil(BEAM_BLOCK) + 1) * (height.div_ceil(BEAM_BLOCK) + 1);
         let coarse = buf("esvo beam coarse t", beam_rays as u64 * 4, STORAGE)?;
         // Sets are written through the kernel table's binding names (abi::KERNELS).
-        let b = Resource::Buffer;
-        let raygen_set = raygen.descriptor_set_named(&[
-            ("Frame", b(&frame)),
-            ("Rays", b(&primary_rays)),
-            ("Coarse", b(&coarse)),
-        ])?;
-        let beam_set = beam.descriptor_set_named(&[("Frame", b(&frame)), ("Coarse", b(&coarse))])?;
+        let mut slots = Vec::with_capacity(options.frames_in_flight as usize);
+        for k in 0..options.frames_in_flight {
+            let frame = buf(
+                &format!("esvo frame params {k}"),
+                std::mem::size_of::<FrameParams>() as u64,
+                vk::BufferUsageFlags::UNIFORM_BUFFER,
+            )?;
+            let depth = buf(&format!("esvo host depth {k}"), width as u64 * height as u64 * 4, STORAGE)?;
+            let b = Resource::Buffer;
+            let raygen_set = raygen.descriptor_set_named(&[
+                ("Frame", b(&frame)),
+                ("Rays", b(&primary_rays)),
+                ("Coarse", b(&coarse)),
+            ])?;
+            let beam_set = beam.descriptor_set_named(&[("Frame", b(&frame)), ("Coarse", b(&coarse))])?;
+            let secondary_set = secondary.descriptor_set_named(&[
+                ("Frame", b(&frame)),
+                ("Primary", b(&primary_rays)),
+                ("PrimaryHits", b(&primary_hits)),
+                ("ShadowRays", b(&shadow_rays)),
+                ("AoRays", b(&ao_rays)),
+            ])?;
+            slots.push(FrameSlot {
+                frame,
+                depth,
+                raygen_set,
+                beam_set,
+                secondary_set,
+                shade_sets: Vec::new(),
+            });
+        }
         let primary_set = tracer.bind(&primary_rays, &primary_hits)?;
-        let secondary_set = secondary.descriptor_set_named(&[
-            ("Frame", b(&frame)),
-            ("Primary", b(&primary_rays)),
-            ("PrimaryHits", b(&primary_hits)),
-            ("ShadowRays", b(&shadow_rays)),
-            ("AoRays", b(&ao_rays)),
-        ])?;
         let shadow_set = tracer.bind(&shadow_rays, &shadow_hits)?;
         let ao_set = tracer.bind(&ao_rays, &ao_hits)?;
         Ok(Renderer {
@@ -285,20 +410,17 @@ impl Renderer {
             beam,
             secondary,
             shade,
-            frame,
+            shade_hdr: None,
+            slots,
             primary_rays,
             primary_hits,
             shadow_hits,
             ao_hits,
             aov,
-            raygen_set,
-            beam_set,
             beam_rays,
             primary_set,
-            secondary_set,
             shadow_set,
             ao_set,
-            shade_sets: Vec::new(),
             shadow_rays,
             ao_rays,
             _coarse: coarse,
@@ -326,6 +448,10 @@ impl Renderer {
     pub fn ao_capacity(&self) -> u32 {
         self.ao_capacity
     }
+    /// Frame-in-flight slots ([`FrameRequest::slot`] is below this).
+    pub fn frames_in_flight(&self) -> u32 {
+        self.slots.len() as u32
+    }
     /// Per pixel (row-major): shading normal xyz and world depth (w), written by shade.
     pub fn aov_buffer(&self) -> &Buffer {
         &self.aov
@@ -346,6 +472,17 @@ impl Renderer {
 
     /// The uniform block of a frame.
     pub fn frame_params(&self, scene: &GpuScene, settings: &FrameSettings) -> RenderResult<FrameParams> {
+        let gen = RayGen::new(&settings.camera, &scene.cube(), self.width, self.height);
+        self.frame_params_of(scene, settings, &gen)
+    }
+
+    /// The uniform block of a frame with the rays of `gen`.
+    fn frame_params_of(
+        &self,
+        scene: &GpuScene,
+        settings: &FrameSettings,
+        gen: &RayGen,
+    ) -> RenderResult<FrameParams> {
         self.tracer.check(scene)?;
         if settings.lighting.ao_rays > self.ao_capacity {
             return Err(RenderError::InvalidArgument(format!(
@@ -359,9 +496,8 @@ impl Renderer {
                 settings.lod_scale
             )));
         }
-        let gen = RayGen::new(&settings.camera, &scene.cube(), self.width, self.height);
         let mut p = FrameParams::new(
-            &gen,
+            gen,
             &scene.cube(),
             &settings.lighting,
             self.ray_count,
@@ -438,8 +574,93 @@ impl Renderer {
         target: RenderTarget<'_>,
         timestamps: Option<(&QueryPool, u32)>,
     ) -> RenderResult<()> {
-        let params = self.frame_params(scene, settings)?;
-        let shade_index = self.shade_set(target)?;
+        self.record_frame_timed(rec, scene, settings, &FrameRequest::new(target), timestamps)
+    }
+
+    /// Records one frame as `request` describes: its slot, target, and optionally the
+    /// host's camera matrices, depth image and instance transform (docs/EMBEDDING.md).
+    pub fn record_frame(
+        &mut self,
+        rec: &mut Recorder<'_>,
+        scene: &GpuScene,
+        settings: &FrameSettings,
+        request: &FrameRequest<'_>,
+    ) -> RenderResult<()> {
+        self.record_frame_timed(rec, scene, settings, request, None)
+    }
+
+    /// The push constants of shade and the ray generator of `request`.
+    fn composite(
+        &self,
+        scene: &GpuScene,
+        settings: &FrameSettings,
+        request: &FrameRequest<'_>,
+    ) -> RenderResult<(RayGen, ShadePush)> {
+        let cube = scene.cube();
+        let mut push = ShadePush { depth_test: DEPTH_TEST_NONE, ..Default::default() };
+        let camera = match (request.camera, request.depth) {
+            (Some(c), _) => c,
+            (None, Some(_)) => {
+                return Err(RenderError::InvalidArgument(
+                    "depth compositing needs the host's camera matrices (FrameRequest::camera)".into(),
+                ))
+            }
+            (None, None) if request.instance == glam::Mat4::IDENTITY => {
+                return Ok((RayGen::new(&settings.camera, &cube, self.width, self.height), push));
+            }
+            (None, None) => MatrixCamera::from_camera(
+                &settings.camera,
+                self.width as f32 / self.height as f32,
+                0.01,
+                1000.0,
+            ),
+        };
+        if !request.instance.is_finite() || request.instance.determinant() == 0.0 {
+            return Err(RenderError::InvalidArgument("the instance transform is not invertible".into()));
+        }
+        let gen = camera.ray_gen(&request.instance, &cube, self.width, self.height).ok_or_else(|| {
+            RenderError::InvalidArgument(
+                "the camera matrices are not an invertible perspective projection".into(),
+            )
+        })?;
+        if let Some(depth) = request.depth {
+            if (depth.width, depth.height) != (self.width, self.height) {
+                return Err(RenderError::InvalidArgument(format!(
+                    "depth image is {}x{}; the renderer renders {}x{}",
+                    depth.width, depth.height, self.width, self.height
+                )));
+            }
+            if depth.image == vk::Image::null() {
+                return Err(RenderError::InvalidArgument("a null depth image".into()));
+            }
+            push.depth_test = match camera.depth {
+                DepthConvention::Standard => DEPTH_TEST_LESS,
+                DepthConvention::Reversed => DEPTH_TEST_GREATER,
+            };
+            push.clip_from_octree = camera.clip_from_octree(&request.instance, &cube).to_cols_array_2d();
+        }
+        Ok((gen, push))
+    }
+
+    /// [`Renderer::record_frame`] with optional timestamps (as [`Renderer::record_timed`]).
+    pub fn record_frame_timed(
+        &mut self,
+        rec: &mut Recorder<'_>,
+        scene: &GpuScene,
+        settings: &FrameSettings,
+        request: &FrameRequest<'_>,
+        timestamps: Option<(&QueryPool, u32)>,
+    ) -> RenderResult<()> {
+        let slot = request.slot as usize;
+        if slot >= self.slots.len() {
+            return Err(RenderError::InvalidArgument(format!(
+                "frame slot {slot}; the renderer has {} frames in flight",
+                self.slots.len()
+            )));
+        }
+        let (gen, push) = self.composite(scene, settings, request)?;
+        let params = self.frame_params_of(scene, settings, &gen)?;
+        let shade_index = self.shade_set(slot, request.target)?;
         let binning = settings.binning.filter(|b| b.mode != BinningMode::None);
         if binning.is_some() {
             self.ensure_binning()?;
@@ -455,18 +676,23 @@ impl Renderer {
         rec.begin_label("esvo frame");
         // The previous frame's reads and writes of every buffer (and of the uniform block)
         // are done before this frame rewrites them.
+        // (Transfer too: the depth copies of an earlier frame of this slot.)
         rec.memory_barrier(
-            vk::PipelineStageFlags::COMPUTE_SHADER,
-            vk::AccessFlags::SHADER_WRITE,
+            vk::PipelineStageFlags::COMPUTE_SHADER | vk::PipelineStageFlags::TRANSFER,
+            vk::AccessFlags::SHADER_WRITE | vk::AccessFlags::TRANSFER_WRITE,
             vk::PipelineStageFlags::COMPUTE_SHADER | vk::PipelineStageFlags::TRANSFER,
             vk::AccessFlags::SHADER_READ | vk::AccessFlags::SHADER_WRITE | vk::AccessFlags::TRANSFER_WRITE,
         );
-        rec.update_buffer(&self.frame, 0, bytemuck::bytes_of(&params))?;
+        rec.update_buffer(&self.slots[slot].frame, 0, bytemuck::bytes_of(&params))?;
+        if let Some(depth) = request.depth {
+            // The host's depth into this slot's buffer, for shade to test against.
+            rec.copy_host_depth(depth.image, depth.width, depth.height, &self.slots[slot].depth, false)?;
+        }
         rec.memory_barrier(
             vk::PipelineStageFlags::TRANSFER,
             vk::AccessFlags::TRANSFER_WRITE,
             vk::PipelineStageFlags::COMPUTE_SHADER,
-            vk::AccessFlags::UNIFORM_READ | vk::AccessFlags::SHADER_READ,
+            vk::AccessFlags::UNIFORM_READ | vk::AccessFlags::SHADER_READ | vk::AccessFlags::SHADER_WRITE,
         );
         stamp(rec, 0)?;
         if settings.beam {
@@ -474,14 +700,20 @@ impl Renderer {
             rec.dispatch_pass(
                 "esvo beam pre-pass",
                 &self.beam.pipeline,
-                &[&self.beam_set],
+                &[&self.slots[slot].beam_set],
                 &[],
                 beam_groups,
             )?;
             rec.compute_to_compute_barrier();
         }
         stamp(rec, 1)?;
-        rec.dispatch_pass("esvo raygen", &self.raygen.pipeline, &[&self.raygen_set], &[], groups)?;
+        rec.dispatch_pass(
+            "esvo raygen",
+            &self.raygen.pipeline,
+            &[&self.slots[slot].raygen_set],
+            &[],
+            groups,
+        )?;
         rec.compute_to_compute_barrier();
         stamp(rec, 2)?;
         self.record_trace(rec, "esvo trace primary", scene, RayBatch::Primary, self.ray_count, cfg)?;
@@ -493,7 +725,7 @@ impl Renderer {
             rec.dispatch_pass(
                 "esvo secondary rays",
                 &self.secondary.pipeline,
-                &[&self.secondary_set],
+                &[&self.slots[slot].secondary_set],
                 &[],
                 groups,
             )?;
@@ -513,20 +745,26 @@ impl Renderer {
         }
         rec.compute_to_compute_barrier();
         stamp(rec, 6)?;
-        rec.dispatch_pass(
-            "esvo shade",
-            &self.shade.pipeline,
-            &[&self.shade_sets[shade_index].1],
-            &[],
-            groups,
-        )?;
+        let (_, hdr, set) = &self.slots[slot].shade_sets[shade_index];
+        let shade = if *hdr { self.shade_hdr.as_ref().unwrap_or(&self.shade) } else { &self.shade };
+        rec.dispatch_pass("esvo shade", &shade.pipeline, &[set], bytemuck::bytes_of(&push), groups)?;
+        if let Some(depth) = request.depth {
+            // Shade's depth writes back into the host's image.
+            rec.memory_barrier(
+                vk::PipelineStageFlags::COMPUTE_SHADER,
+                vk::AccessFlags::SHADER_WRITE,
+                vk::PipelineStageFlags::TRANSFER,
+                vk::AccessFlags::TRANSFER_READ,
+            );
+            rec.copy_host_depth(depth.image, depth.width, depth.height, &self.slots[slot].depth, true)?;
+        }
         stamp(rec, 7)?;
         rec.end_label();
         Ok(())
     }
 
-    fn shade_set(&mut self, target: RenderTarget<'_>) -> RenderResult<usize> {
-        let (view, w, h, resource) = match target {
+    fn shade_set(&mut self, slot: usize, target: RenderTarget<'_>) -> RenderResult<usize> {
+        let (view, w, h, resource, hdr) = match target {
             RenderTarget::Image(img) => {
                 if img.format() != ImageFormat::Rgba8 {
                     return Err(RenderError::InvalidArgument(format!(
@@ -534,10 +772,13 @@ impl Renderer {
                         img.name()
                     )));
                 }
-                (img.view(), img.width(), img.height(), Resource::Image(img))
+                (img.view(), img.width(), img.height(), Resource::Image(img), false)
             }
             RenderTarget::HostView { view, width, height } => {
-                (view, width, height, Resource::HostImageView(view))
+                (view, width, height, Resource::HostImageView(view), false)
+            }
+            RenderTarget::HostImage { view, width, height, format } => {
+                (view, width, height, Resource::HostImageView(view), format == TargetFormat::Rgba16Float)
             }
         };
         if (w, h) != (self.width, self.height) {
@@ -546,27 +787,40 @@ impl Renderer {
                 self.width, self.height
             )));
         }
-        if let Some(k) = self.shade_sets.iter().position(|(v, _)| *v == view) {
+        if let Some(k) = self.slots[slot].shade_sets.iter().position(|(v, f, _)| *v == view && *f == hdr) {
             return Ok(k);
         }
+        if hdr && self.shade_hdr.is_none() {
+            let kernel = match self.tracer.frame_kernels()[2] {
+                Kernel::ShadeDag => Kernel::ShadeDagHdr,
+                _ => Kernel::ShadeHdr,
+            };
+            self.shade_hdr = Some(self.ctx.kernel(kernel)?);
+        }
+        let shade = if hdr { self.shade_hdr.as_ref().unwrap_or(&self.shade) } else { &self.shade };
         let b = Resource::Buffer;
-        let set = self.shade.descriptor_set_named(&[
-            ("Frame", b(&self.frame)),
+        let fs = &self.slots[slot];
+        let set = shade.descriptor_set_named(&[
+            ("Frame", b(&fs.frame)),
             ("Primary", b(&self.primary_rays)),
             ("PrimaryHits", b(&self.primary_hits)),
             ("ShadowHits", b(&self.shadow_hits)),
             ("AoHits", b(&self.ao_hits)),
             ("Aov", b(&self.aov)),
             ("out_image", resource),
+            ("HostDepth", b(&fs.depth)),
         ])?;
-        self.shade_sets.push((view, set));
-        Ok(self.shade_sets.len() - 1)
+        let sets = &mut self.slots[slot].shade_sets;
+        sets.push((view, hdr, set));
+        Ok(sets.len() - 1)
     }
 
     /// Forgets the descriptor set of a host view (call before destroying a view that this
     /// renderer wrote, if the renderer lives on).
     pub fn forget_target(&mut self, view: vk::ImageView) {
-        self.shade_sets.retain(|(v, _)| *v != view);
+        for slot in &mut self.slots {
+            slot.shade_sets.retain(|(v, _, _)| *v != view);
+        }
     }
 
     /// Standalone frame: renders into an esvo image in one submission and reads back the

@@ -172,7 +172,7 @@ impl GpuContext {
         };
         partial.instance = None;
         partial.device = None;
-        Self::finish(parts)
+        Self::finish(parts, HostResources::default())
     }
 
     /// Wraps a host's instance and device. esvo creates its own command pools, pipelines,
@@ -189,6 +189,18 @@ impl GpuContext {
     /// - work the host records with esvo's helpers into its own command buffers has
     ///   completed before the objects it uses are dropped.
     pub fn borrowed(borrowed: BorrowedDevice, options: &ContextOptions) -> GpuResult<Self> {
+        Self::borrowed_with(borrowed, options, HostResources::default())
+    }
+
+    /// [`GpuContext::borrowed`] that also shares the host's allocator, pipeline cache and
+    /// descriptor pool policy (`host`). The same contract holds for everything in `host`:
+    /// it belongs to the lent device and stays valid until this context and every object
+    /// made from it have dropped; esvo destroys none of it.
+    pub fn borrowed_with(
+        borrowed: BorrowedDevice,
+        options: &ContextOptions,
+        host: HostResources,
+    ) -> GpuResult<Self> {
         let shaders = match &options.shaders {
             Some(s) => s.clone(),
             None => ShaderLibrary::embedded()?,
@@ -215,39 +227,74 @@ impl GpuContext {
         } else {
             None
         };
-        Self::finish(Parts {
-            entry: borrowed.entry,
-            instance: borrowed.instance,
-            physical_device: borrowed.physical_device,
-            device: borrowed.device,
-            queue: borrowed.queue,
-            debug_utils: borrowed.debug_utils,
-            messenger,
-            owned: false,
-            validation: borrowed.debug_utils,
-            info,
-            loader: loader_info,
-            adapters,
-            shaders,
-            log,
-            submit_timeout: options.submit_timeout,
-        })
+        Self::finish(
+            Parts {
+                entry: borrowed.entry,
+                instance: borrowed.instance,
+                physical_device: borrowed.physical_device,
+                device: borrowed.device,
+                queue: borrowed.queue,
+                debug_utils: borrowed.debug_utils,
+                messenger,
+                owned: false,
+                validation: borrowed.debug_utils,
+                info,
+                loader: loader_info,
+                adapters,
+                shaders,
+                log,
+                submit_timeout: options.submit_timeout,
+            },
+            host,
+        )
     }
 
-    fn finish(p: Parts) -> GpuResult<Self> {
-        let allocator = Allocator::new(&AllocatorCreateDesc {
-            instance: p.instance.clone(),
-            device: p.device.clone(),
-            physical_device: p.physical_device,
-            debug_settings: Default::default(),
-            buffer_device_address: p.info.enabled.buffer_device_address,
-            allocation_sizes: gpu_allocator::AllocationSizes::new(64 << 20, 64 << 20),
-        });
-        let allocator = match allocator {
-            Ok(a) => a,
-            Err(e) => {
-                p.destroy_owned();
-                return Err(GpuError::Allocation { name: "allocator".into(), reason: e.to_string() });
+    fn finish(p: Parts, host: HostResources) -> GpuResult<Self> {
+        let host_allocator = host.allocator.is_some();
+        let allocator = match host.allocator {
+            Some(a) => a,
+            None => {
+                let allocator = Allocator::new(&AllocatorCreateDesc {
+                    instance: p.instance.clone(),
+                    device: p.device.clone(),
+                    physical_device: p.physical_device,
+                    debug_settings: Default::default(),
+                    buffer_device_address: p.info.enabled.buffer_device_address,
+                    allocation_sizes: gpu_allocator::AllocationSizes::new(64 << 20, 64 << 20),
+                });
+                match allocator {
+                    Ok(a) => Arc::new(Mutex::new(a)),
+                    Err(e) => {
+                        p.destroy_owned();
+                        return Err(GpuError::Allocation { name: "allocator".into(), reason: e.to_string() });
+                    }
+                }
+            }
+        };
+        let (pipeline_cache, pipeline_cache_owned, pipeline_cache_file) = match host.pipeline_cache {
+            PipelineCacheSource::Host(cache) => (cache, false, None),
+            source => {
+                let file = match source {
+                    PipelineCacheSource::File(path) => Some(path),
+                    _ => None,
+                };
+                // SAFETY: the physical device belongs to the live instance.
+                let props = unsafe { p.instance.get_physical_device_properties(p.physical_device) };
+                let initial = file
+                    .as_deref()
+                    .map(|f| pipeline_cache::load_cache_file(f, &CacheIdentity::of(&props)))
+                    .unwrap_or_default();
+                let info = vk::PipelineCacheCreateInfo::default().initial_data(&initial);
+                // SAFETY: the initial data is empty or came from this device's driver (its
+                // envelope checksum and Vulkan header matched this device).
+                match unsafe { p.device.create_pipeline_cache(&info, None) } {
+                    Ok(c) => (c, true, file),
+                    Err(r) => {
+                        drop(allocator);
+                        p.destroy_owned();
+                        return Err(GpuError::vk("vkCreatePipelineCache", r, None));
+                    }
+                }
             }
         };
         let debug = DeviceDebug::new(&p.instance, &p.device, p.debug_utils, p.log.clone());
@@ -258,7 +305,12 @@ impl GpuContext {
             device: p.device,
             queue: p.queue,
             queue_lock: Mutex::new(()),
-            allocator: ManuallyDrop::new(Mutex::new(allocator)),
+            allocator: ManuallyDrop::new(allocator),
+            host_allocator,
+            pipeline_cache,
+            pipeline_cache_owned,
+            pipeline_cache_file,
+            descriptor_pool: host.descriptor_pool,
             debug,
             submit_timeout: p.submit_timeout,
             abandoned: Mutex::new(Vec::new()),

@@ -6,6 +6,7 @@ use ash::vk;
 use gpu_allocator::vulkan::{Allocator, AllocatorCreateDesc};
 use std::ffi::{CStr, CString};
 use std::mem::ManuallyDrop;
+use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
@@ -14,6 +15,7 @@ use super::device_select::{self, AdapterSummary};
 use super::error::{GpuError, GpuResult};
 use super::features::{DeviceInfo, OptionalFeatures};
 use super::loader::{self, LoaderInfo};
+use super::pipeline_cache::{self, CacheIdentity, PipelineCacheSource};
 use crate::shaders::ShaderLibrary;
 
 mod create;
@@ -95,6 +97,45 @@ pub struct BorrowedDevice {
     pub enabled_features: OptionalFeatures,
 }
 
+/// Resources a host may share with esvo besides its device (all optional; the default
+/// shares none). See [`GpuContext::borrowed_with`].
+#[derive(Clone, Default)]
+pub struct HostResources {
+    /// The host's memory allocator for the lent device: esvo's buffers and images are
+    /// then sub-allocated from it (and appear in its reports) instead of esvo's own
+    /// 64 MiB blocks. It must have been created for the lent device with
+    /// `buffer_device_address: true` (esvo's node pools are reached by address). esvo
+    /// locks it only while it allocates or frees, never while recording.
+    pub allocator: Option<Arc<Mutex<gpu_allocator::vulkan::Allocator>>>,
+    /// The pipeline cache esvo creates its pipelines through.
+    pub pipeline_cache: PipelineCacheSource,
+    /// Where esvo's descriptor sets come from.
+    pub descriptor_pool: DescriptorPoolPolicy,
+}
+
+impl std::fmt::Debug for HostResources {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("HostResources")
+            .field("allocator", &self.allocator.as_ref().map(|_| "host"))
+            .field("pipeline_cache", &self.pipeline_cache)
+            .field("descriptor_pool", &self.descriptor_pool)
+            .finish()
+    }
+}
+
+/// Where esvo allocates its descriptor sets.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub enum DescriptorPoolPolicy {
+    /// esvo creates a small pool for each set it needs, owned by the object (renderer,
+    /// tracer, ...) that uses the set and destroyed with it (the default).
+    #[default]
+    Owned,
+    /// Every set comes from the host's pool, which must have room for them (a full pool is
+    /// an error naming the set). esvo never frees or resets sets in it, and never destroys
+    /// it: the host resets or destroys it after every esvo object has dropped.
+    Host(vk::DescriptorPool),
+}
+
 pub(crate) struct Shared {
     pub(crate) entry: ash::Entry,
     pub(crate) instance: ash::Instance,
@@ -102,7 +143,14 @@ pub(crate) struct Shared {
     pub(crate) device: ash::Device,
     pub(crate) queue: vk::Queue,
     pub(crate) queue_lock: Mutex<()>,
-    pub(crate) allocator: ManuallyDrop<Mutex<Allocator>>,
+    /// esvo's own allocator or the host's; esvo's reference drops before the device.
+    pub(crate) allocator: ManuallyDrop<Arc<Mutex<Allocator>>>,
+    pub(crate) host_allocator: bool,
+    pub(crate) pipeline_cache: vk::PipelineCache,
+    /// esvo created the cache (`File` or none given): destroyed at drop.
+    pipeline_cache_owned: bool,
+    pipeline_cache_file: Option<PathBuf>,
+    pub(crate) descriptor_pool: DescriptorPoolPolicy,
     pub(crate) debug: DeviceDebug,
     pub(crate) submit_timeout: Duration,
     /// Fences and pools of submissions that timed out: still in use by the device, so
@@ -117,6 +165,20 @@ pub(crate) struct Shared {
     loader: LoaderInfo,
     adapters: Vec<AdapterSummary>,
     shaders: ShaderLibrary,
+}
+
+impl Shared {
+    pub(crate) fn save_pipeline_cache(&self) -> GpuResult<Option<PathBuf>> {
+        let Some(path) = &self.pipeline_cache_file else { return Ok(None) };
+        // SAFETY: the cache is live (destroyed only at drop, after this) and caches are
+        // internally synchronised.
+        let data = unsafe { self.device.get_pipeline_cache_data(self.pipeline_cache) }
+            .map_err(|r| GpuError::vk("vkGetPipelineCacheData", r, None))?;
+        pipeline_cache::save_cache_file(path, &data).map_err(|e| {
+            GpuError::InvalidArgument(format!("{}: writing the pipeline cache: {e}", path.display()))
+        })?;
+        Ok(Some(path.clone()))
+    }
 }
 
 /// A handle to esvo's GPU state. Cloning is cheap and shares it; every buffer, image and
@@ -213,6 +275,25 @@ impl GpuContext {
     /// Longest wait of one-shot submissions.
     pub fn submit_timeout(&self) -> Duration {
         self.shared.submit_timeout
+    }
+    /// Whether esvo's memory comes from the host's allocator ([`HostResources::allocator`]).
+    pub fn uses_host_allocator(&self) -> bool {
+        self.shared.host_allocator
+    }
+    /// The pipeline cache esvo's pipelines are created through (esvo's own, possibly
+    /// empty, unless the host lent one).
+    pub fn pipeline_cache(&self) -> vk::PipelineCache {
+        self.shared.pipeline_cache
+    }
+    /// Where esvo's descriptor sets come from.
+    pub fn descriptor_pool_policy(&self) -> DescriptorPoolPolicy {
+        self.shared.descriptor_pool
+    }
+    /// Writes the pipeline cache to its file ([`PipelineCacheSource::File`]); returns the
+    /// file, or `None` when the cache has no file (host cache, or none). Also done, best
+    /// effort, when the context drops.
+    pub fn save_pipeline_cache(&self) -> GpuResult<Option<PathBuf>> {
+        self.shared.save_pipeline_cache()
     }
 
     pub(crate) fn name_object<H: vk::Handle>(&self, handle: H, name: &str) {

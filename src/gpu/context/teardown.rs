@@ -141,7 +141,16 @@ impl Drop for Shared {
             for item in std::mem::take(&mut *lock(&self.deferred)) {
                 self.destroy(item);
             }
-            // The allocator frees its memory blocks on drop; it must go before the device.
+            if self.pipeline_cache_file.is_some() {
+                if let Err(e) = self.save_pipeline_cache() {
+                    log::warn!("{e}");
+                }
+            }
+            if self.pipeline_cache_owned {
+                self.device.destroy_pipeline_cache(self.pipeline_cache, None);
+            }
+            // esvo's own allocator frees its memory blocks on drop and must go before the
+            // device; a host's allocator lives on in the host's hands.
             ManuallyDrop::drop(&mut self.allocator);
             if self.owned {
                 self.device.destroy_device(None);
