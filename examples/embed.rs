@@ -101,9 +101,13 @@ impl HostVulkan {
         let physical = unsafe { instance.enumerate_physical_devices() }.expect("devices")[0];
         // SAFETY: `physical` belongs to the instance.
         let families = unsafe { instance.get_physical_device_queue_family_properties(physical) };
-        let family =
-            families.iter().position(|f| f.queue_flags.contains(vk::QueueFlags::COMPUTE)).expect("compute")
-                as u32;
+        // A graphics + compute family when there is one (an engine's main queue), else compute.
+        let both = vk::QueueFlags::GRAPHICS | vk::QueueFlags::COMPUTE;
+        let family = families
+            .iter()
+            .position(|f| f.queue_flags.contains(both))
+            .or_else(|| families.iter().position(|f| f.queue_flags.contains(vk::QueueFlags::COMPUTE)))
+            .expect("compute") as u32;
         let priorities = [1.0f32];
         let queues =
             [vk::DeviceQueueCreateInfo::default().queue_family_index(family).queue_priorities(&priorities)];
@@ -138,6 +142,89 @@ impl HostVulkan {
             queue: self.queue,
             debug_utils: true,
             enabled_features: self.features,
+        }
+    }
+
+    /// A 2D image of `format` and `usage` with its memory and a view of `aspect`.
+    pub fn create_image(
+        &self,
+        width: u32,
+        height: u32,
+        format: vk::Format,
+        usage: vk::ImageUsageFlags,
+        aspect: vk::ImageAspectFlags,
+    ) -> (vk::Image, vk::DeviceMemory, vk::ImageView) {
+        let info = vk::ImageCreateInfo::default()
+            .image_type(vk::ImageType::TYPE_2D)
+            .format(format)
+            .extent(vk::Extent3D { width, height, depth: 1 })
+            .mip_levels(1)
+            .array_layers(1)
+            .samples(vk::SampleCountFlags::TYPE_1)
+            .tiling(vk::ImageTiling::OPTIMAL)
+            .usage(usage)
+            .initial_layout(vk::ImageLayout::UNDEFINED);
+        let d = &self.device;
+        // SAFETY: valid create info on the host's device.
+        let image = unsafe { d.create_image(&info, None) }.expect("image");
+        // SAFETY: the physical device belongs to the instance; the image is live.
+        let (props, req) = unsafe {
+            (
+                self.instance.get_physical_device_memory_properties(self.physical),
+                d.get_image_memory_requirements(image),
+            )
+        };
+        let alloc = vk::MemoryAllocateInfo::default().allocation_size(req.size).memory_type_index(
+            find_memory(&props, req.memory_type_bits, vk::MemoryPropertyFlags::DEVICE_LOCAL),
+        );
+        // SAFETY: a memory type the image accepts, bound once.
+        let memory = unsafe { d.allocate_memory(&alloc, None) }.expect("image memory");
+        // SAFETY: unbound image, fresh memory of a matching type and size.
+        unsafe { d.bind_image_memory(image, memory, 0) }.expect("bind image");
+        let range = vk::ImageSubresourceRange::default().aspect_mask(aspect).level_count(1).layer_count(1);
+        let view_info = vk::ImageViewCreateInfo::default()
+            .image(image)
+            .view_type(vk::ImageViewType::TYPE_2D)
+            .format(format)
+            .subresource_range(range);
+        // SAFETY: the image is bound; the view matches its format.
+        let view = unsafe { d.create_image_view(&view_info, None) }.expect("view");
+        (image, memory, view)
+    }
+
+    /// A host-visible, coherent buffer of `bytes` for copies into it.
+    pub fn create_readback(&self, bytes: u64) -> (vk::Buffer, vk::DeviceMemory) {
+        let d = &self.device;
+        let info = vk::BufferCreateInfo::default().size(bytes).usage(vk::BufferUsageFlags::TRANSFER_DST);
+        // SAFETY: valid create info.
+        let buffer = unsafe { d.create_buffer(&info, None) }.expect("readback");
+        // SAFETY: live objects of this instance and device.
+        let (props, req) = unsafe {
+            (
+                self.instance.get_physical_device_memory_properties(self.physical),
+                d.get_buffer_memory_requirements(buffer),
+            )
+        };
+        let flags = vk::MemoryPropertyFlags::HOST_VISIBLE | vk::MemoryPropertyFlags::HOST_COHERENT;
+        let alloc = vk::MemoryAllocateInfo::default()
+            .allocation_size(req.size)
+            .memory_type_index(find_memory(&props, req.memory_type_bits, flags));
+        // SAFETY: a host-visible type the buffer accepts.
+        let memory = unsafe { d.allocate_memory(&alloc, None) }.expect("readback memory");
+        // SAFETY: unbound buffer, fresh memory.
+        unsafe { d.bind_buffer_memory(buffer, memory, 0) }.expect("bind buffer");
+        (buffer, memory)
+    }
+
+    /// The first `bytes` of host-visible coherent `memory` (the GPU is done writing it).
+    pub fn read_memory(&self, memory: vk::DeviceMemory, bytes: u64) -> Vec<u8> {
+        // SAFETY: host-visible coherent memory not mapped elsewhere; the writes completed
+        // (the caller waited for their fence).
+        unsafe {
+            let ptr = self.device.map_memory(memory, 0, bytes, vk::MemoryMapFlags::empty()).expect("map");
+            let v = std::slice::from_raw_parts(ptr as *const u8, bytes as usize).to_vec();
+            self.device.unmap_memory(memory);
+            v
         }
     }
 

@@ -373,17 +373,19 @@ impl<'a> Recorder<'a> {
         Ok(())
     }
 
-    /// Copies the depth aspect of a host's `D32_SFLOAT` image (`GENERAL` layout, one mip
-    /// level and layer, `width` x `height`) into `dst` (`to_image` false) or back from it
-    /// (`to_image` true), tightly packed floats, row 0 first. By the embedding contract
-    /// (`RenderTarget`, docs/EMBEDDING.md) `image` is a live image of this device with that
-    /// format, size and layout when the commands execute, with `TRANSFER_SRC | TRANSFER_DST`
-    /// usage.
+    /// Copies the depth aspect of a host's `D32_SFLOAT` image (one mip level and layer,
+    /// `width` x `height`, in `layout`) into `buffer` (`to_image` false) or back from it
+    /// (`to_image` true), tightly packed floats, row 0 first. The image is moved to
+    /// `TRANSFER_SRC_OPTIMAL` for the first and through `TRANSFER_DST_OPTIMAL` back to
+    /// `layout` for the second, each barrier chained to the transfer stage (the host makes
+    /// its depth writes visible to `TRANSFER` before, and waits on `TRANSFER` after). By the
+    /// embedding contract (`HostDepth`, docs/EMBEDDING.md) `image` is a live image of this
+    /// device with that format, size and layout, with `TRANSFER_SRC | TRANSFER_DST` usage.
     pub(crate) fn copy_host_depth(
         &mut self,
         image: vk::Image,
-        width: u32,
-        height: u32,
+        (width, height): (u32, u32),
+        layout: vk::ImageLayout,
         buffer: &Buffer,
         to_image: bool,
     ) -> GpuResult<()> {
@@ -395,20 +397,58 @@ impl<'a> Recorder<'a> {
                 buffer.size()
             )));
         }
+        if matches!(layout, vk::ImageLayout::UNDEFINED | vk::ImageLayout::PREINITIALIZED) {
+            return Err(GpuError::InvalidArgument(format!("host depth image in layout {layout:?}")));
+        }
+        let range = vk::ImageSubresourceRange::default()
+            .aspect_mask(vk::ImageAspectFlags::DEPTH)
+            .level_count(1)
+            .layer_count(1);
+        let transfer = vk::PipelineStageFlags::TRANSFER;
+        let barrier = |rec: &mut Self, (old, new), src_access, dst_access| {
+            let b = [vk::ImageMemoryBarrier::default()
+                .src_access_mask(src_access)
+                .dst_access_mask(dst_access)
+                .old_layout(old)
+                .new_layout(new)
+                .src_queue_family_index(vk::QUEUE_FAMILY_IGNORED)
+                .dst_queue_family_index(vk::QUEUE_FAMILY_IGNORED)
+                .image(image)
+                .subresource_range(range)];
+            // SAFETY: recording outside a render pass; the host guarantees the image and its
+            // layout (embedding contract).
+            unsafe {
+                rec.ctx.device().cmd_pipeline_barrier(
+                    rec.cmd,
+                    transfer,
+                    transfer,
+                    vk::DependencyFlags::empty(),
+                    &[],
+                    &[],
+                    &b,
+                )
+            };
+        };
         let region = [vk::BufferImageCopy::default()
             .image_subresource(
                 vk::ImageSubresourceLayers::default().aspect_mask(vk::ImageAspectFlags::DEPTH).layer_count(1),
             )
             .image_extent(vk::Extent3D { width, height, depth: 1 })];
-        let d = self.ctx.device();
-        // SAFETY: recording; the host guarantees the image (embedding contract); the buffer is live with
-        // TRANSFER usage (always added) and large enough (checked).
-        unsafe {
-            if to_image {
-                d.cmd_copy_buffer_to_image(self.cmd, buffer.raw(), image, vk::ImageLayout::GENERAL, &region);
-            } else {
-                d.cmd_copy_image_to_buffer(self.cmd, image, vk::ImageLayout::GENERAL, buffer.raw(), &region);
-            }
+        let (src, dst) = (vk::ImageLayout::TRANSFER_SRC_OPTIMAL, vk::ImageLayout::TRANSFER_DST_OPTIMAL);
+        if to_image {
+            barrier(self, (src, dst), vk::AccessFlags::empty(), vk::AccessFlags::TRANSFER_WRITE);
+            // SAFETY: recording; the image is in TRANSFER_DST_OPTIMAL (barrier above); the
+            // buffer is live with TRANSFER usage (always added) and large enough (checked).
+            unsafe {
+                self.ctx.device().cmd_copy_buffer_to_image(self.cmd, buffer.raw(), image, dst, &region)
+            };
+            barrier(self, (dst, layout), vk::AccessFlags::TRANSFER_WRITE, vk::AccessFlags::empty());
+        } else {
+            barrier(self, (layout, src), vk::AccessFlags::empty(), vk::AccessFlags::TRANSFER_READ);
+            // SAFETY: as above, the image in TRANSFER_SRC_OPTIMAL.
+            unsafe {
+                self.ctx.device().cmd_copy_image_to_buffer(self.cmd, image, src, buffer.raw(), &region)
+            };
         }
         Ok(())
     }

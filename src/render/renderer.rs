@@ -105,12 +105,16 @@ pub enum TargetFormat {
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct HostDepth {
     /// `D32_SFLOAT`, 2D, one mip level and layer, of the renderer's size, created with
-    /// `TRANSFER_SRC | TRANSFER_DST` usage, in `GENERAL` layout while the frame executes.
+    /// `TRANSFER_SRC | TRANSFER_DST` usage.
     pub image: vk::Image,
     /// Its width in pixels.
     pub width: u32,
     /// Its height in pixels.
     pub height: u32,
+    /// Its layout when the frame begins, which it is back in when the frame ends (e.g.
+    /// `DEPTH_STENCIL_ATTACHMENT_OPTIMAL`; not `UNDEFINED`). esvo moves it through
+    /// `TRANSFER_SRC_OPTIMAL` and `TRANSFER_DST_OPTIMAL` in between.
+    pub layout: vk::ImageLayout,
 }
 
 /// One frame as a host engine records it: where it goes, which frame-in-flight slot it
@@ -686,7 +690,8 @@ impl Renderer {
         rec.update_buffer(&self.slots[slot].frame, 0, bytemuck::bytes_of(&params))?;
         if let Some(depth) = request.depth {
             // The host's depth into this slot's buffer, for shade to test against.
-            rec.copy_host_depth(depth.image, depth.width, depth.height, &self.slots[slot].depth, false)?;
+            let size = (depth.width, depth.height);
+            rec.copy_host_depth(depth.image, size, depth.layout, &self.slots[slot].depth, false)?;
         }
         rec.memory_barrier(
             vk::PipelineStageFlags::TRANSFER,
@@ -756,7 +761,8 @@ impl Renderer {
                 vk::PipelineStageFlags::TRANSFER,
                 vk::AccessFlags::TRANSFER_READ,
             );
-            rec.copy_host_depth(depth.image, depth.width, depth.height, &self.slots[slot].depth, true)?;
+            let size = (depth.width, depth.height);
+            rec.copy_host_depth(depth.image, size, depth.layout, &self.slots[slot].depth, true)?;
         }
         stamp(rec, 7)?;
         rec.end_label();
