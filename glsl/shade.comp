@@ -28,10 +28,12 @@ layout(rgba8, binding = 6) uniform writeonly image2D out_image;
 // Depth compositing (push.depth_test != DEPTH_TEST_NONE): the host's depth per pixel
 // (row-major), replaced where a voxel wins the test; other pixels keep the host's colour.
 layout(std430, binding = 7) buffer HostDepth { float host_depth[]; };
-layout(push_constant, std430) uniform Push {
-    mat4 clip_from_octree;
-    uint depth_test;
-    uint pad0, pad1, pad2;
+layout(push_constant) uniform Push {
+    mat4 clip_from_octree; // octree space to the host's clip space
+    uint depth_test;       // DEPTH_TEST_*
+    uint pad0;
+    uint pad1;
+    uint pad2;
 } push;
 
 #include "pixel_order.glsl"
