@@ -22,7 +22,8 @@ pub mod secondary;
 pub mod shade;
 pub mod trace;
 
-pub use camera::{pixel_of_ray, tiled_ray_count, Camera, DepthConvention, MatrixCamera, RayGen};
+pub use camera::{pixel_of_ray, tiled_ray_count, Camera, RayGen};
+pub use camera::{DepthConvention, MatrixCamera};
 pub use dag::{DagTracer, SceneTracer};
 pub use error::{RenderError, RenderResult};
 pub use gpu_scene::{GpuScene, SceneUpload};
