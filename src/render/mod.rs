@@ -25,10 +25,14 @@ pub mod trace;
 /// Camera sets and paths (GPU-free: they live with the camera in [`crate::scene`]).
 pub use crate::scene::camera_path;
 pub use camera::{pixel_of_ray, tiled_ray_count, Camera, RayGen};
+pub use camera::{DepthConvention, MatrixCamera};
 pub use dag::{DagTracer, SceneTracer};
 pub use error::{RenderError, RenderResult};
-pub use gpu_scene::GpuScene;
+pub use gpu_scene::{GpuScene, SceneUpload};
 pub use params::FrameParams;
-pub use renderer::{render_to_rgba8, FrameSettings, FrameTimings, RenderOutput, RenderTarget, Renderer};
+pub use renderer::{
+    render_to_rgba8, FrameRequest, FrameSettings, FrameTimings, HostDepth, RenderOutput, RenderTarget,
+    Renderer, RendererOptions, TargetFormat, MAX_FRAMES_IN_FLIGHT,
+};
 pub use shade::{Lighting, ShadingMode};
 pub use trace::{GpuRay, TraceHit, Tracer};

@@ -17,6 +17,8 @@ mod dag_query;
 mod dag_render;
 mod dag_trace;
 mod device_bench;
+mod embed_composite;
+mod embed_frames;
 mod embedding;
 mod file_format;
 mod file_fuzz;
