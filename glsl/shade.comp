@@ -21,6 +21,8 @@ layout(std430, binding = 3) readonly buffer ShadowHits { uvec4 shadow_hits[]; };
 layout(std430, binding = 4) readonly buffer AoHits { uvec4 ao_hits[]; };
 layout(std430, binding = 5) writeonly buffer Aov { vec4 aov[]; }; // per pixel: normal xyz, depth
 layout(rgba8, binding = 6) uniform writeonly image2D out_image;
+// Cone-traced (sun visibility, AO) per ray, or -1 where the ray-traced factor stands.
+layout(std430, binding = 7) readonly buffer Cone { vec2 cone_factors[]; };
 
 #include "pixel_order.glsl"
 #include "shading.glsl"
@@ -67,6 +69,9 @@ void main() {
             if (uintBitsToFloat(ao_hits[i * frame.ao_rays + k].x) > 1.0) open++;
         }
         float ao = frame.ao_rays == 0u ? 1.0 : float(open) / float(frame.ao_rays);
+        vec2 cone = cone_factors[i];
+        if (cone.x >= 0.0) visible = cone.x;
+        if (cone.y >= 0.0) ao = cone.y;
         c = lighting(albedo, n, visible, ao);
     }
     imageStore(out_image, ivec2(px), vec4(output_encode(c, frame.shading_mode), 1.0));

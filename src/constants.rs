@@ -161,6 +161,14 @@ pub const QUERY_OCCUPIED: u32 = 0;
 pub const QUERY_SEGMENT: u32 = 1;
 /// Query kernel status: the descent read outside the words.
 pub const QUERY_FAULT: u32 = 2;
+/// Cone pass flag: ambient occlusion by cones (`--ao cone`).
+pub const CONE_AO: u32 = 1;
+/// Cone pass flag: sun visibility by one cone (`--shadows cone`).
+pub const CONE_SHADOWS: u32 = 2;
+/// Steps one cone takes at most (empty cells are skipped whole, so few are used).
+pub const CONE_MAX_STEPS: u32 = 256;
+/// Cones of the ambient-occlusion hemisphere: one along the normal, the rest around it.
+pub const CONE_AO_CONES: u32 = 6;
 
 /// Every constant above, by the name the shaders see (`#define NAME VALUEu`).
 pub const SHARED_CONSTANTS: &[(&str, u32)] = &[
@@ -237,6 +245,10 @@ pub const SHARED_CONSTANTS: &[(&str, u32)] = &[
     ("QUERY_SEGMENT", QUERY_SEGMENT),
     ("QUERY_FAULT", QUERY_FAULT),
     ("RAY_DIFFUSE", RAY_DIFFUSE),
+    ("CONE_AO", CONE_AO),
+    ("CONE_SHADOWS", CONE_SHADOWS),
+    ("CONE_MAX_STEPS", CONE_MAX_STEPS),
+    ("CONE_AO_CONES", CONE_AO_CONES),
 ];
 
 /// `(name, value)` pairs as GLSL macro definitions (`value` carries the `u` suffix).

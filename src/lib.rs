@@ -28,6 +28,7 @@
 extern crate esvo_shaderc_link;
 
 pub mod abi;
+pub mod cone;
 pub mod constants;
 pub mod dag;
 pub mod format;

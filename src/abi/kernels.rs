@@ -4,8 +4,8 @@
 use super::frame::FrameParams;
 use super::interface::{BindingAbi, BlockAbi, DescriptorKind, FieldAbi, KernelAbi};
 use super::push::{
-    BinKeyPush, BinPermutePush, BinRadixPush, BinScanPush, BinTilePush, DagTracePush, DivergenceProbePush,
-    FirstLightPush, QueryPush, RayTypesPush, SpinPush, TracePush,
+    BinKeyPush, BinPermutePush, BinRadixPush, BinScanPush, BinTilePush, ConePush, DagTracePush,
+    DivergenceProbePush, FirstLightPush, QueryPush, RayTypesPush, SpinPush, TracePush,
 };
 
 /// Size of a struct member, named through an accessor (the type is all that is used).
@@ -88,6 +88,7 @@ const BIN_PERMUTE_PUSH: BlockAbi = block!(BinPermutePush { count, vec4s_per_item
 const RAY_TYPES_PUSH: BlockAbi = block!(RayTypesPush { sun_dir, ray_count, ray_type, seed, ao_length, pad0 });
 const PROBE_PUSH: BlockAbi = block!(DivergenceProbePush { invocations });
 const FIRST_LIGHT_PUSH: BlockAbi = block!(FirstLightPush { width, height });
+const CONE_PUSH: BlockAbi = block!(ConePush { flags, pad0, ao_tan, shadow_tan });
 const SPIN_PUSH: BlockAbi = block!(SpinPush { iterations, count });
 
 const FRAME_UNIFORM: &[(u32, BlockAbi)] = &[(0, FRAME_BLOCK)];
@@ -113,6 +114,7 @@ const SHADE_BINDINGS: &[BindingAbi] = bindings![
     (4, StorageBuffer, "AoHits"),
     (5, StorageBuffer, "Aov"),
     (6, StorageImage, "out_image"),
+    (7, StorageBuffer, "Cone"),
 ];
 
 const fn kernel(
@@ -145,6 +147,8 @@ pub enum Kernel {
     BinScatter,
     /// `bin_tile.comp`: the tiled (no binning) order.
     BinTile,
+    /// `cone.comp`: cone-traced AO and sun visibility of the primary hits.
+    Cone,
     /// `constants_probe.comp`: writes the shared constants as the GLSL sees them.
     ConstantsProbe,
     /// `constants_probe.comp` built with a marker define (variant check).
@@ -187,7 +191,7 @@ pub enum Kernel {
 
 impl Kernel {
     /// Every kernel, in the order of [`KERNELS`].
-    pub const ALL: [Kernel; 28] = [
+    pub const ALL: [Kernel; 29] = [
         Kernel::Beam,
         Kernel::BeamDag,
         Kernel::BinHistogram,
@@ -197,6 +201,7 @@ impl Kernel {
         Kernel::BinScan,
         Kernel::BinScatter,
         Kernel::BinTile,
+        Kernel::Cone,
         Kernel::ConstantsProbe,
         Kernel::ConstantsProbeMarked,
         Kernel::DagTrace,
@@ -283,6 +288,17 @@ pub const KERNELS: &[KernelAbi] = &[
         bindings![(0, StorageBuffer, "Keys"), (1, StorageBuffer, "Perm")],
         Some(BIN_TILE_PUSH),
         &[],
+    ),
+    kernel(
+        "cone",
+        bindings![
+            (0, UniformBuffer, "Frame"),
+            (1, StorageBuffer, "Primary"),
+            (2, StorageBuffer, "PrimaryHits"),
+            (3, StorageBuffer, "Cone")
+        ],
+        Some(CONE_PUSH),
+        FRAME_UNIFORM,
     ),
     kernel("constants_probe", PROBE_BINDINGS, None, &[]),
     kernel("constants_probe.marked", PROBE_BINDINGS, None, &[]),

@@ -148,3 +148,17 @@ pub struct SpinPush {
     /// Invocations (words of the data buffer).
     pub count: u32,
 }
+
+/// `glsl/cone.comp`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct ConePush {
+    /// `CONE_AO | CONE_SHADOWS`: which factors the pass writes (the others read -1).
+    pub flags: u32,
+    /// Keeps the floats at their std430 offsets.
+    pub pad0: u32,
+    /// Half-angle tangent of the AO cones.
+    pub ao_tan: f32,
+    /// Half-angle tangent of the sun cone.
+    pub shadow_tan: f32,
+}

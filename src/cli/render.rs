@@ -7,7 +7,7 @@ use clap::Args;
 use esvo::format::{self, AttributeMode, BuildOptions, ValidOctree};
 use esvo::gpu::{ContextOptions, GpuContext};
 use esvo::output::{OutputId, OutputSet};
-use esvo::render::{image_io, Camera, FrameSettings, Renderer, ShadingMode};
+use esvo::render::{image_io, Camera, FrameSettings, Renderer, ShadingMode, Tracing};
 use esvo::shaders::ShaderLibrary;
 use std::path::PathBuf;
 
@@ -82,6 +82,12 @@ pub struct RenderArgs {
     /// (0: off, always the leaves).
     #[arg(long = "lod-scale", value_name = "S", default_value_t = 1.0, value_parser = parse_lod_scale)]
     pub lod_scale: f32,
+    /// Ambient occlusion by AO rays (`--ao-rays` per pixel) or by six cones (docs/CONE.md).
+    #[arg(long, value_enum, default_value_t = Tracing::Rays)]
+    pub ao: Tracing,
+    /// Sun shadows by one shadow ray (hard) or by one cone (soft; docs/CONE.md).
+    #[arg(long, value_enum, default_value_t = Tracing::Rays)]
+    pub shadows: Tracing,
 }
 
 /// `--lod-scale S`: a finite footprint multiplier >= 0.
@@ -211,6 +217,8 @@ pub fn run(args: &RenderArgs, global: &super::Global) -> anyhow::Result<()> {
     settings.beam = !args.no_beam;
     settings.binning = binning;
     settings.lod_scale = args.lod_scale;
+    settings.ao = args.ao;
+    settings.shadows = args.shadows;
     let mut renderer = Renderer::new(&ctx, &scene, w, h, args.ao_rays)?;
     let t0 = std::time::Instant::now();
     let out = renderer.render(&scene, &settings)?;

@@ -202,7 +202,7 @@ fn secondary(
     ray: u32,
 ) -> Result<(f32, f32), RaycastError> {
     let l = &settings.lighting;
-    let frame = SecondaryFrame::new(&PrimaryHit {
+    let hit = PrimaryHit {
         origin: Vec3::from(p.ray.o),
         dir: Vec3::from(p.ray.d),
         t: p.hit.t,
@@ -211,8 +211,32 @@ fn secondary(
         internal: (octree.words.get(p.hit.node as usize).copied().unwrap_or(0) >> p.hit.child) & 1 != 0,
         normal: a.normal,
         on_contour: a.on_contour,
-    });
-    let visible = if cast(octree, &frame.shadow(l.sun_dir))?.t > 1.0 { 1.0 } else { 0.0 };
+    };
+    let frame = SecondaryFrame::new(&hit);
+    // Cone-traced factors where asked for (render::cone, the twin of cone.comp).
+    let flags = super::cone::cone_flags(settings.ao, settings.shadows);
+    let [cone_visible, cone_ao] = super::cone::cpu_factors(
+        &octree.words,
+        octree.root,
+        &hit,
+        flags,
+        &settings.cone,
+        l.sun_dir,
+        l.ao_radius,
+    )?;
+    if cone_visible >= 0.0 && cone_ao >= 0.0 {
+        return Ok((cone_visible, cone_ao));
+    }
+    let visible = if cone_visible >= 0.0 {
+        cone_visible
+    } else if cast(octree, &frame.shadow(l.sun_dir))?.t > 1.0 {
+        1.0
+    } else {
+        0.0
+    };
+    if cone_ao >= 0.0 {
+        return Ok((visible, cone_ao));
+    }
     let mut open = 0;
     for k in 0..l.ao_rays {
         if cast(octree, &frame.hemisphere(sample_bits(ray, k, settings.seed), l.ao_radius))?.t > 1.0 {

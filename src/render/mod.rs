@@ -11,6 +11,7 @@
 
 pub mod binning;
 pub mod camera;
+pub mod cone;
 pub mod cpu;
 pub mod dag;
 pub mod error;
@@ -23,6 +24,7 @@ pub mod shade;
 pub mod trace;
 
 pub use camera::{pixel_of_ray, tiled_ray_count, Camera, RayGen};
+pub use cone::Tracing;
 pub use dag::{DagTracer, SceneTracer};
 pub use error::{RenderError, RenderResult};
 pub use gpu_scene::GpuScene;

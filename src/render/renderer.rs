@@ -7,6 +7,7 @@
 
 use super::binning::{Binner, BinningBinding, BinningConfig, BinningMode};
 use super::camera::{pixel_of_ray, tiled_ray_count, Camera, RayGen};
+use super::cone::{cone_flags, ConePass, Tracing};
 use super::dag::SceneTracer;
 use super::error::{RenderError, RenderResult};
 use super::gpu_scene::GpuScene;
@@ -14,6 +15,7 @@ use super::params::FrameParams;
 use super::shade::{Lighting, ShadingMode};
 use super::trace::{TraceHit, HIT_BYTES, RAY_BYTES};
 use crate::abi::Kernel;
+use crate::cone::ConeParams;
 use crate::constants::{BEAM_BLOCK, WORKGROUP_SIZE};
 use crate::gpu::ash::vk;
 use crate::gpu::{
@@ -44,6 +46,12 @@ pub struct FrameSettings {
     /// `lod_scale` pixels at its distance (its filtered attributes stand for the leaves
     /// below). 1 by default; 0 turns it off (always the leaves). Finite and >= 0.
     pub lod_scale: f32,
+    /// Ambient occlusion by AO rays (default) or by cones (docs/CONE.md).
+    pub ao: Tracing,
+    /// Sun visibility by a shadow ray (default) or by a cone.
+    pub shadows: Tracing,
+    /// Apertures of the cones.
+    pub cone: ConeParams,
 }
 
 impl FrameSettings {
@@ -57,6 +65,9 @@ impl FrameSettings {
             beam: true,
             binning: None,
             lod_scale: 1.0,
+            ao: Tracing::Rays,
+            shadows: Tracing::Rays,
+            cone: ConeParams::default(),
         }
     }
 }
@@ -189,6 +200,7 @@ pub struct Renderer {
     _coarse: Buffer,
     /// Created on the first frame that bins its rays.
     binning: Option<BinningPasses>,
+    cone: ConePass,
     width: u32,
     height: u32,
     ray_count: u32,
@@ -278,6 +290,7 @@ impl Renderer {
         ])?;
         let shadow_set = tracer.bind(&shadow_rays, &shadow_hits)?;
         let ao_set = tracer.bind(&ao_rays, &ao_hits)?;
+        let cone = ConePass::new(ctx, &frame, &primary_rays, &primary_hits, ray_count)?;
         Ok(Renderer {
             ctx: ctx.clone(),
             tracer,
@@ -303,6 +316,7 @@ impl Renderer {
             ao_rays,
             _coarse: coarse,
             binning: None,
+            cone,
             width,
             height,
             ray_count,
@@ -344,6 +358,11 @@ impl Renderer {
         &self.ao_hits
     }
 
+    /// Cone-traced `[sun visibility, AO]` per primary ray slot (-1 where ray-traced).
+    pub fn cone_buffer(&self) -> &Buffer {
+        self.cone.factors()
+    }
+
     /// The uniform block of a frame.
     pub fn frame_params(&self, scene: &GpuScene, settings: &FrameSettings) -> RenderResult<FrameParams> {
         self.tracer.check(scene)?;
@@ -373,6 +392,10 @@ impl Renderer {
         p.set_scene(scene);
         p.beam = u32::from(settings.beam);
         p.lod_scale = settings.lod_scale;
+        if settings.ao == Tracing::Cone {
+            // No AO rays: the cone pass gives the factor.
+            p.ao_rays = 0;
+        }
         Ok(p)
     }
 
@@ -461,6 +484,12 @@ impl Renderer {
             vk::PipelineStageFlags::COMPUTE_SHADER | vk::PipelineStageFlags::TRANSFER,
             vk::AccessFlags::SHADER_READ | vk::AccessFlags::SHADER_WRITE | vk::AccessFlags::TRANSFER_WRITE,
         );
+        // Cones only serve full shading; otherwise every factor reads "ray-traced".
+        let full = settings.shading == ShadingMode::Full;
+        let cones = if full { cone_flags(settings.ao, settings.shadows) } else { 0 };
+        if cones == 0 {
+            self.cone.record_rays_only(rec)?;
+        }
         rec.update_buffer(&self.frame, 0, bytemuck::bytes_of(&params))?;
         rec.memory_barrier(
             vk::PipelineStageFlags::TRANSFER,
@@ -487,9 +516,12 @@ impl Renderer {
         self.record_trace(rec, "esvo trace primary", scene, RayBatch::Primary, self.ray_count, cfg)?;
         rec.compute_to_compute_barrier();
         stamp(rec, 3)?;
-        let full = settings.shading == ShadingMode::Full;
-        let ao = settings.lighting.ao_rays;
-        if full {
+        let ao = params.ao_rays;
+        if cones != 0 {
+            self.cone.record(rec, scene, cones, &settings.cone, self.ray_count)?;
+        }
+        let ray_shadows = settings.shadows == Tracing::Rays;
+        if full && (ray_shadows || ao > 0) {
             rec.dispatch_pass(
                 "esvo secondary rays",
                 &self.secondary.pipeline,
@@ -500,7 +532,7 @@ impl Renderer {
             rec.compute_to_compute_barrier();
         }
         stamp(rec, 4)?;
-        if full {
+        if full && ray_shadows {
             self.record_trace(rec, "esvo trace shadow", scene, RayBatch::Shadow, self.ray_count, cfg)?;
             if cfg.is_some() {
                 // The binned AO pass below reuses the binner's scratch buffers.
@@ -558,6 +590,7 @@ impl Renderer {
             ("AoHits", b(&self.ao_hits)),
             ("Aov", b(&self.aov)),
             ("out_image", resource),
+            ("Cone", b(self.cone.factors())),
         ])?;
         self.shade_sets.push((view, set));
         Ok(self.shade_sets.len() - 1)
