@@ -7,6 +7,8 @@ mod common;
 mod abi_check;
 mod binning_gpu;
 mod cli_build_info;
+mod cone_cpu;
+mod cone_gpu;
 mod contours_mesh;
 mod dag_cli;
 mod dag_format;
