@@ -1,7 +1,7 @@
 //! Query throughput (`esvo::query`): queries/s per kind on 1 and 2 CPU threads, and the GPU
 //! batch kernel (occupancy and segments) on the default Vulkan device.
 //!
-//! `cargo bench --bench query [-- --scene NAME --depth N --count K --reps R]`
+//! `cargo bench --bench query [-- --scene NAME --depth N --file F.esvo --count K --reps R]`
 //! (`--no-default-features` for the CPU figures alone: no Vulkan, a short build)
 //!
 //! The scene (default `default`, depth 12) is built first. Query points are drawn once
@@ -12,7 +12,11 @@
 //! the threads that ran them (`/proc/thread-self/schedstat`), which is the per-core rate
 //! even when other processes share the cores. `occupied sorted` and `nearest sorted` are
 //! those batches in Morton order of the points (coherent batches: neighbouring queries
-//! share cache lines).
+//! share cache lines). `occupied lanes` (and `sorted`) answer the same points through
+//! `Query::occupancy_batch` (descents in lockstep, 1024 points per call).
+//! `--file` reads the scene's tree from an `.esvo` file written by
+//! `esvo build NAME --depth N` instead of building it (the same tree; the leaves for the
+//! query points still come from the scene).
 //! Prints a table and, last, one JSON line.
 
 use esvo::format::{build, BuildOptions, Octree};
@@ -24,19 +28,21 @@ use std::time::Instant;
 
 struct Args {
     scene: String,
+    file: Option<String>,
     depth: u32,
     count: usize,
     reps: usize,
 }
 
 fn parse_args() -> Args {
-    let mut a = Args { scene: "default".into(), depth: 12, count: 200_000, reps: 5 };
+    let mut a = Args { scene: "default".into(), file: None, depth: 12, count: 200_000, reps: 5 };
     let argv: Vec<String> = std::env::args().skip(1).collect();
     let mut i = 0;
     while i < argv.len() {
         let value = argv.get(i + 1).cloned().unwrap_or_default();
         match argv[i].as_str() {
             "--scene" => a.scene = value,
+            "--file" => a.file = Some(value),
             "--depth" => a.depth = value.parse().unwrap_or(a.depth),
             "--count" => a.count = value.parse().unwrap_or(a.count),
             "--reps" => a.reps = value.parse().unwrap_or(a.reps),
@@ -105,6 +111,10 @@ fn workload(octree: &Octree, leaves: &[[u32; 3]], depth: u32, count: usize) -> V
         });
         kinds.push((name, sorted));
     }
+    for (i, name) in [(0, "occupied lanes"), (5, "occupied lanes sorted")] {
+        let ops = kinds[i].1.clone();
+        kinds.push((name, ops));
+    }
     kinds
 }
 
@@ -124,8 +134,32 @@ fn thread_cpu_ns() -> u64 {
 
 type Stats = (f64, f64, f64);
 
+/// Points answered through `Query::occupancy_batch`, per call.
+const BATCH: usize = 1024;
+
+/// Positive answers to `ops`, one query at a time (`lanes`: occupancy in batches).
+fn run_ops(q: &Query, ops: &[Op], lanes: bool) -> usize {
+    if !lanes {
+        return ops.iter().filter(|op| answer(q, op).map(|a| positive(&a)).unwrap_or(false)).count();
+    }
+    let mut out = Vec::with_capacity(BATCH);
+    let mut points = Vec::with_capacity(BATCH);
+    let mut n = 0;
+    for chunk in ops.chunks(BATCH) {
+        points.clear();
+        points.extend(chunk.iter().filter_map(|op| match *op {
+            Op::Occupied { p, .. } => Some(p),
+            _ => None,
+        }));
+        if q.occupancy_batch(&points, None, &mut out).is_ok() {
+            n += out.iter().filter(|v| v.is_some()).count();
+        }
+    }
+    n
+}
+
 /// Wall-clock rate, per-CPU-second rate (both over the repetitions) and positive answers.
-fn cpu_rate(q: &Query, ops: &[Op], threads: usize, reps: usize) -> (Stats, Stats, usize) {
+fn cpu_rate(q: &Query, ops: &[Op], threads: usize, reps: usize, lanes: bool) -> (Stats, Stats, usize) {
     let (mut wall, mut cpu) = (Vec::new(), Vec::new());
     let mut found = 0;
     for _ in 0..reps {
@@ -137,10 +171,7 @@ fn cpu_rate(q: &Query, ops: &[Op], threads: usize, reps: usize) -> (Stats, Stats
                 .map(|c| {
                     s.spawn(move || {
                         let t0 = thread_cpu_ns();
-                        let n = c
-                            .iter()
-                            .filter(|op| answer(q, op).map(|a| positive(&a)).unwrap_or(false))
-                            .count();
+                        let n = run_ops(q, c, lanes);
                         (n, thread_cpu_ns().saturating_sub(t0))
                     })
                 })
@@ -171,8 +202,14 @@ fn main() {
     let args = parse_args();
     let t = Instant::now();
     let scene = esvo::scene::by_name(&args.scene, args.depth).expect("scene");
-    let octree =
-        build(scene.as_ref(), &BuildOptions { cube: scene.cube(), ..Default::default() }).expect("build");
+    let octree = match &args.file {
+        Some(path) => {
+            esvo::format::file::load(std::path::Path::new(path)).expect("the .esvo file").into_inner()
+        }
+        None => {
+            build(scene.as_ref(), &BuildOptions { cube: scene.cube(), ..Default::default() }).expect("build")
+        }
+    };
     let mut leaves = Vec::new();
     scene
         .visit(&mut |v| {
@@ -205,10 +242,11 @@ fn main() {
     #[cfg(feature = "vulkan")]
     let gpu = Gpu::new(&octree);
     for (name, ops) in &kinds {
-        let (one, one_cpu, found) = cpu_rate(&q, ops, 1, args.reps);
-        let (two, two_cpu, _) = cpu_rate(&q, ops, 2, args.reps);
+        let lanes = name.starts_with("occupied lanes");
+        let (one, one_cpu, found) = cpu_rate(&q, ops, 1, args.reps, lanes);
+        let (two, two_cpu, _) = cpu_rate(&q, ops, 2, args.reps, lanes);
         #[cfg(feature = "vulkan")]
-        let gpu_rate = gpu.as_ref().and_then(|g| g.rate(&q, ops, args.reps));
+        let gpu_rate = if lanes { None } else { gpu.as_ref().and_then(|g| g.rate(&q, ops, args.reps)) };
         #[cfg(not(feature = "vulkan"))]
         let gpu_rate: Option<Stats> = None;
         let f = |(m, lo, hi): Stats| format!("{:.2}M ({:.2}..{:.2})", m / 1e6, lo / 1e6, hi / 1e6);

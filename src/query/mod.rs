@@ -12,6 +12,7 @@
 //! Results carry the hit voxel as a [`VoxelRef`] (level, integer coordinates, parent
 //! descriptor and child index).
 
+mod batch;
 mod boxes;
 #[cfg(feature = "vulkan")]
 pub mod gpu;

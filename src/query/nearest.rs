@@ -1,5 +1,7 @@
 //! The nearest leaf voxel within a radius: a depth-first descent, nearest child first,
 //! that skips every cube farther than the best distance so far (initially the radius).
+//! It starts at the smallest node whose cube holds the whole search box: the levels above
+//! are one point descent, and a box inside an empty cell (or a leaf) is answered there.
 
 use super::walk::{self, Children, Node, STACK};
 use super::VoxelRef;
@@ -28,12 +30,20 @@ pub fn box_distance2(q: [f32; 3], lo: [f32; 3], hi: [f32; 3]) -> f32 {
 pub fn nearest(words: &[u32], root: u32, q: [f32; 3], r: f32) -> Result<Option<Found>, RaycastError> {
     let mut best2 = r * r;
     let mut best: Option<(VoxelRef, [f32; 3], [f32; 3])> = None;
-    let mut stack = [Node::default(); STACK];
     let (lo, hi) = walk::cell_bounds(0, [0; 3]);
     if box_distance2(q, lo, hi) > best2 {
         return Ok(None);
     }
-    stack[0] = walk::root(root);
+    let start = match enclosing(words, walk::root(root), q, r)? {
+        Start::Node(node) => node,
+        Start::Empty => return Ok(None),
+        Start::Leaf(voxel) => {
+            let (lo, hi) = walk::cell_bounds(voxel.level, voxel.coords);
+            return Ok(Some(Found { distance: 0.0, voxel, point: q, normal: normal(q, q, lo, hi) }));
+        }
+    };
+    let mut stack = [Node::default(); STACK];
+    stack[0] = start;
     let mut len = 1;
     while len > 0 {
         len -= 1;
@@ -86,6 +96,46 @@ pub fn nearest(words: &[u32], root: u32, q: [f32; 3], r: f32) -> Result<Option<F
         let distance = box_distance2(q, lo, hi).sqrt();
         Found { distance, voxel, point, normal: normal(q, point, lo, hi) }
     }))
+}
+
+/// Where the search starts.
+enum Start {
+    /// The smallest node whose cube holds the search box.
+    Node(Node),
+    /// The box lies in an empty cell: nothing is within reach.
+    Empty,
+    /// The box lies in this leaf, which holds `q`: distance 0.
+    Leaf(VoxelRef),
+}
+
+/// Descend from `node` towards `q` while one child cube holds the whole box `q ± r`
+/// (widened by a part in 10^6 and 2^-40 so that rounding never drops a voxel at the rim).
+fn enclosing(words: &[u32], mut node: Node, q: [f32; 3], r: f32) -> Result<Start, RaycastError> {
+    let pad = r as f64 * 1e-6 + 1.0 / (1u64 << 40) as f64;
+    let lo = q.map(|v| v as f64 - r as f64 - pad);
+    let hi = q.map(|v| v as f64 + r as f64 + pad);
+    while node.level + 1 < crate::constants::S_MAX {
+        let level = node.level + 1;
+        let cells = (1u64 << level) as f64;
+        let mut coords = [0u32; 3];
+        for k in 0..3 {
+            let (a, b) = ((lo[k] * cells).floor(), (hi[k] * cells).floor());
+            if a != b || a < 0.0 || b >= cells {
+                return Ok(Start::Node(node));
+            }
+            coords[k] = a as u32;
+        }
+        let c = (coords[0] & 1) | (coords[1] & 1) << 1 | (coords[2] & 1) << 2;
+        let ch = Children::read(words, &node)?;
+        if (ch.valid >> c) & 1 == 0 {
+            return Ok(Start::Empty);
+        }
+        if ch.is_leaf(c) {
+            return Ok(Start::Leaf(VoxelRef { level, coords, node: node.desc, child: c, leaf: true }));
+        }
+        node = Node { desc: ch.desc(c), level, coords, key: 0.0 };
+    }
+    Ok(Start::Node(node))
 }
 
 /// From the closest point towards `q`; inside the cube, the outward normal of its nearest face.

@@ -89,9 +89,10 @@ fn compare(
         let c = twin(octree, settings, &gen, x, y, &hit);
         for k in 0..2 {
             assert_eq!(g[k] < 0.0, c[k] < 0.0, "pixel {x},{y} factor {k}: {g:?} vs {c:?}");
-            if c[k] >= 0.0 {
-                assert!((0.0..=1.0).contains(&g[k]), "pixel {x},{y}: {g:?}");
+            if c[k] < 0.0 {
+                continue;
             }
+            assert!((0.0..=1.0).contains(&g[k]), "pixel {x},{y}: {g:?}");
             let d = (g[k] - c[k]).abs();
             hits += 1;
             within += usize::from(d <= 1e-3);
@@ -124,7 +125,7 @@ fn cone_factors_match_the_cpu_twin() {
                 "{name} d{depth} {attributes:?} ao {ao:?} shadows {shadows:?}: {} factors, {:.4} within 1e-3, mean {:.2e}, max {:.3}",
                 a.hits, a.within, a.mean, a.max
             );
-            assert!(a.hits > 200, "{name}: {} factors", a.hits);
+            assert!(a.hits > 100, "{name}: {} factors", a.hits);
             assert!(
                 a.within >= 0.99 && a.mean <= 2e-3,
                 "{name}: {:.4} within, mean {:.2e}",
