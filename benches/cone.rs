@@ -7,7 +7,7 @@
 //! the cone shadow.
 //!
 //! `cargo bench --bench cone [-- --scene NAME --depth N --size WxH --frames K]`
-//! (default: `default`, depth 10, 320x240, 5 timed frames after 1 warm-up). The GPU times
+//! (default: `default`, depth 10, 256x192 (64 AO rays per pixel fit one storage binding on lavapipe), 5 timed frames after 1 warm-up). The GPU times
 //! are the device's; the Rust profile does not change them. Prints a table and, last, one
 //! JSON line.
 
@@ -23,7 +23,7 @@ struct Args {
 }
 
 fn parse_args() -> Args {
-    let mut a = Args { scene: "default".into(), depth: 10, width: 320, height: 240, frames: 5 };
+    let mut a = Args { scene: "default".into(), depth: 10, width: 256, height: 192, frames: 5 };
     let argv: Vec<String> = std::env::args().skip(1).collect();
     let mut i = 0;
     while i < argv.len() {
