@@ -98,7 +98,7 @@ pub struct FrameTimings {
     pub raygen_ms: f64,
     /// Primary trace.
     pub primary_trace_ms: f64,
-    /// Shadow and AO ray generation.
+    /// Shadow and AO ray generation, and the cone pass when cones are on.
     pub secondary_ms: f64,
     /// Shadow trace.
     pub shadow_trace_ms: f64,
