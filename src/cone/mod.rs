@@ -25,8 +25,8 @@ pub const AO_CONES: [[f32; 3]; CONE_AO_CONES as usize] = [
     [0.0, 0.0, 1.0],
     [0.866_025_4, 0.0, 0.5],
     [0.267_616_57, 0.823_639_1, 0.5],
-    [-0.700_629_27, 0.509_036_96, 0.5],
-    [-0.700_629_27, -0.509_036_96, 0.5],
+    [-0.700_629_3, 0.509_036_96, 0.5],
+    [-0.700_629_3, -0.509_036_96, 0.5],
     [0.267_616_57, -0.823_639_1, 0.5],
 ];
 
@@ -99,7 +99,7 @@ pub fn edge(level: u32) -> f32 {
 /// 23 for a footprint of zero or less), from the exponent bits alone.
 #[inline(always)]
 pub fn footprint_level(footprint: f32) -> u32 {
-    if !(footprint > 0.0) {
+    if footprint.is_nan() || footprint <= 0.0 {
         return S_MAX;
     }
     let e = (footprint.to_bits() >> 23) as i32 - 127;
