@@ -35,6 +35,8 @@ layout(push_constant) uniform Push {
     uint pad1;
     uint pad2;
 } push;
+// Cone-traced (sun visibility, AO) per ray, or -1 where the ray-traced factor stands.
+layout(std430, binding = 8) readonly buffer Cone { vec2 cone_factors[]; };
 
 #include "pixel_order.glsl"
 #include "shading.glsl"
@@ -91,6 +93,9 @@ void main() {
             if (uintBitsToFloat(ao_hits[i * frame.ao_rays + k].x) > 1.0) open++;
         }
         float ao = frame.ao_rays == 0u ? 1.0 : float(open) / float(frame.ao_rays);
+        vec2 cone = cone_factors[i];
+        if (cone.x >= 0.0) visible = cone.x;
+        if (cone.y >= 0.0) ao = cone.y;
         c = lighting(albedo, n, visible, ao);
     }
     imageStore(out_image, ivec2(px), vec4(target_encode(c, frame.shading_mode), 1.0));

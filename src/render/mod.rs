@@ -11,6 +11,7 @@
 
 pub mod binning;
 pub mod camera;
+pub mod cone;
 pub mod cpu;
 pub mod dag;
 pub mod error;
@@ -26,6 +27,7 @@ pub mod trace;
 pub use crate::scene::camera_path;
 pub use camera::{pixel_of_ray, tiled_ray_count, Camera, RayGen};
 pub use camera::{DepthConvention, MatrixCamera};
+pub use cone::Tracing;
 pub use dag::{DagTracer, SceneTracer};
 pub use error::{RenderError, RenderResult};
 pub use gpu_scene::{GpuScene, SceneUpload};

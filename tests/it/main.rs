@@ -9,6 +9,8 @@ mod binning_gpu;
 mod camera_paths;
 mod cli_build_info;
 mod compact_error;
+mod cone_cpu;
+mod cone_gpu;
 mod contours_mesh;
 mod dag_cli;
 mod dag_esvo;
