@@ -316,8 +316,7 @@ fn svdag_node(
     };
     let mut ids = Vec::with_capacity(8);
     let mut tree = 1u64;
-    let valid;
-    if level + 2 >= d.depth {
+    let valid = if level + 2 >= d.depth {
         // A brick: its level-(D−1) voxels are descriptors whose children are all leaves.
         let mask = w(n)? as u64 | (w(n + 1)? as u64) << 32;
         let mut m = 0u8;
@@ -331,7 +330,7 @@ fn svdag_node(
                 tree += 1;
             }
         }
-        valid = m;
+        m
     } else {
         let mask = w(n)? as u8;
         for r in 0..mask.count_ones() {
@@ -339,8 +338,8 @@ fn svdag_node(
             ids.push(svdag_node(d, g, memo, child, level + 1)?);
             tree += memo.get(&child).map_or(0, |m| m.1);
         }
-        valid = mask;
-    }
+        mask
+    };
     let group = g.group(ids);
     let mut key = vec![level, valid as u32 | (valid as u32) << 8, group];
     key.resize(3 + 2 * valid.count_ones() as usize, 0);

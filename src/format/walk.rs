@@ -186,6 +186,13 @@ impl std::ops::Deref for ValidOctree {
     }
 }
 
+/// What the validation walk has claimed: one mark per dword (descriptors and far slots)
+/// and, in the DAG-aware mode, the sibling groups checked (first dword → size, level).
+struct Marks {
+    used: Vec<bool>,
+    groups: Option<std::collections::HashMap<u32, (u32, u32)>>,
+}
+
 struct BlockGeom {
     start: u32,
     /// One past the block's last dword.
@@ -342,13 +349,16 @@ impl Octree {
         // One mark per dword of the buffer: descriptors and far slots. An ESVO-DAG
         // (spec §11.5) may reach a sibling group from several parents: each group is then
         // checked once, and must be reached at one level with one size every time.
-        let mut used = vec![false; words.len()];
-        let mut groups = (self.stats.tree_nodes != 0).then(std::collections::HashMap::new);
+        let mut marks = Marks {
+            used: vec![false; words.len()],
+            groups: (self.stats.tree_nodes != 0).then(std::collections::HashMap::new),
+        };
         let mut stack: Vec<(u32, u32)> = vec![(self.root, 0)];
         let mut summary = ValidSummary::default();
         while let Some((n, level)) = stack.pop() {
-            self.check_descriptor(n, level, &geoms, &mut used, &mut groups, &mut stack, &mut summary)?;
+            self.check_descriptor(n, level, &geoms, &mut marks, &mut stack, &mut summary)?;
         }
+        let used = marks.used;
         // Everything else in the node areas must be zero.
         for g in &geoms {
             for i in g.start..g.start + g.bio {
@@ -449,8 +459,7 @@ impl Octree {
         n: u32,
         level: u32,
         geoms: &[BlockGeom],
-        used: &mut [bool],
-        groups: &mut Option<std::collections::HashMap<u32, (u32, u32)>>,
+        marks: &mut Marks,
         stack: &mut Vec<(u32, u32)>,
         summary: &mut ValidSummary,
     ) -> Result<(), ValidateError> {
@@ -479,7 +488,7 @@ impl Octree {
             return Err(place("outside the node area"));
         }
         for k in [n, n + 1] {
-            if std::mem::replace(&mut used[k as usize], true) {
+            if std::mem::replace(&mut marks.used[k as usize], true) {
                 return Err(ValidateError::Overlap(k));
             }
         }
@@ -527,7 +536,7 @@ impl Octree {
                     return Err(ValidateError::FarSlot(n, "not in the descriptor's page"));
                 }
                 for k in [f, f + 1] {
-                    if std::mem::replace(&mut used[k as usize], true) {
+                    if std::mem::replace(&mut marks.used[k as usize], true) {
                         return Err(ValidateError::Overlap(k));
                     }
                 }
@@ -549,7 +558,7 @@ impl Octree {
             if base / PAGE_DWORDS != end as u32 / PAGE_DWORDS {
                 return Err(ValidateError::GroupStraddles(base, num));
             }
-            let first_visit = match groups {
+            let first_visit = match &mut marks.groups {
                 None => true,
                 Some(seen) => match seen.insert(base, (num, level + 1)) {
                     None => true,
