@@ -249,3 +249,43 @@ fn esvo_build_dag_esvo_writes_an_octree_file() {
     assert!(String::from_utf8_lossy(&text.stdout).contains("before sharing subtrees"));
     run(&["validate".as_ref(), shared.as_ref()]);
 }
+
+#[test]
+fn hostile_shared_pointers_are_refused() {
+    let scene = esvo::scene::by_name("checkerboard", 6).unwrap();
+    let o = format::build(scene.as_ref(), &BuildOptions::default()).unwrap();
+    let d = share_subtrees(&o).unwrap();
+    // The descriptors with a far pointer (the shared groups are reached through them).
+    let mut parents = std::collections::BTreeSet::new();
+    d.for_each_voxel(|v| {
+        parents.insert(v.node);
+    })
+    .unwrap();
+    let fars: Vec<u32> =
+        parents.into_iter().filter(|&n| (d.words[n as usize] & 0x1_00FF) > 0x1_0000).collect();
+    assert!(!fars.is_empty());
+    let dir = tempfile::tempdir().unwrap();
+    for (i, &n) in fars.iter().enumerate().take(6) {
+        let slot = (n + 2 * (d.words[n as usize] >> 17)) as usize;
+        // Back to its own group (a cycle), to the root's group (another level), into the
+        // middle of a group, and outside the words.
+        let root_q = (d.root as i64 - n as i64) / 2;
+        for value in [0u32, root_q as i32 as u32, 1, 0x3FFF_FFFF] {
+            let mut bad = d.clone();
+            bad.words[slot] = value;
+            let e = bad.validate();
+            assert!(e.is_err(), "descriptor {n}: far value {value:#x} accepted");
+            // The reference cast stays bounded on the bad words.
+            for r in rays(50, i as u64) {
+                let _ = cast_ray(&bad.words, bad.root, &r, &CastOptions::default());
+            }
+            let path = dir.path().join("bad.esvo");
+            std::fs::write(&path, format::file::to_bytes(&bad).unwrap()).unwrap();
+            let out = crate::common::cli::esvo().arg("info").arg(&path).output().unwrap();
+            assert!(!out.status.success(), "info accepted far value {value:#x}");
+            let err = String::from_utf8_lossy(&out.stderr);
+            assert_eq!(err.trim().lines().count(), 1, "{err}");
+            assert!(err.contains("bad.esvo"), "{err}");
+        }
+    }
+}
