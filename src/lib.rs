@@ -12,6 +12,7 @@
 //! - [`abi`]: every byte layout the host and the kernels share.
 //! - [`query`]: collision and proximity queries (occupancy, nearest voxel, segment, box
 //!   overlap, sphere sweep) in world coordinates.
+//! - [`edit`]: a writable brick overlay over an octree (brushes, CSG, paint) and its flush.
 //!
 //! Cargo features (all on by default): `vulkan` (`gpu`, `render`, `profile`, `shaders`),
 //! `voxelize` (the glTF and MagicaVoxel loaders), `plots` (profile charts), `runtime-shaders`
@@ -30,6 +31,7 @@ extern crate esvo_shaderc_link;
 pub mod abi;
 pub mod constants;
 pub mod dag;
+pub mod edit;
 pub mod format;
 // The one home of `unsafe`: Vulkan calls, each with a `// SAFETY:` line.
 #[cfg(feature = "vulkan")]
