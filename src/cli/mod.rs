@@ -33,6 +33,7 @@ mod build;
 mod cast;
 mod dag;
 mod doctor;
+mod edit;
 mod export;
 mod info;
 mod profile;
@@ -94,6 +95,8 @@ pub enum Command {
     Profile(profile::ProfileArgs),
     /// Answer collision and proximity queries (JSON lines) on an .esvo file.
     Query(query::QueryArgs),
+    /// Apply brushes (sphere, box, voxel, stamp; carve, fill, paint) and write the result.
+    Edit(edit::EditArgs),
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<()> {
@@ -108,6 +111,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Bench(a) => bench::run(a, &cli.global),
         Command::Profile(a) => profile::run(a, &cli.global),
         Command::Query(a) => query::run(a, &cli.global),
+        Command::Edit(a) => edit::run(a),
     }
 }
 

@@ -154,6 +154,14 @@ fn finite(what: &'static str, v: &[f32]) -> Result<(), EditError> {
     }
 }
 
+impl Edit {
+    /// Check the edit's numbers (what [`super::Overlay::apply`] checks before it applies
+    /// a batch).
+    pub fn validate(&self) -> Result<(), EditError> {
+        validate(self)
+    }
+}
+
 /// Check an edit's numbers before anything is applied.
 pub(crate) fn validate(edit: &Edit) -> Result<(), EditError> {
     finite("normal", &edit.attr.normal)?;

@@ -7,7 +7,7 @@
 //! encoder input produces (a foreign file) falls back to the plain decoding.
 
 use crate::format::attrib::{
-    decode_compact, encode_compact, encode_raw_normal, oct_decode, pack_abgr, palette_attributes,
+    decode_compact, encode_compact, encode_raw_normal, oct_decode, oct_encode, pack_abgr, palette_attributes,
     unpack_abgr, unpack_compact, ycocg_decode, ycocg_encode,
 };
 use crate::format::{AttributeMode, Attributes, StoredAttr};
@@ -24,7 +24,7 @@ pub fn base_attributes(stored: &StoredAttr) -> Attributes {
             let plain = decode_compact(r);
             let (y, co, cg, ou, ov, material) = unpack_compact(r);
             let rgb = exact_ycocg(y, co, cg).unwrap_or([plain.rgba[0], plain.rgba[1], plain.rgba[2]]);
-            let n = oct_decode(ou, ov);
+            let n = exact_oct(ou, ov).unwrap_or(plain.normal);
             let a = Attributes { rgba: [rgb[0], rgb[1], rgb[2], 255], normal: n, material };
             if encode_compact(&a) == r {
                 a
@@ -65,6 +65,46 @@ fn exact_raw_normal(w: u32) -> Option<[f32; 3]> {
     }
     .map(|c| c as f32);
     (encode_raw_normal(n) == w).then_some(n)
+}
+
+/// Every octahedral code (u, v): the number whose inverse does not re-encode exactly.
+#[cfg(test)]
+fn inexact_oct_codes() -> usize {
+    (0..64u8).flat_map(|u| (0..64u8).map(move |v| (u, v))).filter(|&(u, v)| exact_oct(u, v).is_none()).count()
+}
+
+/// A direction that the octahedral encoder maps to `(u, v)`. The decoded direction
+/// itself mostly is one; on the folds several codes decode to one direction, and only
+/// one of them wins for it, so points a little inside the code's cell are tried too.
+fn exact_oct(u: u8, v: u8) -> Option<[f32; 3]> {
+    let d = oct_decode(u, v);
+    if oct_encode(d) == (u, v) {
+        return Some(d);
+    }
+    let q = |c: u8| c as f32 * (2.0 / 63.0) - 1.0;
+    let step = 2.0 / 63.0;
+    for k in 1..=4 {
+        let e = step * 0.1 * k as f32;
+        for (du, dv) in [(e, 0.0), (-e, 0.0), (0.0, e), (0.0, -e), (e, e), (e, -e), (-e, e), (-e, -e)] {
+            let n = oct_unfold([(q(u) + du).clamp(-1.0, 1.0), (q(v) + dv).clamp(-1.0, 1.0)]);
+            if oct_encode(n) == (u, v) {
+                return Some(n);
+            }
+        }
+    }
+    None
+}
+
+/// The octahedral point back on the octahedron (as the codec unfolds it).
+fn oct_unfold(p: [f32; 2]) -> [f32; 3] {
+    let [mut x, mut y] = p;
+    let z = 1.0 - x.abs() - y.abs();
+    if z < 0.0 {
+        let (ox, oy) = (x, y);
+        x = (1.0 - oy.abs()) * if ox >= 0.0 { 1.0 } else { -1.0 };
+        y = (1.0 - ox.abs()) * if oy >= 0.0 { 1.0 } else { -1.0 };
+    }
+    [x, y, z]
 }
 
 /// An RGB that the compact colour encoder maps to `(y, co, cg)`.
@@ -111,6 +151,20 @@ mod tests {
             }
         }
         assert_eq!(bad, 0, "{bad} of {seen} raw normals do not round-trip");
+    }
+
+    #[test]
+    fn octahedral_codes_have_exact_inverses_where_reachable() {
+        // Codes the encoder can produce all have an inverse; count the others.
+        let reachable: std::collections::HashSet<(u8, u8)> = (0..200_000u32)
+            .map(|i| {
+                let a = i as f32 * 0.618_034;
+                let b = (i as f32 * 0.000_015_7).fract() * 2.0 - 1.0;
+                oct_encode([a.cos() * (1.0 - b * b).sqrt(), a.sin() * (1.0 - b * b).sqrt(), b])
+            })
+            .collect();
+        assert!(reachable.iter().all(|&(u, v)| exact_oct(u, v).is_some()));
+        assert!(inexact_oct_codes() < 64 * 64);
     }
 
     #[test]

@@ -5,7 +5,8 @@
 //!   voxels outside the cube are clipped and counted in the [`EditReport`].
 //! - [`EditedOctree`]: an octree with an overlay; its queries ([`EditedOctree::voxel`],
 //!   [`EditedOctree::occupied_world`]) answer for octree ∘ overlay, and
-//!   [`EditedOctree::flush`] merges the overlay into a new, validated octree.
+//!   [`EditedOctree::flush`] merges the overlay into a new, validated octree;
+//!   [`EditedOctree::cast_world`] is the reference ray cast of octree ∘ overlay.
 //!
 //! Everything here is GPU-free. The format of what is edited, and what a flush keeps,
 //! is described in `docs/EDITING.md`.
@@ -14,11 +15,13 @@ pub mod brush;
 mod exact;
 pub mod flush;
 pub mod overlay;
+pub mod raycast;
 
 pub use brush::{Edit, Op, Shape, Stamp, MAX_BRUSH_ROWS};
 pub use exact::{base_attributes, stored_of};
 pub use flush::MergedSource;
 pub use overlay::{Brick, Overlay, VoxelEdit, BRICK_EDGE, BRICK_VOXELS};
+pub use raycast::EditHit;
 
 use crate::format::{
     build, query, Attributes, BuildError, BuildOptions, Octree, ValidOctree, ValidateError, WalkError,

@@ -13,6 +13,8 @@ mod dag_format;
 mod dag_render;
 mod dag_trace;
 mod device_bench;
+mod edit_cli;
+mod edit_dense;
 mod embedding;
 mod file_format;
 mod file_fuzz;
