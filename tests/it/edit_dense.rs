@@ -330,7 +330,7 @@ fn differential(mode: AttributeMode, seed: u64, rounds: usize, per_round: usize)
 
 #[test]
 fn random_edits_match_a_dense_grid_palette() {
-    assert_eq!(differential(AttributeMode::Palette, 1, 8, 2500), 20_000);
+    assert_eq!(differential(AttributeMode::Palette, 1, 10, 10_000), 100_000);
 }
 
 #[test]
