@@ -2,12 +2,12 @@
 //!
 //! - `overlay/*`: edit throughput into an empty overlay at depth 10, voxels per second, for
 //!   a 1-voxel brush and spheres of radius 8 and 64 voxels (union);
-//! - `flush/*`: one flush of a ~1000-voxel edit (a sphere of radius 6.2 voxels, 1 000
+//! - `flush/*`: one flush of a ~1000-voxel edit (a sphere of radius 6.2 voxels, 968
 //!   voxels) into the `sphere` scene at depths 7 and 9: the flush rebuilds the whole tree,
 //!   so its time follows the tree's size, not the edit's;
 //! - after the timings, printed (not timed): the memory of an octree after rounds of edit
-//!   + flush against a fresh build of the same voxels, and the bytes of changed bricks per
-//!   edit (what a renderer that mirrors the overlay would upload).
+//!   and flush against a fresh build of the same voxels, and the bytes of changed bricks
+//!   per edit (what a renderer that mirrors the overlay would upload).
 //!
 //! Usage: `cargo bench --bench edit` (`ESVO_EDIT_ROUNDS`, default 1000, sets the rounds).
 
