@@ -56,15 +56,26 @@ fn exact_raw_normal(w: u32) -> Option<[f32; 3]> {
     let fv = ((w << 18) as i32 >> 18) as f64; // 14-bit signed
                                               // The encoder truncates `u/|t|·16383` toward zero: aim at the middle of the interval
                                               // that truncates to the stored integer.
-    let mid = |k: f64, s: f64| (k + if k < 0.0 { -0.5 } else { 0.5 }) / s;
-    let (u, v) = (mid(fu, 16383.0), mid(fv, 8191.0));
-    let n = match axis {
-        0 => [t, u, v],
-        1 => [v, t, u],
-        _ => [u, v, t],
+                                              // At the ends of the range the middle would make |u| or |v| exceed |t| and change
+                                              // the axis, so a few other points of the interval (and a slightly longer t) are tried.
+    let cands = |k: f64, s: f64| {
+        let g = if k < 0.0 { -1.0 } else { 1.0 };
+        [(k + 0.5 * g) / s, k / s, (k + 0.25 * g) / s, (k + 0.75 * g) / s, (k + 0.05 * g) / s]
+    };
+    for u in cands(fu, 16383.0) {
+        for v in cands(fv, 8191.0) {
+            let n = match axis {
+                0 => [t, u, v],
+                1 => [v, t, u],
+                _ => [u, v, t],
+            }
+            .map(|c| c as f32);
+            if encode_raw_normal(n) == w {
+                return Some(n);
+            }
+        }
     }
-    .map(|c| c as f32);
-    (encode_raw_normal(n) == w).then_some(n)
+    None
 }
 
 /// Every octahedral code (u, v): the number whose inverse does not re-encode exactly.
