@@ -19,6 +19,8 @@ mod dag_query;
 mod dag_render;
 mod dag_trace;
 mod device_bench;
+mod edit_cli;
+mod edit_dense;
 mod embed_composite;
 mod embed_frames;
 mod embedding;
