@@ -161,6 +161,11 @@ pub const QUERY_OCCUPIED: u32 = 0;
 pub const QUERY_SEGMENT: u32 = 1;
 /// Query kernel status: the descent read outside the words.
 pub const QUERY_FAULT: u32 = 2;
+/// Paged cast (docs/STREAMING.md): a page-table entry with this bit set marks an absent
+/// block; its low bits hold the block id. Otherwise the entry is a physical page index.
+pub const PAGE_ABSENT_BIT: u32 = 0x8000_0000;
+/// Paged cast: words in front of the block ids of the feedback buffer (count, overflow).
+pub const FEEDBACK_HEADER_WORDS: u32 = 2;
 
 /// Every constant above, by the name the shaders see (`#define NAME VALUEu`).
 pub const SHARED_CONSTANTS: &[(&str, u32)] = &[
@@ -237,6 +242,8 @@ pub const SHARED_CONSTANTS: &[(&str, u32)] = &[
     ("QUERY_SEGMENT", QUERY_SEGMENT),
     ("QUERY_FAULT", QUERY_FAULT),
     ("RAY_DIFFUSE", RAY_DIFFUSE),
+    ("PAGE_ABSENT_BIT", PAGE_ABSENT_BIT),
+    ("FEEDBACK_HEADER_WORDS", FEEDBACK_HEADER_WORDS),
 ];
 
 /// `(name, value)` pairs as GLSL macro definitions (`value` carries the `u` suffix).

@@ -47,6 +47,7 @@ pub mod scene;
 #[cfg(feature = "vulkan")]
 pub mod shaders;
 pub mod stats;
+pub mod stream;
 pub mod structures;
 pub mod voxelize;
 

@@ -148,6 +148,15 @@ CastResult esvo_cast(vec3 o, vec3 d, float orig_sz, float dir_sz, uint root) {
                 uint ofs = DESC_CHILD_PTR(cached.x);
                 if (DESC_IS_FAR(cached.x)) ofs = esvo_word(parent + ofs * 2u);
                 ofs += uint(bitCount(child_masks & 0x7Fu));
+#ifdef ESVO_PAGED
+                // Paging (paging.glsl): a far pointer may lead into an absent block; the
+                // ray then ends on this voxel, shaded with its filtered attributes.
+                if (DESC_IS_FAR(cached.x)) {
+                    uint next = esvo_page_follow(parent, ofs);
+                    if (esvo_page_absent || esvo_fault) break;
+                    parent = next;
+                } else
+#endif
                 parent += ofs * 2u; // wraps for negative far values
 
                 idx = 0;

@@ -17,6 +17,30 @@ pub struct TracePush {
     pub pad0: u32,
 }
 
+/// `glsl/paged_trace.comp` and its contour variant (docs/STREAMING.md).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct PagedTracePush {
+    /// Device address of the pool of resident blocks (8 KiB aligned), low and high words.
+    pub words_addr: [u32; 2],
+    /// Virtual dword of the root descriptor.
+    pub root: u32,
+    /// Rays to trace.
+    pub ray_count: u32,
+    /// Dwords in the pool: the kernel checks every fetch against it.
+    pub word_count: u32,
+    /// Entries of the page table (virtual pages).
+    pub page_count: u32,
+    /// Entries of the reverse table (physical pages of the pool).
+    pub pool_pages: u32,
+    /// Blocks of the file: bounds the feedback bitset and counts.
+    pub block_count: u32,
+    /// Block ids the feedback list holds.
+    pub feedback_capacity: u32,
+    /// Rounds the block up to its std430 size.
+    pub pad0: u32,
+}
+
 /// `glsl/dag_trace.comp`.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, bytemuck::Pod, bytemuck::Zeroable)]

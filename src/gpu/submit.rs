@@ -346,6 +346,38 @@ impl<'a> Recorder<'a> {
         Ok(())
     }
 
+    /// Copies `(src_offset, dst_offset, size)` regions from `src` to `dst`, each checked
+    /// against both buffers (a staging ring uploading to a pool).
+    pub fn copy_buffer_regions(
+        &mut self,
+        src: &Buffer,
+        dst: &Buffer,
+        regions: &[(u64, u64, u64)],
+    ) -> GpuResult<()> {
+        self.ctx.same_device(src.context())?;
+        self.ctx.same_device(dst.context())?;
+        let mut copies = Vec::with_capacity(regions.len());
+        for &(src_offset, dst_offset, size) in regions {
+            if size == 0
+                || src_offset.checked_add(size).is_none_or(|e| e > src.size())
+                || dst_offset.checked_add(size).is_none_or(|e| e > dst.size())
+            {
+                return Err(GpuError::InvalidArgument(format!(
+                    "copy of {size} bytes from `{}` at {src_offset} to `{}` at {dst_offset}",
+                    src.name(),
+                    dst.name()
+                )));
+            }
+            copies.push(vk::BufferCopy { src_offset, dst_offset, size });
+        }
+        if copies.is_empty() {
+            return Ok(());
+        }
+        // SAFETY: recording; both buffers live with TRANSFER usage; every region fits both.
+        unsafe { self.ctx.device().cmd_copy_buffer(self.cmd, src.raw(), dst.raw(), &copies) };
+        Ok(())
+    }
+
     /// Copies a whole image (in `GENERAL` layout, written by compute or transfer) into
     /// `dst`, rows tightly packed; the image is back in `GENERAL` afterwards.
     pub fn copy_image_to_buffer(&mut self, image: &StorageImage, dst: &Buffer) -> GpuResult<()> {

@@ -13,9 +13,21 @@ use std::path::Path;
 /// followed, permissions are kept, a device or pipe is streamed into). On any failure
 /// nothing is left behind.
 pub fn write(octree: &Octree, path: &Path) -> Result<(), FileError> {
+    write_with_extra(octree, &[], path)
+}
+
+/// [`write()`] with extra sections after the version-1 sections (tags as in
+/// [`to_bytes_with_extra`]).
+pub fn write_with_extra(octree: &Octree, extra: &[ExtraSection], path: &Path) -> Result<(), FileError> {
     let err = |kind| FileError::at(Some(path), kind);
     validate(octree).map_err(|m| err(FileErrorKind::Invalid(m)))?;
-    crate::output::write_file(path, |w| write_to(octree, &[], w)).map_err(|e| match e.kind {
+    if let Some(e) = extra.iter().find(|e| KNOWN.contains(&e.tag)) {
+        return Err(err(FileErrorKind::Invalid(format!(
+            "extra section tag '{}' is a version-1 tag",
+            section_name(e.tag)
+        ))));
+    }
+    crate::output::write_file(path, |w| write_to(octree, extra, w)).map_err(|e| match e.kind {
         crate::output::OutputErrorKind::Io { op, source } => err(FileErrorKind::Io { op, source }),
         other => err(FileErrorKind::Output(other)),
     })

@@ -28,7 +28,7 @@ pub use container::{
 };
 pub use load::{
     load, load_from_bytes, read, read_from_bytes, read_layout_from_bytes, read_with_layout, to_bytes,
-    to_bytes_with_extra, write,
+    to_bytes_with_extra, write, write_with_extra,
 };
 pub use sections::{section_name, tag};
 

@@ -1,0 +1,191 @@
+//! An `.esvo` file opened for streaming: the container, the metadata, the block table and
+//! the block index are read and checked; the blocks themselves are read one at a time with
+//! positioned reads, each checked against its CRC-32. The file is never read whole.
+
+use super::index::{BlockIndex, BLOCK_INDEX_TAG};
+use super::StreamError;
+use crate::format::file::{
+    read_container, read_section, tag, ExtraSection, FileError, FileErrorKind, FileSource,
+};
+use crate::format::{AttributeMode, BlockRange, Cube, ValidOctree};
+use serde::Deserialize;
+use std::os::unix::fs::FileExt;
+use std::path::{Path, PathBuf};
+
+/// The metadata fields streaming needs (the rest of `META` is ignored here).
+#[derive(Deserialize)]
+struct Meta {
+    depth: u32,
+    cube: Cube,
+    root: u32,
+    word_count: u64,
+    block_count: u64,
+    attributes: AttributeMode,
+    has_contours: bool,
+}
+
+/// What a streamed octree is, without its words.
+#[derive(Clone, Debug, PartialEq)]
+pub struct StreamInfo {
+    /// Levels below the root.
+    pub depth: u32,
+    /// World cube mapped onto [1,2)^3.
+    pub cube: Cube,
+    /// Dword of the root descriptor (in block 0).
+    pub root: u32,
+    /// Dwords of the whole `BLKS` section (the virtual address space).
+    pub word_count: u64,
+    /// Whether descriptors carry contours.
+    pub has_contours: bool,
+    /// The blocks, as `BTAB` lists them.
+    pub blocks: Vec<BlockRange>,
+    /// Their index entries.
+    pub index: BlockIndex,
+}
+
+/// An `.esvo` file with a block index, read block by block.
+pub struct BlockFile {
+    path: PathBuf,
+    file: std::fs::File,
+    blks_offset: u64,
+    info: StreamInfo,
+}
+
+/// Write `octree` to `path` with its block index (the `BIDX` section).
+pub fn write_indexed(octree: &ValidOctree, path: &Path) -> Result<BlockIndex, StreamError> {
+    let index = BlockIndex::build(octree)?;
+    let extra = ExtraSection { tag: BLOCK_INDEX_TAG, required: false, data: index.encode() };
+    crate::format::file::write_with_extra(octree, &[extra], path)?;
+    Ok(index)
+}
+
+impl BlockFile {
+    /// Open `path`: checks the container (header, section table, padding), then reads
+    /// `META`, `BTAB` and `BIDX` (checksums verified) and checks them against each other.
+    pub fn open(path: &Path) -> Result<Self, StreamError> {
+        let at = |kind| StreamError::File(FileError { path: Some(path.to_path_buf()), kind });
+        let io = |op| move |source| at(FileErrorKind::Io { op, source });
+        let file = std::fs::File::open(path).map_err(io("cannot open"))?;
+        let meta = file.metadata().map_err(io("cannot stat"))?;
+        if !meta.is_file() {
+            return Err(at(FileErrorKind::NotAFile));
+        }
+        let mut src = FileSource { file, len: meta.len() };
+        let (_, sections) = read_container(&mut src).map_err(at)?;
+        let find = |t: [u8; 4]| sections.iter().find(|s| s.tag == t);
+        let need = |t: [u8; 4]| {
+            find(t).ok_or_else(|| at(FileErrorKind::MissingSection(crate::format::file::section_name(t))))
+        };
+        let meta_sec = need(tag::METADATA)?;
+        if meta_sec.length > 16 << 20 {
+            return Err(at(FileErrorKind::Corrupt(format!(
+                "metadata section has {} bytes",
+                meta_sec.length
+            ))));
+        }
+        let meta: Meta = serde_json::from_slice(&read_section(&mut src, meta_sec).map_err(at)?)
+            .map_err(|e| at(FileErrorKind::Metadata(e.to_string())))?;
+        if meta.attributes != AttributeMode::Palette {
+            return Err(StreamError::Unsupported(
+                "streaming needs palette attributes (compact records live outside the blocks)".into(),
+            ));
+        }
+        if meta.depth == 0 || meta.depth > crate::constants::S_MAX {
+            return Err(at(FileErrorKind::Corrupt(format!("depth {} is out of range", meta.depth))));
+        }
+        let btab_sec = need(tag::BLOCK_TABLE)?;
+        let blks_sec = need(tag::BLOCKS)?;
+        if btab_sec.length != 8 * meta.block_count || blks_sec.length != 4 * meta.word_count {
+            return Err(at(FileErrorKind::Corrupt(
+                "block table or blocks section disagree with the metadata".into(),
+            )));
+        }
+        let btab = read_section(&mut src, btab_sec).map_err(at)?;
+        let le32 = |c: &[u8], i: usize| u32::from_le_bytes([c[i], c[i + 1], c[i + 2], c[i + 3]]);
+        let blocks: Vec<BlockRange> =
+            btab.chunks_exact(8).map(|c| BlockRange { start: le32(c, 0), len: le32(c, 4) }).collect();
+        check_blocks(&blocks, meta.word_count, meta.root).map_err(|m| at(FileErrorKind::Corrupt(m)))?;
+        let bidx_sec = find(BLOCK_INDEX_TAG).ok_or_else(|| {
+            StreamError::NoIndex(format!(
+                "{}: has no block index (write one with `esvo stream-index {} -o OUT.esvo`)",
+                path.display(),
+                path.display()
+            ))
+        })?;
+        if bidx_sec.length > 24 * (blocks.len() as u64) {
+            return Err(at(FileErrorKind::Corrupt("block index longer than the block table".into())));
+        }
+        let bidx = read_section(&mut src, bidx_sec).map_err(at)?;
+        let index = BlockIndex::decode(&bidx, &blocks, blks_sec.length, meta.depth)
+            .map_err(|e| at(FileErrorKind::Corrupt(e.to_string())))?;
+        let info = StreamInfo {
+            depth: meta.depth,
+            cube: meta.cube,
+            root: meta.root,
+            word_count: meta.word_count,
+            has_contours: meta.has_contours,
+            blocks,
+            index,
+        };
+        Ok(BlockFile { path: path.to_path_buf(), file: src.file, blks_offset: blks_sec.offset, info })
+    }
+
+    /// The file's path.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// What the file holds.
+    pub fn info(&self) -> &StreamInfo {
+        &self.info
+    }
+
+    /// Read block `id` with one positioned read and check its CRC-32. A file that shrank
+    /// or changed since it was opened gives [`StreamError::Block`], never a panic.
+    pub fn read_block(&self, id: u32) -> Result<Vec<u32>, StreamError> {
+        let e = *self
+            .info
+            .index
+            .entries
+            .get(id as usize)
+            .ok_or(StreamError::Block { block: id, problem: "no such block".into() })?;
+        let fail = |problem: String| StreamError::Block { block: id, problem };
+        let mut words = vec![0u32; e.length as usize / 4];
+        let bytes: &mut [u8] = bytemuck::cast_slice_mut(&mut words);
+        self.file
+            .read_exact_at(bytes, self.blks_offset + e.offset)
+            .map_err(|err| fail(format!("read failed: {err}")))?;
+        let crc = crc32fast::hash(bytes);
+        if crc != e.crc32 {
+            return Err(fail(format!("checksum mismatch (stored {:#010x}, computed {crc:#010x})", e.crc32)));
+        }
+        if cfg!(target_endian = "big") {
+            words.iter_mut().for_each(|w| *w = u32::from_le(*w));
+        }
+        Ok(words)
+    }
+}
+
+/// The block table rules of `docs/FORMAT.md` §3.2, with the root in block 0.
+fn check_blocks(blocks: &[BlockRange], word_count: u64, root: u32) -> Result<(), String> {
+    if blocks.is_empty() {
+        return Err("no blocks".into());
+    }
+    let mut prev_end = 0u64;
+    for (i, b) in blocks.iter().enumerate() {
+        let end = b.start as u64 + b.len as u64;
+        if b.start % crate::constants::PAGE_DWORDS != 0
+            || b.len == 0
+            || end > word_count
+            || (b.start as u64) < prev_end
+        {
+            return Err(format!("block {i} (dwords {}..{end}) breaks the block table rules", b.start));
+        }
+        prev_end = end;
+    }
+    let b0 = blocks[0];
+    if root % 2 != 0 || root < b0.start || root as u64 + 2 > b0.start as u64 + b0.len as u64 {
+        return Err(format!("root dword {root} is not an even dword inside block 0"));
+    }
+    Ok(())
+}
