@@ -39,6 +39,7 @@ mod profile;
 mod query;
 mod render;
 mod source;
+mod stream;
 mod validate;
 
 use clap::{Args, Parser, Subcommand};
@@ -94,6 +95,8 @@ pub enum Command {
     Profile(profile::ProfileArgs),
     /// Answer collision and proximity queries (JSON lines) on an .esvo file.
     Query(query::QueryArgs),
+    /// Copy an .esvo file with its block index, for `esvo render --gpu-budget`.
+    StreamIndex(stream::StreamIndexArgs),
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<()> {
@@ -108,6 +111,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Bench(a) => bench::run(a, &cli.global),
         Command::Profile(a) => profile::run(a, &cli.global),
         Command::Query(a) => query::run(a, &cli.global),
+        Command::StreamIndex(a) => stream::index(a),
     }
 }
 

@@ -82,6 +82,21 @@ pub struct RenderArgs {
     /// (0: off, always the leaves).
     #[arg(long = "lod-scale", value_name = "S", default_value_t = 1.0, value_parser = parse_lod_scale)]
     pub lod_scale: f32,
+    /// Stream FILE's blocks into a GPU pool of this many MiB (docs/STREAMING.md).
+    #[arg(long = "gpu-budget", value_name = "MiB")]
+    pub gpu_budget: Option<f64>,
+    /// With --gpu-budget: frames to render, spread over the camera set (default: one per camera).
+    #[arg(long, requires = "gpu_budget", conflicts_with = "until_converged")]
+    pub frames: Option<u32>,
+    /// With --gpu-budget: render each camera until no ray misses a block.
+    #[arg(long = "until-converged", requires = "gpu_budget")]
+    pub until_converged: bool,
+    /// With --gpu-budget: per-frame statistics as JSON.
+    #[arg(long = "stats-json", requires = "gpu_budget")]
+    pub stats_json: Option<PathBuf>,
+    /// With --gpu-budget: per-frame statistics as CSV.
+    #[arg(long = "stats-csv", requires = "gpu_budget")]
+    pub stats_csv: Option<PathBuf>,
 }
 
 /// `--lod-scale S`: a finite footprint multiplier >= 0.
@@ -176,6 +191,9 @@ pub fn gpu_context(global: &super::Global) -> anyhow::Result<GpuContext> {
 }
 
 pub fn run(args: &RenderArgs, global: &super::Global) -> anyhow::Result<()> {
+    if let Some(budget) = args.gpu_budget {
+        return super::stream::render(args, budget, global);
+    }
     if args.camera_set.is_some() {
         bail!("--camera-set is not available yet (camera sets come with `esvo profile`)");
     }

@@ -22,6 +22,8 @@ struct Meta {
     block_count: u64,
     attributes: AttributeMode,
     has_contours: bool,
+    #[serde(default)]
+    source: String,
 }
 
 /// What a streamed octree is, without its words.
@@ -37,6 +39,8 @@ pub struct StreamInfo {
     pub word_count: u64,
     /// Whether descriptors carry contours.
     pub has_contours: bool,
+    /// Where the voxels came from (scene name or input file).
+    pub source: String,
     /// The blocks, as `BTAB` lists them.
     pub blocks: Vec<BlockRange>,
     /// Their index entries.
@@ -124,6 +128,7 @@ impl BlockFile {
             root: meta.root,
             word_count: meta.word_count,
             has_contours: meta.has_contours,
+            source: meta.source,
             blocks,
             index,
         };

@@ -1,0 +1,217 @@
+//! The paged trace kernel against its CPU twin, and the streaming frame loop on lavapipe:
+//! convergence to the fully resident picture, and the faults.
+
+use crate::common::gpu::{assert_clean, context};
+use crate::stream_index::{multi_block, pool};
+use esvo::abi::Hit;
+use esvo::format::raycast::{cast_ray, CastOptions, Ray};
+use esvo::scene::camera::Camera;
+use esvo::stream::frame::{primary_rays, shade, Picture};
+use esvo::stream::gpu::{trace_once, FrameStats, StreamSettings, Streamer};
+use esvo::stream::{cast_paged, write_indexed, BlockFile, BlockIndex, StreamError};
+use std::collections::BTreeSet;
+use std::path::Path;
+
+fn camera(tree: &esvo::format::Octree) -> Camera {
+    esvo::scene::by_name("default", tree.depth).expect("scene").camera()
+}
+
+#[test]
+fn gpu_paged_trace_equals_the_cpu_twin_on_a_partial_pool() {
+    let ctx = context();
+    let tree = multi_block(8);
+    let index = BlockIndex::build(&tree).unwrap();
+    // Block 0 and every other block, by id.
+    let resident: Vec<u32> = (0..tree.blocks.len() as u32).filter(|b| b % 2 == 0).collect();
+    let (words, map) = pool(&tree, &resident);
+    let mem = map.memory(&words);
+    let rays = primary_rays(&camera(&tree), &tree.cube, 48, 32, 0.0);
+    let blocks = tree.blocks.len() as u32;
+    let (hits, fb) =
+        trace_once(&ctx, &words, &map, tree.root, blocks, tree.has_contours, 4096, &rays).unwrap();
+    assert_clean(&ctx);
+    let options = CastOptions { contours: tree.has_contours, ..Default::default() };
+    let mut want_blocks = BTreeSet::new();
+    let mut stops = 0;
+    for (i, (r, rec)) in rays.iter().zip(&hits).enumerate() {
+        let ray = Ray {
+            o: [r.origin_sz[0], r.origin_sz[1], r.origin_sz[2]],
+            d: [r.dir_sz[0], r.dir_sz[1], r.dir_sz[2]],
+            orig_sz: r.origin_sz[3],
+            dir_sz: r.dir_sz[3],
+        };
+        let cpu = cast_paged(&mem, tree.root, &ray, &options).unwrap();
+        let gpu = Hit::unpack(*rec);
+        assert_eq!(gpu.hit(), cpu.cast.hit, "ray {i}");
+        if let Some(b) = cpu.absent {
+            want_blocks.insert(b);
+            stops += 1;
+        }
+        if cpu.cast.hit {
+            assert_eq!(
+                (gpu.t.to_bits(), gpu.node, gpu.child, gpu.scale, gpu.iterations),
+                (cpu.cast.t.to_bits(), cpu.cast.node, cpu.cast.child, cpu.cast.scale, cpu.cast.iterations),
+                "ray {i}"
+            );
+        }
+    }
+    assert!(stops > 0 && !want_blocks.is_empty());
+    let got: BTreeSet<u32> = fb.requests.iter().map(|&(b, _)| b).collect();
+    assert_eq!(got, want_blocks, "requested blocks");
+    assert_eq!(fb.count as usize, want_blocks.len());
+    assert_eq!(fb.overflow, 0);
+    // Every request names an absent block; counts add up to the rays that stopped.
+    assert!(got.iter().all(|b| !resident.contains(b) && (*b as usize) < index.entries.len()));
+    assert_eq!(fb.requests.iter().map(|&(_, n)| n as usize).sum::<usize>(), stops);
+
+    // A list of one: the others are counted as overflow, not lost.
+    let (_, small) = trace_once(&ctx, &words, &map, tree.root, blocks, tree.has_contours, 1, &rays).unwrap();
+    assert_eq!(small.requests.len(), 1);
+    assert_eq!(small.count as usize, want_blocks.len());
+    assert_eq!(small.overflow as usize, want_blocks.len() - 1);
+    assert_clean(&ctx);
+}
+
+/// Frames until one is converged (at most `max`); the last frame's picture and all stats.
+fn converge(
+    streamer: &mut Streamer,
+    rays: &[esvo::abi::Ray],
+    cube: &esvo::format::Cube,
+    max: u32,
+) -> (Picture, Vec<FrameStats>, Vec<[u32; 4]>) {
+    let mut stats = Vec::new();
+    for _ in 0..max {
+        let (hits, s) = streamer.frame(rays).unwrap();
+        let done = s.converged;
+        stats.push(s);
+        if done {
+            return (shade(streamer.host_pool(), rays, &hits, cube), stats, hits);
+        }
+        streamer.wait_for_loads(std::time::Duration::from_millis(200));
+    }
+    panic!("not converged after {max} frames: {:?}", stats.last());
+}
+
+fn indexed_file(dir: &Path) -> (esvo::format::ValidOctree, std::path::PathBuf) {
+    let tree = multi_block(8);
+    let path = dir.join("multi.esvo");
+    write_indexed(&tree, &path).unwrap();
+    (tree, path)
+}
+
+#[test]
+fn quarter_budget_converges_to_the_resident_picture() {
+    let ctx = context();
+    let dir = tempfile::tempdir().unwrap();
+    let (tree, path) = indexed_file(dir.path());
+    let total = 4 * tree.words.len() as u64;
+    let rays = primary_rays(&camera(&tree), &tree.cube, 64, 48, 1.0);
+
+    let mut full =
+        Streamer::new(&ctx, BlockFile::open(&path).unwrap(), StreamSettings::with_budget(2 * total)).unwrap();
+    let (want, _, want_hits) = converge(&mut full, &rays, &tree.cube, 200);
+    let mut paged =
+        Streamer::new(&ctx, BlockFile::open(&path).unwrap(), StreamSettings::with_budget(total / 4)).unwrap();
+    let (got, stats, _) = converge(&mut paged, &rays, &tree.cube, 400);
+    assert_clean(&ctx);
+    assert!(stats.len() > 1 && stats[0].misses > 0, "the first frame had missing blocks");
+    assert!(paged.residency().resident() < tree.blocks.len(), "a quarter budget holds only part of the file");
+    assert!(stats.iter().all(|s| s.resident_bytes <= total / 4));
+    assert_eq!(
+        got.depth.iter().map(|d| d.to_bits()).collect::<Vec<_>>(),
+        want.depth.iter().map(|d| d.to_bits()).collect::<Vec<_>>()
+    );
+    assert_eq!(got.rgba, want.rgba);
+    // The resident render itself equals the reference cast (node read back to the file's dwords).
+    let options = CastOptions { contours: tree.has_contours, ..Default::default() };
+    let mem = full.residency().map.memory(full.host_pool());
+    for (r, rec) in rays.iter().zip(&want_hits) {
+        let ray = Ray {
+            o: [r.origin_sz[0], r.origin_sz[1], r.origin_sz[2]],
+            d: [r.dir_sz[0], r.dir_sz[1], r.dir_sz[2]],
+            orig_sz: r.origin_sz[3],
+            dir_sz: r.dir_sz[3],
+        };
+        let cpu = cast_ray(&tree.words, tree.root, &ray, &options).unwrap();
+        let h = Hit::unpack(*rec);
+        assert_eq!(h.hit(), cpu.hit);
+        if cpu.hit {
+            assert_eq!(
+                (h.t.to_bits(), mem.virtual_of(h.node), h.child),
+                (cpu.t.to_bits(), Some(cpu.node), cpu.child)
+            );
+        }
+    }
+}
+
+#[test]
+fn faults_are_reported_once_and_the_render_goes_on() {
+    let ctx = context();
+    let dir = tempfile::tempdir().unwrap();
+    let (tree, path) = indexed_file(dir.path());
+    let total = 4 * tree.words.len() as u64;
+    // Below the root block: a clean error.
+    let root_bytes = 4 * tree.blocks[0].len as u64;
+    let err =
+        Streamer::new(&ctx, BlockFile::open(&path).unwrap(), StreamSettings::with_budget(root_bytes / 2))
+            .err()
+            .unwrap();
+    assert!(matches!(err, StreamError::Budget(_)), "{err}");
+    assert!(err.to_string().contains("smaller than the root block"), "{err}");
+
+    // Blocks this view needs: from a clean run.
+    let rays = primary_rays(&camera(&tree), &tree.cube, 64, 48, 0.0);
+    let mut clean =
+        Streamer::new(&ctx, BlockFile::open(&path).unwrap(), StreamSettings::with_budget(total)).unwrap();
+    converge(&mut clean, &rays, &tree.cube, 300);
+    let needed: Vec<usize> =
+        (1..tree.blocks.len()).filter(|&b| clean.residency().is_resident(b as u32)).collect();
+    assert!(needed.len() >= 2, "{needed:?}");
+    let (victim, last) = (needed[0], needed[needed.len() - 1]);
+
+    let (_, layout) = esvo::format::file::read_with_layout(&path).unwrap();
+    let blks = layout.sections.iter().find(|s| &s.tag == b"BLKS").unwrap().offset as usize;
+    let original = std::fs::read(&path).unwrap();
+
+    // A flipped bit in a needed block, then a file cut inside the last needed block,
+    // each after the file was opened.
+    let corrupt = |bytes: &mut Vec<u8>| bytes[blks + 4 * tree.blocks[victim].start as usize + 12] ^= 0x10;
+    let cut = |bytes: &mut Vec<u8>| bytes.truncate(blks + 4 * tree.blocks[last].start as usize + 16);
+    for (what, change, bad) in
+        [("checksum", &corrupt as &dyn Fn(&mut Vec<u8>), victim), ("read failed", &cut, last)]
+    {
+        std::fs::write(&path, &original).unwrap();
+        let file = BlockFile::open(&path).unwrap();
+        let mut bytes = original.clone();
+        change(&mut bytes);
+        std::fs::write(&path, &bytes).unwrap();
+        let mut s = Streamer::new(&ctx, file, StreamSettings::with_budget(total)).unwrap();
+        let mut faults = Vec::new();
+        let mut done = false;
+        for _ in 0..300 {
+            let (_, st) = s.frame(&rays).unwrap();
+            faults.extend(s.take_faults());
+            if st.converged {
+                done = true;
+                break;
+            }
+            s.wait_for_loads(std::time::Duration::from_millis(200));
+        }
+        assert!(done, "{what}: the render goes on around the bad block and converges");
+        assert_clean(&ctx);
+        assert!(
+            faults
+                .iter()
+                .all(|f| f.contains("multi.esvo") && f.contains(what) && f.contains("treated as absent")),
+            "{faults:?}"
+        );
+        assert_eq!(
+            faults.iter().filter(|f| f.contains(&format!("block {bad}:"))).count(),
+            1,
+            "{what}: {faults:?}"
+        );
+        let unique: BTreeSet<&String> = faults.iter().collect();
+        assert_eq!(unique.len(), faults.len(), "each block reported once: {faults:?}");
+        assert!(!s.residency().is_resident(bad as u32));
+    }
+}
