@@ -36,6 +36,10 @@ pub struct BenchArgs {
     /// LOD footprint of the primary rays in pixels (0: off, always the leaves).
     #[arg(long = "lod-scale", value_name = "S", default_value_t = 1.0, value_parser = super::render::parse_lod_scale)]
     pub lod_scale: f32,
+    /// Frame time streaming FILE under a GPU budget of MiB against the fully resident file,
+    /// in one run (docs/STREAMING.md).
+    #[arg(long = "gpu-budget", value_name = "MiB")]
+    pub gpu_budget: Option<f64>,
 }
 
 pub(super) const WARMUP: u32 = 2;
@@ -88,6 +92,9 @@ pub fn run(args: &BenchArgs, global: &super::Global) -> anyhow::Result<()> {
     let (w, h) = parse_size(&args.size)?;
     if args.frames == 0 || args.frames > 1000 {
         bail!("--frames {}: 1..=1000", args.frames);
+    }
+    if let Some(budget) = args.gpu_budget {
+        return super::stream::bench(args, budget, (w, h), global);
     }
     if args.ao_rays > 64 {
         bail!("--ao-rays {}: at most 64", args.ao_rays);

@@ -218,3 +218,87 @@ pub fn render(args: &RenderArgs, budget_mib: f64, global: &super::Global) -> any
     }
     Ok(())
 }
+
+/// `esvo bench FILE --gpu-budget MiB`: frame times of an orbit streamed from a cold pool
+/// under the budget, and of the same orbit with the whole file resident, in one run.
+pub fn bench(
+    args: &super::bench::BenchArgs,
+    budget_mib: f64,
+    (w, h): (u32, u32),
+    global: &super::Global,
+) -> anyhow::Result<()> {
+    let budget = budget_bytes(budget_mib)?;
+    let Some(path) = &args.scene.file else {
+        bail!("--gpu-budget streams an .esvo file: give FILE (written by `esvo stream-index`)");
+    };
+    let camera = args.camera.as_deref().map(Camera::parse).transpose()?;
+    let info = BlockFile::open(path)?.info().clone();
+    let base = camera.unwrap_or_else(|| match esvo::scene::by_name(&info.source, info.depth) {
+        Ok(scene) if scene.cube() == info.cube => scene.camera(),
+        _ => Camera::overview(info.cube),
+    });
+    let frames = args.frames.max(2) as usize * 4;
+    let cameras = esvo::profile::camera_set(&format!("orbit:{frames}"), &base)?;
+    let rays: Vec<_> = cameras.iter().map(|c| primary_rays(c, &info.cube, w, h, args.lod_scale)).collect();
+    let ctx = super::render::gpu_context(global)?;
+    let file_bytes = 4 * info.word_count;
+    // Resident: every block loaded first (until converged on each camera), then timed.
+    let mut resident =
+        Streamer::new(&ctx, BlockFile::open(path)?, StreamSettings::with_budget(file_bytes + (8 << 20)))?;
+    for r in &rays {
+        for _ in 0..MAX_FRAMES_PER_CAMERA {
+            if resident.frame(r)?.1.converged {
+                break;
+            }
+            resident.wait_for_loads(std::time::Duration::from_millis(20));
+        }
+    }
+    let mut resident_ms = Vec::new();
+    for r in &rays {
+        resident_ms.push(resident.frame(r)?.1.frame_ms);
+    }
+    drop(resident);
+    // Streaming: a cold pool under the budget, one frame per camera, never waiting for loads.
+    let mut streamer = Streamer::new(&ctx, BlockFile::open(path)?, StreamSettings::with_budget(budget))?;
+    let mut stream_ms = Vec::new();
+    let (mut misses, mut uploaded) = (0u64, 0u64);
+    for r in &rays {
+        let s = streamer.frame(r)?.1;
+        for f in streamer.take_faults() {
+            errln!("warning: {f}");
+        }
+        stream_ms.push(s.frame_ms);
+        misses += s.misses;
+        uploaded += s.bytes_uploaded;
+    }
+    super::validation_clean(&ctx)?;
+    let (rm, sm) = (esvo::stats::median(&resident_ms), esvo::stats::median(&stream_ms));
+    let max = |v: &[f64]| v.iter().copied().fold(0.0f64, f64::max);
+    let report = serde_json::json!({
+        "file": path.display().to_string(),
+        "budget_mib": budget_mib,
+        "file_block_bytes": file_bytes,
+        "size": [w, h],
+        "frames": rays.len(),
+        "resident_frame_ms": esvo::stats::Summary::of(&resident_ms),
+        "streaming_frame_ms": esvo::stats::Summary::of(&stream_ms),
+        "median_ratio": sm / rm,
+        "max_ratio": max(&stream_ms) / max(&resident_ms),
+        "streaming_misses": misses,
+        "streaming_bytes_uploaded": uploaded,
+        "device": ctx.info().name,
+    });
+    if args.json {
+        outln!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        outln!(
+            "{} frames {w}x{h} along an orbit on {}: resident median {rm:.3} ms, streaming under {budget_mib} MiB median {sm:.3} ms (ratio {:.2}, max {:.2}); {misses} ray misses, {:.2} MiB uploaded",
+            rays.len(),
+            ctx.info().name,
+            sm / rm,
+            max(&stream_ms) / max(&resident_ms),
+            uploaded as f64 / (1u64 << 20) as f64
+        );
+    }
+    Ok(())
+}

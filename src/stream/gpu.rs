@@ -430,6 +430,7 @@ fn nonempty_rays(rays: &[GpuRay]) -> &[GpuRay] {
 
 /// One paged trace of `rays` over a given pool and page map, in one submission: what the
 /// tests compare with the CPU twin ([`super::cast_paged`]). `root` is a virtual dword.
+#[allow(clippy::too_many_arguments)]
 pub fn trace_once(
     ctx: &GpuContext,
     pool: &[u32],

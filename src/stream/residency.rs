@@ -14,7 +14,7 @@ pub struct Residency {
     pub map: PageMap,
     /// Per block: its first physical page when resident.
     slot: Vec<Option<u32>>,
-    /// Per block: the last frame that used it (LRU key).
+    /// Per block: one more than the last frame that used it (0: never; the LRU key).
     last_used: Vec<u64>,
     /// Per block: failed to load (bad checksum, unreadable, larger than the pool); never
     /// requested again.
@@ -77,7 +77,7 @@ impl Residency {
     pub fn touch_pages(&mut self, used: impl IntoIterator<Item = u32>, frame: u64) {
         for p in used {
             if let Some(Some(b)) = self.owner.get(p as usize) {
-                self.last_used[*b as usize] = frame;
+                self.last_used[*b as usize] = frame + 1;
             }
         }
     }
@@ -121,8 +121,8 @@ impl Residency {
         }
     }
 
-    /// Room for block `id`, evicting least recently used blocks that `frame` did not use
-    /// (never the root). Returns the first physical page and the evicted blocks, or `None`
+    /// Room for block `id`, evicting least recently used blocks that neither the previous
+    /// frame used nor `frame` loaded (never the root). Returns the first physical page and the evicted blocks, or `None`
     /// when the pinned blocks leave no run of pages long enough (the block waits).
     pub fn place(&mut self, id: u32, frame: u64) -> Option<(u32, Vec<u32>)> {
         let need = self.pages[id as usize];
@@ -135,13 +135,15 @@ impl Residency {
             if let Some(p) = self.free_run(need) {
                 self.in_flight[id as usize] = false;
                 self.slot[id as usize] = Some(p);
-                self.last_used[id as usize] = frame;
+                self.last_used[id as usize] = frame + 1;
                 for k in 0..need {
                     self.owner[(p + k) as usize] = Some(id);
                 }
                 return Some((p, evicted));
             }
-            // The least recently used block not pinned.
+            // The least recently used block not pinned (pinned: the root, what the previous
+            // frame used and what this frame loads; the current frame's use is not known
+            // before it is traced).
             let victim = (1..self.slot.len())
                 .filter(|&b| self.slot[b].is_some() && self.last_used[b] < frame)
                 .min_by_key(|&b| (self.last_used[b], std::cmp::Reverse(self.levels[b])))?;

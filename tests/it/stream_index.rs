@@ -218,3 +218,70 @@ fn partly_resident_cast_stops_at_absent_blocks() {
     }
     assert!(stopped > 50 && same > 50, "{stopped} stopped, {same} unchanged");
 }
+
+#[test]
+fn residency_pins_the_root_and_evicts_the_least_recently_used() {
+    use esvo::stream::{Residency, StreamInfo};
+    let tree = multi_block(8);
+    let index = BlockIndex::build(&tree).unwrap();
+    let info = StreamInfo {
+        depth: tree.depth,
+        cube: tree.cube,
+        root: tree.root,
+        word_count: tree.words.len() as u64,
+        has_contours: tree.has_contours,
+        source: tree.source.clone(),
+        blocks: tree.blocks.clone(),
+        index: index.clone(),
+    };
+    let page = PAGE_DWORDS as u64 * 4;
+    let root_pages = block_pages(&tree.blocks[0]) as u64;
+    let err = Residency::new(&info, (root_pages - 1) * page).unwrap_err();
+    assert!(matches!(err, StreamError::Budget(_)), "{err}");
+    // Room for the root and the two largest other blocks.
+    let mut sizes: Vec<u64> = (1..tree.blocks.len()).map(|b| block_pages(&tree.blocks[b]) as u64).collect();
+    sizes.sort_unstable();
+    let pool = root_pages + sizes[sizes.len() - 1] + sizes[sizes.len() - 2];
+    let mut r = Residency::new(&info, pool * page).unwrap();
+    assert!(r.place(0, 0).is_some());
+    r.map(0, &info);
+    // Priority: nearer the root first, then more rays.
+    let n = tree.blocks.len() as u32;
+    let reqs: Vec<(u32, u32)> = (1..n).map(|b| (b, b % 5)).collect();
+    let order = r.schedule(&reqs);
+    assert_eq!(order.len(), n as usize - 1);
+    for w in order.windows(2) {
+        let (a, b) = (&index.entries[w[0] as usize], &index.entries[w[1] as usize]);
+        assert!(a.level < b.level || (a.level == b.level && w[0] % 5 >= w[1] % 5), "{w:?}");
+    }
+    // Scheduled blocks are in flight: not handed out twice.
+    assert!(r.schedule(&reqs).is_empty());
+    // Fill the pool frame after frame; the root stays, old blocks go first.
+    let mut frame = 1;
+    let mut placed = vec![0u32];
+    for &b in order.iter().take(12) {
+        frame += 2;
+        if let Some((_, gone)) = r.place(b, frame) {
+            assert!(!gone.contains(&0), "the root is pinned");
+            placed.retain(|p| !gone.contains(p));
+            for g in &gone {
+                assert!(!r.is_resident(*g));
+            }
+            placed.push(b);
+            r.sync_table(&info);
+            r.map(b, &info);
+        }
+        assert!(r.is_resident(0));
+    }
+    r.sync_table(&info);
+    assert_eq!(r.resident(), placed.len());
+    // A block used by the previous frame is pinned.
+    let last = *placed.last().unwrap();
+    let page_of = |b: u32| r.map.table[(tree.blocks[b as usize].start / PAGE_DWORDS) as usize];
+    let used_page = page_of(last);
+    r.touch_pages([used_page], frame + 1);
+    let other = order[12..].iter().copied().find(|&b| !r.is_resident(b)).unwrap();
+    if let Some((_, gone)) = r.place(other, frame + 2) {
+        assert!(!gone.contains(&last));
+    }
+}
