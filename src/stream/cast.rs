@@ -50,7 +50,7 @@ impl PagedMemory<'_> {
     /// The virtual dword of physical dword `p` (`None` on a free page or outside the pool).
     pub fn virtual_of(&self, p: u32) -> Option<u32> {
         let e = *self.reverse.get((p >> PAGE_SHIFT) as usize)?;
-        (e & PAGE_ABSENT_BIT == 0).then(|| (e << PAGE_SHIFT) | (p & (PAGE_DWORDS - 1)))
+        (e & PAGE_ABSENT_BIT == 0).then_some((e << PAGE_SHIFT) | (p & (PAGE_DWORDS - 1)))
     }
 
     /// Follow a pointer of `qwords` from the descriptor at physical dword `parent`.

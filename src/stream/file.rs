@@ -179,7 +179,7 @@ fn check_blocks(blocks: &[BlockRange], word_count: u64, root: u32) -> Result<(),
     let mut prev_end = 0u64;
     for (i, b) in blocks.iter().enumerate() {
         let end = b.start as u64 + b.len as u64;
-        if b.start % crate::constants::PAGE_DWORDS != 0
+        if !b.start.is_multiple_of(crate::constants::PAGE_DWORDS)
             || b.len == 0
             || end > word_count
             || (b.start as u64) < prev_end
@@ -189,7 +189,7 @@ fn check_blocks(blocks: &[BlockRange], word_count: u64, root: u32) -> Result<(),
         prev_end = end;
     }
     let b0 = blocks[0];
-    if root % 2 != 0 || root < b0.start || root as u64 + 2 > b0.start as u64 + b0.len as u64 {
+    if !root.is_multiple_of(2) || root < b0.start || root as u64 + 2 > b0.start as u64 + b0.len as u64 {
         return Err(format!("root dword {root} is not an even dword inside block 0"));
     }
     Ok(())

@@ -131,7 +131,7 @@ impl BlockIndex {
         depth: u32,
     ) -> Result<Self, StreamError> {
         let bad = |m: String| StreamError::Index(m);
-        if bytes.len() % ENTRY_BYTES != 0 || bytes.len() / ENTRY_BYTES != blocks.len() {
+        if !bytes.len().is_multiple_of(ENTRY_BYTES) || bytes.len() / ENTRY_BYTES != blocks.len() {
             return Err(bad(format!(
                 "block index has {} bytes, {} blocks need {}",
                 bytes.len(),

@@ -2,7 +2,7 @@
 //! checked) while frames go on, and hands back their words.
 
 use super::{BlockFile, StreamError};
-use std::sync::mpsc::{channel, Receiver, Sender, TryRecvError};
+use std::sync::mpsc::{channel, Receiver, Sender};
 use std::sync::Arc;
 use std::thread::JoinHandle;
 
@@ -47,10 +47,7 @@ impl Loader {
 
     /// A finished load, if one is ready (never waits).
     pub fn try_next(&self) -> Option<Loaded> {
-        match self.results.try_recv() {
-            Ok(l) => Some(l),
-            Err(TryRecvError::Empty | TryRecvError::Disconnected) => None,
-        }
+        self.results.try_recv().ok()
     }
 
     /// Wait for the next finished load (tests and `--until-converged` when a frame has
