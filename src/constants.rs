@@ -175,6 +175,11 @@ pub const CONE_SHADOWS: u32 = 2;
 pub const CONE_MAX_STEPS: u32 = 256;
 /// Cones of the ambient-occlusion hemisphere: one along the normal, the rest around it.
 pub const CONE_AO_CONES: u32 = 6;
+/// Paged cast (docs/STREAMING.md): a page-table entry with this bit set marks an absent
+/// block; its low bits hold the block id. Otherwise the entry is a physical page index.
+pub const PAGE_ABSENT_BIT: u32 = 0x8000_0000;
+/// Paged cast: words in front of the block ids of the feedback buffer (count, overflow).
+pub const FEEDBACK_HEADER_WORDS: u32 = 2;
 
 /// Every constant above, by the name the shaders see (`#define NAME VALUEu`).
 pub const SHARED_CONSTANTS: &[(&str, u32)] = &[
@@ -258,6 +263,8 @@ pub const SHARED_CONSTANTS: &[(&str, u32)] = &[
     ("CONE_SHADOWS", CONE_SHADOWS),
     ("CONE_MAX_STEPS", CONE_MAX_STEPS),
     ("CONE_AO_CONES", CONE_AO_CONES),
+    ("PAGE_ABSENT_BIT", PAGE_ABSENT_BIT),
+    ("FEEDBACK_HEADER_WORDS", FEEDBACK_HEADER_WORDS),
 ];
 
 /// `(name, value)` pairs as GLSL macro definitions (`value` carries the `u` suffix).

@@ -50,6 +50,7 @@ pub mod scene;
 #[cfg(feature = "vulkan")]
 pub mod shaders;
 pub mod stats;
+pub mod stream;
 pub mod structures;
 pub mod voxelize;
 

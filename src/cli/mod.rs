@@ -40,6 +40,7 @@ mod profile;
 mod query;
 mod render;
 mod source;
+mod stream;
 mod validate;
 
 use clap::{Args, Parser, Subcommand};
@@ -97,6 +98,8 @@ pub enum Command {
     Query(query::QueryArgs),
     /// Apply brushes (sphere, box, voxel, stamp; carve, fill, paint) and write the result.
     Edit(edit::EditArgs),
+    /// Copy an .esvo file with its block index, for `esvo render --gpu-budget`.
+    StreamIndex(stream::StreamIndexArgs),
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<()> {
@@ -112,6 +115,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Profile(a) => profile::run(a, &cli.global),
         Command::Query(a) => query::run(a, &cli.global),
         Command::Edit(a) => edit::run(a),
+        Command::StreamIndex(a) => stream::index(a),
     }
 }
 

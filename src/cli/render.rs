@@ -87,6 +87,21 @@ pub struct RenderArgs {
     /// Sun shadows by one shadow ray (hard) or by one cone (soft; docs/CONE.md).
     #[arg(long, value_enum, default_value_t = Tracing::Rays)]
     pub shadows: Tracing,
+    /// Stream FILE's blocks into a GPU pool of this many MiB (docs/STREAMING.md).
+    #[arg(long = "gpu-budget", value_name = "MiB")]
+    pub gpu_budget: Option<f64>,
+    /// With --gpu-budget: frames to render, spread over the camera set (default: one per camera).
+    #[arg(long, requires = "gpu_budget", conflicts_with = "until_converged")]
+    pub frames: Option<u32>,
+    /// With --gpu-budget: render each camera until no ray misses a block.
+    #[arg(long = "until-converged", requires = "gpu_budget")]
+    pub until_converged: bool,
+    /// With --gpu-budget: per-frame statistics as JSON.
+    #[arg(long = "stats-json", requires = "gpu_budget")]
+    pub stats_json: Option<PathBuf>,
+    /// With --gpu-budget: per-frame statistics as CSV.
+    #[arg(long = "stats-csv", requires = "gpu_budget")]
+    pub stats_csv: Option<PathBuf>,
 }
 
 /// The cameras of a run (shared by `render` and `bench`): one SPEC, a set around it, or a path.
@@ -242,6 +257,9 @@ pub fn gpu_context(global: &super::Global) -> anyhow::Result<GpuContext> {
 }
 
 pub fn run(args: &RenderArgs, global: &super::Global) -> anyhow::Result<()> {
+    if let Some(budget) = args.gpu_budget {
+        return super::stream::render(args, budget, global);
+    }
     let binning = match args.binning.as_deref() {
         Some(mode) => Some(
             esvo::render::binning::BinningConfig::new(mode.parse()?, args.dir_res).context("--dir-res")?,

@@ -355,22 +355,14 @@ impl<'a> Recorder<'a> {
         dst_offset: u64,
         size: u64,
     ) -> GpuResult<()> {
-        self.ctx.same_device(src.context())?;
-        self.ctx.same_device(dst.context())?;
-        let fits = |off: u64, b: &Buffer| off.checked_add(size).is_some_and(|e| e <= b.size());
-        if size == 0 || !fits(src_offset, src) || !fits(dst_offset, dst) {
+        if size == 0 {
             return Err(GpuError::InvalidArgument(format!(
-                "copy of {size} bytes from `{}` at {src_offset} ({} bytes) to `{}` at {dst_offset} ({} bytes)",
+                "copy of 0 bytes from `{}` to `{}`",
                 src.name(),
-                src.size(),
-                dst.name(),
-                dst.size()
+                dst.name()
             )));
         }
-        let region = [vk::BufferCopy { src_offset, dst_offset, size }];
-        // SAFETY: recording; both buffers live with TRANSFER usage; the region fits both.
-        unsafe { self.ctx.device().cmd_copy_buffer(self.cmd, src.raw(), dst.raw(), &region) };
-        Ok(())
+        self.copy_buffer_regions(src, dst, &[(src_offset, dst_offset, size)])
     }
 
     /// Copies the depth aspect of a host's `D32_SFLOAT` image (one mip level and layer,
@@ -450,6 +442,38 @@ impl<'a> Recorder<'a> {
                 self.ctx.device().cmd_copy_image_to_buffer(self.cmd, image, src, buffer.raw(), &region)
             };
         }
+        Ok(())
+    }
+
+    /// Copies `(src_offset, dst_offset, size)` regions from `src` to `dst`, each checked
+    /// against both buffers (a staging ring uploading to a pool).
+    pub fn copy_buffer_regions(
+        &mut self,
+        src: &Buffer,
+        dst: &Buffer,
+        regions: &[(u64, u64, u64)],
+    ) -> GpuResult<()> {
+        self.ctx.same_device(src.context())?;
+        self.ctx.same_device(dst.context())?;
+        let mut copies = Vec::with_capacity(regions.len());
+        for &(src_offset, dst_offset, size) in regions {
+            if size == 0
+                || src_offset.checked_add(size).is_none_or(|e| e > src.size())
+                || dst_offset.checked_add(size).is_none_or(|e| e > dst.size())
+            {
+                return Err(GpuError::InvalidArgument(format!(
+                    "copy of {size} bytes from `{}` at {src_offset} to `{}` at {dst_offset}",
+                    src.name(),
+                    dst.name()
+                )));
+            }
+            copies.push(vk::BufferCopy { src_offset, dst_offset, size });
+        }
+        if copies.is_empty() {
+            return Ok(());
+        }
+        // SAFETY: recording; both buffers live with TRANSFER usage; every region fits both.
+        unsafe { self.ctx.device().cmd_copy_buffer(self.cmd, src.raw(), dst.raw(), &copies) };
         Ok(())
     }
 
