@@ -31,6 +31,7 @@ macro_rules! errln {
 mod bench;
 mod build;
 mod cast;
+mod compare;
 mod dag;
 mod doctor;
 mod export;
@@ -94,6 +95,8 @@ pub enum Command {
     Profile(profile::ProfileArgs),
     /// Answer collision and proximity queries (JSON lines) on an .esvo file.
     Query(query::QueryArgs),
+    /// Compare voxel structures (ESVO, Revelles, grid, brickmap, VDB, SVDAG) on the same rays.
+    Compare(compare::CompareArgs),
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<()> {
@@ -108,6 +111,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Bench(a) => bench::run(a, &cli.global),
         Command::Profile(a) => profile::run(a, &cli.global),
         Command::Query(a) => query::run(a, &cli.global),
+        Command::Compare(a) => compare::run(a, &cli.global),
     }
 }
 

@@ -140,6 +140,45 @@ impl Brickmap {
     }
 }
 
+impl Brickmap {
+    /// Occupy (`on`) or empty the leaf at `c` in place: setting a leaf of an empty top cell
+    /// appends a brick; emptying one keeps its brick (bricks are never moved).
+    pub fn set(&mut self, c: [u32; 3], on: bool) -> Result<(), StructureError> {
+        let ti = self
+            .top_index(c.map(|v| v / BRICK_EDGE))
+            .filter(|_| c.iter().all(|&v| v < self.n))
+            .ok_or(StructureError::OutOfGrid { coords: c, n: self.n })?;
+        let slot = self.top[ti];
+        if slot == EMPTY {
+            if !on {
+                return Ok(());
+            }
+            self.top[ti] = u32::try_from(self.bricks.len()).map_err(|_| StructureError::OutOfBounds {
+                what: "brick",
+                index: self.bricks.len() as u64,
+                len: EMPTY as usize,
+            })?;
+            self.bricks.push([0; 8]);
+        }
+        let len = self.bricks.len();
+        let bi = self.top[ti];
+        let brick = self.bricks.get_mut(bi as usize).ok_or(StructureError::OutOfBounds {
+            what: "brick",
+            index: bi as u64,
+            len,
+        })?;
+        let bit = brick_bit(c.map(|v| v % BRICK_EDGE));
+        let was = brick[bit / 64] >> (bit % 64) & 1 != 0;
+        if on {
+            brick[bit / 64] |= 1 << (bit % 64);
+        } else {
+            brick[bit / 64] &= !(1 << (bit % 64));
+        }
+        self.voxels = self.voxels + u64::from(on && !was) - u64::from(!on && was);
+        Ok(())
+    }
+}
+
 impl Traversal for Brickmap {
     fn cube(&self) -> Cube {
         self.cube

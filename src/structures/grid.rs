@@ -123,6 +123,25 @@ impl DenseGrid {
     pub fn occupied(&self, c: [u32; 3]) -> bool {
         self.index(c).is_some_and(|i| self.bits.get(i / 64).is_some_and(|w| w >> (i % 64) & 1 != 0))
     }
+
+    /// Occupy (`on`) or empty the leaf at `c`: one bit, in place.
+    pub fn set(&mut self, c: [u32; 3], on: bool) -> Result<(), StructureError> {
+        let i = self.index(c).ok_or(StructureError::OutOfGrid { coords: c, n: self.n })?;
+        let len = self.bits.len();
+        let w = self.bits.get_mut(i / 64).ok_or(StructureError::OutOfBounds {
+            what: "grid word",
+            index: (i / 64) as u64,
+            len,
+        })?;
+        let was = *w >> (i % 64) & 1 != 0;
+        if on {
+            *w |= 1 << (i % 64);
+        } else {
+            *w &= !(1 << (i % 64));
+        }
+        self.voxels = self.voxels + u64::from(on && !was) - u64::from(!on && was);
+        Ok(())
+    }
 }
 
 impl Traversal for DenseGrid {

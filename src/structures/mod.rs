@@ -10,6 +10,7 @@
 //! voxel with [`crate::format::raycast::cast_ray`].
 
 pub mod brickmap;
+pub mod compare;
 pub mod grid;
 pub mod revelles;
 pub mod vdb;

@@ -141,6 +141,82 @@ impl Vdb {
     }
 }
 
+impl Vdb {
+    /// Occupy (`on`) or empty the leaf at `c` in place: setting appends the upper node,
+    /// lower node and leaf it lacks; emptying keeps them (nodes are never moved).
+    pub fn set(&mut self, c: [u32; 3], on: bool) -> Result<(), StructureError> {
+        if c.iter().any(|&a| a >= self.n) {
+            return Err(StructureError::OutOfGrid { coords: c, n: self.n });
+        }
+        let r = c.map(|a| a >> ROOT_SPAN_LOG2);
+        let ri = (r[0] + self.root_n * (r[1] + self.root_n * r[2])) as usize;
+        let (u_len, l_len) = (table_len(0), table_len(1));
+        let mut u = get(&self.root, ri, "root")?;
+        if u == EMPTY {
+            if !on {
+                return Ok(());
+            }
+            u = (self.upper.len() / u_len) as u32;
+            self.upper.resize(self.upper.len() + u_len, EMPTY);
+            self.root[ri] = u;
+        }
+        let ui = u as usize * u_len + local(c, 0);
+        let mut l = get(&self.upper, ui, "upper node")?;
+        if l == EMPTY {
+            if !on {
+                return Ok(());
+            }
+            l = (self.lower.len() / l_len) as u32;
+            self.lower.resize(self.lower.len() + l_len, EMPTY);
+            self.upper[ui] = l;
+        }
+        let li = l as usize * l_len + local(c, 1);
+        let mut f = get(&self.lower, li, "lower node")?;
+        if f == EMPTY {
+            if !on {
+                return Ok(());
+            }
+            f = self.leaves.len() as u32;
+            self.leaves.push([0; 8]);
+            self.lower[li] = f;
+        }
+        let len = self.leaves.len();
+        let leaf = self.leaves.get_mut(f as usize).ok_or(StructureError::OutOfBounds {
+            what: "leaf",
+            index: f as u64,
+            len,
+        })?;
+        let bit = local(c, 2);
+        let was = leaf[bit / 64] >> (bit % 64) & 1 != 0;
+        if on {
+            leaf[bit / 64] |= 1 << (bit % 64);
+        } else {
+            leaf[bit / 64] &= !(1 << (bit % 64));
+        }
+        self.voxels = self.voxels + u64::from(on && !was) - u64::from(!on && was);
+        Ok(())
+    }
+
+    /// Whether the leaf at `c` is occupied (false outside the grid).
+    pub fn occupied(&self, c: [u32; 3]) -> bool {
+        if c.iter().any(|&a| a >= self.n) {
+            return false;
+        }
+        let r = c.map(|a| a >> ROOT_SPAN_LOG2);
+        let ri = (r[0] + self.root_n * (r[1] + self.root_n * r[2])) as usize;
+        let leaf = (|| {
+            let u = self.root.get(ri).copied().filter(|&u| u != EMPTY)?;
+            let l =
+                self.upper.get(u as usize * table_len(0) + local(c, 0)).copied().filter(|&l| l != EMPTY)?;
+            let f =
+                self.lower.get(l as usize * table_len(1) + local(c, 1)).copied().filter(|&f| f != EMPTY)?;
+            self.leaves.get(f as usize)
+        })();
+        let bit = local(c, 2);
+        leaf.is_some_and(|leaf| leaf[bit / 64] >> (bit % 64) & 1 != 0)
+    }
+}
+
 impl Traversal for Vdb {
     fn cube(&self) -> Cube {
         self.cube

@@ -50,6 +50,7 @@ mod report_schemas;
 mod scene_contract;
 mod scene_measure;
 mod structures_agree;
+mod structures_compare;
 mod voxelize_cli;
 mod voxelize_gltf;
 mod voxelize_reference;

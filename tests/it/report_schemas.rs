@@ -107,3 +107,30 @@ fn bench_report_matches_its_schema_and_carries_spread() {
     broken["timing"]["frame_gpu_ms"]["reps"] = Value::from(0);
     assert!(!v.is_valid(&broken), "a summary of zero repetitions must not validate");
 }
+
+#[test]
+fn compare_report_matches_its_schema() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let out = esvo()
+        .args(["compare", "sphere", "--depths", "4", "--size", "16x12", "--passes", "1", "--edits", "50"])
+        .args(["--memory-limit", "0", "-o"])
+        .arg(dir.path())
+        .env("XDG_RUNTIME_DIR", std::env::temp_dir())
+        .output()
+        .expect("run esvo compare");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let report: Value =
+        serde_json::from_slice(&std::fs::read(dir.path().join("compare.json")).expect("compare.json"))
+            .expect("json");
+    let v = schema("compare.schema.json");
+    assert_valid(&v, &report, "compare.json");
+    // Rows of both kinds: built structures, and the ones over the (zero) memory limit.
+    let rows = report["rows"].as_array().expect("rows");
+    assert!(rows.iter().any(|r| r["status"] == "ok") && rows.iter().any(|r| r["status"] == "too_large"));
+    let mut broken = report.clone();
+    broken["rows"][0].as_object_mut().expect("row").remove("agreeing_percent");
+    assert!(!v.is_valid(&broken), "a row without its agreement figure is rejected");
+    let mut broken = report;
+    broken["compare_version"] = Value::from(2);
+    assert!(!v.is_valid(&broken));
+}

@@ -1,0 +1,807 @@
+//! `esvo compare [SCENE|MODEL ...] --depths 8,10 --structures LIST --rays LIST --size WxH
+//! --passes K -o DIR`: the structure comparison of docs/COMPARE.md. Every structure is built
+//! from the same voxel set, traced with the same rays (primary rays of the scene's camera,
+//! secondary rays from the ESVO primary hits) and judged against the ESVO CPU reference.
+//! Writes DIR/compare.json (docs/schemas/compare.schema.json), DIR/compare.csv and
+//! DIR/pareto.png, and prints a table.
+
+use super::render::parse_size;
+use super::source::{self, ModelArgs, ModelBuild};
+use anyhow::{bail, Context};
+use clap::Args;
+use esvo::dag::Svdag;
+use esvo::format::raycast::{cast_ray, CastOptions, Ray};
+use esvo::format::{self, AttributeMode, BuildOptions, Octree, VoxelSet};
+use esvo::profile::rays::{primary_rays, secondary_rays_cpu};
+use esvo::profile::RayType;
+use esvo::render::cpu::entered_face;
+use esvo::render::{GpuRay, Lighting, TraceHit};
+use esvo::scene::Camera;
+use esvo::stats::Summary;
+use esvo::structures::compare::{
+    apply_edits, judge, random_edits, simd_efficiency, voxel_set_of, Edit, SvdagTrace, Verdict, T_TOL,
+};
+use esvo::structures::grid::DEFAULT_MEMORY_LIMIT;
+use esvo::structures::vdb::Vdb;
+use esvo::structures::{Brickmap, DenseGrid, EsvoLoop, Hit, Revelles, Traversal};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// Version of compare.json (docs/schemas/compare.schema.json).
+const COMPARE_VERSION: u32 = 1;
+/// Warp widths of the SIMD efficiency figures.
+const SIMD_WIDTHS: [usize; 2] = [8, 32];
+/// Seed of the random edits (the same edits for every structure and run).
+const EDIT_SEED: u64 = 0x5EED_0014;
+/// Seed of the secondary rays' hemisphere samples.
+const RAY_SEED: u32 = 1;
+
+#[derive(Args, Debug)]
+#[command(
+    after_help = "Structures: esvo, revelles, grid, brickmap, vdb, svdag. Ray types: primary, shadow, \
+                  ao, diffuse. Inputs: built-in scene names (see `esvo build --help`) or models \
+                  (meshes, point clouds, voxel models), each built at every depth. --device cpu (the \
+                  default) times the CPU traversals."
+)]
+pub struct CompareArgs {
+    /// Built-in scenes or model files.
+    #[arg(value_name = "SCENE|MODEL", default_value = "default")]
+    pub inputs: Vec<String>,
+    /// Comma-separated depths (levels below the root).
+    #[arg(long, default_value = "8,10")]
+    pub depths: String,
+    /// Comma-separated structures.
+    #[arg(long, default_value = "esvo,revelles,grid,brickmap,vdb,svdag")]
+    pub structures: String,
+    /// Comma-separated ray types.
+    #[arg(long, default_value = "primary,shadow,diffuse")]
+    pub rays: String,
+    /// Primary rays: one per pixel of a WxH image of the input's camera.
+    #[arg(long, default_value = "320x240")]
+    pub size: String,
+    /// Timed passes over the rays per structure and ray type (interleaved across structures).
+    #[arg(long, default_value_t = 5)]
+    pub passes: u32,
+    /// Random voxel edits of the edit-cost figure.
+    #[arg(long, default_value_t = 10_000)]
+    pub edits: usize,
+    /// Memory limit of one structure in MiB: a structure that would need more is a row that
+    /// says so.
+    #[arg(long = "memory-limit", value_name = "MIB", default_value_t = DEFAULT_MEMORY_LIMIT >> 20)]
+    pub memory_limit: u64,
+    /// Output folder (created when missing).
+    #[arg(short = 'o', long = "out")]
+    pub out: PathBuf,
+    #[command(flatten)]
+    pub model: ModelArgs,
+}
+
+/// The structures compared.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Kind {
+    Esvo,
+    Revelles,
+    Grid,
+    Brickmap,
+    Vdb,
+    Svdag,
+}
+
+impl Kind {
+    const ALL: [Kind; 6] = [Kind::Esvo, Kind::Revelles, Kind::Grid, Kind::Brickmap, Kind::Vdb, Kind::Svdag];
+
+    fn name(self) -> &'static str {
+        match self {
+            Kind::Esvo => "esvo",
+            Kind::Revelles => "revelles",
+            Kind::Grid => "grid",
+            Kind::Brickmap => "brickmap",
+            Kind::Vdb => "vdb",
+            Kind::Svdag => "svdag",
+        }
+    }
+
+    fn parse(s: &str) -> anyhow::Result<Kind> {
+        Kind::ALL.into_iter().find(|k| k.name() == s.trim()).ok_or_else(|| {
+            anyhow::anyhow!(
+                "--structures: unknown structure '{s}' (esvo, revelles, grid, brickmap, vdb, svdag)"
+            )
+        })
+    }
+}
+
+fn parse_list<T>(s: &str, what: &str, parse: impl Fn(&str) -> anyhow::Result<T>) -> anyhow::Result<Vec<T>> {
+    let v: Vec<T> =
+        s.split(',').map(str::trim).filter(|p| !p.is_empty()).map(parse).collect::<Result<_, _>>()?;
+    if v.is_empty() {
+        bail!("--{what}: empty list");
+    }
+    Ok(v)
+}
+
+/// One line of the report: a structure on one ray type (or, when it could not be built, a
+/// line without ray figures that says why).
+#[derive(Clone, Debug, serde::Serialize)]
+struct Row {
+    input: String,
+    depth: u32,
+    structure: &'static str,
+    /// `ok`, or `too_large` / `error` with `error` saying why.
+    status: &'static str,
+    error: Option<String>,
+    voxels: u64,
+    bytes: Option<u64>,
+    bytes_per_voxel: Option<f64>,
+    build_s: Option<f64>,
+    /// `in_place` (the structure's own set/clear) or `rebuild` (edited voxel set, rebuilt).
+    edit_kind: Option<&'static str>,
+    edit_s: Option<f64>,
+    ray_type: Option<&'static str>,
+    rays: Option<u64>,
+    hits: Option<u64>,
+    cast_errors: Option<u64>,
+    mrays_per_s: Option<Summary>,
+    iterations_per_ray: Option<f64>,
+    simd_efficiency_8: Option<f64>,
+    simd_efficiency_32: Option<f64>,
+    identical: Option<u64>,
+    ties: Option<u64>,
+    differs: Option<u64>,
+    identical_percent: Option<f64>,
+    agreeing_percent: Option<f64>,
+}
+
+#[derive(serde::Serialize)]
+struct Settings {
+    inputs: Vec<String>,
+    depths: Vec<u32>,
+    structures: Vec<&'static str>,
+    ray_types: Vec<&'static str>,
+    size: [u32; 2],
+    passes: u32,
+    edits: usize,
+    memory_limit_bytes: u64,
+    simd_widths: [usize; 2],
+    t_tolerance: f64,
+}
+
+#[derive(serde::Serialize)]
+struct Report {
+    compare_version: u32,
+    provenance: esvo::provenance::Provenance,
+    device: &'static str,
+    settings: Settings,
+    rows: Vec<Row>,
+}
+
+pub fn run(args: &CompareArgs, global: &super::Global) -> anyhow::Result<()> {
+    // `--device` names a Vulkan device elsewhere; here `cpu` (the default) or `gpu`. Only a
+    // `--device` on the command line counts (ESVO_DEVICE picks devices for GPU commands).
+    let device = if global.device_from_env { None } else { global.device.as_deref() };
+    match device.map(str::trim) {
+        None | Some("cpu") => {}
+        Some(other) => bail!(
+            "--device {other}: compare times the CPU traversals (--device cpu); the structures' GPU kernels are not part of this build"
+        ),
+    }
+    let (width, height) = parse_size(&args.size)?;
+    let depths: Vec<u32> = parse_list(&args.depths, "depths", |s| {
+        let d: u32 = s.parse().map_err(|_| anyhow::anyhow!("--depths: '{s}' is not a depth"))?;
+        if !(1..=format::MAX_DEPTH).contains(&d) {
+            bail!("--depths: {d} is out of range (1..={})", format::MAX_DEPTH);
+        }
+        Ok(d)
+    })?;
+    let mut kinds: Vec<Kind> = parse_list(&args.structures, "structures", Kind::parse)?;
+    kinds.dedup();
+    let ray_types: Vec<RayType> =
+        parse_list(&args.rays, "rays", |s| s.parse::<RayType>().map_err(anyhow::Error::from))?;
+    if args.passes == 0 || args.passes > 1000 {
+        bail!("--passes {}: expected 1..=1000", args.passes);
+    }
+    if args.edits > 10_000_000 {
+        bail!("--edits {}: at most 10000000", args.edits);
+    }
+    let limit = args.memory_limit.checked_mul(1 << 20).context("--memory-limit: too large")?;
+    if args.out.exists() && !args.out.is_dir() {
+        bail!("{}: exists and is not a folder", args.out.display());
+    }
+    // Every input is checked before the first (long) build.
+    for input in &args.inputs {
+        if esvo::scene::entry(input).is_err() && !Path::new(input).is_file() {
+            bail!(
+                "{input}: neither a built-in scene nor a file (scenes: {})",
+                esvo::scene::names().join(", ")
+            );
+        }
+    }
+    let settings = Settings {
+        inputs: args.inputs.clone(),
+        depths: depths.clone(),
+        structures: kinds.iter().map(|k| k.name()).collect(),
+        ray_types: ray_types.iter().map(|t| t.name()).collect(),
+        size: [width, height],
+        passes: args.passes,
+        edits: args.edits,
+        memory_limit_bytes: limit,
+        simd_widths: SIMD_WIDTHS,
+        t_tolerance: T_TOL,
+    };
+    let mut rows = Vec::new();
+    for input in &args.inputs {
+        for &depth in &depths {
+            let (octree, camera) = open_input(input, depth, &args.model)?;
+            let case = Case { input, depth, kinds: &kinds, ray_types: &ray_types, width, height, limit };
+            rows.extend(case.measure(&octree, camera, args.passes, args.edits)?);
+        }
+    }
+    let report = Report {
+        compare_version: COMPARE_VERSION,
+        provenance: esvo::provenance::Provenance::collect(None),
+        device: "cpu",
+        settings,
+        rows,
+    };
+    print_table(&report.rows)?;
+    write_outputs(&args.out, &report)
+}
+
+/// The octree of a scene or model at `depth`, and the camera its primary rays come from.
+fn open_input(input: &str, depth: u32, model: &ModelArgs) -> anyhow::Result<(Octree, Camera)> {
+    if let Ok(entry) = esvo::scene::entry(input) {
+        let scene = esvo::scene::by_name(entry.name, depth)?;
+        let options =
+            BuildOptions { cube: scene.cube(), source_name: input.to_string(), ..Default::default() };
+        let octree = format::build(scene.as_ref(), &options)
+            .with_context(|| format!("scene '{input}' at depth {depth}: build failed"))?;
+        return Ok((octree, scene.camera()));
+    }
+    let path = Path::new(input);
+    if !source::is_model(path, model) {
+        bail!(
+            "{input}: not a model (compare builds scenes and models at each of --depths; accepted: {})",
+            esvo::voxelize::ACCEPTED
+        );
+    }
+    let request = ModelBuild { depth: Some(depth), model: model.clone(), ..Default::default() };
+    let built = source::build_model(path, &request)?;
+    let camera = Camera::overview(built.octree.cube);
+    Ok((built.octree, camera))
+}
+
+/// One input at one depth.
+struct Case<'a> {
+    input: &'a str,
+    depth: u32,
+    kinds: &'a [Kind],
+    ray_types: &'a [RayType],
+    width: u32,
+    height: u32,
+    limit: u64,
+}
+
+/// A structure built (or why not), with its build seconds.
+struct Slot<'a> {
+    kind: Kind,
+    built: Result<Box<dyn Traversal + 'a>, (&'static str, String)>,
+    build_s: f64,
+    edit: Option<(&'static str, f64)>,
+}
+
+fn timed<T>(f: impl FnOnce() -> T) -> (T, f64) {
+    let start = Instant::now();
+    let v = f();
+    (v, start.elapsed().as_secs_f64())
+}
+
+/// Apply `edits` in place to a copy of `structure` (the copy is not timed); seconds and the
+/// voxel count after.
+fn edit_in_place<S: Clone + Traversal>(
+    structure: &S,
+    edits: &[Edit],
+    set: impl Fn(&mut S, [u32; 3], bool) -> Result<(), esvo::structures::StructureError>,
+) -> anyhow::Result<(f64, u64)> {
+    let mut copy = structure.clone();
+    let start = Instant::now();
+    for e in edits {
+        set(&mut copy, e.coords, e.on)?;
+    }
+    let s = start.elapsed().as_secs_f64();
+    Ok((s, copy.memory().voxels))
+}
+
+impl Case<'_> {
+    fn measure(
+        &self,
+        source_octree: &Octree,
+        camera: Camera,
+        passes: u32,
+        n_edits: usize,
+    ) -> anyhow::Result<Vec<Row>> {
+        let what = format!("{} at depth {}", self.input, self.depth);
+        let set = voxel_set_of(source_octree).with_context(|| format!("{what}: reading the leaves"))?;
+        let cube = source_octree.cube;
+        let options = BuildOptions { cube, source_name: self.input.to_string(), ..Default::default() };
+        // The reference and both octree traversals read the octree built from the set.
+        let (octree, esvo_s) = timed(|| format::build(&set, &options));
+        let octree = octree.with_context(|| format!("{what}: octree build"))?;
+        let want = |k: Kind| self.kinds.contains(&k);
+        let (grid, grid_s) = timed(|| want(Kind::Grid).then(|| DenseGrid::build(&set, cube, self.limit)));
+        let (map, map_s) = timed(|| want(Kind::Brickmap).then(|| Brickmap::build(&set, cube, self.limit)));
+        let (vdb, vdb_s) = timed(|| want(Kind::Vdb).then(|| Vdb::build(&set, cube, self.limit)));
+        let (dag, dag_s) = timed(|| {
+            want(Kind::Svdag).then(|| esvo::dag::from_source(&set, cube, AttributeMode::Palette, None))
+        });
+        let dag: Option<Result<Svdag, (&'static str, String)>> =
+            dag.map(|d| d.map_err(|e| ("error", format!("svdag: {e}"))));
+
+        // Edit cost: the same edits everywhere; rebuilds start from the edited voxel set.
+        let edits = random_edits(&set, n_edits, EDIT_SEED);
+        let (edited, apply_s) = timed(|| apply_edits(&set, &edits));
+        let (rebuilt, rebuild_s) = timed(|| format::build(&edited, &options));
+        rebuilt.with_context(|| format!("{what}: octree rebuild after the edits"))?;
+        let (rebuilt_dag, dag_rebuild_s) = timed(|| {
+            want(Kind::Svdag).then(|| esvo::dag::from_source(&edited, cube, AttributeMode::Palette, None))
+        });
+        if let Some(r) = rebuilt_dag {
+            r.with_context(|| format!("{what}: svdag rebuild after the edits"))?;
+        }
+        let check = |name: &str, voxels: u64| -> anyhow::Result<()> {
+            if voxels != edited.len() as u64 {
+                bail!(
+                    "{what}: {name} holds {voxels} voxels after the edits, the edited set {}",
+                    edited.len()
+                );
+            }
+            Ok(())
+        };
+
+        let mut slots: Vec<Slot> = Vec::new();
+        for &kind in self.kinds {
+            let rebuild = Some(("rebuild", apply_s + rebuild_s));
+            let slot = match kind {
+                Kind::Esvo => {
+                    Slot { kind, built: Ok(Box::new(EsvoLoop(&octree))), build_s: esvo_s, edit: rebuild }
+                }
+                Kind::Revelles => {
+                    Slot { kind, built: Ok(Box::new(Revelles(&octree))), build_s: esvo_s, edit: rebuild }
+                }
+                Kind::Grid => match grid.as_ref() {
+                    Some(Ok(g)) => {
+                        let (s, v) = edit_in_place(g, &edits, DenseGrid::set)?;
+                        check("grid", v)?;
+                        Slot {
+                            kind,
+                            built: Ok(Box::new(g.clone())),
+                            build_s: grid_s,
+                            edit: Some(("in_place", s)),
+                        }
+                    }
+                    Some(Err(e)) => Slot { kind, built: Err(refused_ref(e)), build_s: grid_s, edit: None },
+                    None => continue,
+                },
+                Kind::Brickmap => match map.as_ref() {
+                    Some(Ok(m)) => {
+                        let (s, v) = edit_in_place(m, &edits, Brickmap::set)?;
+                        check("brickmap", v)?;
+                        Slot {
+                            kind,
+                            built: Ok(Box::new(m.clone())),
+                            build_s: map_s,
+                            edit: Some(("in_place", s)),
+                        }
+                    }
+                    Some(Err(e)) => Slot { kind, built: Err(refused_ref(e)), build_s: map_s, edit: None },
+                    None => continue,
+                },
+                Kind::Vdb => match vdb.as_ref() {
+                    Some(Ok(t)) => {
+                        let (s, v) = edit_in_place(t, &edits, Vdb::set)?;
+                        check("vdb", v)?;
+                        Slot {
+                            kind,
+                            built: Ok(Box::new(t.clone())),
+                            build_s: vdb_s,
+                            edit: Some(("in_place", s)),
+                        }
+                    }
+                    Some(Err(e)) => Slot { kind, built: Err(refused_ref(e)), build_s: vdb_s, edit: None },
+                    None => continue,
+                },
+                Kind::Svdag => match dag.as_ref() {
+                    Some(Ok(d)) => Slot {
+                        kind,
+                        built: Ok(Box::new(SvdagTrace(d))),
+                        build_s: dag_s,
+                        edit: Some(("rebuild", apply_s + dag_rebuild_s)),
+                    },
+                    Some(Err(e)) => Slot { kind, built: Err(e.clone()), build_s: dag_s, edit: None },
+                    None => continue,
+                },
+            };
+            slots.push(slot);
+        }
+
+        let rays = self.rays(&octree, &camera)?;
+        let reference = EsvoLoop(&octree);
+        let mut rows = Vec::new();
+        for slot in slots.iter().filter(|s| s.built.is_err()) {
+            let Err((status, why)) = &slot.built else { continue };
+            rows.push(self.row_base(slot, &set, status, Some(why.clone())));
+        }
+        for (ray_type, rays) in &rays {
+            let reference_hits: Vec<Hit> = rays
+                .iter()
+                .map(|r| reference.cast(r))
+                .collect::<Result<_, _>>()
+                .context("ESVO reference cast")?;
+            let live: Vec<(&Slot, &dyn Traversal)> =
+                slots.iter().filter_map(|s| s.built.as_ref().ok().map(|b| (s, b.as_ref()))).collect();
+            // Iterations, hits and agreement, outside the timing.
+            let mut figures = Vec::new();
+            for (slot, structure) in &live {
+                let mut f = Figures::default();
+                let mut iterations = Vec::with_capacity(rays.len());
+                for (ray, r) in rays.iter().zip(&reference_hits) {
+                    match structure.cast(ray) {
+                        Ok(h) => {
+                            iterations.push(h.iterations);
+                            f.hits += h.hit as u64;
+                            match judge(ray, r, &h) {
+                                Verdict::Identical => f.identical += 1,
+                                Verdict::Tie => f.ties += 1,
+                                Verdict::Differs => f.differs += 1,
+                            }
+                        }
+                        Err(_) => {
+                            iterations.push(0);
+                            f.errors += 1;
+                            f.differs += 1;
+                        }
+                    }
+                }
+                f.iterations = iterations.iter().map(|&i| i as u64).sum();
+                f.simd = SIMD_WIDTHS.map(|w| simd_efficiency(&iterations, w));
+                figures.push((slot.kind, f));
+            }
+            // Trace-only timing, the structures interleaved within every pass.
+            let mut seconds = vec![Vec::new(); live.len()];
+            for _ in 0..passes {
+                for (k, (_, structure)) in live.iter().enumerate() {
+                    let start = Instant::now();
+                    let mut sink = 0u64;
+                    for r in rays {
+                        sink = sink.wrapping_add(
+                            structure.cast(std::hint::black_box(r)).map_or(0, |h| h.iterations as u64),
+                        );
+                    }
+                    std::hint::black_box(sink);
+                    seconds[k].push(start.elapsed().as_secs_f64());
+                }
+            }
+            for (k, (slot, _)) in live.iter().enumerate() {
+                let f = &figures[k].1;
+                let n = rays.len() as f64;
+                let mrays: Vec<f64> = seconds[k].iter().map(|&s| n / s.max(1e-12) / 1e6).collect();
+                let mut row = self.row_base(slot, &set, "ok", None);
+                let percent = |v: u64| if rays.is_empty() { 100.0 } else { 100.0 * v as f64 / n };
+                row.ray_type = Some(ray_type.name());
+                row.rays = Some(rays.len() as u64);
+                row.hits = Some(f.hits);
+                row.cast_errors = Some(f.errors);
+                row.mrays_per_s = Summary::of(&mrays);
+                row.iterations_per_ray = Some(if rays.is_empty() { 0.0 } else { f.iterations as f64 / n });
+                row.simd_efficiency_8 = Some(f.simd[0]);
+                row.simd_efficiency_32 = Some(f.simd[1]);
+                row.identical = Some(f.identical);
+                row.ties = Some(f.ties);
+                row.differs = Some(f.differs);
+                row.identical_percent = Some(percent(f.identical));
+                row.agreeing_percent = Some(percent(f.identical + f.ties));
+                rows.push(row);
+            }
+        }
+        Ok(rows)
+    }
+
+    fn row_base(&self, slot: &Slot, set: &VoxelSet, status: &'static str, error: Option<String>) -> Row {
+        let memory = slot.built.as_ref().ok().map(|b| b.memory());
+        Row {
+            input: self.input.to_string(),
+            depth: self.depth,
+            structure: slot.kind.name(),
+            status,
+            error,
+            voxels: memory.map_or(set.len() as u64, |m| m.voxels),
+            bytes: memory.map(|m| m.bytes),
+            bytes_per_voxel: memory.map(|m| m.bytes_per_voxel()).filter(|v| v.is_finite()),
+            build_s: Some(slot.build_s),
+            edit_kind: slot.edit.map(|e| e.0),
+            edit_s: slot.edit.map(|e| e.1),
+            ray_type: None,
+            rays: None,
+            hits: None,
+            cast_errors: None,
+            mrays_per_s: None,
+            iterations_per_ray: None,
+            simd_efficiency_8: None,
+            simd_efficiency_32: None,
+            identical: None,
+            ties: None,
+            differs: None,
+            identical_percent: None,
+            agreeing_percent: None,
+        }
+    }
+
+    /// The rays of every ray type, in octree space and in the traced (tiled) order: primary
+    /// rays of the camera (no LOD cut-off), secondary rays from the ESVO primary hits by the
+    /// renderer's rule (docs/PROFILING.md); pixels whose primary ray missed have none.
+    fn rays(&self, octree: &Octree, camera: &Camera) -> anyhow::Result<Vec<(RayType, Vec<Ray>)>> {
+        let primary: Vec<GpuRay> = primary_rays(camera, &octree.cube, self.width, self.height);
+        let options = CastOptions { contours: false, ..CastOptions::default() };
+        let as_ray = |g: &GpuRay| {
+            Ray::new(
+                [g.origin_sz[0], g.origin_sz[1], g.origin_sz[2]],
+                [g.dir_sz[0], g.dir_sz[1], g.dir_sz[2]],
+            )
+        };
+        let mut hits = Vec::with_capacity(primary.len());
+        for g in &primary {
+            if g.is_empty() {
+                hits.push(TraceHit::EMPTY);
+                continue;
+            }
+            let ray = as_ray(g);
+            let h = cast_ray(&octree.words, octree.root, &ray, &options).context("ESVO primary cast")?;
+            let face = if h.hit { entered_face(&ray, &h) } else { esvo::constants::FACE_NONE };
+            hits.push(TraceHit {
+                t: h.t,
+                node: h.node,
+                child: h.child,
+                scale: h.scale,
+                face,
+                iterations: h.iterations,
+            });
+        }
+        let sun = Lighting::default().sun_dir;
+        Ok(self
+            .ray_types
+            .iter()
+            .map(|&t| {
+                let rays = if t == RayType::Primary {
+                    primary.clone()
+                } else {
+                    secondary_rays_cpu(octree, t, &primary, &hits, sun, RAY_SEED)
+                };
+                (t, rays.iter().filter(|g| !g.is_empty()).map(as_ray).collect())
+            })
+            .collect())
+    }
+}
+
+fn refused_ref(e: &esvo::structures::StructureError) -> (&'static str, String) {
+    let status =
+        if matches!(e, esvo::structures::StructureError::TooLarge { .. }) { "too_large" } else { "error" };
+    (status, e.to_string())
+}
+
+#[derive(Default)]
+struct Figures {
+    hits: u64,
+    errors: u64,
+    iterations: u64,
+    identical: u64,
+    ties: u64,
+    differs: u64,
+    simd: [f64; 2],
+}
+
+fn print_table(rows: &[Row]) -> anyhow::Result<()> {
+    outln!(
+        "{:<14} {:>5} {:<9} {:<8} {:>9} {:>7} {:>9} {:>8} {:>8} {:>7} {:>6} {:>6} {:>8} {:>9}",
+        "input",
+        "depth",
+        "structure",
+        "rays",
+        "MiB",
+        "B/vox",
+        "build s",
+        "edit s",
+        "Mrays/s",
+        "spread",
+        "iter",
+        "simd32",
+        "agree %",
+        "identical"
+    );
+    for r in rows {
+        let input: String =
+            Path::new(&r.input).file_name().map_or(r.input.clone(), |n| n.to_string_lossy().into());
+        if r.status != "ok" {
+            outln!(
+                "{input:<14} {:>5} {:<9} {}",
+                r.depth,
+                r.structure,
+                r.error.as_deref().unwrap_or(r.status)
+            );
+            continue;
+        }
+        let mib = r.bytes.map_or(f64::NAN, |b| b as f64 / (1 << 20) as f64);
+        let edit = match (r.edit_kind, r.edit_s) {
+            (Some("rebuild"), Some(s)) => format!("{s:.3}r"),
+            (_, Some(s)) => format!("{s:.4}"),
+            _ => "-".into(),
+        };
+        let (med, spread) =
+            r.mrays_per_s.as_ref().map_or((f64::NAN, f64::NAN), |s| (s.median, s.spread_percent));
+        outln!(
+            "{input:<14} {:>5} {:<9} {:<8} {mib:>9.2} {:>7.2} {:>9.3} {edit:>8} {med:>8.3} {:>6.1}% {:>6.1} {:>6.2} {:>8.3} {:>9}",
+            r.depth,
+            r.structure,
+            r.ray_type.unwrap_or("-"),
+            r.bytes_per_voxel.unwrap_or(f64::NAN),
+            r.build_s.unwrap_or(f64::NAN),
+            spread,
+            r.iterations_per_ray.unwrap_or(f64::NAN),
+            r.simd_efficiency_32.unwrap_or(f64::NAN),
+            r.agreeing_percent.unwrap_or(f64::NAN),
+            r.identical.unwrap_or(0),
+        );
+    }
+    Ok(())
+}
+
+const CSV_HEADER: &str =
+    "input,depth,structure,status,error,voxels,bytes,bytes_per_voxel,build_s,edit_kind,edit_s,\
+ray_type,rays,hits,cast_errors,mrays_median,mrays_min,mrays_max,mrays_spread_percent,iterations_per_ray,\
+simd_efficiency_8,simd_efficiency_32,identical,ties,differs,identical_percent,agreeing_percent";
+
+fn csv_field(s: &str) -> String {
+    if s.contains([',', '"', '\n']) {
+        format!("\"{}\"", s.replace('"', "\"\""))
+    } else {
+        s.to_string()
+    }
+}
+
+fn csv(rows: &[Row]) -> String {
+    fn opt<T: ToString>(v: Option<T>) -> String {
+        v.map_or(String::new(), |v| v.to_string())
+    }
+    let mut out = String::from(CSV_HEADER);
+    out.push('\n');
+    for r in rows {
+        let s = r.mrays_per_s.as_ref();
+        let fields = [
+            csv_field(&r.input),
+            r.depth.to_string(),
+            r.structure.into(),
+            r.status.into(),
+            csv_field(r.error.as_deref().unwrap_or("")),
+            r.voxels.to_string(),
+            opt(r.bytes),
+            opt(r.bytes_per_voxel),
+            opt(r.build_s),
+            opt(r.edit_kind),
+            opt(r.edit_s),
+            opt(r.ray_type),
+            opt(r.rays),
+            opt(r.hits),
+            opt(r.cast_errors),
+            opt(s.map(|s| s.median)),
+            opt(s.map(|s| s.min)),
+            opt(s.map(|s| s.max)),
+            opt(s.map(|s| s.spread_percent)),
+            opt(r.iterations_per_ray),
+            opt(r.simd_efficiency_8),
+            opt(r.simd_efficiency_32),
+            opt(r.identical),
+            opt(r.ties),
+            opt(r.differs),
+            opt(r.identical_percent),
+            opt(r.agreeing_percent),
+        ];
+        out.push_str(&fields.join(","));
+        out.push('\n');
+    }
+    out
+}
+
+/// The Pareto plot: memory (bytes) against primary-ray Mrays/s, log-log, one labelled point
+/// per structure, depth and input. `None` without a chart font.
+fn pareto_png(rows: &[Row]) -> anyhow::Result<Option<Vec<u8>>> {
+    use plotters::prelude::*;
+    if !esvo::profile::plots::register_font() {
+        return Ok(None);
+    }
+    let points: Vec<(f64, f64, String)> = rows
+        .iter()
+        .filter(|r| r.ray_type == Some("primary"))
+        .filter_map(|r| {
+            let bytes = r.bytes? as f64;
+            let mrays = r.mrays_per_s.as_ref()?.median;
+            (bytes > 0.0 && mrays > 0.0).then(|| (bytes, mrays, format!("{} d{}", r.structure, r.depth)))
+        })
+        .collect();
+    let (w, h) = (900u32, 600u32);
+    let mut pixels = vec![255u8; (w * h * 3) as usize];
+    let range = |v: &mut dyn Iterator<Item = f64>| {
+        let (lo, hi) = v.fold((f64::INFINITY, 0.0f64), |(lo, hi), x| (lo.min(x), hi.max(x)));
+        if lo.is_finite() {
+            (lo / 2.0)..(hi * 2.0)
+        } else {
+            1.0..10.0
+        }
+    };
+    let xr = range(&mut points.iter().map(|p| p.0));
+    let yr = range(&mut points.iter().map(|p| p.1));
+    {
+        let root = BitMapBackend::with_buffer(&mut pixels, (w, h)).into_drawing_area();
+        let e = |e: DrawingAreaErrorKind<_>| anyhow::anyhow!("pareto plot: {e}");
+        root.fill(&WHITE).map_err(e)?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption("Memory vs primary-ray throughput (CPU, one thread)", ("sans-serif", 22))
+            .margin(16)
+            .x_label_area_size(44)
+            .y_label_area_size(64)
+            .build_cartesian_2d(xr.log_scale(), yr.log_scale())
+            .map_err(e)?;
+        chart
+            .configure_mesh()
+            .x_desc("memory (bytes, log)")
+            .y_desc("Mrays/s (log)")
+            .x_label_formatter(&|v| format!("{:.0e}", v))
+            .draw()
+            .map_err(e)?;
+        let colour = |label: &str| {
+            const C: [RGBColor; 6] = [
+                RGBColor(31, 119, 180),
+                RGBColor(255, 127, 14),
+                RGBColor(44, 160, 44),
+                RGBColor(214, 39, 40),
+                RGBColor(148, 103, 189),
+                RGBColor(140, 86, 75),
+            ];
+            let k = Kind::ALL.iter().position(|k| label.starts_with(k.name())).unwrap_or(0);
+            C[k % C.len()]
+        };
+        chart
+            .draw_series(points.iter().map(|(x, y, label)| {
+                let c = colour(label);
+                EmptyElement::at((*x, *y))
+                    + Circle::new((0, 0), 5, c.filled())
+                    + Text::new(label.clone(), (7, -6), ("sans-serif", 13).into_font().color(&c))
+            }))
+            .map_err(e)?;
+        root.present().map_err(e)?;
+    }
+    let img = image::RgbImage::from_raw(w, h, pixels).context("pareto plot: buffer size")?;
+    let mut png = Vec::new();
+    img.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png).context("pareto plot: PNG")?;
+    Ok(Some(png))
+}
+
+fn write_outputs(dir: &Path, report: &Report) -> anyhow::Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("{}: cannot create the folder", dir.display()))?;
+    let json = serde_json::to_vec_pretty(report).context("compare.json")?;
+    let csv = csv(&report.rows);
+    let png = pareto_png(&report.rows)?;
+    let mut outputs = esvo::output::OutputSet::new();
+    let j = outputs.add(&dir.join("compare.json"))?;
+    let c = outputs.add(&dir.join("compare.csv"))?;
+    let p = match png {
+        Some(_) => Some(outputs.add(&dir.join("pareto.png"))?),
+        None => {
+            errln!("compare: no chart font found, pareto.png not written");
+            None
+        }
+    };
+    outputs.write(j, |w| w.write_all(&json))?;
+    outputs.write(c, |w| w.write_all(csv.as_bytes()))?;
+    if let (Some(p), Some(png)) = (p, png) {
+        outputs.write(p, |w| w.write_all(&png))?;
+    }
+    outputs.commit()?;
+    Ok(())
+}

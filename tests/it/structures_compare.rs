@@ -1,0 +1,154 @@
+//! `esvo compare` end to end on small depths: every structure's rows, the agreement with
+//! the ESVO reference inside the run, the three output files, refusals of bad arguments,
+//! and the edits each in-place structure applies (checked voxel for voxel).
+#![cfg(feature = "cli")]
+
+use crate::common::cli::{assert_one_line_error, esvo, text};
+use esvo::format::{morton_decode, VoxelSource};
+use esvo::structures::compare::{apply_edits, random_edits};
+use esvo::structures::grid::DEFAULT_MEMORY_LIMIT;
+use esvo::structures::vdb::Vdb;
+use esvo::structures::{Brickmap, DenseGrid, Traversal};
+use serde_json::Value;
+
+fn compare(dir: &std::path::Path, extra: &[&str]) -> Value {
+    let out = esvo()
+        .args([
+            "compare", "default", "--depths", "5,6", "--size", "48x32", "--passes", "2", "--edits", "500",
+            "-o",
+        ])
+        .arg(dir)
+        .args(extra)
+        .output()
+        .expect("run esvo compare");
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let stdout = text(&out.stdout);
+    assert!(stdout.contains("structure") && stdout.contains("revelles"), "table: {stdout}");
+    serde_json::from_slice(&std::fs::read(dir.join("compare.json")).expect("compare.json")).expect("json")
+}
+
+#[test]
+fn compare_measures_every_structure_on_every_ray_type_and_agrees_with_esvo() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let report = compare(dir.path(), &[]);
+    let rows = report["rows"].as_array().expect("rows");
+    // 2 depths x 6 structures x 3 ray types, all built.
+    assert_eq!(rows.len(), 2 * 6 * 3, "{rows:#?}");
+    for r in rows {
+        let what = format!("{} d{} {}", r["structure"], r["depth"], r["ray_type"]);
+        assert_eq!(r["status"], "ok", "{what}");
+        assert!(r["rays"].as_u64().unwrap() > 0, "{what}: no rays");
+        assert!(r["identical_percent"].as_f64().unwrap() >= 99.9, "{what}: {r}");
+        assert!(r["agreeing_percent"].as_f64().unwrap() == 100.0, "{what}: {r}");
+        assert_eq!(r["cast_errors"], 0, "{what}");
+        let simd8 = r["simd_efficiency_8"].as_f64().unwrap();
+        let simd32 = r["simd_efficiency_32"].as_f64().unwrap();
+        assert!(simd8 > 0.0 && simd8 <= 1.0 && simd32 <= simd8 + 1e-12, "{what}: wider groups idle more");
+        assert!(r["mrays_per_s"]["median"].as_f64().unwrap() > 0.0, "{what}");
+        assert_eq!(r["mrays_per_s"]["reps"], 2, "{what}");
+        let kind = r["edit_kind"].as_str().unwrap();
+        let in_place = ["grid", "brickmap", "vdb"].contains(&r["structure"].as_str().unwrap());
+        assert_eq!(kind, if in_place { "in_place" } else { "rebuild" }, "{what}");
+    }
+    // The same rays for every structure: equal ray and hit counts per depth and ray type.
+    for depth in [5, 6] {
+        for t in ["primary", "shadow", "diffuse"] {
+            let same: Vec<&Value> =
+                rows.iter().filter(|r| r["depth"] == depth && r["ray_type"] == t).collect();
+            assert_eq!(same.len(), 6);
+            assert!(same.iter().all(|r| r["rays"] == same[0]["rays"] && r["hits"] == same[0]["hits"]), "{t}");
+        }
+    }
+    // Memory: the dense grid is 2^(3d)/8 bytes; the octree words are shared by ESVO and Revelles.
+    let row = |s: &str, d: u32| rows.iter().find(|r| r["structure"] == s && r["depth"] == d).expect("row");
+    assert_eq!(row("grid", 6)["bytes"], (64u64 * 64 * 64) / 8);
+    assert_eq!(row("esvo", 6)["bytes"], row("revelles", 6)["bytes"]);
+    assert_eq!(row("esvo", 6)["voxels"], row("svdag", 6)["voxels"]);
+    let csv = std::fs::read_to_string(dir.path().join("compare.csv")).expect("compare.csv");
+    assert_eq!(csv.lines().count(), rows.len() + 1);
+    assert!(csv.starts_with("input,depth,structure,"));
+    let png = std::fs::read(dir.path().join("pareto.png")).expect("pareto.png");
+    assert!(png.starts_with(b"\x89PNG"), "a PNG");
+}
+
+#[test]
+fn a_structure_over_the_memory_limit_is_a_row_that_says_so() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let out = esvo()
+        .args(["compare", "sphere", "--depths", "8", "--structures", "esvo,grid", "--rays", "primary"])
+        .args(["--size", "16x16", "--passes", "1", "--edits", "10", "--memory-limit", "1", "-o"])
+        .arg(dir.path())
+        .output()
+        .expect("run");
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let report: Value =
+        serde_json::from_slice(&std::fs::read(dir.path().join("compare.json")).expect("json")).expect("json");
+    let rows = report["rows"].as_array().expect("rows");
+    let grid = rows.iter().find(|r| r["structure"] == "grid").expect("grid row");
+    assert_eq!(grid["status"], "too_large");
+    assert!(grid["error"].as_str().unwrap().contains("over the limit"), "{grid}");
+    assert_eq!(grid["ray_type"], Value::Null);
+    assert!(rows.iter().any(|r| r["structure"] == "esvo" && r["status"] == "ok"));
+    assert!(text(&out.stdout).contains("over the limit"));
+}
+
+#[test]
+fn compare_refuses_bad_arguments_in_one_line() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let d = dir.path().to_str().expect("utf-8");
+    for (args, needle) in [
+        (vec!["compare", "default", "--structures", "octree", "-o", d], "unknown structure"),
+        (vec!["compare", "default", "--depths", "0", "-o", d], "out of range"),
+        (vec!["compare", "default", "--rays", "laser", "-o", d], "laser"),
+        (vec!["compare", "no-such-scene", "-o", d], "neither a built-in scene nor a file"),
+        (vec!["compare", "default", "--size", "0x3", "-o", d], "--size"),
+        (vec!["compare", "default", "--device", "gpu", "-o", d], "--device gpu"),
+    ] {
+        let out = esvo().args(&args).output().expect("run");
+        assert_one_line_error(&out, needle);
+    }
+    assert!(std::fs::read_dir(dir.path()).expect("dir").next().is_none(), "nothing written");
+}
+
+#[test]
+fn in_place_edits_leave_exactly_the_edited_voxels() {
+    let scene = esvo::scene::by_name("default", 6).expect("scene");
+    let mut voxels = Vec::new();
+    scene
+        .visit(&mut |v| {
+            voxels.push(v);
+            Ok(())
+        })
+        .expect("visit");
+    let set = esvo::format::VoxelSet::new(6, voxels);
+    let edits = random_edits(&set, 2000, 3);
+    let edited = apply_edits(&set, &edits);
+    assert_ne!(edited.len(), set.len(), "the edits change the set");
+    let cube = scene.cube();
+    let mut grid = DenseGrid::build(&set, cube, DEFAULT_MEMORY_LIMIT).expect("grid");
+    let mut map = Brickmap::build(&set, cube, DEFAULT_MEMORY_LIMIT).expect("brickmap");
+    let mut vdb = Vdb::build(&set, cube, DEFAULT_MEMORY_LIMIT).expect("vdb");
+    for e in &edits {
+        grid.set(e.coords, e.on).expect("grid edit");
+        map.set(e.coords, e.on).expect("brickmap edit");
+        vdb.set(e.coords, e.on).expect("vdb edit");
+    }
+    let expected: std::collections::HashSet<[u32; 3]> =
+        edited.voxels().iter().map(|v| morton_decode(v.morton)).collect();
+    for z in 0..64 {
+        for y in 0..64 {
+            for x in 0..64 {
+                let c = [x, y, z];
+                let want = expected.contains(&c);
+                assert_eq!(grid.occupied(c), want, "grid {c:?}");
+                assert_eq!(map.occupied(c), want, "brickmap {c:?}");
+                assert_eq!(vdb.occupied(c), want, "vdb {c:?}");
+            }
+        }
+    }
+    for m in [grid.memory(), map.memory(), vdb.memory()] {
+        assert_eq!(m.voxels, edited.len() as u64);
+    }
+    assert!(grid.set([64, 0, 0], true).is_err() && map.set([0, 99, 0], false).is_err());
+    assert!(vdb.set([0, 0, 64], true).is_err());
+}
