@@ -5,7 +5,7 @@ use super::frame::FrameParams;
 use super::interface::{BindingAbi, BlockAbi, DescriptorKind, FieldAbi, KernelAbi};
 use super::push::{
     BinKeyPush, BinPermutePush, BinRadixPush, BinScanPush, BinTilePush, DagTracePush, DivergenceProbePush,
-    FirstLightPush, QueryPush, RayTypesPush, SpinPush, TracePush,
+    FirstLightPush, GridTracePush, QueryPush, RayTypesPush, SpinPush, TracePush,
 };
 
 /// Size of a struct member, named through an accessor (the type is all that is used).
@@ -79,6 +79,7 @@ pub const FRAME_BLOCK: BlockAbi = block!(FrameParams {
 });
 const TRACE_PUSH: BlockAbi = block!(TracePush { words_addr, root, ray_count, word_count, pad0 });
 const DAG_TRACE_PUSH: BlockAbi = block!(DagTracePush { words_addr, root, ray_count, word_count, depth });
+const GRID_TRACE_PUSH: BlockAbi = block!(GridTracePush { ray_count, depth, word_count, max_iterations });
 const QUERY_PUSH: BlockAbi = block!(QueryPush { words_addr, root, count, word_count, pad0 });
 const BIN_KEY_PUSH: BlockAbi = block!(BinKeyPush { ray_count, mode, dir_res, key_bits });
 const BIN_RADIX_PUSH: BlockAbi = block!(BinRadixPush { ray_count, shift, blocks, bins });
@@ -155,6 +156,8 @@ pub enum Kernel {
     DivergenceProbe,
     /// `first_light.comp`: the device smoke test image.
     FirstLight,
+    /// `grid_trace.comp`: the DDA through a dense bit grid (`structures::grid`).
+    GridTrace,
     /// `query.comp`: batched occupancy and segment queries.
     Query,
     /// `ray_types.comp`: the profiler's secondary rays.
@@ -187,7 +190,7 @@ pub enum Kernel {
 
 impl Kernel {
     /// Every kernel, in the order of [`KERNELS`].
-    pub const ALL: [Kernel; 28] = [
+    pub const ALL: [Kernel; 29] = [
         Kernel::Beam,
         Kernel::BeamDag,
         Kernel::BinHistogram,
@@ -202,6 +205,7 @@ impl Kernel {
         Kernel::DagTrace,
         Kernel::DivergenceProbe,
         Kernel::FirstLight,
+        Kernel::GridTrace,
         Kernel::Query,
         Kernel::RayTypes,
         Kernel::Raygen,
@@ -289,6 +293,12 @@ pub const KERNELS: &[KernelAbi] = &[
     kernel("dag_trace", TRACE_BINDINGS, Some(DAG_TRACE_PUSH), &[]),
     kernel("divergence_probe", bindings![(0, StorageBuffer, "Counters")], Some(PROBE_PUSH), &[]),
     kernel("first_light", bindings![(0, StorageImage, "target")], Some(FIRST_LIGHT_PUSH), &[]),
+    kernel(
+        "grid_trace",
+        bindings![(0, StorageBuffer, "Rays"), (1, StorageBuffer, "Hits"), (2, StorageBuffer, "Grid")],
+        Some(GRID_TRACE_PUSH),
+        &[],
+    ),
     kernel(
         "query",
         bindings![(0, StorageBuffer, "Queries"), (1, StorageBuffer, "Answers")],

@@ -33,6 +33,20 @@ pub struct DagTracePush {
     pub depth: u32,
 }
 
+/// `glsl/grid_trace.comp` (the dense bit grid of `structures::grid`).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct GridTracePush {
+    /// Rays in the batch.
+    pub ray_count: u32,
+    /// Levels of the grid (`2^depth` cells per axis, 1..=16).
+    pub depth: u32,
+    /// 32-bit words of the bit grid: the kernel checks every fetch against it.
+    pub word_count: u32,
+    /// The walk's iteration cap.
+    pub max_iterations: u32,
+}
+
 /// `glsl/query.comp`.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, bytemuck::Pod, bytemuck::Zeroable)]

@@ -15,6 +15,7 @@ use esvo::format::{self, AttributeMode, BuildOptions, Octree, VoxelSet};
 use esvo::profile::rays::{primary_rays, secondary_rays_cpu};
 use esvo::profile::RayType;
 use esvo::render::cpu::entered_face;
+use esvo::render::structures::{GpuGrid, GridTracer};
 use esvo::render::{GpuRay, Lighting, TraceHit};
 use esvo::scene::Camera;
 use esvo::stats::Summary;
@@ -163,6 +164,8 @@ struct Settings {
     memory_limit_bytes: u64,
     simd_widths: [usize; 2],
     t_tolerance: f64,
+    /// Clock of the CPU passes: `thread_run_time` or `wall` (GPU passes: timestamps).
+    cpu_clock: &'static str,
 }
 
 #[derive(serde::Serialize)]
@@ -178,12 +181,11 @@ pub fn run(args: &CompareArgs, global: &super::Global) -> anyhow::Result<()> {
     // `--device` names a Vulkan device elsewhere; here `cpu` (the default) or `gpu`. Only a
     // `--device` on the command line counts (ESVO_DEVICE picks devices for GPU commands).
     let device = if global.device_from_env { None } else { global.device.as_deref() };
-    match device.map(str::trim) {
-        None | Some("cpu") => {}
-        Some(other) => bail!(
-            "--device {other}: compare times the CPU traversals (--device cpu); the structures' GPU kernels are not part of this build"
-        ),
-    }
+    let on_gpu = match device.map(str::trim) {
+        None | Some("cpu") => false,
+        Some("gpu") => true,
+        Some(other) => bail!("--device {other}: expected cpu or gpu (ESVO_DEVICE picks the Vulkan device)"),
+    };
     let (width, height) = parse_size(&args.size)?;
     let depths: Vec<u32> = parse_list(&args.depths, "depths", |s| {
         let d: u32 = s.parse().map_err(|_| anyhow::anyhow!("--depths: '{s}' is not a depth"))?;
@@ -226,19 +228,30 @@ pub fn run(args: &CompareArgs, global: &super::Global) -> anyhow::Result<()> {
         memory_limit_bytes: limit,
         simd_widths: SIMD_WIDTHS,
         t_tolerance: T_TOL,
+        cpu_clock: cpu_clock_name(),
+    };
+    let gpu = if on_gpu {
+        let ctx = super::render::gpu_context(&super::Global { device: None, ..global.clone() })?;
+        let grid = GridTracer::new(&ctx)?;
+        Some(GpuTimer { ctx, grid })
+    } else {
+        None
     };
     let mut rows = Vec::new();
     for input in &args.inputs {
         for &depth in &depths {
             let (octree, camera) = open_input(input, depth, &args.model)?;
             let case = Case { input, depth, kinds: &kinds, ray_types: &ray_types, width, height, limit };
-            rows.extend(case.measure(&octree, camera, args.passes, args.edits)?);
+            rows.extend(case.measure(&octree, camera, args.passes, args.edits, gpu.as_ref())?);
         }
+    }
+    if let Some(g) = &gpu {
+        super::validation_clean(&g.ctx)?;
     }
     let report = Report {
         compare_version: COMPARE_VERSION,
-        provenance: esvo::provenance::Provenance::collect(None),
-        device: "cpu",
+        provenance: esvo::provenance::Provenance::collect(gpu.as_ref().map(|g| g.ctx.validation_enabled())),
+        device: if on_gpu { "gpu" } else { "cpu" },
         settings,
         rows,
     };
@@ -269,6 +282,26 @@ fn open_input(input: &str, depth: u32, model: &ModelArgs) -> anyhow::Result<(Oct
     Ok((built.octree, camera))
 }
 
+/// The structure kernels on the GPU, timed with GPU timestamps.
+struct GpuTimer {
+    ctx: esvo::gpu::GpuContext,
+    grid: GridTracer,
+}
+
+impl GpuTimer {
+    /// The dense grid kernel on `rays`: the records and the seconds of every pass.
+    fn trace_grid(
+        &self,
+        grid: &DenseGrid,
+        rays: &[Ray],
+        passes: u32,
+    ) -> anyhow::Result<(Vec<Hit>, Vec<f64>)> {
+        let uploaded = GpuGrid::upload(&self.ctx, grid)?;
+        let gpu_rays: Vec<GpuRay> = rays.iter().map(|r| GpuRay::new(r.o, r.d, 0.0, 0.0)).collect();
+        Ok(self.grid.trace_timed(&self.ctx, &uploaded, &gpu_rays, passes)?)
+    }
+}
+
 /// One input at one depth.
 struct Case<'a> {
     input: &'a str,
@@ -286,6 +319,42 @@ struct Slot<'a> {
     built: Result<Box<dyn Traversal + 'a>, (&'static str, String)>,
     build_s: f64,
     edit: Option<(&'static str, f64)>,
+}
+
+/// The clock of a CPU pass: the thread's own run time where Linux reports it
+/// (`/proc/thread-self/schedstat`, nanoseconds on a CPU), so that a pass preempted by other
+/// work on a shared machine is not charged for the wait; wall time elsewhere.
+struct PassClock {
+    wall: Instant,
+    run_ns: Option<u64>,
+}
+
+/// Nanoseconds this thread has run on a CPU, if the kernel says.
+fn thread_run_ns() -> Option<u64> {
+    let text = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+    text.split_whitespace().next()?.parse().ok()
+}
+
+/// What [`PassClock`] measures on this machine (the report's `settings.cpu_clock`).
+fn cpu_clock_name() -> &'static str {
+    if thread_run_ns().is_some() {
+        "thread_run_time"
+    } else {
+        "wall"
+    }
+}
+
+impl PassClock {
+    fn start() -> Self {
+        PassClock { wall: Instant::now(), run_ns: thread_run_ns() }
+    }
+
+    fn seconds(&self) -> f64 {
+        match (self.run_ns, thread_run_ns()) {
+            (Some(a), Some(b)) if b > a => (b - a) as f64 * 1e-9,
+            _ => self.wall.elapsed().as_secs_f64(),
+        }
+    }
 }
 
 fn timed<T>(f: impl FnOnce() -> T) -> (T, f64) {
@@ -317,6 +386,7 @@ impl Case<'_> {
         camera: Camera,
         passes: u32,
         n_edits: usize,
+        gpu: Option<&GpuTimer>,
     ) -> anyhow::Result<Vec<Row>> {
         let what = format!("{} at depth {}", self.input, self.depth);
         let set = voxel_set_of(source_octree).with_context(|| format!("{what}: reading the leaves"))?;
@@ -429,22 +499,45 @@ impl Case<'_> {
             let Err((status, why)) = &slot.built else { continue };
             rows.push(self.row_base(slot, &set, status, Some(why.clone())));
         }
+        // On the GPU, the structures with a kernel; the others are a row that says so.
+        let has_kernel = |k: Kind| gpu.is_none() || k == Kind::Grid;
+        for slot in slots.iter().filter(|s| s.built.is_ok() && !has_kernel(s.kind)) {
+            rows.push(self.row_base(
+                slot,
+                &set,
+                "unsupported",
+                Some("no GPU kernel for this structure yet".into()),
+            ));
+        }
         for (ray_type, rays) in &rays {
             let reference_hits: Vec<Hit> = rays
                 .iter()
                 .map(|r| reference.cast(r))
                 .collect::<Result<_, _>>()
                 .context("ESVO reference cast")?;
-            let live: Vec<(&Slot, &dyn Traversal)> =
-                slots.iter().filter_map(|s| s.built.as_ref().ok().map(|b| (s, b.as_ref()))).collect();
-            // Iterations, hits and agreement, outside the timing.
+            let live: Vec<(&Slot, &dyn Traversal)> = slots
+                .iter()
+                .filter(|s| has_kernel(s.kind))
+                .filter_map(|s| s.built.as_ref().ok().map(|b| (s, b.as_ref())))
+                .collect();
+            // Iterations, hits and agreement, outside the CPU timing; a GPU kernel's passes
+            // are timed on the GPU and its last pass's records are judged.
             let mut figures = Vec::new();
-            for (slot, structure) in &live {
+            let mut seconds = vec![Vec::new(); live.len()];
+            for (k, (slot, structure)) in live.iter().enumerate() {
+                let answers: Vec<Option<Hit>> = match (gpu, slot.kind, grid.as_ref()) {
+                    (Some(g), Kind::Grid, Some(Ok(dense))) => {
+                        let (hits, s) = g.trace_grid(dense, rays, passes)?;
+                        seconds[k] = s;
+                        hits.into_iter().map(Some).collect()
+                    }
+                    _ => rays.iter().map(|r| structure.cast(r).ok()).collect(),
+                };
                 let mut f = Figures::default();
                 let mut iterations = Vec::with_capacity(rays.len());
-                for (ray, r) in rays.iter().zip(&reference_hits) {
-                    match structure.cast(ray) {
-                        Ok(h) => {
+                for ((ray, r), got) in rays.iter().zip(&reference_hits).zip(answers) {
+                    match got {
+                        Some(h) => {
                             iterations.push(h.iterations);
                             f.hits += h.hit as u64;
                             match judge(ray, r, &h) {
@@ -453,7 +546,7 @@ impl Case<'_> {
                                 Verdict::Differs => f.differs += 1,
                             }
                         }
-                        Err(_) => {
+                        None => {
                             iterations.push(0);
                             f.errors += 1;
                             f.differs += 1;
@@ -464,11 +557,11 @@ impl Case<'_> {
                 f.simd = SIMD_WIDTHS.map(|w| simd_efficiency(&iterations, w));
                 figures.push((slot.kind, f));
             }
-            // Trace-only timing, the structures interleaved within every pass.
-            let mut seconds = vec![Vec::new(); live.len()];
+            // Trace-only timing on the CPU, the structures interleaved within every pass.
+            let on_cpu: Vec<bool> = seconds.iter().map(Vec::is_empty).collect();
             for _ in 0..passes {
-                for (k, (_, structure)) in live.iter().enumerate() {
-                    let start = Instant::now();
+                for (k, (_, structure)) in live.iter().enumerate().filter(|(k, _)| on_cpu[*k]) {
+                    let clock = PassClock::start();
                     let mut sink = 0u64;
                     for r in rays {
                         sink = sink.wrapping_add(
@@ -476,7 +569,7 @@ impl Case<'_> {
                         );
                     }
                     std::hint::black_box(sink);
-                    seconds[k].push(start.elapsed().as_secs_f64());
+                    seconds[k].push(clock.seconds());
                 }
             }
             for (k, (slot, _)) in live.iter().enumerate() {

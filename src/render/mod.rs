@@ -20,6 +20,7 @@ pub mod params;
 pub mod renderer;
 pub mod secondary;
 pub mod shade;
+pub mod structures;
 pub mod trace;
 
 pub use camera::{pixel_of_ray, tiled_ray_count, Camera, RayGen};

@@ -119,6 +119,11 @@ impl DenseGrid {
         Some(c[0] as usize + n * (c[1] as usize + n * c[2] as usize))
     }
 
+    /// The bit words: bit `i % 64` of word `i / 64` is the leaf `i = x + n·(y + n·z)`.
+    pub fn words(&self) -> &[u64] {
+        &self.bits
+    }
+
     /// Whether the leaf at `c` is occupied (false outside the grid).
     pub fn occupied(&self, c: [u32; 3]) -> bool {
         self.index(c).is_some_and(|i| self.bits.get(i / 64).is_some_and(|w| w >> (i % 64) & 1 != 0))

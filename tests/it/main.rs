@@ -51,6 +51,7 @@ mod scene_contract;
 mod scene_measure;
 mod structures_agree;
 mod structures_compare;
+mod structures_gpu;
 mod voxelize_cli;
 mod voxelize_gltf;
 mod voxelize_reference;

@@ -4,7 +4,7 @@
 #![cfg(feature = "cli")]
 
 use crate::common::cli::{assert_one_line_error, esvo, text};
-use esvo::format::{morton_decode, VoxelSource};
+use esvo::format::morton_decode;
 use esvo::structures::compare::{apply_edits, random_edits};
 use esvo::structures::grid::DEFAULT_MEMORY_LIMIT;
 use esvo::structures::vdb::Vdb;
@@ -102,7 +102,7 @@ fn compare_refuses_bad_arguments_in_one_line() {
         (vec!["compare", "default", "--rays", "laser", "-o", d], "laser"),
         (vec!["compare", "no-such-scene", "-o", d], "neither a built-in scene nor a file"),
         (vec!["compare", "default", "--size", "0x3", "-o", d], "--size"),
-        (vec!["compare", "default", "--device", "gpu", "-o", d], "--device gpu"),
+        (vec!["compare", "default", "--device", "tpu", "-o", d], "expected cpu or gpu"),
     ] {
         let out = esvo().args(&args).output().expect("run");
         assert_one_line_error(&out, needle);
@@ -151,4 +151,30 @@ fn in_place_edits_leave_exactly_the_edited_voxels() {
     }
     assert!(grid.set([64, 0, 0], true).is_err() && map.set([0, 99, 0], false).is_err());
     assert!(vdb.set([0, 0, 64], true).is_err());
+}
+
+#[test]
+fn compare_on_the_gpu_times_the_grid_kernel_and_says_which_structures_have_none() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let out = esvo()
+        .args(["compare", "sphere", "--depths", "6", "--structures", "esvo,grid", "--rays", "primary,shadow"])
+        .args(["--size", "32x24", "--passes", "2", "--edits", "20", "--device", "gpu", "-o"])
+        .arg(dir.path())
+        .output()
+        .expect("run");
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let report: Value =
+        serde_json::from_slice(&std::fs::read(dir.path().join("compare.json")).expect("json")).expect("json");
+    assert_eq!(report["device"], "gpu");
+    assert_eq!(report["provenance"]["validation"], true);
+    let rows = report["rows"].as_array().expect("rows");
+    let grid: Vec<&Value> = rows.iter().filter(|r| r["structure"] == "grid").collect();
+    assert_eq!(grid.len(), 2, "one grid row per ray type");
+    for r in grid {
+        assert_eq!(r["status"], "ok", "{r}");
+        assert!(r["identical_percent"].as_f64().unwrap() >= 99.9, "{r}");
+        assert!(r["differs"] == 0 && r["mrays_per_s"]["reps"] == 2, "{r}");
+    }
+    let esvo = rows.iter().find(|r| r["structure"] == "esvo").expect("esvo row");
+    assert_eq!(esvo["status"], "unsupported");
 }
