@@ -321,6 +321,12 @@ struct Slot<'a> {
     edit: Option<(&'static str, f64)>,
 }
 
+/// Shortest CPU pass: a pass casts the whole ray list again until this much time has passed,
+/// so that the run-time clock's scheduler ticks (a few ms) stay a small part of it.
+const MIN_PASS_SECONDS: f64 = 0.08;
+/// Most repetitions of the ray list in one pass.
+const MAX_PASS_REPEATS: u64 = 100_000;
+
 /// The clock of a CPU pass: the thread's own run time where Linux reports it
 /// (`/proc/thread-self/schedstat`, nanoseconds on a CPU), so that a pass preempted by other
 /// work on a shared machine is not charged for the wait; wall time elsewhere.
@@ -349,9 +355,11 @@ impl PassClock {
         PassClock { wall: Instant::now(), run_ns: thread_run_ns() }
     }
 
+    /// Seconds since the start (run time advances in scheduler ticks: it may read 0 for a
+    /// few milliseconds).
     fn seconds(&self) -> f64 {
         match (self.run_ns, thread_run_ns()) {
-            (Some(a), Some(b)) if b > a => (b - a) as f64 * 1e-9,
+            (Some(a), Some(b)) => b.saturating_sub(a) as f64 * 1e-9,
             _ => self.wall.elapsed().as_secs_f64(),
         }
     }
@@ -563,13 +571,22 @@ impl Case<'_> {
                 for (k, (_, structure)) in live.iter().enumerate().filter(|(k, _)| on_cpu[*k]) {
                     let clock = PassClock::start();
                     let mut sink = 0u64;
-                    for r in rays {
-                        sink = sink.wrapping_add(
-                            structure.cast(std::hint::black_box(r)).map_or(0, |h| h.iterations as u64),
-                        );
-                    }
+                    let mut repeats = 0u64;
+                    let elapsed = loop {
+                        for r in rays {
+                            sink = sink.wrapping_add(
+                                structure.cast(std::hint::black_box(r)).map_or(0, |h| h.iterations as u64),
+                            );
+                        }
+                        repeats += 1;
+                        let s = clock.seconds();
+                        if s >= MIN_PASS_SECONDS || repeats >= MAX_PASS_REPEATS || rays.is_empty() {
+                            break s;
+                        }
+                    };
                     std::hint::black_box(sink);
-                    seconds[k].push(clock.seconds());
+                    // Seconds per cast of the whole list.
+                    seconds[k].push(elapsed / repeats as f64);
                 }
             }
             for (k, (slot, _)) in live.iter().enumerate() {
