@@ -5,8 +5,8 @@ use super::frame::FrameParams;
 use super::interface::{BindingAbi, BlockAbi, DescriptorKind, FieldAbi, KernelAbi};
 use super::push::{
     BinKeyPush, BinPermutePush, BinRadixPush, BinScanPush, BinTilePush, ConePush, DagTracePush,
-    DivergenceProbePush, FirstLightPush, PagedTracePush, QueryPush, RayTypesPush, ShadePush, SpinPush,
-    TracePush,
+    DivergenceProbePush, FirstLightPush, GridTracePush, PagedTracePush, QueryPush, RayTypesPush, ShadePush,
+    SpinPush, TracePush,
 };
 
 /// Size of a struct member, named through an accessor (the type is all that is used).
@@ -98,6 +98,7 @@ const PAGED_TRACE_BINDINGS: &[BindingAbi] = bindings![
     (3, StorageBuffer, "Reverse"),
     (4, StorageBuffer, "Feedback"),
 ];
+const GRID_TRACE_PUSH: BlockAbi = block!(GridTracePush { ray_count, depth, word_count, max_iterations });
 const QUERY_PUSH: BlockAbi = block!(QueryPush { words_addr, root, count, word_count, pad0 });
 const BIN_KEY_PUSH: BlockAbi = block!(BinKeyPush { ray_count, mode, dir_res, key_bits });
 const BIN_RADIX_PUSH: BlockAbi = block!(BinRadixPush { ray_count, shift, blocks, bins });
@@ -184,6 +185,8 @@ pub enum Kernel {
     PagedTrace,
     /// `paged_trace.comp` with contours.
     PagedTraceContours,
+    /// `grid_trace.comp`: the DDA through a dense bit grid (`structures::grid`).
+    GridTrace,
     /// `query.comp`: batched occupancy and segment queries.
     Query,
     /// `ray_types.comp`: the profiler's secondary rays.
@@ -220,7 +223,7 @@ pub enum Kernel {
 
 impl Kernel {
     /// Every kernel, in the order of [`KERNELS`].
-    pub const ALL: [Kernel; 33] = [
+    pub const ALL: [Kernel; 34] = [
         Kernel::Beam,
         Kernel::BeamDag,
         Kernel::BinHistogram,
@@ -238,6 +241,7 @@ impl Kernel {
         Kernel::FirstLight,
         Kernel::PagedTrace,
         Kernel::PagedTraceContours,
+        Kernel::GridTrace,
         Kernel::Query,
         Kernel::RayTypes,
         Kernel::Raygen,
@@ -340,6 +344,12 @@ pub const KERNELS: &[KernelAbi] = &[
     kernel("first_light", bindings![(0, StorageImage, "target")], Some(FIRST_LIGHT_PUSH), &[]),
     kernel("paged_trace", PAGED_TRACE_BINDINGS, Some(PAGED_TRACE_PUSH), &[]),
     kernel("paged_trace.contours", PAGED_TRACE_BINDINGS, Some(PAGED_TRACE_PUSH), &[]),
+    kernel(
+        "grid_trace",
+        bindings![(0, StorageBuffer, "Rays"), (1, StorageBuffer, "Hits"), (2, StorageBuffer, "Grid")],
+        Some(GRID_TRACE_PUSH),
+        &[],
+    ),
     kernel(
         "query",
         bindings![(0, StorageBuffer, "Queries"), (1, StorageBuffer, "Answers")],

@@ -31,6 +31,7 @@ macro_rules! errln {
 mod bench;
 mod build;
 mod cast;
+mod compare;
 mod dag;
 mod doctor;
 mod edit;
@@ -100,6 +101,8 @@ pub enum Command {
     Edit(edit::EditArgs),
     /// Copy an .esvo file with its block index, for `esvo render --gpu-budget`.
     StreamIndex(stream::StreamIndexArgs),
+    /// Compare voxel structures (ESVO, Revelles, grid, brickmap, VDB, SVDAG) on the same rays.
+    Compare(compare::CompareArgs),
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<()> {
@@ -116,6 +119,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Query(a) => query::run(a, &cli.global),
         Command::Edit(a) => edit::run(a),
         Command::StreamIndex(a) => stream::index(a),
+        Command::Compare(a) => compare::run(a, &cli.global),
     }
 }
 

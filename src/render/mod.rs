@@ -21,6 +21,7 @@ pub mod params;
 pub mod renderer;
 pub mod secondary;
 pub mod shade;
+pub mod structures;
 pub mod trace;
 
 /// Camera sets and paths (GPU-free: they live with the camera in [`crate::scene`]).

@@ -63,6 +63,8 @@ mod scene_measure;
 mod stream_gpu;
 mod stream_index;
 mod structures_agree;
+mod structures_compare;
+mod structures_gpu;
 mod viewer;
 mod voxelize_cli;
 mod voxelize_gltf;
