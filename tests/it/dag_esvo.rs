@@ -206,6 +206,7 @@ fn gpu_trace_of_the_dag_equals_the_cpu_cast() {
     crate::common::gpu::assert_clean(&ctx);
 }
 
+#[cfg(feature = "cli")]
 #[test]
 fn esvo_build_dag_esvo_writes_an_octree_file() {
     let dir = tempfile::tempdir().unwrap();
@@ -250,6 +251,7 @@ fn esvo_build_dag_esvo_writes_an_octree_file() {
     run(&["validate".as_ref(), shared.as_ref()]);
 }
 
+#[cfg(feature = "cli")]
 #[test]
 fn hostile_shared_pointers_are_refused() {
     let scene = esvo::scene::by_name("checkerboard", 6).unwrap();

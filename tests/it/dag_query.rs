@@ -176,6 +176,7 @@ fn nearest_segment_ray_and_sweep_equal_the_octree_queries() {
     assert!(near > 2_000 && seg > 2_000 && sweeps > 2_000, "{near} {seg} {sweeps}");
 }
 
+#[cfg(feature = "cli")]
 #[test]
 fn esvo_query_answers_an_svdag_file_as_the_octree_file() {
     let dir = tempfile::tempdir().expect("tmp");
@@ -225,6 +226,7 @@ fn esvo_query_answers_an_svdag_file_as_the_octree_file() {
     assert!(a.iter().any(|v| v.to_string().contains("true")), "{a:?}");
 }
 
+#[cfg(feature = "cli")]
 fn strip_nodes(v: &mut serde_json::Value) {
     match v {
         serde_json::Value::Object(m) => {

@@ -1,6 +1,8 @@
 //! `esvo edit`: brushes from the command line and from a script give the octree the
 //! library's flush gives; bad input is one line and leaves the output untouched.
 
+#![cfg(feature = "cli")]
+
 use crate::common::cli::{assert_one_line_error, esvo, run, text};
 use esvo::edit::{Edit, EditedOctree, Shape};
 use esvo::format::{file, Attributes};

@@ -1,6 +1,8 @@
 //! The paged trace kernel against its CPU twin, and the streaming frame loop on lavapipe:
 //! convergence to the fully resident picture, and the faults.
 
+#![cfg(feature = "vulkan")]
+
 use crate::common::gpu::{assert_clean, context};
 use crate::stream_index::{multi_block, pool};
 use esvo::abi::Hit;
