@@ -145,6 +145,8 @@ pub enum Kernel {
     BinScatter,
     /// `bin_tile.comp`: the tiled (no binning) order.
     BinTile,
+    /// `compact6_probe.comp`: decodes 6-byte compact records (the CPU-twin test).
+    Compact6Probe,
     /// `constants_probe.comp`: writes the shared constants as the GLSL sees them.
     ConstantsProbe,
     /// `constants_probe.comp` built with a marker define (variant check).
@@ -187,7 +189,7 @@ pub enum Kernel {
 
 impl Kernel {
     /// Every kernel, in the order of [`KERNELS`].
-    pub const ALL: [Kernel; 28] = [
+    pub const ALL: [Kernel; 29] = [
         Kernel::Beam,
         Kernel::BeamDag,
         Kernel::BinHistogram,
@@ -197,6 +199,7 @@ impl Kernel {
         Kernel::BinScan,
         Kernel::BinScatter,
         Kernel::BinTile,
+        Kernel::Compact6Probe,
         Kernel::ConstantsProbe,
         Kernel::ConstantsProbeMarked,
         Kernel::DagTrace,
@@ -282,6 +285,12 @@ pub const KERNELS: &[KernelAbi] = &[
         "bin_tile",
         bindings![(0, StorageBuffer, "Keys"), (1, StorageBuffer, "Perm")],
         Some(BIN_TILE_PUSH),
+        &[],
+    ),
+    kernel(
+        "compact6_probe",
+        bindings![(0, StorageBuffer, "Records"), (1, StorageBuffer, "Decoded")],
+        None,
         &[],
     ),
     kernel("constants_probe", PROBE_BINDINGS, None, &[]),

@@ -8,6 +8,7 @@ mod abi_check;
 mod binning_gpu;
 mod camera_paths;
 mod cli_build_info;
+mod compact6_gpu;
 mod compact_error;
 mod contours_mesh;
 mod dag_cli;
