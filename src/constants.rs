@@ -136,6 +136,8 @@ pub const SHADING_ITERATIONS: u32 = 4;
 pub const ATTRIB_PALETTE: u32 = 0;
 /// Attribute mode: the compact record array.
 pub const ATTRIB_COMPACT: u32 = 1;
+/// Attribute mode: the 6-byte record array (`compact6`).
+pub const ATTRIB_COMPACT6: u32 = 2;
 /// Binning mode (`BinKeyPush::mode`, `render::binning::BinningMode`): rays in dispatch order.
 pub const BIN_MODE_NONE: u32 = 0;
 /// Binning mode: by direction octant.
@@ -225,6 +227,7 @@ pub const SHARED_CONSTANTS: &[(&str, u32)] = &[
     ("SHADING_ITERATIONS", SHADING_ITERATIONS),
     ("ATTRIB_PALETTE", ATTRIB_PALETTE),
     ("ATTRIB_COMPACT", ATTRIB_COMPACT),
+    ("ATTRIB_COMPACT6", ATTRIB_COMPACT6),
     ("BIN_MODE_NONE", BIN_MODE_NONE),
     ("BIN_MODE_OCTANT", BIN_MODE_OCTANT),
     ("BIN_MODE_DIRECTION", BIN_MODE_DIRECTION),

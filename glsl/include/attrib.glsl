@@ -59,8 +59,11 @@ bool esvo_palette_lookup(uint node, uint c, out uint colour, out uint normal) {
 #endif
 
 #ifdef ESVO_FRAME_GLSL
-// The compact attribute mode: two parallel arrays reached by address (frame block): the
-// base index of each qword slot's descriptor and the packed 5-byte records, read as words.
+#include "compact6.glsl"
+
+// The compact attribute modes: two parallel arrays reached by address (frame block): the
+// base index of each qword slot's descriptor and the packed 5-byte (or, in
+// ATTRIB_COMPACT6, 6-byte) records, read as words.
 layout(buffer_reference, std430, buffer_reference_align = 4) readonly buffer CompactWords { uint w[]; };
 
 bool esvo_compact_record(uint idx, out vec3 srgb, out vec3 normal);
@@ -80,10 +83,16 @@ bool esvo_compact_lookup(uint node, uint c, out vec3 srgb, out vec3 normal) {
 bool esvo_compact_record(uint idx, out vec3 srgb, out vec3 normal) {
     // The record array carries a word of slack, so both words of a record in range exist.
     if (idx >= frame.compact_record_count) return false;
-    uint byte0 = idx * COMPACT_RECORD_BYTES;
+    bool six = frame.attribute_mode == ATTRIB_COMPACT6;
+    uint byte0 = idx * (six ? 6u : COMPACT_RECORD_BYTES);
     uint w0 = CompactWords(frame.compact_records_addr).w[byte0 >> 2];
     uint w1 = CompactWords(frame.compact_records_addr).w[(byte0 >> 2) + 1u];
     uint sh = (byte0 & 3u) * 8u;
+    if (six) {
+        // A 6-byte record starts at byte 0 or 2 of a word: bytes 0..3, then bytes 4..5.
+        esvo_decode_compact6(sh == 0u ? w0 : ((w0 >> sh) | (w1 << (32u - sh))), w1 >> sh, srgb, normal);
+        return true;
+    }
     // Bits 0..31 of the record (Y 8, Co 6, Cg 6, oct u 6, oct v 6); the material byte is unused here.
     uint r = sh == 0u ? w0 : ((w0 >> sh) | (w1 << (32u - sh)));
     // YCoCg 8:6:6 in exact integer arithmetic (format::attrib::ycocg_decode): channels are

@@ -133,6 +133,9 @@ pub fn run(args: &BuildArgs) -> anyhow::Result<()> {
         Some(DagKind::Esvo) if args.block_dwords.is_some() => {
             bail!("--block-dwords applies to octrees, not to --dag esvo (it keeps its own blocks)")
         }
+        Some(DagKind::Svdag) if args.attributes == AttributeMode::Compact6 => {
+            bail!("--attributes compact6 cannot be combined with --dag svdag (an SVDAG stores palette or compact records)")
+        }
         Some(DagKind::Svdag) if args.contours => {
             bail!("--contours cannot be combined with --dag svdag (an SVDAG stores no contours)")
         }
@@ -255,6 +258,7 @@ fn write_and_report(
     let attributes = match octree.attributes.mode() {
         AttributeMode::Palette => "palette",
         AttributeMode::Compact => "compact",
+        AttributeMode::Compact6 => "compact6",
     };
     outln!(
         "wrote {}: {source}, depth {}, {} leaves, {} nodes, {} contours, {} far pointers, {} pages, {} blocks, \
@@ -287,7 +291,7 @@ mod svdag {
     pub fn bytes_per_leaf(mode: AttributeMode) -> u64 {
         match mode {
             AttributeMode::Palette => 8 + 4,
-            AttributeMode::Compact => 5 + 4,
+            AttributeMode::Compact | AttributeMode::Compact6 => 5 + 4,
         }
     }
 

@@ -94,7 +94,7 @@ fn report(path: &std::path::Path, o: &Octree, layout: &FileLayout) -> Value {
         "pages": s.pages,
         "padding_dwords": s.padding_dwords,
         "contours": s.contours,
-        "compact_records": o.attributes.compact().map(|c| c.records.len()),
+        "compact_records": o.attributes.compact_base().map(|(_, n)| n),
         "bytes": {
             "file": layout.file_size,
             "topology": s.topology_bytes,

@@ -29,6 +29,7 @@ pub fn from_source(
     let mut sink = match attributes {
         AttributeMode::Palette => DagAttributes::Palette { color: Vec::new(), normal: Vec::new() },
         AttributeMode::Compact => DagAttributes::Compact { records: Vec::new() },
+        AttributeMode::Compact6 => return Err(DagError::Compact6),
     };
     let g = reduce(src, &mut sink, progress)?;
     Ok(Svdag {

@@ -116,6 +116,9 @@ impl Graph {
                 Some(StoredAttr::Compact(r)) => {
                     key.extend([u32::from_le_bytes([r[0], r[1], r[2], r[3]]), r[4] as u32])
                 }
+                Some(StoredAttr::Compact6(r)) => {
+                    key.extend([u32::from_le_bytes([r[0], r[1], r[2], r[3]]), u32::from_le_bytes([r[4], r[5], 0, 0])])
+                }
                 None => {
                     return Err(bad(format!("child {c} of the descriptor at dword {n} has no attributes")))
                 }
@@ -251,6 +254,8 @@ struct Meta<'a> {
     depth: u32,
     cube: crate::format::Cube,
     palette: bool,
+    /// 6-byte records (`compact6`) rather than 5-byte ones, when not palette.
+    compact6: bool,
     has_contours: bool,
     leaves: u64,
     source: &'a str,
@@ -267,6 +272,7 @@ pub fn share_subtrees(o: &Octree) -> Result<Octree, DagError> {
         depth: o.depth,
         cube: o.cube,
         palette: matches!(o.attributes, AttributeStore::Palette),
+        compact6: matches!(o.attributes, AttributeStore::Compact6(_)),
         has_contours: o.has_contours,
         leaves: o.stats.leaves,
         source: &o.source,
@@ -291,6 +297,7 @@ pub fn from_svdag(d: &super::Svdag) -> Result<Octree, DagError> {
         depth: d.depth,
         cube: d.cube,
         palette: false,
+        compact6: false,
         has_contours: false,
         leaves: d.leaf_count,
         source: "",
@@ -399,7 +406,8 @@ fn assemble(o: &Meta, g: &Graph, order: &[u32], reserve: &[u8], p: &Placement) -
     let palette = o.palette;
     let mut words = vec![0u32; total];
     let mut base = if palette { Vec::new() } else { vec![u32::MAX; total.div_ceil(2)] };
-    let mut records: Vec<[u8; 5]> = Vec::new();
+    // Records as 6 bytes each; the 5-byte form drops the last byte (always 0 there).
+    let mut records: Vec<[u8; 6]> = Vec::new();
     let mut stats = OctreeStats { leaves: o.leaves, tree_nodes: g.tree_nodes, ..Default::default() };
 
     // Descriptors and far slots.
@@ -497,7 +505,8 @@ fn assemble(o: &Meta, g: &Graph, order: &[u32], reserve: &[u8], p: &Placement) -
                     base[n / 2] = u32::try_from(records.len()).map_err(|_| limit())?;
                     for v in vals.chunks_exact(2) {
                         let b = v[0].to_le_bytes();
-                        records.push([b[0], b[1], b[2], b[3], v[1] as u8]);
+                        let e = v[1].to_le_bytes();
+                        records.push([b[0], b[1], b[2], b[3], e[0], e[1]]);
                     }
                 }
             }
@@ -513,8 +522,12 @@ fn assemble(o: &Meta, g: &Graph, order: &[u32], reserve: &[u8], p: &Placement) -
     stats.blocks = blocks.len() as u64;
     let attributes = if palette {
         AttributeStore::Palette
+    } else if o.compact6 {
+        stats.attribute_bytes = 4 * base.len() as u64 + 6 * records.len() as u64;
+        AttributeStore::Compact6(CompactAttributes { base, records })
     } else {
         stats.attribute_bytes = 4 * base.len() as u64 + 5 * records.len() as u64;
+        let records = records.iter().map(|r| [r[0], r[1], r[2], r[3], r[4]]).collect();
         AttributeStore::Compact(CompactAttributes { base, records })
     };
     let out = Octree {

@@ -72,7 +72,7 @@ fn write_to(d: &Svdag, source: &str, w: &mut dyn Write) -> std::io::Result<()> {
             sections.push(section(tag::DAG_NORMALS, Payload::Words(normal)));
         }
         DagAttributes::Compact { records } => {
-            sections.push(section(tag::DAG_RECORDS, Payload::Records(records)));
+            sections.push(section(tag::DAG_RECORDS, Payload::Records(records.as_flattened())));
         }
     }
     write_container(&sections, w)
@@ -233,7 +233,7 @@ fn decode(src: &mut dyn ByteSource) -> R<DagFile> {
     expect(nodes, word_count, 4)?;
     let attr_secs: Vec<&SectionInfo> = match mode {
         AttributeMode::Palette => vec![need(tag::DAG_COLORS)?, need(tag::DAG_NORMALS)?],
-        AttributeMode::Compact => vec![need(tag::DAG_RECORDS)?],
+        AttributeMode::Compact | AttributeMode::Compact6 => vec![need(tag::DAG_RECORDS)?],
     };
     let each = if mode == AttributeMode::Palette { 4 } else { COMPACT_RECORD_BYTES as u64 };
     for s in &attr_secs {
@@ -241,7 +241,7 @@ fn decode(src: &mut dyn ByteSource) -> R<DagFile> {
     }
     let wrong = match mode {
         AttributeMode::Palette => find(tag::DAG_RECORDS),
-        AttributeMode::Compact => find(tag::DAG_COLORS).or(find(tag::DAG_NORMALS)),
+        AttributeMode::Compact | AttributeMode::Compact6 => find(tag::DAG_COLORS).or(find(tag::DAG_NORMALS)),
     };
     if let Some(s) = wrong {
         return corrupt(format!("section '{}' does not belong to a {mode:?} SVDAG", s.name));
@@ -253,7 +253,7 @@ fn decode(src: &mut dyn ByteSource) -> R<DagFile> {
             color: read_words(src, attr_secs[0])?,
             normal: read_words(src, attr_secs[1])?,
         },
-        AttributeMode::Compact => {
+        AttributeMode::Compact | AttributeMode::Compact6 => {
             let s = attr_secs[0];
             let mut records: Vec<[u8; 5]> = zeroed(leaf_count as usize, "section 'dag records'")?;
             read_exact_at(src, s.offset, records.as_flattened_mut(), "section 'dag records'")?;
@@ -306,7 +306,9 @@ impl super::build::AttributeSink for Spill {
                 let (c, n) = crate::format::attrib::palette_value(a);
                 self.parts[0].put(&c.to_le_bytes()).and_then(|()| self.parts[1].put(&n.to_le_bytes()))
             }
-            AttributeMode::Compact => self.parts[0].put(&crate::format::attrib::encode_compact(a)),
+            AttributeMode::Compact | AttributeMode::Compact6 => {
+                self.parts[0].put(&crate::format::attrib::encode_compact(a))
+            }
         };
         written.map_err(|e| {
             super::DagError::Source(format!("cannot write the attributes to a temporary file: {e}"))
@@ -330,6 +332,9 @@ pub fn build_to_file(
     let err = |kind| FileError::at(Some(path), kind);
     let io = |op: &'static str| move |source| err(FileErrorKind::Io { op, source });
     let dir = path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    if mode == AttributeMode::Compact6 {
+        return Err(super::DagError::Compact6.into());
+    }
     let parts = if mode == AttributeMode::Palette { 2 } else { 1 };
     let mut spill = Spill { mode, parts: Vec::new() };
     for _ in 0..parts {
@@ -360,7 +365,7 @@ pub fn build_to_file(
         cube,
         attributes: match mode {
             AttributeMode::Palette => DagAttributes::Palette { color: Vec::new(), normal: Vec::new() },
-            AttributeMode::Compact => DagAttributes::Compact { records: Vec::new() },
+            AttributeMode::Compact | AttributeMode::Compact6 => DagAttributes::Compact { records: Vec::new() },
         },
     };
     if source.len() > MAX_SOURCE_BYTES

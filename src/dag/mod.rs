@@ -101,6 +101,9 @@ pub enum DagError {
     /// The voxel source yielded no voxel.
     #[error("the voxel source is empty")]
     Empty,
+    /// The SVDAG stores palette values or 5-byte compact records only.
+    #[error("an SVDAG stores palette or compact attributes, not compact6")]
+    Compact6,
     /// Leaf counts are 32-bit words.
     #[error("{0} leaf voxels (an SVDAG holds at most 4294967295)")]
     TooManyLeaves(u64),

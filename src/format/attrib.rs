@@ -351,6 +351,16 @@ pub fn decode_compact6(r: [u8; COMPACT6_RECORD_BYTES]) -> Attributes {
     Attributes { rgba: [cr, cg, cb, 255], normal: oct8_decode(r[3], r[4]), material: r[5] }
 }
 
+/// [`filter_attributes`] on 6-byte records: the LOD value of an internal voxel in
+/// `compact6` mode, from its children's decoded records.
+pub fn filter_compact6(children: &[[u8; COMPACT6_RECORD_BYTES]]) -> [u8; COMPACT6_RECORD_BYTES] {
+    let mut attrs = [Attributes::default(); 8];
+    for (a, r) in attrs.iter_mut().zip(children) {
+        *a = decode_compact6(*r);
+    }
+    encode_compact6(&filter_attributes(&attrs[..children.len().min(8)]))
+}
+
 /// Measured bound of the 6-byte record's colour error per channel (0..255 units).
 pub const COMPACT6_COLOUR_MAX_ERR: u8 = 1;
 /// Measured bound of the 6-byte record's octahedral normal error (degrees).

@@ -74,6 +74,9 @@ pub enum AttributeMode {
     Palette,
     /// The compact 5-byte record in a parallel array; slot 1 of every block is void.
     Compact,
+    /// The 6-byte record at the named precision (YCoCg 8:8:8, octahedral normal 8+8,
+    /// material 8), arranged as `Compact`.
+    Compact6,
 }
 
 pub mod attrib;

@@ -17,12 +17,13 @@ pub struct BlockRange {
 /// The record of child `c` of the descriptor at dword `n` is
 /// `records[base[n / 2] + popc(validMask & ((1 << c) - 1))]`.
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
-pub struct CompactAttributes {
+pub struct CompactAttributes<R = [u8; 5]> {
     /// One entry per qword slot of [`Octree::words`]: the index of the first record of the
     /// descriptor in that slot, or `u32::MAX` for slots that hold no descriptor.
     pub base: Vec<u32>,
-    /// Packed 5-byte records: YCoCg 8:8:8 colour, octahedral normal 2x8, material.
-    pub records: Vec<[u8; 5]>,
+    /// Packed records: 5 bytes (YCoCg 8:6:6, octahedral normal 6+6, material) or, in
+    /// `compact6`, 6 bytes (YCoCg 8:8:8, octahedral normal 8+8, material).
+    pub records: Vec<R>,
 }
 
 /// Where an octree's colour, normal and material live. The compact arrays are part of the
@@ -35,6 +36,8 @@ pub enum AttributeStore {
     Palette,
     /// The compact 5-byte records in arrays parallel to the words; slot 1 of every block is void.
     Compact(CompactAttributes),
+    /// The 6-byte records (`format::attrib::encode_compact6`) in the same arrangement.
+    Compact6(CompactAttributes<[u8; 6]>),
 }
 
 impl AttributeStore {
@@ -43,20 +46,43 @@ impl AttributeStore {
         match self {
             Self::Palette => AttributeMode::Palette,
             Self::Compact(_) => AttributeMode::Compact,
+            Self::Compact6(_) => AttributeMode::Compact6,
         }
     }
     /// The compact arrays, in compact mode.
     pub fn compact(&self) -> Option<&CompactAttributes> {
         match self {
-            Self::Palette => None,
             Self::Compact(c) => Some(c),
+            _ => None,
         }
     }
     /// The compact arrays for writing, in compact mode.
     pub fn compact_mut(&mut self) -> Option<&mut CompactAttributes> {
         match self {
-            Self::Palette => None,
             Self::Compact(c) => Some(c),
+            _ => None,
+        }
+    }
+    /// The 6-byte record arrays, in `compact6` mode.
+    pub fn compact6(&self) -> Option<&CompactAttributes<[u8; 6]>> {
+        match self {
+            Self::Compact6(c) => Some(c),
+            _ => None,
+        }
+    }
+    /// The 6-byte record arrays for writing, in `compact6` mode.
+    pub fn compact6_mut(&mut self) -> Option<&mut CompactAttributes<[u8; 6]>> {
+        match self {
+            Self::Compact6(c) => Some(c),
+            _ => None,
+        }
+    }
+    /// The base array and the record count of either compact store.
+    pub fn compact_base(&self) -> Option<(&[u32], usize)> {
+        match self {
+            Self::Palette => None,
+            Self::Compact(c) => Some((&c.base, c.records.len())),
+            Self::Compact6(c) => Some((&c.base, c.records.len())),
         }
     }
 }

@@ -28,6 +28,8 @@ pub enum StoredAttr {
     },
     /// Compact 5-byte record.
     Compact([u8; 5]),
+    /// 6-byte record (`compact6`).
+    Compact6([u8; 6]),
 }
 
 impl StoredAttr {
@@ -37,6 +39,7 @@ impl StoredAttr {
         match *self {
             StoredAttr::Palette { colour, normal } => palette_attributes(colour, normal),
             StoredAttr::Compact(r) => decode_compact(r),
+            StoredAttr::Compact6(r) => super::attrib::decode_compact6(r),
         }
     }
 }
@@ -201,21 +204,30 @@ impl Octree {
         match &self.attributes {
             AttributeStore::Palette => Ok(lookup_palette(&self.words, n, c)?
                 .map(|(colour, normal)| StoredAttr::Palette { colour, normal })),
-            AttributeStore::Compact(ca) => {
-                let x = *self.words.get(n as usize).ok_or(WalkError::OutOfBounds(n))?;
-                let s = shifted(x, c);
-                if !s.valid {
-                    return Ok(None);
-                }
-                let base = *ca.base.get(n as usize / 2).ok_or(WalkError::Compact(n))?;
-                if base == u32::MAX {
-                    return Err(WalkError::Compact(n));
-                }
-                let valid = valid_mask(x);
-                let i = base as u64 + (valid & ((1 << (c & 7)) - 1)).count_ones() as u64;
-                Ok(Some(StoredAttr::Compact(*ca.records.get(i as usize).ok_or(WalkError::Compact(n))?)))
-            }
+            AttributeStore::Compact(ca) => Ok(self
+                .compact_index(&ca.base, n, c)?
+                .map(|i| ca.records.get(i).copied().map(StoredAttr::Compact).ok_or(WalkError::Compact(n)))
+                .transpose()?),
+            AttributeStore::Compact6(ca) => Ok(self
+                .compact_index(&ca.base, n, c)?
+                .map(|i| ca.records.get(i).copied().map(StoredAttr::Compact6).ok_or(WalkError::Compact(n)))
+                .transpose()?),
         }
+    }
+
+    /// The record index of child `c` of the descriptor at dword `n` in a compact store
+    /// (`None` when the child is not valid).
+    fn compact_index(&self, base: &[u32], n: u32, c: u32) -> Result<Option<usize>, WalkError> {
+        let x = *self.words.get(n as usize).ok_or(WalkError::OutOfBounds(n))?;
+        if !shifted(x, c).valid {
+            return Ok(None);
+        }
+        let b = *base.get(n as usize / 2).ok_or(WalkError::Compact(n))?;
+        if b == u32::MAX {
+            return Err(WalkError::Compact(n));
+        }
+        let i = b as u64 + (valid_mask(x) & ((1 << (c & 7)) - 1)).count_ones() as u64;
+        usize::try_from(i).map(Some).map_err(|_| WalkError::Compact(n))
     }
 
     /// The contour word of child `c` of the descriptor at dword `n` (§2.3):
@@ -319,10 +331,10 @@ impl Octree {
         if u32::try_from(words.len()).is_err() {
             return Err(ValidateError::TooManyWords(words.len()));
         }
-        if let Some(c) = self.attributes.compact() {
+        if let Some((base, _)) = self.attributes.compact_base() {
             let slots = words.len().div_ceil(2);
-            if c.base.len() != slots {
-                return Err(ValidateError::CompactBase(c.base.len(), slots));
+            if base.len() != slots {
+                return Err(ValidateError::CompactBase(base.len(), slots));
             }
         }
         let mut geoms = Vec::with_capacity(self.blocks.len());
@@ -409,7 +421,7 @@ impl Octree {
             &[ATTACH_TYPE_VOID, ATTACH_TYPE_CONTOUR],
             match self.attributes {
                 AttributeStore::Palette => &[ATTACH_TYPE_PALETTE],
-                AttributeStore::Compact(_) => &[ATTACH_TYPE_VOID],
+                AttributeStore::Compact(_) | AttributeStore::Compact6(_) => &[ATTACH_TYPE_VOID],
             },
             &[ATTACH_TYPE_VOID, ATTACH_TYPE_AO],
         ];

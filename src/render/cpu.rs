@@ -8,7 +8,6 @@ use super::secondary::{sample_bits, PrimaryHit, SecondaryFrame};
 use super::shade::{self, ShadingMode};
 use super::trace::{face_normal, TraceHit};
 use crate::constants::{FACE_NONE, S_MAX};
-use crate::format::attrib::decode_compact;
 use crate::format::block::lookup_palette_decoded;
 use crate::format::contour::decode_contour;
 use crate::format::raycast::{cast_ray, CastOptions, CastResult, Ray, RaycastError};
@@ -87,17 +86,13 @@ fn stored_attributes(octree: &Octree, node: u32, child: u32, fallback: Vec3) -> 
             Ok(Some((rgba, n))) => (srgb_bytes(rgba[0], rgba[1], rgba[2]), Vec3::from(n)),
             _ => grey,
         },
-        AttributeStore::Compact(c) => {
-            let valid = (octree.words.get(node as usize).copied().unwrap_or(0) >> 8) & 0xFF;
-            if (valid >> child) & 1 == 0 {
-                return grey;
+        AttributeStore::Compact(_) | AttributeStore::Compact6(_) => match octree.stored_attr(node, child) {
+            Ok(Some(a)) => {
+                let a = a.decode();
+                (srgb_bytes(a.rgba[0], a.rgba[1], a.rgba[2]), Vec3::from(a.normal))
             }
-            let Some(&base) = c.base.get(node as usize / 2).filter(|&&b| b != u32::MAX) else { return grey };
-            let idx = base as usize + (valid & ((1 << child) - 1)).count_ones() as usize;
-            let Some(&rec) = c.records.get(idx) else { return grey };
-            let a = decode_compact(rec);
-            (srgb_bytes(a.rgba[0], a.rgba[1], a.rgba[2]), Vec3::from(a.normal))
-        }
+            _ => grey,
+        },
     }
 }
 

@@ -78,19 +78,24 @@ impl GpuScene {
             return Err(RenderError::InvalidArgument("the octree has no words".into()));
         }
         let (words, words_addr) = upload_aligned(ctx, "esvo nodes", &octree.words, PAGE_BYTES as u64)?;
-        let (base, records) = match &octree.attributes {
-            AttributeStore::Compact(c) => {
-                let base = upload_aligned(ctx, "esvo compact base", nonempty(&c.base), 16)?;
-                // Records are 5 bytes; the shader reads them as words (two per record, so
-                // one word of slack at the end).
-                let mut bytes: Vec<u8> = c.records.iter().flatten().copied().collect();
+        let compact = match &octree.attributes {
+            AttributeStore::Compact(c) => Some((&c.base, c.records.as_flattened())),
+            AttributeStore::Compact6(c) => Some((&c.base, c.records.as_flattened())),
+            AttributeStore::Palette => None,
+        };
+        let (base, records) = match compact {
+            Some((base, bytes)) => {
+                let base = upload_aligned(ctx, "esvo compact base", nonempty(base), 16)?;
+                // Records are 5 or 6 bytes; the shader reads them as words (two per record,
+                // so one word of slack at the end).
+                let mut bytes = bytes.to_vec();
                 bytes.resize(bytes.len().div_ceil(4) * 4 + 8, 0);
                 let packed: Vec<u32> =
                     bytes.chunks_exact(4).map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
                 let records = upload_aligned(ctx, "esvo compact records", &packed, 16)?;
                 (Some(base), Some(records))
             }
-            AttributeStore::Palette => (None, None),
+            None => (None, None),
         };
         Ok(GpuScene {
             words,
@@ -103,8 +108,8 @@ impl GpuScene {
             attributes: octree.attributes.mode(),
             has_contours: octree.has_contours,
             word_count: octree.words.len(),
-            base_count: octree.attributes.compact().map_or(0, |c| c.base.len()),
-            record_count: octree.attributes.compact().map_or(0, |c| c.records.len()),
+            base_count: octree.attributes.compact_base().map_or(0, |(b, _)| b.len()),
+            record_count: octree.attributes.compact_base().map_or(0, |(_, n)| n),
             dag: false,
         })
     }

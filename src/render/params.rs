@@ -2,7 +2,7 @@
 //! from a camera, a cube, the lights and a scene.
 
 use super::{GpuScene, Lighting, RayGen, ShadingMode};
-use crate::constants::{ATTRIB_COMPACT, ATTRIB_PALETTE};
+use crate::constants::{ATTRIB_COMPACT, ATTRIB_COMPACT6, ATTRIB_PALETTE};
 use crate::format::{AttributeMode, Cube};
 
 pub use crate::abi::frame::{address_words, FrameParams};
@@ -75,6 +75,7 @@ pub fn attributes_code(a: AttributeMode) -> u32 {
     match a {
         AttributeMode::Palette => ATTRIB_PALETTE,
         AttributeMode::Compact => ATTRIB_COMPACT,
+        AttributeMode::Compact6 => ATTRIB_COMPACT6,
     }
 }
 

@@ -86,6 +86,7 @@ pub fn build_bytes_per_leaf(mode: crate::format::AttributeMode) -> u64 {
     match mode {
         crate::format::AttributeMode::Palette => 24,
         crate::format::AttributeMode::Compact => 14,
+        crate::format::AttributeMode::Compact6 => 15,
     }
 }
 

@@ -80,6 +80,9 @@ pub(super) fn assemble(laid: Layout, options: &BuildOptions) -> Result<Building,
     let mut stats = laid.stats;
     let attributes = if laid.palette {
         AttributeStore::Palette
+    } else if options.attributes == AttributeMode::Compact6 {
+        stats.attribute_bytes = 4 * base.len() as u64 + 6 * records;
+        AttributeStore::Compact6(CompactAttributes { base, records: vec![[0u8; 6]; records as usize] })
     } else {
         stats.attribute_bytes = 4 * base.len() as u64 + 5 * records;
         AttributeStore::Compact(CompactAttributes { base, records: vec![[0u8; 5]; records as usize] })

@@ -74,6 +74,33 @@ impl Record for CompactRec {
     }
 }
 
+#[derive(Clone, Copy, Default)]
+pub(super) struct Compact6Rec([u8; 6]);
+
+impl Record for Compact6Rec {
+    fn from_source(a: &Attributes) -> Self {
+        Self(crate::format::attrib::encode_compact6(a))
+    }
+    fn filter(children: &[Self]) -> Self {
+        let mut recs = [[0u8; 6]; 8];
+        for (r, c) in recs.iter_mut().zip(children) {
+            *r = c.0;
+        }
+        Self(crate::format::attrib::filter_compact6(&recs[..children.len()]))
+    }
+    fn write(children: &[Self], tree: &mut Octree, n: u32) -> Result<(), BuildError> {
+        let ca = tree
+            .attributes
+            .compact6_mut()
+            .ok_or_else(|| BuildError::Limit("internal: no compact6 arrays".into()))?;
+        let b = ca.base[n as usize / 2] as usize;
+        for (k, c) in children.iter().enumerate() {
+            ca.records[b + k] = c.0;
+        }
+        Ok(())
+    }
+}
+
 pub(super) fn changed() -> BuildError {
     BuildError::Source("the voxel source yielded different voxels on the second pass".into())
 }

@@ -94,7 +94,7 @@ mod layout;
 mod source;
 
 use assembly::assemble;
-use attributes::{fill_attributes, CompactRec, PaletteRec};
+use attributes::{fill_attributes, Compact6Rec, CompactRec, PaletteRec};
 use layout::layout;
 use source::gather_topology;
 
@@ -156,6 +156,7 @@ pub fn build(source: &dyn VoxelSource, options: &BuildOptions) -> Result<Octree,
     match options.attributes {
         AttributeMode::Palette => fill_attributes::<PaletteRec>(source, &mut octree)?,
         AttributeMode::Compact => fill_attributes::<CompactRec>(source, &mut octree)?,
+        AttributeMode::Compact6 => fill_attributes::<Compact6Rec>(source, &mut octree)?,
     }
     octree.pos_free();
     octree.tree.build_options =

@@ -6,7 +6,7 @@
 
 use super::sections::{section_align, section_name, KNOWN};
 use super::{FileErrorKind, SectionInfo};
-use crate::constants::{COMPACT_RECORD_BYTES, PAGE_BYTES};
+use crate::constants::PAGE_BYTES;
 use std::io::{Read, Seek, SeekFrom, Write};
 
 /// The 8 magic bytes: a NUL catches C-string handling, CR LF catches line-ending
@@ -49,7 +49,8 @@ fn le64(b: &[u8], at: usize) -> u64 {
 pub(crate) enum Payload<'a> {
     Bytes(Vec<u8>),
     Words(&'a [u32]),
-    Records(&'a [[u8; 5]]),
+    /// Attribute records, flattened (5 or 6 bytes each).
+    Records(&'a [u8]),
     /// Bytes that lie elsewhere (a temporary file), copied on emit; length and CRC known
     /// beforehand.
     Streamed(Streamed<'a>),
@@ -74,7 +75,7 @@ impl Section<'_> {
         match &self.payload {
             Payload::Bytes(d) => d.len() as u64,
             Payload::Words(w) => w.len() as u64 * 4,
-            Payload::Records(r) => r.len() as u64 * COMPACT_RECORD_BYTES as u64,
+            Payload::Records(r) => r.len() as u64,
             Payload::Streamed(s) => s.len,
         }
     }
@@ -83,7 +84,7 @@ impl Section<'_> {
         match &self.payload {
             Payload::Bytes(d) => h.update(d),
             Payload::Words(w) => for_le_chunks(w, |b| h.update(b)),
-            Payload::Records(r) => h.update(r.as_flattened()),
+            Payload::Records(r) => h.update(r),
             Payload::Streamed(s) => return s.crc,
         }
         h.finalize()
@@ -100,7 +101,7 @@ impl Section<'_> {
                 });
                 res
             }
-            Payload::Records(r) => w.write_all(r.as_flattened()),
+            Payload::Records(r) => w.write_all(r),
             Payload::Streamed(s) => {
                 let copied = std::io::copy(&mut *s.reader.borrow_mut(), w)?;
                 if copied != s.len {

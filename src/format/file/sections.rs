@@ -7,6 +7,7 @@ use super::container::{
 };
 use super::{ExtraSection, FileErrorKind, SectionInfo};
 use crate::constants::{COMPACT_RECORD_BYTES, PAGE_DWORDS, S_MAX};
+use crate::format::attrib::COMPACT6_RECORD_BYTES;
 use crate::format::{
     AttributeMode, AttributeStore, BlockRange, CompactAttributes, Cube, Octree, OctreeStats,
 };
@@ -28,6 +29,8 @@ pub mod tag {
     pub const COMPACT_BASE: [u8; 4] = *b"CBAS";
     /// Compact attributes: 5-byte records.
     pub const COMPACT_RECORDS: [u8; 4] = *b"CREC";
+    /// `compact6` attributes: 6-byte records (beside `CBAS`).
+    pub const COMPACT6_RECORDS: [u8; 4] = *b"CRE6";
     /// SVDAG header (spec §11, `crate::dag::file`); its presence marks an SVDAG file.
     pub const DAG_HEADER: [u8; 4] = *b"DAGH";
     /// SVDAG node words.
@@ -41,12 +44,13 @@ pub mod tag {
 }
 
 /// Every tag this build understands.
-pub(super) const KNOWN: [[u8; 4]; 10] = [
+pub(super) const KNOWN: [[u8; 4]; 11] = [
     tag::METADATA,
     tag::BLOCKS,
     tag::BLOCK_TABLE,
     tag::COMPACT_BASE,
     tag::COMPACT_RECORDS,
+    tag::COMPACT6_RECORDS,
     tag::DAG_HEADER,
     tag::DAG_NODES,
     tag::DAG_COLORS,
@@ -62,6 +66,7 @@ pub fn section_name(t: [u8; 4]) -> String {
         tag::BLOCK_TABLE => "block table".into(),
         tag::COMPACT_BASE => "compact base".into(),
         tag::COMPACT_RECORDS => "compact records".into(),
+        tag::COMPACT6_RECORDS => "compact6 records".into(),
         tag::DAG_HEADER => "dag header".into(),
         tag::DAG_NODES => "dag nodes".into(),
         tag::DAG_COLORS => "dag colors".into(),
@@ -102,7 +107,7 @@ struct Metadata {
     source: String,
     /// The build options as the builder wrote them (a JSON text, kept verbatim).
     build_options: String,
-    /// Compact records, present in compact mode.
+    /// Compact records, present in compact and compact6 mode.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     compact_records: Option<u64>,
     /// Program that wrote the file (informative).
@@ -127,7 +132,7 @@ pub(super) fn encode<'a>(octree: &'a Octree, extra: &[ExtraSection]) -> std::io:
         stats: octree.stats.clone(),
         source: octree.source.clone(),
         build_options: octree.build_options.clone(),
-        compact_records: octree.attributes.compact().map(|c| c.records.len() as u64),
+        compact_records: octree.attributes.compact_base().map(|(_, n)| n as u64),
         writer: format!("esvo {}", env!("CARGO_PKG_VERSION")),
     };
     let meta_json = serde_json::to_vec_pretty(&meta).map_err(std::io::Error::other)?;
@@ -142,9 +147,16 @@ pub(super) fn encode<'a>(octree: &'a Octree, extra: &[ExtraSection]) -> std::io:
         required(tag::BLOCK_TABLE, Payload::Bytes(btab)),
         required(tag::BLOCKS, Payload::Words(&octree.words)),
     ];
-    if let AttributeStore::Compact(c) = &octree.attributes {
-        sections.push(required(tag::COMPACT_BASE, Payload::Words(&c.base)));
-        sections.push(required(tag::COMPACT_RECORDS, Payload::Records(&c.records)));
+    match &octree.attributes {
+        AttributeStore::Palette => {}
+        AttributeStore::Compact(c) => {
+            sections.push(required(tag::COMPACT_BASE, Payload::Words(&c.base)));
+            sections.push(required(tag::COMPACT_RECORDS, Payload::Records(c.records.as_flattened())));
+        }
+        AttributeStore::Compact6(c) => {
+            sections.push(required(tag::COMPACT_BASE, Payload::Words(&c.base)));
+            sections.push(required(tag::COMPACT6_RECORDS, Payload::Records(c.records.as_flattened())));
+        }
     }
     for e in extra {
         let flags = if e.required { SECTION_REQUIRED } else { 0 };
@@ -185,16 +197,16 @@ pub(super) fn validate(o: &Octree) -> Result<(), String> {
     if !root.is_multiple_of(2) || root < b0.start as u64 || root + 2 > b0.start as u64 + b0.len as u64 {
         return Err(format!("root dword {root} is not an even dword inside block 0"));
     }
-    if let AttributeStore::Compact(c) = &o.attributes {
+    if let Some((base, nrec)) = o.attributes.compact_base() {
         let slots = nwords.div_ceil(2);
-        if c.base.len() as u64 != slots {
+        if base.len() as u64 != slots {
             return Err(format!(
                 "compact base has {} entries, the words have {slots} qword slots",
-                c.base.len()
+                base.len()
             ));
         }
-        let nrec = c.records.len() as u64;
-        if let Some((i, &b)) = c.base.iter().enumerate().find(|(_, &b)| b != u32::MAX && b as u64 >= nrec) {
+        let nrec = nrec as u64;
+        if let Some((i, &b)) = base.iter().enumerate().find(|(_, &b)| b != u32::MAX && b as u64 >= nrec) {
             return Err(format!("compact base[{i}] = {b} points past the {nrec} records"));
         }
     }
@@ -246,8 +258,12 @@ pub(super) fn decode(src: &mut dyn ByteSource, sections: &[SectionInfo]) -> R<Oc
     let mut budget = btab_sec.length + blks_sec.length;
     let compact_secs = match meta.attributes {
         AttributeMode::Palette => None,
-        AttributeMode::Compact => {
-            let (base, rec) = (need(tag::COMPACT_BASE)?, need(tag::COMPACT_RECORDS)?);
+        AttributeMode::Compact | AttributeMode::Compact6 => {
+            let (rec_tag, rec_bytes) = match meta.attributes {
+                AttributeMode::Compact6 => (tag::COMPACT6_RECORDS, COMPACT6_RECORD_BYTES as u64),
+                _ => (tag::COMPACT_RECORDS, COMPACT_RECORD_BYTES as u64),
+            };
+            let (base, rec) = (need(tag::COMPACT_BASE)?, need(rec_tag)?);
             let slots = meta.word_count.div_ceil(2);
             if base.length != 4 * slots {
                 return corrupt(format!(
@@ -257,11 +273,11 @@ pub(super) fn decode(src: &mut dyn ByteSource, sections: &[SectionInfo]) -> R<Oc
                     4 * slots
                 ));
             }
-            let want = meta.compact_records.map(|n| n.saturating_mul(COMPACT_RECORD_BYTES as u64));
+            let want = meta.compact_records.map(|n| n.saturating_mul(rec_bytes));
             if want != Some(rec.length) {
                 return corrupt(format!(
-                    "compact records section has {} bytes, metadata says {:?} records",
-                    rec.length, meta.compact_records
+                    "{} section has {} bytes, metadata says {:?} records of {rec_bytes} bytes",
+                    rec.name, rec.length, meta.compact_records
                 ));
             }
             budget += base.length + rec.length;
@@ -292,15 +308,19 @@ pub(super) fn decode(src: &mut dyn ByteSource, sections: &[SectionInfo]) -> R<Oc
         None => AttributeStore::Palette,
         Some((base_sec, rec_sec)) => {
             let base = read_words(src, base_sec)?;
-            let records = read_records(src, rec_sec)?;
-            if meta.compact_records != Some(records.len() as u64) {
+            let store = if meta.attributes == AttributeMode::Compact6 {
+                AttributeStore::Compact6(CompactAttributes { base, records: read_records(src, rec_sec)? })
+            } else {
+                AttributeStore::Compact(CompactAttributes { base, records: read_records(src, rec_sec)? })
+            };
+            let n = store.compact_base().map(|(_, n)| n as u64);
+            if meta.compact_records != n {
                 return corrupt(format!(
-                    "compact records section has {} records, metadata says {:?}",
-                    records.len(),
-                    meta.compact_records
+                    "{} section has {n:?} records, metadata says {:?}",
+                    rec_sec.name, meta.compact_records
                 ));
             }
-            AttributeStore::Compact(CompactAttributes { base, records })
+            store
         }
     };
     let octree = Octree {
@@ -319,10 +339,13 @@ pub(super) fn decode(src: &mut dyn ByteSource, sections: &[SectionInfo]) -> R<Oc
     Ok(octree)
 }
 
-/// The compact records section, read straight into its records.
-fn read_records(src: &mut dyn ByteSource, s: &SectionInfo) -> R<Vec<[u8; 5]>> {
+/// A compact records section (`N`-byte records), read straight into its records.
+fn read_records<const N: usize>(src: &mut dyn ByteSource, s: &SectionInfo) -> R<Vec<[u8; N]>>
+where
+    [u8; N]: Default,
+{
     let what = format!("section '{}'", s.name);
-    let mut records: Vec<[u8; 5]> = zeroed((s.length / COMPACT_RECORD_BYTES as u64) as usize, &what)?;
+    let mut records: Vec<[u8; N]> = zeroed((s.length / N as u64) as usize, &what)?;
     read_exact_at(src, s.offset, records.as_flattened_mut(), &what)?;
     check_crc(s, records.as_flattened())?;
     Ok(records)
