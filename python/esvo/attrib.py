@@ -36,6 +36,29 @@ def _round_div(n: np.ndarray, d: int) -> np.ndarray:
     return np.where(n >= 0, (2 * n + d) // (2 * d), -((-2 * n + d) // (2 * d)))
 
 
+def _oct_decode(ou: np.ndarray, ov: np.ndarray, levels: int) -> np.ndarray:
+    px = ou.astype(np.float32) * np.float32(2.0 / levels) - np.float32(1.0)
+    py = ov.astype(np.float32) * np.float32(2.0 / levels) - np.float32(1.0)
+    pz = np.float32(1.0) - np.abs(px) - np.abs(py)
+    fold = pz < 0
+    sx = np.where(px >= 0, np.float32(1.0), np.float32(-1.0))
+    sy = np.where(py >= 0, np.float32(1.0), np.float32(-1.0))
+    fx = (np.float32(1.0) - np.abs(py)) * sx
+    fy = (np.float32(1.0) - np.abs(px)) * sy
+    px, py = np.where(fold, fx, px), np.where(fold, fy, py)
+    return _normalize(np.stack([px, py, pz], axis=1), [0.0, 0.0, 1.0])
+
+
+def decode_compact6(records: np.ndarray):
+    """(N, 6) uint8 records [Y, Co, Cg, u, v, material] (FORMAT §3.4.1) → RGBA bytes
+    (alpha 255), unit normals, materials."""
+    r = records.astype(np.int64)
+    yy, c, k = 254 * r[:, 0], 255 * (r[:, 1] - 128), 255 * (r[:, 2] - 128)
+    ch = lambda v: np.clip(_round_div(v, 254), 0, 255).astype(np.uint8)  # noqa: E731
+    rgba = np.stack([ch(yy + c - k), ch(yy + k), ch(yy - c - k), np.full(r.shape[0], 255, np.uint8)], axis=1)
+    return rgba, _oct_decode(r[:, 3], r[:, 4], 255), records[:, 5].astype(np.uint8)
+
+
 def decode_compact(records: np.ndarray):
     """(N, 5) uint8 records → RGBA bytes (alpha 255), unit normals, materials."""
     r = records.astype(np.uint64)
@@ -47,14 +70,5 @@ def decode_compact(records: np.ndarray):
     yy, c, k = 62 * y, 255 * (co - 32), 255 * (cg - 32)
     ch = lambda v: np.clip(_round_div(v, 62), 0, 255).astype(np.uint8)  # noqa: E731
     rgba = np.stack([ch(yy + c - k), ch(yy + k), ch(yy - c - k), np.full(y.size, 255, np.uint8)], axis=1)
-    px = ou.astype(np.float32) * np.float32(2.0 / 63.0) - np.float32(1.0)
-    py = ov.astype(np.float32) * np.float32(2.0 / 63.0) - np.float32(1.0)
-    pz = np.float32(1.0) - np.abs(px) - np.abs(py)
-    fold = pz < 0
-    sx = np.where(px >= 0, np.float32(1.0), np.float32(-1.0))
-    sy = np.where(py >= 0, np.float32(1.0), np.float32(-1.0))
-    fx = (np.float32(1.0) - np.abs(py)) * sx
-    fy = (np.float32(1.0) - np.abs(px)) * sy
-    px, py = np.where(fold, fx, px), np.where(fold, fy, py)
-    normal = _normalize(np.stack([px, py, pz], axis=1), [0.0, 0.0, 1.0])
+    normal = _oct_decode(ou, ov, 63)
     return rgba, normal, material

@@ -16,7 +16,7 @@ ENTRY_SIZE = 32
 PAGE_BYTES = 8192
 META_MAX = 16 << 20
 REQUIRED = 1
-KNOWN_TAGS = {b"META", b"BTAB", b"BLKS", b"CBAS", b"CREC"}
+KNOWN_TAGS = {b"META", b"BTAB", b"BLKS", b"CBAS", b"CREC", b"CRE6"}
 
 
 class EsvoError(ValueError):
@@ -41,7 +41,7 @@ class EsvoFile:
     blocks: np.ndarray  # (block_count, 2) uint32: start, len in dwords
     words: np.ndarray  # uint32, the BLKS section verbatim
     compact_base: np.ndarray | None = None  # uint32 per qword slot
-    compact_records: np.ndarray | None = None  # (n, 5) uint8
+    compact_records: np.ndarray | None = None  # (n, 5) uint8, or (n, 6) in compact6
     extra: dict[str, bytes] = field(default_factory=dict)  # sections this reader does not know
 
     @property
@@ -201,20 +201,21 @@ def read_bytes(data: bytes) -> EsvoFile:
     f = EsvoFile(meta=meta, sections=sections, blocks=blocks, words=words)
     f.extra = {t: b for t, b in body.items() if t.encode("latin-1") not in KNOWN_TAGS}
     mode = meta.get("attributes")
-    if mode == "compact":
+    if mode in ("compact", "compact6"):
         records = count_of("compact_records")
-        if "CBAS" not in body or "CREC" not in body:
-            raise EsvoError("compact mode without CBAS and CREC")
+        tag, size = ("CRE6", 6) if mode == "compact6" else ("CREC", 5)
+        if "CBAS" not in body or tag not in body:
+            raise EsvoError(f"{mode} mode without CBAS and {tag}")
         slots = (word_count + 1) // 2
         if len(body["CBAS"]) != 4 * slots:
             raise EsvoError(f"CBAS holds {len(body['CBAS'])} bytes, expected {4 * slots}")
-        if len(body["CREC"]) != 5 * records:
-            raise EsvoError(f"CREC holds {len(body['CREC'])} bytes, expected {5 * records}")
+        if len(body[tag]) != size * records:
+            raise EsvoError(f"{tag} holds {len(body[tag])} bytes, expected {size * records}")
         base = np.frombuffer(body["CBAS"], dtype="<u4").astype(np.uint32)
         if np.any((base != 0xFFFFFFFF) & (base >= records)):
             raise EsvoError("a CBAS entry points past the records")
         f.compact_base = base
-        f.compact_records = np.frombuffer(body["CREC"], dtype=np.uint8).reshape(-1, 5)
+        f.compact_records = np.frombuffer(body[tag], dtype=np.uint8).reshape(-1, size)
     elif mode != "palette":
         raise EsvoError(f"unknown attribute mode {mode!r}")
     return f

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .attrib import decode_compact, decode_palette
+from .attrib import decode_compact, decode_compact6, decode_palette
 from .container import EsvoError, EsvoFile
 
 _POPC = np.array([bin(i).count("1") for i in range(256)], dtype=np.int64)
@@ -68,7 +68,7 @@ def morton_decode(code: np.ndarray, level: np.ndarray) -> np.ndarray:
 def _attributes(f: EsvoFile, n: np.ndarray, c: np.ndarray):
     """Stored attribute of child `c` of the descriptor at `n` (FORMAT §5 step 4)."""
     w = f.words
-    if f.attributes == "compact":
+    if f.attributes in ("compact", "compact6"):
         base = f.compact_base
         slot = n // 2
         if slot.size and slot.max() >= base.size:
@@ -79,12 +79,13 @@ def _attributes(f: EsvoFile, n: np.ndarray, c: np.ndarray):
         has = b != 0xFFFFFFFF
         if np.any(idx[has] >= len(f.compact_records)):
             raise EsvoError("a compact record index lies past the records")
-        rec = np.zeros((n.size, 5), dtype=np.uint8)
+        size = f.compact_records.shape[1]
+        rec = np.zeros((n.size, size), dtype=np.uint8)
         rec[has] = f.compact_records[idx[has]]
         stored = np.zeros(n.size, dtype=np.uint64)
-        for i in range(5):
+        for i in range(size):
             stored |= rec[:, i].astype(np.uint64) << np.uint64(8 * i)
-        rgba, normal, material = decode_compact(rec)
+        rgba, normal, material = (decode_compact6 if size == 6 else decode_compact)(rec)
         return has, stored, rgba, normal, material
     ph = n & ~2047
     bi = ph + _s32(_fetch(w, ph, "page header"))

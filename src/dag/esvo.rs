@@ -116,9 +116,10 @@ impl Graph {
                 Some(StoredAttr::Compact(r)) => {
                     key.extend([u32::from_le_bytes([r[0], r[1], r[2], r[3]]), r[4] as u32])
                 }
-                Some(StoredAttr::Compact6(r)) => {
-                    key.extend([u32::from_le_bytes([r[0], r[1], r[2], r[3]]), u32::from_le_bytes([r[4], r[5], 0, 0])])
-                }
+                Some(StoredAttr::Compact6(r)) => key.extend([
+                    u32::from_le_bytes([r[0], r[1], r[2], r[3]]),
+                    u32::from_le_bytes([r[4], r[5], 0, 0]),
+                ]),
                 None => {
                     return Err(bad(format!("child {c} of the descriptor at dword {n} has no attributes")))
                 }

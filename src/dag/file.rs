@@ -365,7 +365,9 @@ pub fn build_to_file(
         cube,
         attributes: match mode {
             AttributeMode::Palette => DagAttributes::Palette { color: Vec::new(), normal: Vec::new() },
-            AttributeMode::Compact | AttributeMode::Compact6 => DagAttributes::Compact { records: Vec::new() },
+            AttributeMode::Compact | AttributeMode::Compact6 => {
+                DagAttributes::Compact { records: Vec::new() }
+            }
         },
     };
     if source.len() > MAX_SOURCE_BYTES

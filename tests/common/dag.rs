@@ -74,7 +74,7 @@ pub fn encode(voxels: &[LeafVoxel], depth: u32, cube: Cube, mode: AttributeMode)
             let (color, normal) = voxels.iter().map(|v| palette_value(&v.attr)).unzip();
             DagAttributes::Palette { color, normal }
         }
-        AttributeMode::Compact => {
+        AttributeMode::Compact | AttributeMode::Compact6 => {
             DagAttributes::Compact { records: voxels.iter().map(|v| encode_compact(&v.attr)).collect() }
         }
     };

@@ -20,6 +20,13 @@ pub fn sample(mode: AttributeMode, seed: u64) -> Octree {
                 .collect();
             CompactAttributes { base, records }
         }),
+        AttributeMode::Compact6 => AttributeStore::Compact6({
+            let records: Vec<[u8; 6]> = (0..40).map(|_| rng.gen()).collect();
+            let base = (0..words.len().div_ceil(2))
+                .map(|i| if i % 3 == 0 { rng.gen_range(0..40) } else { u32::MAX })
+                .collect();
+            CompactAttributes { base, records }
+        }),
     };
     Octree {
         words,

@@ -45,7 +45,9 @@ fn check_lossless(src: &dyn format::VoxelSource, mode: AttributeMode) -> Svdag {
                 let (c, n) = format::attrib::palette_value(&v.attr);
                 format::attrib::palette_attributes(c, n)
             }
-            AttributeMode::Compact => format::attrib::decode_compact(format::attrib::encode_compact(&v.attr)),
+            AttributeMode::Compact | AttributeMode::Compact6 => {
+                format::attrib::decode_compact(format::attrib::encode_compact(&v.attr))
+            }
         };
         assert_eq!(e.attr, want);
     }

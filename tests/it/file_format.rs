@@ -26,7 +26,7 @@ fn reseal(b: &mut [u8]) {
 
 #[test]
 fn round_trip_in_memory_both_modes() {
-    for mode in [AttributeMode::Palette, AttributeMode::Compact] {
+    for mode in [AttributeMode::Palette, AttributeMode::Compact, AttributeMode::Compact6] {
         for seed in 0..4 {
             let o = sample(mode, seed);
             let b = file::to_bytes(&o).expect("serialise");
@@ -65,7 +65,7 @@ fn round_trip_through_a_file_both_modes() {
 
 #[test]
 fn every_prefix_is_a_truncation_error() {
-    for mode in [AttributeMode::Palette, AttributeMode::Compact] {
+    for mode in [AttributeMode::Palette, AttributeMode::Compact, AttributeMode::Compact6] {
         let b = bytes(mode);
         assert!(matches!(kind(&[]), FileErrorKind::Empty));
         for n in 1..b.len() {
@@ -96,7 +96,7 @@ fn every_header_and_table_bit_flip_is_caught() {
 #[test]
 fn random_bit_flips_anywhere_are_caught() {
     let mut rng = rand_pcg::Pcg64::seed_from_u64(7);
-    for mode in [AttributeMode::Palette, AttributeMode::Compact] {
+    for mode in [AttributeMode::Palette, AttributeMode::Compact, AttributeMode::Compact6] {
         let b = bytes(mode);
         for _ in 0..3000 {
             let mut m = b.clone();
@@ -271,4 +271,48 @@ fn built_scenes_round_trip_and_stay_valid() {
             assert_eq!(back.source, name);
         }
     }
+}
+
+/// The `compact6` file: its records in their own required section `CRE6` beside `CBAS`; a
+/// file whose sections disagree with its mode or whose record count disagrees with the
+/// metadata is refused in one line.
+#[test]
+fn compact6_sections_and_hostile_files() {
+    let o = sample(AttributeMode::Compact6, 5);
+    let b = file::to_bytes(&o).expect("serialise");
+    let (back, layout) = file::read_layout_from_bytes(&b).expect("read");
+    assert_eq!(back, o);
+    let rec = layout.sections.iter().find(|s| s.name == "compact6 records").expect("CRE6");
+    assert_eq!(rec.length, 6 * 40);
+    assert!(rec.flags & 1 != 0, "CRE6 is required");
+    assert!(!layout.sections.iter().any(|s| s.name == "compact records"));
+    let one_line = |m: &[u8], want: &str| {
+        let msg = file::read_from_bytes(m).expect_err("hostile").to_string();
+        assert!(msg.contains(want) && !msg.contains('\n'), "{msg}");
+    };
+    // The record section under the 5-byte tag: the compact6 reader misses its section.
+    let entry = 64 + 32 * layout.sections.iter().position(|s| s.name == "compact6 records").expect("index");
+    let mut m = b.clone();
+    m[entry..entry + 4].copy_from_slice(b"CREC");
+    reseal(&mut m);
+    one_line(&m, "compact6 records");
+    // One record short: the section no longer matches the metadata's count.
+    let mut m = b.clone();
+    let len = u64::from_le_bytes(m[entry + 16..entry + 24].try_into().unwrap());
+    m[entry + 16..entry + 24].copy_from_slice(&(len - 6).to_le_bytes());
+    let start = rec.offset as usize;
+    let crc = crc32fast::hash(&m[start..start + len as usize - 6]);
+    m[entry + 24..entry + 28].copy_from_slice(&crc.to_le_bytes());
+    m.truncate(start + len as usize - 6);
+    let size = m.len() as u64;
+    m[24..32].copy_from_slice(&size.to_le_bytes());
+    reseal(&mut m);
+    one_line(&m, "compact6 records section has 234 bytes, metadata says Some(40) records of 6 bytes");
+    // A base entry past the records (written by hand, so the writer is asked first).
+    let mut bad = o.clone();
+    bad.attributes.compact6_mut().expect("compact6").base[0] = 40;
+    assert!(file::to_bytes(&bad)
+        .expect_err("base past the records")
+        .to_string()
+        .contains("points past the 40"));
 }

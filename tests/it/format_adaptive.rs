@@ -141,6 +141,9 @@ fn adaptive_trees_with_contours_read_back_exactly() {
                         StoredAttr::Palette { colour, normal }
                     }
                     AttributeMode::Compact => StoredAttr::Compact(encode_compact(&a)),
+                    AttributeMode::Compact6 => {
+                        StoredAttr::Compact6(esvo::format::attrib::encode_compact6(&a))
+                    }
                 };
                 assert_eq!(v.attr, Some(stored), "case {case}: attributes of {v:?}");
                 checked.1 += 1;

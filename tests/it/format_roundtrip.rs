@@ -24,6 +24,7 @@ fn expected(mode: AttributeMode, a: &Attributes) -> StoredAttr {
             StoredAttr::Palette { colour, normal }
         }
         AttributeMode::Compact => StoredAttr::Compact(encode_compact(a)),
+        AttributeMode::Compact6 => StoredAttr::Compact6(esvo::format::attrib::encode_compact6(a)),
     }
 }
 
@@ -129,7 +130,7 @@ fn far_pointers_across_blocks_both_modes() {
 #[test]
 fn blocks_relocate() {
     let set = clusters(7, 10, &[[0, 0, 0], [90, 30, 60], [10, 100, 110]]);
-    for mode in [AttributeMode::Palette, AttributeMode::Compact] {
+    for mode in [AttributeMode::Palette, AttributeMode::Compact, AttributeMode::Compact6] {
         let t = round_trip(&set, mode, Some(MIN_BLOCK_DWORDS));
         assert!(t.blocks.len() > 3);
         let shift = 3 * 2048u32;
@@ -153,7 +154,7 @@ fn blocks_relocate() {
         let d = a.unwrap().decode();
         match mode {
             AttributeMode::Palette => assert_eq!(d.rgba, v.attr.rgba),
-            AttributeMode::Compact => assert_eq!(d.material, v.attr.material),
+            AttributeMode::Compact | AttributeMode::Compact6 => assert_eq!(d.material, v.attr.material),
         }
     }
 }

@@ -44,6 +44,7 @@ fn expected(o: &Octree) -> serde_json::Value {
         let stored = v.attr.map(|a| match a {
             StoredAttr::Palette { colour, normal } => (colour as u64) << 32 | normal as u64,
             StoredAttr::Compact(r) => u64::from_le_bytes([r[0], r[1], r[2], r[3], r[4], 0, 0, 0]),
+            StoredAttr::Compact6(r) => u64::from_le_bytes([r[0], r[1], r[2], r[3], r[4], r[5], 0, 0]),
         });
         let d = v.attr.map(|a| a.decode()).unwrap_or_default();
         voxels.push(json!({
@@ -55,6 +56,7 @@ fn expected(o: &Octree) -> serde_json::Value {
     let mode = match o.attributes.mode() {
         AttributeMode::Palette => "palette",
         AttributeMode::Compact => "compact",
+        AttributeMode::Compact6 => "compact6",
     };
     json!({ "depth": o.depth, "attributes": mode, "voxels": voxels })
 }
@@ -73,6 +75,7 @@ fn python_reader_finds_the_voxels_esvo_wrote() {
     let files = [
         ("sphere-palette", scene("sphere", 6, AttributeMode::Palette, None)),
         ("default-compact", scene("default", 6, AttributeMode::Compact, None)),
+        ("default-compact6", scene("default", 6, AttributeMode::Compact6, None)),
         ("default-blocks", scene("default", 6, AttributeMode::Palette, Some(256))),
         ("plane-contours", contoured()),
     ];
@@ -89,5 +92,5 @@ fn python_reader_finds_the_voxels_esvo_wrote() {
     let text = String::from_utf8_lossy(&out.stdout);
     eprintln!("{text}{}", String::from_utf8_lossy(&out.stderr));
     assert!(out.status.success(), "the Python reader disagrees with esvo:\n{text}");
-    assert!(text.contains("4 files, 0 problems"), "{text}");
+    assert!(text.contains("5 files, 0 problems"), "{text}");
 }

@@ -162,6 +162,16 @@ fn tiny_scenes_match_the_cpu_twin_in_every_mode() {
     check_contour_modes(&ctx, "default", AttributeMode::Compact, &[ShadingMode::Full]);
 }
 
+/// The 6-byte records (`compact6`): GLSL decode against `format::attrib::decode_compact6`
+/// through the whole frame, plain and with contours.
+#[test]
+fn compact6_scenes_match_the_cpu_twin() {
+    let ctx = gpu_common::context();
+    check_modes(&ctx, "sphere", AttributeMode::Compact6, &[ShadingMode::Albedo, ShadingMode::Normal]);
+    check_modes(&ctx, "default", AttributeMode::Compact6, &[ShadingMode::Albedo, ShadingMode::Full]);
+    check_contour_modes(&ctx, "default", AttributeMode::Compact6, &[ShadingMode::Full]);
+}
+
 #[test]
 fn default_scene_matches_the_reference_png() {
     let ctx = gpu_common::context();
