@@ -146,6 +146,11 @@ fn blocks_relocate() {
             base.extend_from_slice(&c.base);
             c.base = base;
         }
+        if let Some(c) = moved.attributes.compact6_mut() {
+            let mut base = vec![u32::MAX; shift as usize / 2];
+            base.extend_from_slice(&c.base);
+            c.base = base;
+        }
         moved.validate().expect("moved tree validates");
         assert_eq!(moved.leaves().unwrap(), t.leaves().unwrap());
         // Decoded attributes agree with the codecs.
