@@ -75,7 +75,7 @@ impl Section<'_> {
         match &self.payload {
             Payload::Bytes(d) => d.len() as u64,
             Payload::Words(w) => w.len() as u64 * 4,
-            Payload::Records(r) => r.len() as u64,
+            Payload::Records(r) => <[u8]>::len(r) as u64,
             Payload::Streamed(s) => s.len,
         }
     }
