@@ -171,6 +171,8 @@ pub enum Kernel {
     BinTile,
     /// `cone.comp`: cone-traced AO and sun visibility of the primary hits.
     Cone,
+    /// `compact6_probe.comp`: decodes 6-byte compact records (the CPU-twin test).
+    Compact6Probe,
     /// `constants_probe.comp`: writes the shared constants as the GLSL sees them.
     ConstantsProbe,
     /// `constants_probe.comp` built with a marker define (variant check).
@@ -223,7 +225,7 @@ pub enum Kernel {
 
 impl Kernel {
     /// Every kernel, in the order of [`KERNELS`].
-    pub const ALL: [Kernel; 34] = [
+    pub const ALL: [Kernel; 35] = [
         Kernel::Beam,
         Kernel::BeamDag,
         Kernel::BinHistogram,
@@ -234,6 +236,7 @@ impl Kernel {
         Kernel::BinScatter,
         Kernel::BinTile,
         Kernel::Cone,
+        Kernel::Compact6Probe,
         Kernel::ConstantsProbe,
         Kernel::ConstantsProbeMarked,
         Kernel::DagTrace,
@@ -336,6 +339,12 @@ pub const KERNELS: &[KernelAbi] = &[
         ],
         Some(CONE_PUSH),
         FRAME_UNIFORM,
+    ),
+    kernel(
+        "compact6_probe",
+        bindings![(0, StorageBuffer, "Records"), (1, StorageBuffer, "Decoded")],
+        None,
+        &[],
     ),
     kernel("constants_probe", PROBE_BINDINGS, None, &[]),
     kernel("constants_probe.marked", PROBE_BINDINGS, None, &[]),

@@ -7,8 +7,8 @@
 //! encoder input produces (a foreign file) falls back to the plain decoding.
 
 use crate::format::attrib::{
-    decode_compact, encode_compact, encode_raw_normal, oct_decode, oct_encode, pack_abgr, palette_attributes,
-    unpack_abgr, unpack_compact, ycocg_decode, ycocg_encode,
+    decode_compact, decode_compact6, encode_compact, encode_compact6, encode_raw_normal, oct_decode,
+    oct_encode, pack_abgr, palette_attributes, unpack_abgr, unpack_compact, ycocg_decode, ycocg_encode,
 };
 use crate::format::{AttributeMode, Attributes, StoredAttr};
 
@@ -32,6 +32,10 @@ pub fn base_attributes(stored: &StoredAttr) -> Attributes {
                 plain
             }
         }
+        // The 6-byte record keeps 8 bits per channel: its plain decoding is the input
+        // searched for (no per-field inverse yet; a record it does not reproduce moves by
+        // at most one quantisation step on a flush).
+        StoredAttr::Compact6(r) => decode_compact6(r),
     }
 }
 
@@ -42,6 +46,7 @@ pub fn stored_of(mode: AttributeMode, a: &Attributes) -> StoredAttr {
             StoredAttr::Palette { colour: pack_abgr(a.rgba), normal: encode_raw_normal(a.normal) }
         }
         AttributeMode::Compact => StoredAttr::Compact(encode_compact(a)),
+        AttributeMode::Compact6 => StoredAttr::Compact6(encode_compact6(a)),
     }
 }
 

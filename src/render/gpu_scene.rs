@@ -64,13 +64,13 @@ impl GpuScene {
     pub fn upload<'a>(ctx: &GpuContext, octree: impl Into<SceneSource<'a>>) -> RenderResult<Self> {
         let octree = checked(ctx, octree.into())?;
         let (words, words_addr) = upload_aligned(ctx, "esvo nodes", &octree.words, PAGE_BYTES as u64)?;
-        let (base, records) = match &octree.attributes {
-            AttributeStore::Compact(c) => {
-                let base = upload_aligned(ctx, "esvo compact base", nonempty(&c.base), 16)?;
-                let records = upload_aligned(ctx, "esvo compact records", &packed_records(c), 16)?;
+        let (base, records) = match compact_arrays(&octree.attributes) {
+            Some((base, bytes)) => {
+                let base = upload_aligned(ctx, "esvo compact base", nonempty(base), 16)?;
+                let records = upload_aligned(ctx, "esvo compact records", &packed_records(bytes), 16)?;
                 (Some(base), Some(records))
             }
-            AttributeStore::Palette => (None, None),
+            None => (None, None),
         };
         Ok(GpuScene::assemble(octree, (words, words_addr), base, records))
     }
@@ -95,12 +95,12 @@ impl GpuScene {
             Ok((buffer, addr + pad))
         };
         let words = target("esvo nodes", &octree.words, PAGE_BYTES as u64, 0)?;
-        let (base, records) = match &octree.attributes {
-            AttributeStore::Compact(c) => (
-                Some(target("esvo compact base", nonempty(&c.base), 16, 1)?),
-                Some(target("esvo compact records", &packed_records(c), 16, 2)?),
+        let (base, records) = match compact_arrays(&octree.attributes) {
+            Some((base, bytes)) => (
+                Some(target("esvo compact base", nonempty(base), 16, 1)?),
+                Some(target("esvo compact records", &packed_records(bytes), 16, 2)?),
             ),
-            AttributeStore::Palette => (None, None),
+            None => (None, None),
         };
         let scene = GpuScene::assemble(octree, words, base, records);
         Ok(SceneUpload { scene, pending, recorded_any: false })
@@ -152,8 +152,8 @@ impl GpuScene {
             attributes: octree.attributes.mode(),
             has_contours: octree.has_contours,
             word_count: octree.words.len(),
-            base_count: octree.attributes.compact().map_or(0, |c| c.base.len()),
-            record_count: octree.attributes.compact().map_or(0, |c| c.records.len()),
+            base_count: octree.attributes.compact_base().map_or(0, |(b, _)| b.len()),
+            record_count: octree.attributes.compact_base().map_or(0, |(_, n)| n),
             dag: false,
         }
     }
@@ -367,8 +367,19 @@ fn checked<'a>(ctx: &GpuContext, source: SceneSource<'a>) -> RenderResult<&'a Oc
 
 /// Records are 5 bytes; the shader reads them as words (two per record, so one word of
 /// slack at the end).
-fn packed_records(c: &crate::format::CompactAttributes) -> Vec<u32> {
-    let mut bytes: Vec<u8> = c.records.iter().flatten().copied().collect();
+/// The base array and the record bytes of a compact store (5- or 6-byte records).
+fn compact_arrays(a: &AttributeStore) -> Option<(&[u32], &[u8])> {
+    match a {
+        AttributeStore::Compact(c) => Some((&c.base, c.records.as_flattened())),
+        AttributeStore::Compact6(c) => Some((&c.base, c.records.as_flattened())),
+        AttributeStore::Palette => None,
+    }
+}
+
+/// Record bytes as the words the shader reads (two per record, so one word of slack at
+/// the end).
+fn packed_records(records: &[u8]) -> Vec<u32> {
+    let mut bytes = records.to_vec();
     bytes.resize(bytes.len().div_ceil(4) * 4 + 8, 0);
     bytes.chunks_exact(4).map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect()
 }
