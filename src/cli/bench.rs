@@ -341,7 +341,7 @@ pub fn run(args: &BenchArgs, global: &super::Global) -> anyhow::Result<()> {
     let plan = args.cameras.plan()?;
     let t_build = Instant::now();
     let (octree, default_camera) = match load_any(&args.scene)? {
-        (AnyScene::Octree(o), cam) => (o, cam),
+        (AnyScene::Octree(o), cam) => (*o, cam),
         (AnyScene::Dag(d), cam) => {
             let build_s = t_build.elapsed().as_secs_f64();
             let cameras = plan.cameras(cam)?;

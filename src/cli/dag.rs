@@ -20,7 +20,7 @@ use std::time::Instant;
 
 /// An octree or an SVDAG, as loaded or built.
 pub enum AnyScene {
-    Octree(ValidOctree),
+    Octree(Box<ValidOctree>),
     Dag(Svdag),
 }
 
@@ -37,7 +37,7 @@ impl AnyScene {
     /// `GpuScene::upload_dag`).
     pub fn upload(&self, ctx: &GpuContext) -> anyhow::Result<GpuScene> {
         Ok(match self {
-            AnyScene::Octree(o) => GpuScene::upload(ctx, o)?,
+            AnyScene::Octree(o) => GpuScene::upload(ctx, &**o)?,
             AnyScene::Dag(d) => GpuScene::upload_dag(ctx, d)?,
         })
     }
@@ -68,7 +68,7 @@ pub fn load_any(args: &SceneArgs) -> anyhow::Result<(AnyScene, Camera)> {
     }
     if !args.svdag {
         let (octree, cam) = load_scene(args)?;
-        return Ok((AnyScene::Octree(octree), cam));
+        return Ok((AnyScene::Octree(Box::new(octree)), cam));
     }
     let name = args.scene.as_deref().unwrap_or("default");
     let entry = esvo::scene::entry(name)?;
