@@ -13,12 +13,12 @@ const H: u32 = 120;
 
 fn compile_example(out_dir: &Path) -> PathBuf {
     let crate_dir = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let lib_dir = target_dir();
-    assert!(
-        lib_dir.join("libesvo_capi.so").is_file(),
-        "{} has no libesvo_capi.so (cargo builds it with the tests)",
-        lib_dir.display()
-    );
+    // `cargo build` puts the library in the target folder; `cargo test` leaves it in `deps/`.
+    let target = target_dir();
+    let lib_dir = [target.clone(), target.join("deps")]
+        .into_iter()
+        .find(|d| d.join("libesvo_capi.so").is_file())
+        .unwrap_or_else(|| panic!("no libesvo_capi.so in {} or its deps/", target.display()));
     let exe = out_dir.join("render");
     let cc = std::env::var("CC").unwrap_or_else(|_| "cc".into());
     let out = Command::new(&cc)
