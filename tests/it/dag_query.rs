@@ -11,31 +11,13 @@ use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64;
 use std::collections::HashSet;
 
-const DEPTH: u32 = 6;
+use crate::query_brute::DEPTH;
+
 const CUBE: Cube = Cube { origin: [-3.0, 1.0, 2.0], size: 5.0 };
 
 /// A clustered random voxel set, its octree and the query view of its SVDAG.
 fn scene(seed: u64) -> (Octree, esvo::format::ValidOctree, Vec<[u32; 3]>) {
-    let mut rng = Pcg64::seed_from_u64(seed);
-    let n = 1u32 << DEPTH;
-    let mut set = HashSet::new();
-    for _ in 0..6 {
-        let c: [i32; 3] = std::array::from_fn(|_| rng.gen_range(8..n as i32 - 8));
-        let r = rng.gen_range(2..7);
-        for x in -r..=r {
-            for y in -r..=r {
-                for z in -r..=r {
-                    if x * x + y * y + z * z <= r * r && rng.gen_bool(0.7) {
-                        set.insert([(c[0] + x) as u32, (c[1] + y) as u32, (c[2] + z) as u32]);
-                    }
-                }
-            }
-        }
-    }
-    for _ in 0..300 {
-        set.insert(std::array::from_fn(|_| rng.gen_range(0..n)));
-    }
-    let coords: Vec<[u32; 3]> = set.into_iter().collect();
+    let coords = crate::query_brute::clustered_coords(seed);
     let voxels = VoxelSet::from_coords(DEPTH, coords.iter().copied(), Attributes::default());
     let octree = build(&voxels, &BuildOptions { cube: CUBE, ..Default::default() }).expect("build");
     let d = dag::from_source(&voxels, CUBE, AttributeMode::Compact, None).expect("svdag");

@@ -9,11 +9,13 @@ use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64;
 use std::collections::HashSet;
 
-const DEPTH: u32 = 6;
+/// Levels of the random scenes (shared with `dag_query`).
+pub(crate) const DEPTH: u32 = 6;
 const CUBE: Cube = Cube { origin: [-3.0, 1.0, 2.0], size: 5.0 };
 
-/// A clustered random voxel set (blobs plus scattered voxels) and its tree.
-fn scene(seed: u64) -> (Octree, Vec<[u32; 3]>) {
+/// A clustered random voxel set at `DEPTH`: blobs plus scattered voxels (also the
+/// scenes of `dag_query`).
+pub(crate) fn clustered_coords(seed: u64) -> Vec<[u32; 3]> {
     let mut rng = Pcg64::seed_from_u64(seed);
     let n = 1u32 << DEPTH;
     let mut set = HashSet::new();
@@ -33,7 +35,12 @@ fn scene(seed: u64) -> (Octree, Vec<[u32; 3]>) {
     for _ in 0..300 {
         set.insert(std::array::from_fn(|_| rng.gen_range(0..n)));
     }
-    let coords: Vec<[u32; 3]> = set.into_iter().collect();
+    set.into_iter().collect()
+}
+
+/// A clustered random voxel set and its tree.
+fn scene(seed: u64) -> (Octree, Vec<[u32; 3]>) {
+    let coords = clustered_coords(seed);
     let voxels = VoxelSet::from_coords(DEPTH, coords.iter().copied(), Attributes::default());
     let octree = build(&voxels, &BuildOptions { cube: CUBE, ..Default::default() }).expect("build");
     (octree, coords)
