@@ -1,5 +1,6 @@
 #version 460
 // variants: contours=ESVO_CONTOURS
+// variants: unbin=ESVO_UNBIN; contours_unbin=ESVO_CONTOURS,ESVO_UNBIN
 // variants: profile=ESVO_PROFILE; profile_contours=ESVO_PROFILE,ESVO_CONTOURS; profile_clock=ESVO_PROFILE,ESVO_CLOCK; profile_contours_clock=ESVO_PROFILE,ESVO_CONTOURS,ESVO_CLOCK
 // Trace a buffer of rays through the octree (SPEC.md §7). Every ray type goes
 // through this kernel; the ray order (binning) is the caller's. The `contours` variant is
@@ -33,6 +34,12 @@ uint esvo_word(uint i) {
     return Words(pc.words_addr).w[i];
 }
 
+#ifdef ESVO_UNBIN
+// `unbin` variants: the rays come in a binned order and hit i is written to its original
+// ray perm[i] (the scatter back fused into the result write).
+layout(std430, binding = 2) readonly buffer Perm { uint perm[]; };
+#endif
+
 #ifdef ESVO_PROFILE
 // Profiling variants only (src/profile): divergence counters in binding 2.
 #include "counters.glsl"
@@ -45,9 +52,14 @@ void main() {
     uint i = (gl_WorkGroupID.y * gl_NumWorkGroups.x + gl_WorkGroupID.x) * WORKGROUP_SIZE + gl_LocalInvocationID.x;
     if (i >= pc.ray_count) return;
     Ray ray = rays[i];
+    uint dst = i;
+#ifdef ESVO_UNBIN
+    // A bad permutation entry overwrites a record but never leaves the buffer.
+    dst = perm[i] < pc.ray_count ? perm[i] : i;
+#endif
     // A zero direction marks an empty slot (a pixel without a hit, a thread past the image).
     if (ray.dir_sz.xyz == vec3(0.0)) {
-        hits[i] = pack_hit(2.0, 0u, 0u, 31u, FACE_NONE, 0u);
+        hits[dst] = pack_hit(2.0, 0u, 0u, 31u, FACE_NONE, 0u);
         return;
     }
 #ifdef ESVO_PROFILE
@@ -58,5 +70,5 @@ void main() {
     ESVO_CLOCK_END();
 #endif
     // The minimal G-buffer record: t, leaf reference (node, child), scale, face, iterations.
-    hits[i] = pack_hit(r.t, r.node, r.child, uint(min(r.scale, 31)), r.face, r.iter);
+    hits[dst] = pack_hit(r.t, r.node, r.child, uint(min(r.scale, 31)), r.face, r.iter);
 }

@@ -105,7 +105,8 @@ const BIN_RADIX_PUSH: BlockAbi = block!(BinRadixPush { ray_count, shift, blocks,
 const BIN_SCAN_PUSH: BlockAbi = block!(BinScanPush { count });
 const BIN_TILE_PUSH: BlockAbi = block!(BinTilePush { ray_count });
 const BIN_PERMUTE_PUSH: BlockAbi = block!(BinPermutePush { count, vec4s_per_item });
-const RAY_TYPES_PUSH: BlockAbi = block!(RayTypesPush { sun_dir, ray_count, ray_type, seed, ao_length, pad0 });
+const RAY_TYPES_PUSH: BlockAbi =
+    block!(RayTypesPush { sun_dir, ray_count, ray_type, seed, ao_length, dir_res });
 const PROBE_PUSH: BlockAbi = block!(DivergenceProbePush { invocations });
 const FIRST_LIGHT_PUSH: BlockAbi = block!(FirstLightPush { width, height });
 const SHADE_PUSH: BlockAbi = block!(ShadePush { clip_from_octree, depth_test, pad0, pad1, pad2 });
@@ -116,6 +117,8 @@ const FRAME_UNIFORM: &[(u32, BlockAbi)] = &[(0, FRAME_BLOCK)];
 const TRACE_BINDINGS: &[BindingAbi] = bindings![(0, StorageBuffer, "Rays"), (1, StorageBuffer, "Hits")];
 const PROFILE_BINDINGS: &[BindingAbi] =
     bindings![(0, StorageBuffer, "Rays"), (1, StorageBuffer, "Hits"), (2, StorageBuffer, "Counters"),];
+const UNBIN_BINDINGS: &[BindingAbi] =
+    bindings![(0, StorageBuffer, "Rays"), (1, StorageBuffer, "Hits"), (2, StorageBuffer, "Perm")];
 const PERMUTE_BINDINGS: &[BindingAbi] =
     bindings![(0, StorageBuffer, "Input"), (1, StorageBuffer, "Perm"), (2, StorageBuffer, "Output")];
 const PROBE_BINDINGS: &[BindingAbi] = bindings![(0, StorageBuffer, "Probe")];
@@ -193,6 +196,8 @@ pub enum Kernel {
     Query,
     /// `ray_types.comp`: the profiler's secondary rays.
     RayTypes,
+    /// `ray_types.comp` (binned variant): the rays written in `fused` binning order.
+    RayTypesBinned,
     /// `raygen.comp`: primary rays of a frame.
     Raygen,
     /// `secondary.comp`: shadow and AO rays of a frame.
@@ -213,6 +218,10 @@ pub enum Kernel {
     Trace,
     /// `trace.comp` with contours.
     TraceContours,
+    /// `trace.comp` (unbin variant): binned rays, hits written back to their original rays.
+    TraceUnbin,
+    /// `trace.comp` (contours_unbin variant): the same with contours.
+    TraceContoursUnbin,
     /// `trace.comp` with divergence counters.
     TraceProfile,
     /// `trace.comp` with counters and contours.
@@ -225,7 +234,7 @@ pub enum Kernel {
 
 impl Kernel {
     /// Every kernel, in the order of [`KERNELS`].
-    pub const ALL: [Kernel; 35] = [
+    pub const ALL: [Kernel; 38] = [
         Kernel::Beam,
         Kernel::BeamDag,
         Kernel::BinHistogram,
@@ -247,6 +256,7 @@ impl Kernel {
         Kernel::GridTrace,
         Kernel::Query,
         Kernel::RayTypes,
+        Kernel::RayTypesBinned,
         Kernel::Raygen,
         Kernel::Secondary,
         Kernel::SecondaryDag,
@@ -257,6 +267,8 @@ impl Kernel {
         Kernel::Spin,
         Kernel::Trace,
         Kernel::TraceContours,
+        Kernel::TraceUnbin,
+        Kernel::TraceContoursUnbin,
         Kernel::TraceProfile,
         Kernel::TraceProfileContours,
         Kernel::TraceProfileClock,
@@ -377,6 +389,18 @@ pub const KERNELS: &[KernelAbi] = &[
         FRAME_UNIFORM,
     ),
     kernel(
+        "ray_types.binned",
+        bindings![
+            (0, UniformBuffer, "Frame"),
+            (1, StorageBuffer, "Primary"),
+            (2, StorageBuffer, "PrimaryHits"),
+            (3, StorageBuffer, "Out"),
+            (4, StorageBuffer, "Perm")
+        ],
+        Some(RAY_TYPES_PUSH),
+        FRAME_UNIFORM,
+    ),
+    kernel(
         "raygen",
         bindings![(0, UniformBuffer, "Frame"), (1, StorageBuffer, "Rays"), (2, StorageBuffer, "Coarse")],
         None,
@@ -391,6 +415,8 @@ pub const KERNELS: &[KernelAbi] = &[
     kernel("spin", bindings![(0, StorageBuffer, "Data")], Some(SPIN_PUSH), &[]),
     kernel("trace", TRACE_BINDINGS, Some(TRACE_PUSH), &[]),
     kernel("trace.contours", TRACE_BINDINGS, Some(TRACE_PUSH), &[]),
+    kernel("trace.unbin", UNBIN_BINDINGS, Some(TRACE_PUSH), &[]),
+    kernel("trace.contours_unbin", UNBIN_BINDINGS, Some(TRACE_PUSH), &[]),
     kernel("trace.profile", PROFILE_BINDINGS, Some(TRACE_PUSH), &[]),
     kernel("trace.profile_contours", PROFILE_BINDINGS, Some(TRACE_PUSH), &[]),
     kernel("trace.profile_clock", PROFILE_BINDINGS, Some(TRACE_PUSH), &[]),

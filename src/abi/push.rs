@@ -155,8 +155,9 @@ pub struct RayTypesPush {
     pub seed: u32,
     /// AO ray length in octree units.
     pub ao_length: f32,
-    /// Rounds the block up to its std430 size (the `vec3` aligns it to 16 bytes).
-    pub pad0: u32,
+    /// `binned` variant: direction bins per side (a power of two); also rounds the block
+    /// up to its std430 size (the `vec3` aligns it to 16 bytes).
+    pub dir_res: u32,
 }
 
 /// `glsl/divergence_probe.comp`.

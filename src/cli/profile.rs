@@ -16,7 +16,7 @@ use std::path::PathBuf;
 
 #[derive(Args, Debug)]
 #[command(after_help = "Ray types: primary, shadow, ao, diffuse. Binning modes: none, octant, direction, \
-                  sort, tile (`none` is always measured first: speedups are against it). \
+                  sort, tile, fused (`none` is always measured first: speedups are against it). \
                   Camera sets: orbit:K (K cameras around the scene's camera target), default; \
                   --camera-path FILE: one camera per JSON line.")]
 pub struct ProfileArgs {
@@ -29,7 +29,7 @@ pub struct ProfileArgs {
     #[arg(long, default_value = "primary,shadow,ao,diffuse")]
     pub rays: String,
     /// Comma-separated binning modes.
-    #[arg(long, default_value = "none,octant,direction,sort,tile")]
+    #[arg(long, default_value = "none,octant,direction,sort,tile,fused")]
     pub binning: String,
     /// Camera set NAME (orbit:K or default).
     #[arg(long = "camera-set", default_value = "orbit:10")]
@@ -54,6 +54,10 @@ pub struct ProfileArgs {
     /// 8,32,64): SIMD efficiency and trace speedup over `none` at each width.
     #[arg(long = "simulate-width")]
     pub simulate_width: Option<String>,
+    /// Comma-separated subgroup widths to require of every kernel, one study each (in
+    /// OUT/subgroup-N when more than one); a width outside the device's range is an error.
+    #[arg(long = "subgroup-size")]
+    pub subgroup_size: Option<String>,
 }
 
 fn parse_list<T: std::str::FromStr>(s: &str, what: &str) -> anyhow::Result<Vec<T>>
@@ -99,6 +103,23 @@ pub fn run(args: &ProfileArgs, global: &super::Global) -> anyhow::Result<()> {
         None => camera_path::cameras(&source, &default_camera)?,
     };
     let ctx = gpu_context(global)?;
+    let info = ctx.info();
+    let mut sizes: Vec<Option<u32>> = match &args.subgroup_size {
+        Some(list) => parse_list::<u32>(list, "subgroup-size")?.into_iter().map(Some).collect(),
+        None => vec![None],
+    };
+    sizes.dedup();
+    // Every width is checked before the first study runs.
+    for &size in &sizes {
+        ctx.require_subgroup_size(size).map_err(|e| anyhow::anyhow!("--subgroup-size: {e}"))?;
+    }
+    if args.subgroup_size.is_some() && info.min_subgroup_size == info.max_subgroup_size {
+        errln!(
+            "note: device '{}' runs compute shaders at {} lanes only: the sweep has one value",
+            info.name,
+            info.min_subgroup_size
+        );
+    }
     let scene = GpuScene::upload(&ctx, &octree)?;
     let opts = ProfileOptions {
         width,
@@ -114,8 +135,35 @@ pub fn run(args: &ProfileArgs, global: &super::Global) -> anyhow::Result<()> {
         lod_scale: args.lod_scale,
         simulate_widths: simulate_widths.clone(),
     };
-    let profiler = Profiler::new(&ctx, &scene, &opts)?.with_words(&octree.words)?;
-    std::fs::create_dir_all(&args.out).with_context(|| format!("{}: cannot create", args.out.display()))?;
+    let mut lost = false;
+    for &size in &sizes {
+        let out = match size {
+            Some(n) if sizes.len() > 1 => args.out.join(format!("subgroup-{n}")),
+            _ => args.out.clone(),
+        };
+        ctx.require_subgroup_size(size)?;
+        lost |= study(&ctx, &scene, &octree, &opts, &out, size, &args.scene)?;
+    }
+    if lost {
+        bail!("a binning mode changed some ray's hit or lost a ray (see report.json)");
+    }
+    Ok(())
+}
+
+/// One study at the required subgroup `size` into `out`; whether a mode lost or changed a hit.
+fn study(
+    ctx: &esvo::gpu::GpuContext,
+    scene: &GpuScene,
+    octree: &esvo::format::Octree,
+    opts: &ProfileOptions,
+    out: &std::path::Path,
+    size: Option<u32>,
+    scene_args: &SceneArgs,
+) -> anyhow::Result<bool> {
+    let (ray_types, modes, simulate_widths) = (&opts.ray_types, &opts.modes, &opts.simulate_widths);
+    let (width, height) = (opts.width, opts.height);
+    let profiler = Profiler::new(ctx, scene, opts)?.with_words(&octree.words)?;
+    std::fs::create_dir_all(out).with_context(|| format!("{}: cannot create", out.display()))?;
 
     let total = (opts.cameras.len() * ray_types.len() * modes.len()) as u64;
     let bar = indicatif::ProgressBar::new(total);
@@ -123,13 +171,13 @@ pub fn run(args: &ProfileArgs, global: &super::Global) -> anyhow::Result<()> {
         indicatif::ProgressStyle::with_template("{bar:30} {pos}/{len} {msg} ({elapsed}, eta {eta})")
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
-    let measurements = profiler.run(&opts, &mut |m| {
+    let measurements = profiler.run(opts, &mut |m| {
         bar.set_message(format!("camera {} {} {}", m.camera, m.ray_type, m.binning));
         bar.inc(1);
     })?;
     bar.finish_and_clear();
 
-    let scene_name = match (&args.scene.file, &args.scene.scene) {
+    let scene_name = match (&scene_args.file, &scene_args.scene) {
         (Some(f), _) => f.display().to_string(),
         (None, Some(s)) => s.clone(),
         (None, None) => "default".to_string(),
@@ -140,11 +188,15 @@ pub fn run(args: &ProfileArgs, global: &super::Global) -> anyhow::Result<()> {
         contours: octree.has_contours,
         words: octree.words.len(),
     };
-    super::validation_clean(&ctx)?;
-    let report = Report::new(ctx.info(), section, &opts, &measurements, profiler.has_clock());
-    report.write(&args.out)?;
-    let heat = write_heatmaps(&args.out, width, height, &measurements)?;
-    let plots = write_plots(&args.out, &report)?;
+    super::validation_clean(ctx)?;
+    // The report states the width the kernels ran at, required or default.
+    let mut info = ctx.info().clone();
+    info.subgroup_size = ctx.subgroup_size();
+    let mut report = Report::new(&info, section, opts, &measurements, profiler.has_clock());
+    report.device.subgroup_size_requested = size;
+    report.write(out)?;
+    let heat = write_heatmaps(out, width, height, &measurements)?;
+    let plots = write_plots(out, &report)?;
     if plots.is_empty() {
         errln!("note: no chart font found (install fonts-dejavu-core); plots skipped");
     }
@@ -154,7 +206,7 @@ pub fn run(args: &ProfileArgs, global: &super::Global) -> anyhow::Result<()> {
         measurements.len(),
         report.device.subgroup_size,
         report.device.name,
-        args.out.display(),
+        out.display(),
         heat.len(),
         plots.len()
     );
@@ -162,7 +214,7 @@ pub fn run(args: &ProfileArgs, global: &super::Global) -> anyhow::Result<()> {
         "{:<8} {:<10} {:>8} {:>10} {:>10} {:>9} {:>9}",
         "rays", "binning", "SIMD%", "Mrays/s", "e2e Mr/s", "speedup", "match"
     );
-    for w in &simulate_widths {
+    for w in simulate_widths {
         header.push_str(&format!(" {:>9} {:>9}", format!("W{w} SIMD%"), format!("W{w} pred")));
     }
     outln!("{header}");
@@ -186,8 +238,5 @@ pub fn run(args: &ProfileArgs, global: &super::Global) -> anyhow::Result<()> {
         }
         outln!("{line}");
     }
-    if report.aggregate.iter().any(|r| r.hits_match_none == Some(false) || !r.permutation_ok) {
-        bail!("a binning mode changed some ray's hit or lost a ray (see report.json)");
-    }
-    Ok(())
+    Ok(report.aggregate.iter().any(|r| r.hits_match_none == Some(false) || !r.permutation_ok))
 }

@@ -145,6 +145,11 @@ pub struct DeviceInfo {
     pub device_type: DeviceType,
     /// Default subgroup width of compute shaders.
     pub subgroup_size: u32,
+    /// Smallest subgroup width a pipeline may require (`minSubgroupSize`; without subgroup
+    /// size control, or where compute shaders cannot require one, `subgroup_size`).
+    pub min_subgroup_size: u32,
+    /// Largest subgroup width a pipeline may require (`maxSubgroupSize`, same rule).
+    pub max_subgroup_size: u32,
     /// `maxStorageBufferRange`: the largest storage binding in bytes.
     pub max_storage_buffer_range: u32,
     /// `maxPushConstantsSize` in bytes.
@@ -184,9 +189,14 @@ impl DeviceInfo {
     ) -> GpuResult<Self> {
         let mut v11 = vk::PhysicalDeviceVulkan11Properties::default();
         let mut v12 = vk::PhysicalDeviceVulkan12Properties::default();
+        let mut sizes = vk::PhysicalDeviceSubgroupSizeControlProperties::default();
         let mut p2 = vk::PhysicalDeviceProperties2::default().push_next(&mut v11).push_next(&mut v12);
+        if enabled.subgroup_size_control {
+            p2 = p2.push_next(&mut sizes);
+        }
         // SAFETY: the device is Vulkan 1.2+ (checked at selection), so both 1.1 and 1.2
-        // property structs are valid in the chain; they outlive the call.
+        // property structs are valid in the chain; the size-control properties only where
+        // the feature is enabled (core 1.3 or its extension); they outlive the call.
         unsafe { instance.get_physical_device_properties2(pd, &mut p2) };
         let props = p2.properties;
         // SAFETY: `pd` belongs to the live instance.
@@ -207,6 +217,14 @@ impl DeviceInfo {
         ];
         features.extend(enabled.list());
         let l = &props.limits;
+        let controlled = enabled.subgroup_size_control
+            && sizes.required_subgroup_size_stages.contains(vk::ShaderStageFlags::COMPUTE)
+            && sizes.min_subgroup_size > 0;
+        let (min_subgroup_size, max_subgroup_size) = if controlled {
+            (sizes.min_subgroup_size, sizes.max_subgroup_size.max(sizes.min_subgroup_size))
+        } else {
+            (v11.subgroup_size, v11.subgroup_size)
+        };
         Ok(DeviceInfo {
             name,
             driver_name: v12
@@ -223,6 +241,8 @@ impl DeviceInfo {
             device_id: props.device_id,
             device_type: DeviceType::from_vk(props.device_type),
             subgroup_size: v11.subgroup_size,
+            min_subgroup_size,
+            max_subgroup_size,
             max_storage_buffer_range: l.max_storage_buffer_range,
             max_push_constants_size: l.max_push_constants_size,
             max_compute_work_group_size: l.max_compute_work_group_size,

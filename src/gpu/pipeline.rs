@@ -76,10 +76,18 @@ impl GpuContext {
             push_constant_size,
             name: name.into(),
         };
-        let stage = vk::PipelineShaderStageCreateInfo::default()
+        let mut stage = vk::PipelineShaderStageCreateInfo::default()
             .stage(vk::ShaderStageFlags::COMPUTE)
             .module(module)
             .name(c"main");
+        // A required width (GpuContext::require_subgroup_size, checked against the device's
+        // range there); the default width needs no request.
+        let required = self.shared.required_subgroup_size.load(std::sync::atomic::Ordering::Relaxed);
+        let mut size_info =
+            vk::PipelineShaderStageRequiredSubgroupSizeCreateInfo::default().required_subgroup_size(required);
+        if required != 0 && self.info().enabled.subgroup_size_control {
+            stage = stage.push_next(&mut size_info);
+        }
         let info = [vk::ComputePipelineCreateInfo::default().stage(stage).layout(layout)];
         // SAFETY: module and layout are live; one create info; the context's pipeline cache
         // is live for its lifetime and internally synchronised.

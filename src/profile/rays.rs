@@ -140,6 +140,8 @@ pub fn secondary_rays_cpu(
 /// `glsl/ray_types.comp`: secondary rays from the primary G-buffer on the GPU.
 pub struct SecondaryRays {
     kernel: ComputeKernel,
+    /// The `binned` variant: rays in `fused` binning order and their permutation.
+    binned: ComputeKernel,
     /// The frame block with the scene's members ([`FrameParams::set_scene`]): the kernel
     /// reads the words and attributes for the shading normal.
     frame: Buffer,
@@ -155,7 +157,11 @@ impl SecondaryRays {
             std::slice::from_ref(&params),
             vk::BufferUsageFlags::UNIFORM_BUFFER,
         )?;
-        Ok(SecondaryRays { kernel: ctx.kernel(Kernel::RayTypes)?, frame })
+        Ok(SecondaryRays {
+            kernel: ctx.kernel(Kernel::RayTypes)?,
+            binned: ctx.kernel(Kernel::RayTypesBinned)?,
+            frame,
+        })
     }
 
     /// A set that reads `primary_rays` and their `primary_hits` and writes `out`.
@@ -173,6 +179,24 @@ impl SecondaryRays {
         ])?)
     }
 
+    /// A set for the binned variant: like [`SecondaryRays::bind`], the rays written to
+    /// `out` in `fused` order and `perm[slot] = ray` to `perm`.
+    pub fn bind_binned(
+        &self,
+        primary_rays: &Buffer,
+        primary_hits: &Buffer,
+        out: &Buffer,
+        perm: &Buffer,
+    ) -> RenderResult<DescriptorSet> {
+        Ok(self.binned.descriptor_set_named(&[
+            ("Frame", Resource::Buffer(&self.frame)),
+            ("Primary", Resource::Buffer(primary_rays)),
+            ("PrimaryHits", Resource::Buffer(primary_hits)),
+            ("Out", Resource::Buffer(out)),
+            ("Perm", Resource::Buffer(perm)),
+        ])?)
+    }
+
     /// Records the generation of `count` rays of `kind` (not `Primary`) into the set's
     /// output buffer.
     pub fn record(
@@ -184,18 +208,49 @@ impl SecondaryRays {
         sun_dir: Vec3,
         seed: u32,
     ) -> RenderResult<()> {
+        self.record_generation(rec, &self.kernel, set, kind, count, sun_dir, seed, 0)
+    }
+
+    /// [`SecondaryRays::record`] for a set of [`SecondaryRays::bind_binned`]: the rays
+    /// of each workgroup sorted by their octahedral direction bin, `dir_res` per side.
+    #[allow(clippy::too_many_arguments)]
+    pub fn record_binned(
+        &self,
+        rec: &mut Recorder<'_>,
+        set: &DescriptorSet,
+        kind: RayType,
+        count: u32,
+        sun_dir: Vec3,
+        seed: u32,
+        dir_res: u32,
+    ) -> RenderResult<()> {
+        self.record_generation(rec, &self.binned, set, kind, count, sun_dir, seed, dir_res)
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn record_generation(
+        &self,
+        rec: &mut Recorder<'_>,
+        kernel: &ComputeKernel,
+        set: &DescriptorSet,
+        kind: RayType,
+        count: u32,
+        sun_dir: Vec3,
+        seed: u32,
+        dir_res: u32,
+    ) -> RenderResult<()> {
         let push = RayTypesPush {
             sun_dir: sun_dir.normalize_or_zero().to_array(),
             ray_count: count,
             ray_type: kind.code(),
             seed,
             ao_length: AO_LENGTH,
-            pad0: 0,
+            dir_res,
         };
         let groups = count.div_ceil(WORKGROUP_SIZE).max(1);
         rec.dispatch_pass(
             &format!("generate {kind} rays"),
-            &self.kernel.pipeline,
+            &kernel.pipeline,
             &[set],
             bytemuck::bytes_of(&push),
             [groups, 1, 1],

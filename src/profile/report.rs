@@ -27,8 +27,14 @@ pub struct DeviceSection {
     pub api_version: String,
     /// The subgroup width every SIMD figure of the report was measured at.
     pub subgroup_size: u32,
-    /// Whether the device could be asked for another width (not requested by this run).
+    /// Whether the device could be asked for another width.
     pub subgroup_size_control: bool,
+    /// The widths a pipeline may require on the device, `[min, max]` (one value without
+    /// subgroup size control).
+    pub subgroup_size_range: [u32; 2],
+    /// The width this run required of its pipelines (`esvo profile --subgroup-size`);
+    /// null: the device's default.
+    pub subgroup_size_requested: Option<u32>,
     /// Whether the shader clock counters were available.
     pub shader_clock: bool,
     /// Nanoseconds per timestamp tick.
@@ -341,7 +347,10 @@ impl Report {
             notes.push("No VK_KHR_shader_clock: clocks_per_iteration is null.".into());
         }
         if info.enabled.subgroup_size_control {
-            notes.push("The device offers subgroup size control; this run used its default width.".into());
+            notes.push(format!(
+                "The device offers subgroup size control ({}..={} lanes); `device.subgroup_size_requested` is the width this run required (null: the default).",
+                info.min_subgroup_size, info.max_subgroup_size
+            ));
         }
         Report {
             report_version: REPORT_VERSION,
@@ -353,6 +362,8 @@ impl Report {
                 api_version: version_string(info.api_version),
                 subgroup_size: w,
                 subgroup_size_control: info.enabled.subgroup_size_control,
+                subgroup_size_range: [info.min_subgroup_size, info.max_subgroup_size],
+                subgroup_size_requested: None,
                 shader_clock: has_clock,
                 timestamp_period_ns: info.timestamp_period,
             },

@@ -6,10 +6,10 @@ use super::counters::{subgroup_efficiency, EventCounts};
 use super::error::{to_gpu, ProfileError, ProfileResult};
 use super::rays::{primary_rays, RayType, SecondaryRays};
 use super::simulate::{simulate, EventLog, MAX_SIMULATED_WIDTH};
-use super::tracer::ProfiledTracer;
+use super::tracer::{ProfiledTracer, UnbinningTracer};
 use crate::constants::COUNTER_WORDS;
 use crate::gpu::ash::vk;
-use crate::gpu::{Buffer, GpuContext, MemoryKind, QueryKind};
+use crate::gpu::{Buffer, DescriptorSet, GpuContext, MemoryKind, QueryKind};
 use crate::render::binning::{is_permutation, Binner, BinningConfig, BinningMode, SortStage};
 use crate::render::trace::HIT_BYTES;
 use crate::render::{pixel_of_ray, Camera, GpuRay, GpuScene, TraceHit, Tracer};
@@ -103,11 +103,21 @@ pub struct Measurement {
     pub simulated: Vec<(u32, EventCounts)>,
 }
 
+/// The generation of a secondary ray type, for `fused` binning: the plain generator (timed
+/// as the baseline) and the binned one, which writes the rays into the binner's sorted rays
+/// and its permutation.
+struct Generation<'s> {
+    plain: &'s DescriptorSet,
+    binned: &'s DescriptorSet,
+    seed: u32,
+}
+
 /// GPU objects of a study.
 pub struct Profiler<'a> {
     ctx: &'a GpuContext,
     scene: &'a GpuScene,
     tracer: Tracer,
+    unbinning: UnbinningTracer,
     profiled: ProfiledTracer,
     secondary: SecondaryRays,
     binner: Binner,
@@ -140,6 +150,7 @@ impl<'a> Profiler<'a> {
             ctx,
             scene,
             tracer: Tracer::new(ctx, scene)?,
+            unbinning: UnbinningTracer::new(ctx, scene)?,
             profiled: ProfiledTracer::new(ctx, scene)?,
             secondary: SecondaryRays::new(ctx, scene)?,
             binner: Binner::new(ctx, capacity)?,
@@ -149,7 +160,7 @@ impl<'a> Profiler<'a> {
                 STORAGE,
                 MemoryKind::Readback,
             )?,
-            subgroup_size: ctx.info().subgroup_size,
+            subgroup_size: ctx.subgroup_size(),
             words: None,
         })
     }
@@ -206,10 +217,13 @@ impl<'a> Profiler<'a> {
                 rec.compute_to_compute_barrier();
                 Ok(())
             })?;
+            let fused = BinningConfig::new(BinningMode::Fused, opts.dir_res)?;
             for &kind in &opts.ray_types {
                 let generated;
-                let rays_buf = if kind == RayType::Primary {
-                    &prim_buf
+                let sets;
+                let seed = opts.seed.wrapping_add(ci as u32);
+                let (rays_buf, generation) = if kind == RayType::Primary {
+                    (&prim_buf, None)
                 } else {
                     generated = self.ctx.create_buffer(
                         &format!("{kind} rays"),
@@ -217,15 +231,21 @@ impl<'a> Profiler<'a> {
                         STORAGE,
                         MemoryKind::DeviceLocal,
                     )?;
-                    let set = self.secondary.bind(&prim_buf, &prim_hits, &generated)?;
+                    sets = (
+                        self.secondary.bind(&prim_buf, &prim_hits, &generated)?,
+                        self.secondary.bind_binned(
+                            &prim_buf,
+                            &prim_hits,
+                            self.binner.sorted_rays(),
+                            self.binner.permutation_buffer(&fused),
+                        )?,
+                    );
                     self.ctx.one_shot("generate rays", |rec| {
-                        self.secondary
-                            .record(rec, &set, kind, n, opts.sun_dir, opts.seed.wrapping_add(ci as u32))
-                            .map_err(to_gpu)?;
+                        self.secondary.record(rec, &sets.0, kind, n, opts.sun_dir, seed).map_err(to_gpu)?;
                         rec.compute_to_compute_barrier();
                         Ok(())
                     })?;
-                    &generated
+                    (&generated, Some(Generation { plain: &sets.0, binned: &sets.1, seed }))
                 };
                 let rays: Vec<GpuRay> = self.ctx.read_buffer(rays_buf)?;
                 let live: Vec<bool> = rays.iter().map(|r| r.dir_sz[..3] != [0.0; 3]).collect();
@@ -241,8 +261,18 @@ impl<'a> Profiler<'a> {
                 let mut reference: Option<Vec<[u32; 4]>> = None;
                 for &mode in &opts.modes {
                     let cfg = BinningConfig::new(mode, opts.dir_res)?;
-                    let m =
-                        self.measure(opts, ci, kind, &cfg, rays_buf, &live, log.as_ref(), &mut reference)?;
+                    let gen = generation.as_ref().filter(|_| mode == BinningMode::Fused);
+                    let m = self.measure(
+                        opts,
+                        ci,
+                        kind,
+                        &cfg,
+                        rays_buf,
+                        gen,
+                        &live,
+                        log.as_ref(),
+                        &mut reference,
+                    )?;
                     progress(&m);
                     out.push(m);
                 }
@@ -263,6 +293,7 @@ impl<'a> Profiler<'a> {
         kind: RayType,
         cfg: &BinningConfig,
         rays_buf: &Buffer,
+        generation: Option<&Generation<'_>>,
         live: &[bool],
         log: Option<&EventLog>,
         reference: &mut Option<Vec<[u32; 4]>>,
@@ -271,13 +302,20 @@ impl<'a> Profiler<'a> {
         let n = live.len() as u32;
         let hits_buf = self.hit_buffer(&format!("{kind} hits"), n)?;
         let binned = cfg.mode != BinningMode::None;
-        let binding = if binned { Some(self.binner.bind(rays_buf, &hits_buf)?) } else { None };
+        // `fused` with a binning generator: no binning stages; the trace's unbin variant
+        // writes the hits to their original rays.
+        let fused = generation.is_some();
+        let binding = if binned && !fused { Some(self.binner.bind(rays_buf, &hits_buf)?) } else { None };
         let (trace_in, trace_out) = if binned {
             (self.binner.sorted_rays(), self.binner.sorted_hits())
         } else {
             (rays_buf, &hits_buf)
         };
-        let trace_set = self.tracer.bind(trace_in, trace_out)?;
+        let trace_set = if fused {
+            self.unbinning.bind(trace_in, &hits_buf, self.binner.permutation_buffer(cfg))?
+        } else {
+            self.tracer.bind(trace_in, trace_out)?
+        };
         let profiled_set = self.profiled.bind(trace_in, trace_out, &self.counters)?;
 
         // Timed runs.
@@ -301,13 +339,32 @@ impl<'a> Profiler<'a> {
                             Ok(rec.write_timestamp(&pool, base + slot)?)
                         })
                         .map_err(to_gpu)?,
-                    None => {
-                        for slot in 1..4 {
-                            rec.write_timestamp(&pool, base + slot)?;
+                    None => match generation {
+                        // Slots 0-1: the plain generator (the baseline), 1-2: the binned one.
+                        Some(g) => {
+                            let (sun, seed) = (opts.sun_dir, g.seed);
+                            self.secondary.record(rec, g.plain, kind, n, sun, seed).map_err(to_gpu)?;
+                            rec.compute_to_compute_barrier();
+                            rec.write_timestamp(&pool, base + 1)?;
+                            self.secondary
+                                .record_binned(rec, g.binned, kind, n, sun, seed, cfg.dir_res)
+                                .map_err(to_gpu)?;
+                            rec.compute_to_compute_barrier();
+                            rec.write_timestamp(&pool, base + 2)?;
+                            rec.write_timestamp(&pool, base + 3)?;
                         }
-                    }
+                        None => {
+                            for slot in 1..4 {
+                                rec.write_timestamp(&pool, base + slot)?;
+                            }
+                        }
+                    },
                 }
-                self.tracer.record(rec, "trace", self.scene, &trace_set, n).map_err(to_gpu)?;
+                if fused {
+                    self.unbinning.record(rec, self.scene, &trace_set, n).map_err(to_gpu)?;
+                } else {
+                    self.tracer.record(rec, "trace", self.scene, &trace_set, n).map_err(to_gpu)?;
+                }
                 rec.compute_to_compute_barrier();
                 rec.write_timestamp(&pool, base + 4)?;
                 if let Some(b) = &binding {
@@ -325,8 +382,13 @@ impl<'a> Profiler<'a> {
                 .map(|r| (ts[SLOTS as usize * r + a + 1] - ts[SLOTS as usize * r + a]).max(0.0) / 1e6)
                 .fold(f64::INFINITY, f64::min)
         };
-        let (key_ms, radix_ms, gather_ms, trace_ms, unpermute_ms) =
-            (span(0), span(1), span(2), span(3), span(4));
+        let (key_ms, radix_ms, gather_ms, trace_ms, unpermute_ms) = if fused {
+            // The key and the workgroup sort cost what the binned generator takes beyond the
+            // plain one (reported as the sort); gather and scatter back do not exist.
+            (0.0, (span(1) - span(0)).max(0.0), 0.0, span(3), 0.0)
+        } else {
+            (span(0), span(1), span(2), span(3), span(4))
+        };
         let sort_ms = key_ms + radix_ms + gather_ms;
 
         // Counted run.
@@ -345,6 +407,8 @@ impl<'a> Profiler<'a> {
             rec.to_host_barrier();
             Ok(())
         })?;
+        // The records of `fused` are the unbinning trace's (the counted run writes its hits
+        // in binned order to the binner's buffer).
         let words: Vec<u32> = self.counters.read()?;
         let counts = EventCounts::from_words(&words, self.profiled.has_clock());
         let records: Vec<[u32; 4]> =

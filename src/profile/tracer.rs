@@ -69,3 +69,55 @@ impl ProfiledTracer {
         Ok(())
     }
 }
+
+/// The trace kernel that writes each hit to its original ray (`trace.unbin*`): the rays
+/// come in a binned order with `perm[slot] = ray`, the scatter back is the result write.
+pub struct UnbinningTracer {
+    kernel: ComputeKernel,
+    contours: bool,
+}
+
+impl UnbinningTracer {
+    /// The variant for `scene`.
+    pub fn new(ctx: &GpuContext, scene: &GpuScene) -> RenderResult<Self> {
+        let contours = scene.has_contours();
+        let kernel = ctx.kernel(if contours { Kernel::TraceContoursUnbin } else { Kernel::TraceUnbin })?;
+        Ok(UnbinningTracer { kernel, contours })
+    }
+
+    /// A set that traces the binned `rays` into `hits` at `perm`'s original positions.
+    pub fn bind(&self, rays: &Buffer, hits: &Buffer, perm: &Buffer) -> RenderResult<DescriptorSet> {
+        Ok(self.kernel.descriptor_set_named(&[
+            ("Rays", Resource::Buffer(rays)),
+            ("Hits", Resource::Buffer(hits)),
+            ("Perm", Resource::Buffer(perm)),
+        ])?)
+    }
+
+    /// One trace dispatch (same push constants as the production kernel).
+    pub fn record(
+        &self,
+        rec: &mut Recorder<'_>,
+        scene: &GpuScene,
+        set: &DescriptorSet,
+        ray_count: u32,
+    ) -> RenderResult<()> {
+        if scene.has_contours() != self.contours {
+            return Err(RenderError::InvalidArgument(
+                "unbinning trace variant does not match the scene".into(),
+            ));
+        }
+        if ray_count == 0 {
+            return Ok(());
+        }
+        let push = trace_push(scene, ray_count);
+        rec.dispatch_pass(
+            "trace (unbin)",
+            &self.kernel.pipeline,
+            &[set],
+            bytemuck::bytes_of(&push),
+            trace_groups(ray_count),
+        )?;
+        Ok(())
+    }
+}

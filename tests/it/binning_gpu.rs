@@ -49,6 +49,7 @@ fn gpu_stages_equal_cpu_twins() {
         (BinningMode::Sort, 8),
         (BinningMode::Sort, 16),
         (BinningMode::Tile, 4),
+        (BinningMode::Fused, 8),
     ] {
         let cfg = BinningConfig::new(mode, res).expect("config");
         let gpu = binner.run_stages(&ctx, &rays, &cfg).expect("stages");
@@ -68,7 +69,7 @@ fn gpu_stages_equal_cpu_twins() {
         }
         assert!(is_permutation(&gpu.permutation), "{mode}/{res}: not a permutation");
         assert_eq!(gpu.permutation, permutation(&rays, &cfg), "{mode}/{res}: permutation");
-        if mode != BinningMode::Tile {
+        if !cfg.is_tiled() {
             let k = keys(&rays, &cfg);
             assert!(
                 gpu.permutation.windows(2).all(|w| k[w[0] as usize] <= k[w[1] as usize]),

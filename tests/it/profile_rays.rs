@@ -127,3 +127,53 @@ fn gpu_ray_types_follow_the_cpu_rule() {
     println!("largest difference: origin {} ulps, direction {} ulps", worst[0], worst[1]);
     gpu_common::assert_clean(&ctx);
 }
+
+/// The `binned` generator (`fused` binning) writes the plain generator's rays in the order
+/// of the CPU twin, the stable sort inside each workgroup of 64 by direction key: bit for bit
+/// the same rays, `perm[slot] = ray`. A count that is not a multiple of the workgroup
+/// leaves a short last workgroup.
+#[test]
+fn binned_generation_equals_the_tile_twin() {
+    use esvo::render::binning::{is_permutation, keys, tile_permutation, BinningConfig, BinningMode};
+    let ctx = gpu_common::context();
+    let sun = Vec3::new(0.3, 0.9, -0.4).normalize();
+    let (octree, camera) = octree("default", AttributeMode::Compact, false);
+    let scene = GpuScene::upload(&ctx, &octree).expect("upload");
+    let prim = primary_rays(&camera, &octree.cube, 64, 48);
+    let raw = Tracer::new(&ctx, &scene).expect("tracer").trace(&ctx, &scene, &prim).expect("trace");
+    let storage = vk::BufferUsageFlags::STORAGE_BUFFER;
+    let generator = SecondaryRays::new(&ctx, &scene).expect("ray types kernel");
+    let prim_buf = ctx.upload_buffer("primary rays", &prim, storage).expect("upload rays");
+    let hit_buf = ctx.upload_buffer("primary hits", &raw, storage).expect("upload hits");
+    let bytes = prim.len() as u64 * RAY_BYTES;
+    let plain = ctx.create_buffer("plain rays", bytes, storage, MemoryKind::Readback).expect("buffer");
+    let binned = ctx.create_buffer("binned rays", bytes, storage, MemoryKind::Readback).expect("buffer");
+    let perm = ctx
+        .create_buffer("permutation", prim.len() as u64 * 4, storage, MemoryKind::Readback)
+        .expect("buffer");
+    let plain_set = generator.bind(&prim_buf, &hit_buf, &plain).expect("bind");
+    let binned_set = generator.bind_binned(&prim_buf, &hit_buf, &binned, &perm).expect("bind");
+    let count = prim.len() as u32 - 13;
+    for (kind, res) in [(RayType::Diffuse, 8), (RayType::Ao, 4), (RayType::Shadow, 8)] {
+        let to_gpu = |e: esvo::render::RenderError| GpuError::InvalidArgument(e.to_string());
+        ctx.one_shot("ray types", |rec| {
+            generator.record(rec, &plain_set, kind, count, sun, 3).map_err(to_gpu)?;
+            generator.record_binned(rec, &binned_set, kind, count, sun, 3, res).map_err(to_gpu)?;
+            rec.to_host_barrier();
+            Ok(())
+        })
+        .expect("generate");
+        let n = count as usize;
+        let plain_rays: Vec<GpuRay> = plain.read().expect("read")[..n].to_vec();
+        let binned_rays: Vec<GpuRay> = binned.read().expect("read")[..n].to_vec();
+        let order: Vec<u32> = perm.read().expect("read")[..n].to_vec();
+        let cfg = BinningConfig::new(BinningMode::Fused, res).expect("config");
+        assert!(is_permutation(&order), "{kind}/{res}: not a permutation");
+        assert_eq!(order, tile_permutation(&keys(&plain_rays, &cfg)), "{kind}/{res}: order");
+        assert!(order.iter().enumerate().any(|(s, &p)| s as u32 != p), "{kind}/{res}: nothing moved");
+        for (slot, &p) in order.iter().enumerate() {
+            assert_eq!(binned_rays[slot], plain_rays[p as usize], "{kind}/{res}: slot {slot}");
+        }
+    }
+    gpu_common::assert_clean(&ctx);
+}

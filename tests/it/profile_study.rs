@@ -49,13 +49,17 @@ fn every_mode_keeps_every_hit_and_the_report_validates() {
     let profiler =
         Profiler::new(&ctx, &scene, &opts).expect("profiler").with_words(&octree.words).expect("words");
     let ms = profiler.run(&opts, &mut |_| {}).expect("study");
-    assert_eq!(ms.len(), 2 * 4 * 5);
+    assert_eq!(ms.len(), 2 * 4 * BinningMode::ALL.len());
     let w = ctx.info().subgroup_size;
     for m in &ms {
         let what = format!("camera {} {} {}", m.camera, m.ray_type, m.binning);
         assert!(m.permutation_ok, "{what}: permutation");
         if m.binning != BinningMode::None {
             assert_eq!(m.hits_match_none, Some(true), "{what}: hits differ from none");
+        }
+        // `fused` secondary rays: no key pass, gather or scatter back of their own.
+        if m.binning == BinningMode::Fused && m.ray_type != RayType::Primary {
+            assert_eq!((m.key_ms, m.gather_ms, m.unpermute_ms), (0.0, 0.0, 0.0), "{what}: stages");
         }
         assert!(m.rays > 0, "{what}: no rays");
         // Every live ray runs at least one iteration; lanes are the per-ray iteration sum.
@@ -107,7 +111,7 @@ fn every_mode_keeps_every_hit_and_the_report_validates() {
         &std::fs::read_to_string(dir.path().join("heatmaps.json")).expect("heatmaps.json"),
     )
     .expect("index");
-    assert_eq!(index.len(), 2 * 4 * 5, "every measurement is listed");
+    assert_eq!(index.len(), 2 * 4 * BinningMode::ALL.len(), "every measurement is listed");
     assert!(heat.len() < index.len() && heat.len() >= 2 * 4, "{} images", heat.len());
     let primary_iterations: Vec<&serde_json::Value> =
         index.iter().filter(|e| e["kind"] == "iterations" && e["ray_type"] == "primary").collect();
@@ -194,5 +198,81 @@ fn cli_writes_a_valid_report_and_rejects_bad_options() {
         let err = String::from_utf8_lossy(&run.stderr);
         assert!(!err.contains("panicked"), "{err}");
         assert_eq!(err.trim().lines().count(), 1, "{err}");
+    }
+}
+
+/// `--subgroup-size`: the device's own range is accepted and recorded as the width in
+/// effect; a width outside it, or not a power of two, is one clean error line.
+#[test]
+fn subgroup_sizes_inside_the_range_run_and_outside_it_fail_cleanly() {
+    let ctx = gpu_common::context();
+    let info = ctx.info().clone();
+    assert!(info.min_subgroup_size <= info.subgroup_size && info.subgroup_size <= info.max_subgroup_size);
+    for size in [info.min_subgroup_size, info.max_subgroup_size] {
+        ctx.require_subgroup_size(Some(size)).expect("a width inside the range");
+        assert_eq!(ctx.subgroup_size(), size);
+        // Pipelines are created with the required width, validation clean.
+        ctx.kernel(esvo::abi::Kernel::Trace).expect("pipeline at the required width");
+    }
+    for bad in [info.max_subgroup_size * 2, 3, 0] {
+        assert!(ctx.require_subgroup_size(Some(bad)).is_err(), "width {bad} accepted");
+    }
+    ctx.require_subgroup_size(None).expect("back to the default");
+    assert_eq!(ctx.subgroup_size(), info.subgroup_size);
+    gpu_common::assert_clean(&ctx);
+
+    let dir = tempfile::tempdir().expect("tmp");
+    let out = dir.path().join("study");
+    let sizes = format!("{},{}", info.min_subgroup_size, info.max_subgroup_size);
+    let run = esvo()
+        .args(["profile", "--scene", "default", "--depth", "4", "--size", "16x16", "--camera-set", "orbit:1"])
+        .args(["--rays", "diffuse", "--binning", "fused", "--repetitions", "1", "--subgroup-size", &sizes])
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .expect("run esvo");
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let swept: Vec<u32> = if info.min_subgroup_size == info.max_subgroup_size {
+        let err = String::from_utf8_lossy(&run.stderr);
+        assert!(err.contains("the sweep has one value"), "{err}");
+        vec![info.min_subgroup_size]
+    } else {
+        vec![info.min_subgroup_size, info.max_subgroup_size]
+    };
+    for size in &swept {
+        let folder = if swept.len() > 1 { out.join(format!("subgroup-{size}")) } else { out.clone() };
+        let json: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(folder.join("report.json")).expect("report"))
+                .expect("json");
+        assert!(schema_errors(&json).is_empty(), "{:?}", schema_errors(&json));
+        assert_eq!(json["device"]["subgroup_size"], *size);
+        assert_eq!(json["device"]["subgroup_size_requested"], *size);
+        assert_eq!(
+            json["device"]["subgroup_size_range"],
+            serde_json::json!([info.min_subgroup_size, info.max_subgroup_size])
+        );
+    }
+    for bad in [format!("{}", info.max_subgroup_size * 2), "3".into(), "eight".into()] {
+        let run = esvo()
+            .args([
+                "profile",
+                "--scene",
+                "default",
+                "--depth",
+                "4",
+                "--size",
+                "16x16",
+                "--subgroup-size",
+                &bad,
+            ])
+            .arg("--out")
+            .arg(dir.path().join("bad"))
+            .output()
+            .expect("run esvo");
+        assert!(!run.status.success(), "{bad} accepted");
+        let err = String::from_utf8_lossy(&run.stderr);
+        assert!(!err.contains("panicked"), "{err}");
+        assert_eq!(err.trim().lines().count(), 1, "{err}");
+        assert!(err.contains("subgroup"), "{err}");
     }
 }

@@ -319,6 +319,7 @@ impl GpuContext {
             owned: p.owned,
             validation: p.validation,
             info: p.info,
+            required_subgroup_size: std::sync::atomic::AtomicU32::new(0),
             loader: p.loader,
             adapters: p.adapters,
             shaders: p.shaders,

@@ -162,6 +162,8 @@ pub(crate) struct Shared {
     owned: bool,
     validation: bool,
     info: DeviceInfo,
+    /// Subgroup width every pipeline created from now on requires (0: the default).
+    pub(crate) required_subgroup_size: std::sync::atomic::AtomicU32,
     loader: LoaderInfo,
     adapters: Vec<AdapterSummary>,
     shaders: ShaderLibrary,
@@ -201,6 +203,35 @@ impl GpuContext {
     /// The device in use.
     pub fn info(&self) -> &DeviceInfo {
         &self.shared.info
+    }
+
+    /// Makes every pipeline created from now on run with subgroups of `size` lanes
+    /// (`VkPipelineShaderStageRequiredSubgroupSizeCreateInfo`), or with the device's
+    /// default width (`None`). Pipelines created before keep theirs. `size` must be a power
+    /// of two in [`DeviceInfo::min_subgroup_size`]..=[`DeviceInfo::max_subgroup_size`].
+    pub fn require_subgroup_size(&self, size: Option<u32>) -> GpuResult<()> {
+        let info = self.info();
+        if let Some(n) = size {
+            if !n.is_power_of_two() || n < info.min_subgroup_size || n > info.max_subgroup_size {
+                return Err(GpuError::InvalidArgument(format!(
+                    "subgroup size {n}: device '{}' runs compute shaders at {}..={} lanes{}",
+                    info.name,
+                    info.min_subgroup_size,
+                    info.max_subgroup_size,
+                    if info.enabled.subgroup_size_control { "" } else { " (no subgroup size control)" }
+                )));
+            }
+        }
+        self.shared.required_subgroup_size.store(size.unwrap_or(0), std::sync::atomic::Ordering::Relaxed);
+        Ok(())
+    }
+
+    /// The subgroup width of pipelines created now: the required one, else the default.
+    pub fn subgroup_size(&self) -> u32 {
+        match self.shared.required_subgroup_size.load(std::sync::atomic::Ordering::Relaxed) {
+            0 => self.info().subgroup_size,
+            n => n,
+        }
     }
     /// The loader in use.
     pub fn loader(&self) -> &LoaderInfo {

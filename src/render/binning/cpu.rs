@@ -54,7 +54,7 @@ pub fn ray_key(ray: &GpuRay, cfg: &BinningConfig) -> u32 {
     match cfg.mode {
         BinningMode::None => 0,
         BinningMode::Octant => (d[0] > 0.0) as u32 | ((d[1] > 0.0) as u32) << 1 | ((d[2] > 0.0) as u32) << 2,
-        BinningMode::Direction | BinningMode::Tile => direction_bin(d, cfg.dir_res),
+        BinningMode::Direction | BinningMode::Tile | BinningMode::Fused => direction_bin(d, cfg.dir_res),
         BinningMode::Sort => direction_bin(d, cfg.dir_res) << (3 * BIN_MORTON_BITS) | origin_morton(o),
     }
 }
@@ -128,7 +128,7 @@ pub fn permutation(rays: &[GpuRay], cfg: &BinningConfig) -> Vec<u32> {
     let k = keys(rays, cfg);
     match cfg.mode {
         BinningMode::None => (0..rays.len() as u32).collect(),
-        BinningMode::Tile => tile_permutation(&k),
+        BinningMode::Tile | BinningMode::Fused => tile_permutation(&k),
         _ => {
             let mut state = (k, (0..rays.len() as u32).collect::<Vec<u32>>());
             for pass in 0..cfg.radix_passes() {

@@ -162,9 +162,10 @@ impl Binner {
 
     /// Which indices buffer (A = 0, B = 1) holds the permutation of `cfg`.
     fn perm_slot(cfg: &BinningConfig) -> usize {
-        match cfg.mode {
-            BinningMode::Tile => 1,
-            _ => (cfg.radix_passes() % 2) as usize,
+        if cfg.is_tiled() {
+            1
+        } else {
+            (cfg.radix_passes() % 2) as usize
         }
     }
 
@@ -322,7 +323,7 @@ impl Binner {
         }
         mark(rec, SortStage::Key)?;
         if count > 0 {
-            if cfg.mode == BinningMode::Tile {
+            if cfg.is_tiled() {
                 self.record_tile(rec, count)?;
             } else {
                 for pass in 0..cfg.radix_passes() {
@@ -400,7 +401,7 @@ impl Binner {
         let n = count as usize;
         ctx.one_shot("bin key", |rec| self.record_keys(rec, cfg, &binding.key, count).map_err(gpu))?;
         trace.keys = ctx.read_buffer::<u32>(&self.keys[0])?[..n].to_vec();
-        if cfg.mode == BinningMode::Tile {
+        if cfg.is_tiled() {
             ctx.one_shot("bin tile", |rec| self.record_tile(rec, count).map_err(gpu))?;
         } else {
             for pass in 0..cfg.radix_passes() {

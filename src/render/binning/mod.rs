@@ -4,7 +4,11 @@
 //! Modes ([`BinningMode`]): `none`; `octant` (3-bit direction sign key); `direction`
 //! (octahedral direction bins, `dir_res` per side); `sort` (direction bin above an origin
 //! Morton code, a full GPU radix sort); `tile` (inside each screen tile of
-//! [`BIN_TILE_RAYS`] rays, a stable sort by direction bin in shared memory).
+//! [`BIN_TILE_RAYS`] rays, a stable sort by direction bin in shared memory); `fused` (the
+//! `tile` order written by the ray generator itself: its workgroup sorts its own rays before
+//! writing them, so there is no key pass, no gather, and the trace's `unbin` variant writes
+//! each hit straight to its original ray; where rays do not come from a binning generator
+//! it runs the `tile` stages, which give the same order).
 //!
 //! GPU stages (`glsl/bin_*.comp`): key → (histogram → prefix sum → scatter) per 8-bit
 //! radix digit, or key → tile sort; then the rays are gathered into sorted order
@@ -27,6 +31,9 @@ use crate::constants::{
 use std::fmt;
 use std::str::FromStr;
 
+// `fused` sorts inside each generator workgroup; its CPU twin is the tile sort.
+const _: () = assert!(crate::constants::BIN_TILE_RAYS == crate::constants::WORKGROUP_SIZE);
+
 /// How rays are reordered before a trace.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -41,16 +48,19 @@ pub enum BinningMode {
     Sort,
     /// Inside each screen tile, stably by direction bin.
     Tile,
+    /// The `tile` order, written by the ray generator (no separate binning stages).
+    Fused,
 }
 
 impl BinningMode {
     /// Every mode, `None` first.
-    pub const ALL: [BinningMode; 5] = [
+    pub const ALL: [BinningMode; 6] = [
         BinningMode::None,
         BinningMode::Octant,
         BinningMode::Direction,
         BinningMode::Sort,
         BinningMode::Tile,
+        BinningMode::Fused,
     ];
 
     /// The mode's name on the command line and in reports.
@@ -61,6 +71,7 @@ impl BinningMode {
             BinningMode::Direction => "direction",
             BinningMode::Sort => "sort",
             BinningMode::Tile => "tile",
+            BinningMode::Fused => "fused",
         }
     }
 
@@ -71,7 +82,7 @@ impl BinningMode {
             BinningMode::Octant => BIN_MODE_OCTANT,
             BinningMode::Direction => BIN_MODE_DIRECTION,
             BinningMode::Sort => BIN_MODE_SORT,
-            BinningMode::Tile => BIN_MODE_TILE,
+            BinningMode::Tile | BinningMode::Fused => BIN_MODE_TILE,
         }
     }
 }
@@ -87,7 +98,7 @@ impl FromStr for BinningMode {
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         BinningMode::ALL.into_iter().find(|m| m.name() == s.trim()).ok_or_else(|| {
             RenderError::InvalidArgument(format!(
-                "binning mode `{s}`: expected one of none, octant, direction, sort, tile"
+                "binning mode `{s}`: expected one of none, octant, direction, sort, tile, fused"
             ))
         })
     }
@@ -119,7 +130,7 @@ impl BinningConfig {
         1 + match self.mode {
             BinningMode::None => 0,
             BinningMode::Octant => 3,
-            BinningMode::Direction | BinningMode::Tile => dir_bits,
+            BinningMode::Direction | BinningMode::Tile | BinningMode::Fused => dir_bits,
             BinningMode::Sort => dir_bits + 3 * BIN_MORTON_BITS,
         }
     }
@@ -129,10 +140,16 @@ impl BinningConfig {
         1 << self.key_bits().saturating_sub(pass * RADIX_BITS).min(RADIX_BITS)
     }
 
-    /// Radix passes of the sort (0 for `none` and `tile`).
+    /// Whether the permutation is the stable sort inside each tile of [`BIN_TILE_RAYS`]
+    /// rays ([`tile_permutation`]): `tile` and `fused`.
+    pub fn is_tiled(&self) -> bool {
+        matches!(self.mode, BinningMode::Tile | BinningMode::Fused)
+    }
+
+    /// Radix passes of the sort (0 for `none`, `tile` and `fused`).
     pub fn radix_passes(&self) -> u32 {
         match self.mode {
-            BinningMode::None | BinningMode::Tile => 0,
+            BinningMode::None | BinningMode::Tile | BinningMode::Fused => 0,
             _ => self.key_bits().div_ceil(RADIX_BITS),
         }
     }
