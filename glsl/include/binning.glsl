@@ -1,5 +1,5 @@
 // Ray sort keys of the binning kernels. Only correctly rounded operations (add, multiply,
-// compare) decide a bin, so the CPU twin (src/render/binning.rs) agrees bit for bit.
+// compare) decide a bin, so the CPU twin (src/render/binning/cpu.rs) agrees bit for bit.
 
 #ifndef ESVO_BINNING_GLSL
 #define ESVO_BINNING_GLSL

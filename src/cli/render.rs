@@ -71,7 +71,8 @@ pub struct RenderArgs {
     /// reference does.
     #[arg(long = "no-beam")]
     pub no_beam: bool,
-    /// Ray binning before every trace dispatch: none, octant, direction, sort or tile.
+    /// Ray binning before every trace dispatch: none, octant, direction, sort, tile or fused
+    /// (fused runs the tile stages here: these rays do not come from the binned generator).
     #[arg(long)]
     pub binning: Option<String>,
     /// Octahedral direction bins per side for the direction, sort and tile modes.
