@@ -1,5 +1,5 @@
 #version 460
-// Primary rays of a pinhole camera (docs/ARCHITECTURE.md, "Command line"), in octree space; CPU twin:
+// Primary rays of a pinhole camera (docs/CLI.md), in octree space; CPU twin:
 // render::camera::RayGen::ray. Ray i belongs to pixel_of_ray(i); threads past the image
 // write empty rays (zero direction), which trace.comp skips. With the beam pass on
 // (frame.beam), each ray starts at the conservative t0 of its 4x4 block (§8.4).

@@ -1,4 +1,4 @@
-//! The `esvo` command-line program (docs/ARCHITECTURE.md, "Command line").
+//! The `esvo` command-line program (docs/CLI.md).
 //!
 //! Exit status: 0 on success, 1 on any error (one line on standard error), 141 (128 +
 //! SIGPIPE) when the reader of standard output went away, 130 / 143 after SIGINT / SIGTERM

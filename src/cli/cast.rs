@@ -1,5 +1,5 @@
 //! `esvo cast FILE --origin X,Y,Z --dir X,Y,Z [--device cpu|gpu] [--json]`
-//! (docs/ARCHITECTURE.md, "Command line"): one world-space ray through an `.esvo` file.
+//! (docs/CLI.md): one world-space ray through an `.esvo` file.
 //!
 //! `--device` is the program's global option (a Vulkan device name or index for the GPU
 //! commands). For `cast`, no value or `cpu` selects the CPU reference cast; `gpu`, or

@@ -1,5 +1,5 @@
 //! The one camera of esvo: what a scene suggests, what `--camera SPEC` parses to
-//! (docs/ARCHITECTURE.md, "Command line"), and primary-ray generation, the CPU twin of
+//! (docs/CLI.md), and primary-ray generation, the CPU twin of
 //! `glsl/raygen.comp`.
 //!
 //! A pinhole camera with a vertical field of view; pixel (i, j) shoots through its centre
