@@ -23,6 +23,6 @@ fn header_is_up_to_date() {
     let checked_in = std::fs::read_to_string(&path).unwrap_or_default();
     assert!(
         checked_in == generated,
-        "capi/include/esvo.h is out of date: run `ESVO_BLESS_HEADER=1 cargo test -p esvo-capi --test header` and commit it"
+        "capi/include/esvo.h is out of date: run `ESVO_BLESS_HEADER=1 cargo test -p esvo-capi --test capi header` and commit it"
     );
 }
