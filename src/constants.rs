@@ -183,6 +183,22 @@ pub const PAGE_ABSENT_BIT: u32 = 0x8000_0000;
 /// Paged cast: words in front of the block ids of the feedback buffer (count, overflow).
 pub const FEEDBACK_HEADER_WORDS: u32 = 2;
 
+/// Overlay trace (docs/EDITING.md): most slots a brick lookup probes in the hash table
+/// (the host grows the table until every brick is found within them).
+pub const OVERLAY_MAX_PROBES: u32 = 16;
+/// Overlay trace: dwords of one brick on the GPU (added, removed, painted masks of 16
+/// dwords each, then 512 colours and 512 octahedral normals).
+pub const OVERLAY_BRICK_WORDS: u32 = 1072;
+/// Overlay trace: most times a ray resumes the ESVO cast past voxels the overlay removed.
+pub const OVERLAY_MAX_RESUMES: u32 = 64;
+/// Overlay trace: most cells one DDA (bricks, or voxels of a removed run) steps through.
+pub const OVERLAY_MAX_STEPS: u32 = 4096;
+/// Overlay trace: the "no brick / no attribute" marker of the table and the voxel records.
+pub const OVERLAY_NONE: u32 = 0xFFFF_FFFF;
+/// G-buffer scale of a hit on a voxel the overlay added (its node word is the attribute
+/// slot `brick · 512 + voxel`, not a descriptor).
+pub const GBUF_SCALE_OVERLAY: u32 = 30;
+
 /// Every constant above, by the name the shaders see (`#define NAME VALUEu`).
 pub const SHARED_CONSTANTS: &[(&str, u32)] = &[
     ("S_MAX", S_MAX),
@@ -209,6 +225,12 @@ pub const SHARED_CONSTANTS: &[(&str, u32)] = &[
     ("GBUF_SCALE_SHIFT", GBUF_SCALE_SHIFT),
     ("GBUF_FACE_SHIFT", GBUF_FACE_SHIFT),
     ("FACE_NONE", FACE_NONE),
+    ("OVERLAY_MAX_PROBES", OVERLAY_MAX_PROBES),
+    ("OVERLAY_BRICK_WORDS", OVERLAY_BRICK_WORDS),
+    ("OVERLAY_MAX_RESUMES", OVERLAY_MAX_RESUMES),
+    ("OVERLAY_MAX_STEPS", OVERLAY_MAX_STEPS),
+    ("OVERLAY_NONE", OVERLAY_NONE),
+    ("GBUF_SCALE_OVERLAY", GBUF_SCALE_OVERLAY),
     ("BEAM_BLOCK", BEAM_BLOCK),
     ("DAG_MIN_DEPTH", DAG_MIN_DEPTH),
     ("DAG_INTERIOR_HEADER_WORDS", DAG_INTERIOR_HEADER_WORDS),

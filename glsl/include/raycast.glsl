@@ -65,6 +65,10 @@ CastResult esvo_cast(vec3 o, vec3 d, float orig_sz, float dir_sz, uint root) {
     precise float h = t_max;
     t_min = max(t_min, 0.0);
     t_max = min(t_max, 1.0);
+#ifdef ESVO_OVERLAY
+    // Overlay trace (overlay.glsl): resume past voxels the overlay removed.
+    t_min = max(t_min, esvo_overlay_t_min);
+#endif
 
     // S6, S7
     uint parent = root;

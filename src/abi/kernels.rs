@@ -5,8 +5,8 @@ use super::frame::FrameParams;
 use super::interface::{BindingAbi, BlockAbi, DescriptorKind, FieldAbi, KernelAbi};
 use super::push::{
     BinKeyPush, BinPermutePush, BinRadixPush, BinScanPush, BinTilePush, ConePush, DagTracePush,
-    DivergenceProbePush, FirstLightPush, GridTracePush, PagedTracePush, QueryPush, RayTypesPush, ShadePush,
-    SpinPush, TracePush,
+    DivergenceProbePush, FirstLightPush, GridTracePush, OverlayTracePush, PagedTracePush, QueryPush,
+    RayTypesPush, ShadePush, SpinPush, TracePush,
 };
 
 /// Size of a struct member, named through an accessor (the type is all that is used).
@@ -91,6 +91,24 @@ const PAGED_TRACE_PUSH: BlockAbi = block!(PagedTracePush {
     feedback_capacity,
     pad0,
 });
+const OVERLAY_TRACE_PUSH: BlockAbi = block!(OverlayTracePush {
+    words_addr,
+    root,
+    ray_count,
+    word_count,
+    depth,
+    table_mask,
+    pad0,
+    box_min,
+    box_max,
+});
+const OVERLAY_TRACE_BINDINGS: &[BindingAbi] = bindings![
+    (0, StorageBuffer, "Rays"),
+    (1, StorageBuffer, "Hits"),
+    (2, StorageBuffer, "Voxels"),
+    (3, StorageBuffer, "OverlayTable"),
+    (4, StorageBuffer, "OverlayWords"),
+];
 const PAGED_TRACE_BINDINGS: &[BindingAbi] = bindings![
     (0, StorageBuffer, "Rays"),
     (1, StorageBuffer, "Hits"),
@@ -183,6 +201,10 @@ pub enum Kernel {
     DivergenceProbe,
     /// `first_light.comp`: the device smoke test image.
     FirstLight,
+    /// `overlay_trace.comp`: the ray cast of octree ∘ edit overlay (docs/EDITING.md).
+    OverlayTrace,
+    /// `overlay_trace.comp` with contours.
+    OverlayTraceContours,
     /// `paged_trace.comp`: the ray cast over a partly resident pool (docs/STREAMING.md).
     PagedTrace,
     /// `paged_trace.comp` with contours.
@@ -225,7 +247,7 @@ pub enum Kernel {
 
 impl Kernel {
     /// Every kernel, in the order of [`KERNELS`].
-    pub const ALL: [Kernel; 35] = [
+    pub const ALL: [Kernel; 37] = [
         Kernel::Beam,
         Kernel::BeamDag,
         Kernel::BinHistogram,
@@ -242,6 +264,8 @@ impl Kernel {
         Kernel::DagTrace,
         Kernel::DivergenceProbe,
         Kernel::FirstLight,
+        Kernel::OverlayTrace,
+        Kernel::OverlayTraceContours,
         Kernel::PagedTrace,
         Kernel::PagedTraceContours,
         Kernel::GridTrace,
@@ -351,6 +375,8 @@ pub const KERNELS: &[KernelAbi] = &[
     kernel("dag_trace", TRACE_BINDINGS, Some(DAG_TRACE_PUSH), &[]),
     kernel("divergence_probe", bindings![(0, StorageBuffer, "Counters")], Some(PROBE_PUSH), &[]),
     kernel("first_light", bindings![(0, StorageImage, "target")], Some(FIRST_LIGHT_PUSH), &[]),
+    kernel("overlay_trace", OVERLAY_TRACE_BINDINGS, Some(OVERLAY_TRACE_PUSH), &[]),
+    kernel("overlay_trace.contours", OVERLAY_TRACE_BINDINGS, Some(OVERLAY_TRACE_PUSH), &[]),
     kernel("paged_trace", PAGED_TRACE_BINDINGS, Some(PAGED_TRACE_PUSH), &[]),
     kernel("paged_trace.contours", PAGED_TRACE_BINDINGS, Some(PAGED_TRACE_PUSH), &[]),
     kernel(

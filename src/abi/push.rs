@@ -17,6 +17,30 @@ pub struct TracePush {
     pub pad0: u32,
 }
 
+/// `glsl/overlay_trace.comp` and its contour variant (docs/EDITING.md).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct OverlayTracePush {
+    /// Device address of the node buffer (8 KiB aligned, spec §4.8), low and high words.
+    pub words_addr: [u32; 2],
+    /// Dword index of the root descriptor.
+    pub root: u32,
+    /// Rays to trace.
+    pub ray_count: u32,
+    /// Dwords in the node buffer: the kernel checks every fetch against it.
+    pub word_count: u32,
+    /// Levels of the octree (3..=21): the overlay's voxels are at full depth.
+    pub depth: u32,
+    /// Slots of the overlay's hash table minus one (a power of two minus one).
+    pub table_mask: u32,
+    /// Aligns the boxes to 16 bytes (std430 `uvec4`).
+    pub pad0: u32,
+    /// The bricks' box in full-depth voxels, inclusive minimum (xyz, w unused).
+    pub box_min: [u32; 4],
+    /// Exclusive maximum; `box_max[0] <= box_min[0]`: no brick.
+    pub box_max: [u32; 4],
+}
+
 /// `glsl/paged_trace.comp` and its contour variant (docs/STREAMING.md).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, bytemuck::Pod, bytemuck::Zeroable)]

@@ -14,6 +14,7 @@
 pub mod brush;
 mod exact;
 pub mod flush;
+pub mod gpu;
 pub mod overlay;
 pub mod raycast;
 

@@ -17,6 +17,7 @@ pub mod dag;
 pub mod error;
 pub mod gpu_scene;
 pub mod image_io;
+pub mod overlay;
 pub mod params;
 pub mod renderer;
 pub mod secondary;

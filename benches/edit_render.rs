@@ -1,0 +1,195 @@
+//! Rendering while editing (docs/EDITING.md):
+//!
+//! - **trace time with an overlay**: the primary rays of a 256×256 view of the `sphere`
+//!   scene (depth 9) through the plain trace kernel (`trace.comp`), through the overlay
+//!   trace (`overlay_trace.comp`) with an empty overlay, and with an overlay of about 1000
+//!   bricks (carved, filled and painted spheres on the visible surface). Repetitions are
+//!   interleaved (plain, empty, edited) so that load on the machine hits all three alike;
+//!   printed: the median, the spread (min and max) and the ratios of the medians.
+//! - **bytes uploaded per edit**: what `GpuOverlay::sync` copies after a 1-voxel edit and
+//!   after an r = 8 sphere, into an overlay that already holds bricks.
+//!
+//! Usage: `cargo bench --bench edit_render` (`ESVO_EDIT_RENDER_REPS`, default 15).
+
+use esvo::edit::{Edit, EditedOctree, Shape};
+use esvo::format::{build, Attributes, BuildOptions};
+use esvo::gpu::{ash::vk, ContextOptions, GpuContext, MemoryKind};
+use esvo::render::overlay::{GpuOverlay, OverlayTracer};
+use esvo::render::{GpuRay, GpuScene, Tracer};
+use rand::{Rng, SeedableRng};
+use std::time::Instant;
+
+const DEPTH: u32 = 9;
+const SIZE: u32 = 256;
+
+/// Pinhole rays (octree space) from `eye` towards the cube's centre, 4 cube sizes long.
+fn camera_rays(eye: [f32; 3]) -> Vec<GpuRay> {
+    let f = {
+        let d = [1.5 - eye[0], 1.5 - eye[1], 1.5 - eye[2]];
+        let l = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+        d.map(|c| c / l)
+    };
+    let r = {
+        let c = [f[2], 0.0, -f[0]];
+        let l = (c[0] * c[0] + c[2] * c[2]).sqrt();
+        c.map(|v| v / l)
+    };
+    let u = [r[1] * f[2] - r[2] * f[1], r[2] * f[0] - r[0] * f[2], r[0] * f[1] - r[1] * f[0]];
+    let half = (25.0f32).to_radians().tan();
+    let mut rays = Vec::with_capacity((SIZE * SIZE) as usize);
+    for y in 0..SIZE {
+        for x in 0..SIZE {
+            let sx = ((x as f32 + 0.5) / SIZE as f32 * 2.0 - 1.0) * half;
+            let sy = (1.0 - (y as f32 + 0.5) / SIZE as f32 * 2.0) * half;
+            let d: [f32; 3] = std::array::from_fn(|a| f[a] + sx * r[a] + sy * u[a]);
+            let l = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+            let d = d.map(|c| c / l * 4.0);
+            rays.push(GpuRay { origin_sz: [eye[0], eye[1], eye[2], 0.0], dir_sz: [d[0], d[1], d[2], 0.0] });
+        }
+    }
+    rays
+}
+
+fn stats(mut v: Vec<f64>) -> (f64, f64, f64) {
+    v.sort_by(f64::total_cmp);
+    (v[v.len() / 2], v[0], v[v.len() - 1])
+}
+
+fn main() {
+    let reps: usize = std::env::var("ESVO_EDIT_RENDER_REPS").ok().and_then(|v| v.parse().ok()).unwrap_or(15);
+    let ctx = GpuContext::new(&ContextOptions::default()).expect("GPU context");
+    let s = esvo::scene::by_name("sphere", DEPTH).expect("scene");
+    let options = BuildOptions { cube: s.cube(), source_name: "sphere".into(), ..BuildOptions::default() };
+    let tree = build(s.as_ref(), &options).expect("build").into_valid().expect("valid");
+    let cube = tree.cube;
+    let scene = GpuScene::upload(&ctx, &tree).expect("upload");
+    let mut ed = EditedOctree::new(tree).expect("editor");
+    let vs = cube.size / (1u32 << DEPTH) as f32;
+    let eye = [1.5f32, 1.9, -0.9];
+
+    // Bytes per edit into an overlay that already holds bricks (buffers grown).
+    let mut gpu = GpuOverlay::new(&ctx, DEPTH).expect("overlay");
+    let world =
+        |p: [f32; 3]| -> [f32; 3] { std::array::from_fn(|a| cube.origin[a] + (p[a] - 1.0) * cube.size) };
+    let mut rng = rand_pcg::Pcg64::seed_from_u64(16);
+    // Points on the scene's surface seen from the eye: the first hits of random camera rays.
+    let rays = camera_rays(eye);
+    let plain = Tracer::new(&ctx, &scene).expect("trace kernel");
+    let first = plain.trace(&ctx, &scene, &rays).expect("trace");
+    let surface: Vec<[f32; 3]> = first
+        .iter()
+        .zip(&rays)
+        .filter(|(h, _)| f32::from_bits(h[0]) <= 1.0)
+        .map(|(h, r)| {
+            let t = f32::from_bits(h[0]);
+            std::array::from_fn(|a| r.origin_sz[a] + t * r.dir_sz[a])
+        })
+        .collect();
+    let mut edits = 0usize;
+    while ed.overlay().len() < 1000 {
+        let p = world(surface[rng.gen_range(0..surface.len())]);
+        let radius = rng.gen_range(4.0..12.0) * vs;
+        let shape = Shape::Sphere { center: p, radius };
+        let e = match edits % 3 {
+            0 => Edit::carve(shape),
+            1 => Edit::fill(shape, Attributes { rgba: [200, 40, 40, 255], ..Attributes::default() }),
+            _ => Edit::paint(shape, [40, 200, 40, 255]),
+        };
+        ed.apply(&[e]).expect("edit");
+        edits += 1;
+    }
+    let t = Instant::now();
+    let ch = gpu.sync(ed.overlay_mut()).expect("sync");
+    println!(
+        "overlay: {} bricks from {edits} spheres; first sync {} bytes in {:.1} ms (resized {})",
+        ed.overlay().len(),
+        gpu.last_upload_bytes(),
+        t.elapsed().as_secs_f64() * 1e3,
+        ch.resized
+    );
+    for (name, edit) in [
+        ("1-voxel", Edit::fill(Shape::Voxel(world(surface[7])), Attributes::default())),
+        (
+            "sphere r=8",
+            Edit::fill(
+                Shape::Sphere { center: world(surface[surface.len() / 2]), radius: 8.0 * vs },
+                Attributes::default(),
+            ),
+        ),
+    ] {
+        let mut total = 0u64;
+        let mut bricks = 0usize;
+        let n = 20;
+        for k in 0..n {
+            let mut e = edit.clone();
+            if let Shape::Voxel(p) | Shape::Sphere { center: p, .. } = &mut e.shape {
+                p[0] += k as f32 * 20.0 * vs;
+            }
+            ed.apply(&[e]).expect("edit");
+            let ch = gpu.sync(ed.overlay_mut()).expect("sync");
+            total += gpu.last_upload_bytes();
+            bricks += ch.bricks.len();
+        }
+        println!(
+            "upload per edit, {name}: {:.0} bytes ({:.1} bricks of {} bytes, plus table slots)",
+            total as f64 / n as f64,
+            bricks as f64 / n as f64,
+            esvo::constants::OVERLAY_BRICK_WORDS * 4
+        );
+    }
+
+    // Trace time: plain, overlay (empty), overlay (edited).
+    let count = rays.len() as u32;
+    let ray_buf = ctx.upload_buffer("bench rays", &rays, vk::BufferUsageFlags::STORAGE_BUFFER).expect("rays");
+    let out = |name: &str| {
+        ctx.create_buffer(
+            name,
+            count as u64 * 16,
+            vk::BufferUsageFlags::STORAGE_BUFFER,
+            MemoryKind::DeviceLocal,
+        )
+        .expect("buffer")
+    };
+    let (hits, voxels) = (out("bench hits"), out("bench voxels"));
+    let overlay_tracer = OverlayTracer::new(&ctx, &scene).expect("overlay kernel");
+    let empty = GpuOverlay::new(&ctx, DEPTH).expect("empty overlay");
+    let plain_set = plain.bind(&ray_buf, &hits).expect("set");
+    let empty_set = overlay_tracer.bind(&ray_buf, &hits, &voxels, &empty).expect("set");
+    let edited_set = overlay_tracer.bind(&ray_buf, &hits, &voxels, &gpu).expect("set");
+    let time = |f: &dyn Fn(&mut esvo::gpu::Recorder<'_>)| -> f64 {
+        let t = Instant::now();
+        ctx.one_shot("bench trace", |rec| {
+            f(rec);
+            Ok(())
+        })
+        .expect("dispatch");
+        t.elapsed().as_secs_f64() * 1e3
+    };
+    let (mut a, mut b, mut c) = (Vec::new(), Vec::new(), Vec::new());
+    for k in 0..reps + 2 {
+        let ta = time(&|rec| plain.record(rec, "plain", &scene, &plain_set, count).expect("record"));
+        let tb = time(&|rec| {
+            overlay_tracer.record(rec, "empty", &scene, &empty, &empty_set, count).expect("record")
+        });
+        let tc = time(&|rec| {
+            overlay_tracer.record(rec, "edited", &scene, &gpu, &edited_set, count).expect("record")
+        });
+        if k >= 2 {
+            a.push(ta);
+            b.push(tb);
+            c.push(tc);
+        }
+    }
+    let (ma, la, ha) = stats(a);
+    let (mb, lb, hb) = stats(b);
+    let (mc, lc, hc) = stats(c);
+    println!("trace {SIZE}x{SIZE} primary rays, depth {DEPTH}, {reps} interleaved repetitions (ms: median [min, max]):");
+    println!("  plain trace.comp          {ma:8.2} [{la:.2}, {ha:.2}]");
+    println!("  overlay, empty            {mb:8.2} [{lb:.2}, {hb:.2}]  {:.3}x plain", mb / ma);
+    println!(
+        "  overlay, {} bricks     {mc:8.2} [{lc:.2}, {hc:.2}]  {:.3}x plain, {:.3}x empty",
+        ed.overlay().len(),
+        mc / ma,
+        mc / mb
+    );
+}

@@ -1,0 +1,122 @@
+#version 460
+// variants: contours=ESVO_CONTOURS
+// The ray cast of octree ∘ overlay (docs/EDITING.md): trace.comp's ESVO cast combined
+// with a DDA over the overlay's bricks (include/overlay.glsl), the nearer hit winning.
+// An octree hit on a voxel the overlay removed resumes the cast past the run of removed
+// voxels (at most OVERLAY_MAX_RESUMES times); a voxel the overlay added is a hit with the
+// overlay's attributes (scale GBUF_SCALE_OVERLAY, node = attribute slot); a painted
+// octree voxel keeps its octree record and names the paint's slot in `Voxels`.
+// CPU twin: EditedOctree::cast_world.
+#extension GL_EXT_buffer_reference : require
+#extension GL_EXT_buffer_reference_uvec2 : require
+#extension GL_GOOGLE_include_directive : require
+
+layout(local_size_x = WORKGROUP_SIZE) in;
+
+layout(buffer_reference, std430, buffer_reference_align = 4) readonly buffer Words { uint w[]; };
+
+layout(push_constant) uniform Push {
+    uvec2 words_addr;   // device address of the node buffer (8 KiB aligned, §4.8)
+    uint root;          // dword index of the root descriptor
+    uint ray_count;
+    uint word_count;    // dwords in the node buffer: every fetch is checked against it
+    uint depth;         // levels of the octree (the overlay's voxels are at full depth)
+    uint table_mask;    // slots of the overlay's hash table - 1
+    uint pad0;
+    uvec4 box_min;      // the bricks' box in voxels, [min, max) (xyz)
+    uvec4 box_max;
+} pc;
+
+#include "ray.glsl"
+#include "hit.glsl"
+
+layout(std430, binding = 0) readonly buffer Rays { Ray rays[]; };
+layout(std430, binding = 1) writeonly buffer Hits { uvec4 hits[]; };
+// Per ray: the hit's full-depth voxel and its overlay attribute slot (OVERLAY_NONE: the
+// octree's attributes); all OVERLAY_NONE on a miss.
+layout(std430, binding = 2) writeonly buffer Voxels { uvec4 voxels[]; };
+layout(std430, binding = 3) readonly buffer OverlayTable { uvec4 overlay_table[]; };
+layout(std430, binding = 4) readonly buffer OverlayWords { uint overlay_words[]; };
+
+bool esvo_fault = false;
+uint esvo_word(uint i) {
+    if (i >= pc.word_count) { esvo_fault = true; return 0u; }
+    return Words(pc.words_addr).w[i];
+}
+
+#define ESVO_OVERLAY
+#include "overlay.glsl"
+#include "raycast.glsl"
+
+void write_miss(uint i, uint iter) {
+    hits[i] = pack_hit(2.0, 0u, 0u, 31u, FACE_NONE, iter);
+    voxels[i] = uvec4(OVERLAY_NONE);
+}
+
+void main() {
+    uint i = (gl_WorkGroupID.y * gl_NumWorkGroups.x + gl_WorkGroupID.x) * WORKGROUP_SIZE + gl_LocalInvocationID.x;
+    if (i >= pc.ray_count) return;
+    Ray ray = rays[i];
+    if (ray.dir_sz.xyz == vec3(0.0) || pc.depth < 3u || pc.depth > S_MAX - 2u) {
+        write_miss(i, 0u);
+        return;
+    }
+    vec3 o = ray.origin_sz.xyz;
+    vec3 d = ray.dir_sz.xyz;
+    // Grid space: full-depth voxels are unit cells, g(t) = g0 + t·gd with the cast's t.
+    int n = 1 << pc.depth;
+    float fn = float(n);
+    vec3 g0 = (o - 1.0) * fn;
+    vec3 gd = d * fn;
+    ivec3 stp = ivec3(gd.x > 0.0 ? 1 : -1, gd.y > 0.0 ? 1 : -1, gd.z > 0.0 ? 1 : -1);
+    // Tiny components become ±1e-20 with their sign (as the cast's S1 does).
+    vec3 safe = vec3(stp) * max(abs(gd), vec3(1e-20));
+    vec3 inv = 1.0 / safe;
+    float voxel_t = min(min(abs(inv.x), abs(inv.y)), abs(inv.z));
+
+    float t = 0.0;
+    bool resumed = false;
+    ivec3 resumed_voxel = ivec3(-1);
+    uint iter = 0u;
+    for (uint k = 0u; k <= OVERLAY_MAX_RESUMES; k++) {
+        // Resumed casts start a little inside the next voxel, so the cast cannot land on
+        // the removed one again through rounding.
+        esvo_overlay_t_min = resumed ? t + 1e-3 * voxel_t : 0.0;
+        CastResult r = esvo_cast(o, d, ray.origin_sz.w, ray.dir_sz.w, pc.root);
+        iter += r.iter;
+        bool octree_hit = r.t <= 1.0 && r.scale < int(S_MAX);
+        float t_o = octree_hit ? r.t : 1.0;
+        OverlayHit a = overlay_first_added(g0, gd, inv, stp, t, t_o);
+        if (a.t <= 1.0 && (!octree_hit || a.t <= t_o)) {
+            hits[i] = pack_hit(a.t, a.slot, 0u, GBUF_SCALE_OVERLAY, a.face, iter);
+            voxels[i] = uvec4(uvec3(a.voxel), a.slot);
+            return;
+        }
+        if (!octree_hit) break;
+        ivec3 v = clamp(ivec3(floor((r.pos - 1.0) * fn)), ivec3(0), ivec3(n - 1));
+        uint face = r.face;
+        float t_hit = r.t;
+        if (resumed && v == resumed_voxel) {
+            // Entered by the resume: its entry is the DDA's, not the cast's start.
+            t_hit = overlay_entry(v, g0, inv, stp, face);
+        }
+        uint slot = overlay_find(v >> 3);
+        uint li = overlay_local(v);
+        if (slot != OVERLAY_NONE && overlay_bit(slot, 0u, li)) {
+            hits[i] = pack_hit(t_hit, slot * 512u + li, 0u, GBUF_SCALE_OVERLAY, face, iter);
+            voxels[i] = uvec4(uvec3(v), slot * 512u + li);
+            return;
+        }
+        if (slot != OVERLAY_NONE && overlay_bit(slot, 1u, li)) {
+            t = overlay_skip_removed(g0, inv, stp, v, n, resumed_voxel);
+            resumed = true;
+            if (t > 1.0) break;
+            continue;
+        }
+        bool painted = slot != OVERLAY_NONE && overlay_bit(slot, 2u, li);
+        hits[i] = pack_hit(t_hit, r.node, r.child, uint(min(r.scale, 31)), face, iter);
+        voxels[i] = uvec4(uvec3(v), painted ? slot * 512u + li : OVERLAY_NONE);
+        return;
+    }
+    write_miss(i, iter);
+}
