@@ -28,11 +28,12 @@ pub fn brick_hash(b: [u32; 3], mask: u32) -> u32 {
 }
 
 /// A unit normal as two snorm16 of its octahedral projection, x in the low half (GLSL:
-/// `unpackSnorm2x16`, then the octahedral inverse). Zero stays zero.
+/// `unpackSnorm2x16`, then the octahedral inverse). A zero (unknown) normal is
+/// [`NO_NORMAL`], which the quantiser never produces.
 pub fn encode_normal(n: [f32; 3]) -> u32 {
     let l1 = n[0].abs() + n[1].abs() + n[2].abs();
     if !(l1 > 0.0 && l1.is_finite()) {
-        return 0;
+        return NO_NORMAL;
     }
     let (mut x, mut y) = (n[0] / l1, n[1] / l1);
     if n[2] < 0.0 {
@@ -44,9 +45,12 @@ pub fn encode_normal(n: [f32; 3]) -> u32 {
     q(x) | q(y) << 16
 }
 
-/// The inverse of [`encode_normal`] (normalised; zero for zero).
+/// The encoded zero normal: both halves -32768 (the quantiser stays within ±32767).
+pub const NO_NORMAL: u32 = 0x8000_8000;
+
+/// The inverse of [`encode_normal`] (normalised; zero for [`NO_NORMAL`]).
 pub fn decode_normal(w: u32) -> [f32; 3] {
-    if w == 0 {
+    if w == NO_NORMAL {
         return [0.0; 3];
     }
     let f = |h: u32| ((h as u16 as i16) as f32 / 32767.0).clamp(-1.0, 1.0);
@@ -280,7 +284,7 @@ mod tests {
             let d = decode_normal(encode_normal(n));
             assert!((0..3).all(|a| (d[a] - n[a]).abs() < 1e-3), "{n:?} -> {d:?}");
         }
-        assert_eq!(encode_normal([0.0; 3]), 0);
+        assert_eq!(decode_normal(encode_normal([0.0; 3])), [0.0; 3]);
     }
 
     #[test]
