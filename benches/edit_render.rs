@@ -98,6 +98,7 @@ fn main() {
         ed.apply(&[e]).expect("edit");
         edits += 1;
     }
+    let mut ed_b = ed.clone();
     let t = Instant::now();
     let ch = gpu.sync(ed.overlay_mut()).expect("sync");
     println!(
@@ -107,6 +108,9 @@ fn main() {
         t.elapsed().as_secs_f64() * 1e3,
         ch.resized
     );
+    // Bytes per edit on a copy, so that the timed overlay keeps its ~1000 bricks.
+    let mut gpu_b = GpuOverlay::new(&ctx, DEPTH).expect("overlay");
+    gpu_b.sync(ed_b.overlay_mut()).expect("sync");
     for (name, edit) in [
         ("1-voxel", Edit::fill(Shape::Voxel(world(surface[7])), Attributes::default())),
         (
@@ -117,23 +121,32 @@ fn main() {
             ),
         ),
     ] {
-        let mut total = 0u64;
-        let mut bricks = 0usize;
+        // Different places on the surface each time; a sync that grows the buffers
+        // (uploads them whole) is counted apart.
+        let (mut bytes, mut bricks, mut resized) = (Vec::new(), 0usize, 0usize);
         let n = 20;
         for k in 0..n {
             let mut e = edit.clone();
+            let q = world(surface[(k * 7919 + 13) % surface.len()]);
             if let Shape::Voxel(p) | Shape::Sphere { center: p, .. } = &mut e.shape {
-                p[0] += k as f32 * 20.0 * vs;
+                *p = q;
             }
-            ed.apply(&[e]).expect("edit");
-            let ch = gpu.sync(ed.overlay_mut()).expect("sync");
-            total += gpu.last_upload_bytes();
+            ed_b.apply(&[e]).expect("edit");
+            let ch = gpu_b.sync(ed_b.overlay_mut()).expect("sync");
+            if ch.resized {
+                resized += 1;
+                continue;
+            }
+            bytes.push(gpu_b.last_upload_bytes() as f64);
             bricks += ch.bricks.len();
         }
+        let (med, lo, hi) = stats(bytes.clone());
         println!(
-            "upload per edit, {name}: {:.0} bytes ({:.1} bricks of {} bytes, plus table slots)",
-            total as f64 / n as f64,
-            bricks as f64 / n as f64,
+            "upload per edit, {name}: median {med:.0} bytes [{lo:.0}, {hi:.0}] over {} edits \
+             ({:.1} bricks of {} bytes each on average, plus 16 bytes a new table slot); \
+             {resized} syncs grew the buffers",
+            bytes.len(),
+            bricks as f64 / bytes.len().max(1) as f64,
             esvo::constants::OVERLAY_BRICK_WORDS * 4
         );
     }
