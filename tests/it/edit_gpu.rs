@@ -10,7 +10,10 @@ use crate::common::gpu as gpu_common;
 
 use esvo::constants::OVERLAY_BRICK_WORDS;
 use esvo::edit::{Edit, EditedOctree, Shape, VoxelEdit};
-use esvo::format::{build, AttributeMode, Attributes, BuildOptions, Cube, ValidOctree, VoxelSet};
+use esvo::format::{
+    build, morton_encode, AttributeMode, Attributes, BuildError, BuildOptions, Cube, LeafVoxel, SourceNode,
+    ValidOctree, VoxelSource,
+};
 use esvo::render::overlay::{GpuOverlay, OverlayTraceHit, OverlayTracer};
 use esvo::render::{GpuRay, GpuScene};
 use rand::{Rng, SeedableRng};
@@ -24,12 +27,52 @@ fn attr(rng: &mut impl Rng) -> Attributes {
     Attributes { rgba: [rng.gen(), rng.gen(), rng.gen(), 255], normal: n.map(|c| c / l), material: 0 }
 }
 
-/// A ball, a slab along the bottom face and scattered voxels.
-fn base(seed: u64) -> ValidOctree {
+/// A source with leaves at any level (some above full depth), in pre-order.
+struct Nodes(Vec<SourceNode>);
+
+impl VoxelSource for Nodes {
+    fn depth(&self) -> u32 {
+        DEPTH
+    }
+    fn visit(&self, _: &mut dyn FnMut(LeafVoxel) -> Result<(), BuildError>) -> Result<(), BuildError> {
+        Err(BuildError::Source("adaptive only".into()))
+    }
+    fn visit_nodes(
+        &self,
+        sink: &mut dyn FnMut(SourceNode) -> Result<(), BuildError>,
+    ) -> Result<(), BuildError> {
+        self.0.iter().try_for_each(|n| sink(*n))
+    }
+}
+
+/// A ball, a slab along the bottom face and scattered voxels; with `coarse`, leaves above
+/// full depth too (16³ voxels: one inside the ball, one on the slab and a cube face, one
+/// in a corner; and 4³ ones), which a carve must open voxel by voxel. Small blocks (far
+/// pointers between them).
+fn base(seed: u64, coarse: bool) -> ValidOctree {
     let mut rng = rand_pcg::Pcg64::seed_from_u64(seed);
     let n = 1u32 << DEPTH;
     let c = n as f32 / 2.0;
-    let mut coords = Vec::new();
+    let mut big: Vec<(u32, u64)> = Vec::new();
+    if coarse {
+        big.extend([(3, 0), (3, morton_encode(7, 0, 3)), (3, morton_encode(3, 3, 3))]);
+        big.extend(
+            (0..12).map(|_| {
+                (5, morton_encode(rng.gen_range(0..32), rng.gen_range(0..32), rng.gen_range(0..32)))
+            }),
+        );
+    }
+    // The 4³ leaves that lie inside a 16³ one are dropped (a leaf has no leaf inside).
+    let top: Vec<(u32, u64)> = big.iter().copied().filter(|&(l, _)| l == 3).collect();
+    big.retain(|&(l, code)| l == 3 || !top.iter().any(|&(l2, c2)| code >> (3 * (l - l2)) == c2));
+    big.sort_unstable();
+    big.dedup();
+    let inside_big = |m: u64| big.iter().any(|&(l, code)| m >> (3 * (DEPTH - l)) == code);
+    let mut nodes: Vec<SourceNode> = big
+        .iter()
+        .map(|&(level, code)| SourceNode { level, code, leaf: Some(attr(&mut rng)), contour: None })
+        .collect();
+    let fill = attr(&mut rng);
     for z in 0..n {
         for y in 0..n {
             for x in 0..n {
@@ -37,15 +80,21 @@ fn base(seed: u64) -> ValidOctree {
                     + (y as f32 + 0.5 - c).powi(2)
                     + (z as f32 + 0.5 - c).powi(2))
                 .sqrt();
-                if r < 0.3 * n as f32 || y < 4 || rng.gen_bool(0.002) {
-                    coords.push([x, y, z]);
+                let m = morton_encode(x, y, z);
+                if (r < 0.3 * n as f32 || y < 4 || rng.gen_bool(0.002)) && !inside_big(m) {
+                    nodes.push(SourceNode { level: DEPTH, code: m, leaf: Some(fill), contour: None });
                 }
             }
         }
     }
-    let set = VoxelSet::from_coords(DEPTH, coords, attr(&mut rng));
-    let options = BuildOptions { cube: CUBE, attributes: AttributeMode::Palette, ..Default::default() };
-    build(&set, &options).expect("build").into_valid().expect("valid")
+    nodes.sort_by_key(|s| (s.code << (3 * (DEPTH - s.level)), s.level));
+    let options = BuildOptions {
+        cube: CUBE,
+        attributes: AttributeMode::Palette,
+        block_dwords: 256,
+        ..Default::default()
+    };
+    build(&Nodes(nodes), &options).expect("build").into_valid().expect("valid")
 }
 
 /// A brush at a brick boundary, a cube face or anywhere (voxel units to world).
@@ -159,9 +208,20 @@ fn compare(
 
 #[test]
 fn gpu_overlay_trace_matches_the_cpu_cast() {
+    trace_rounds(base(3, false), 16);
+}
+
+#[test]
+fn gpu_overlay_trace_opens_leaves_above_full_depth() {
+    trace_rounds(base(5, true), 17);
+}
+
+/// Three rounds of random edits on `tree`, each synced incrementally, traced on the GPU
+/// and compared with the CPU cast.
+fn trace_rounds(tree: ValidOctree, seed: u64) {
     let ctx = gpu_common::context();
-    let mut rng = rand_pcg::Pcg64::seed_from_u64(16);
-    let mut ed = EditedOctree::new(base(3)).expect("editor");
+    let mut rng = rand_pcg::Pcg64::seed_from_u64(seed);
+    let mut ed = EditedOctree::new(tree).expect("editor");
     let scene = GpuScene::upload(&ctx, ed.base()).expect("upload");
     let tracer = OverlayTracer::new(&ctx, &scene).expect("kernel");
     let mut gpu = GpuOverlay::new(&ctx, DEPTH).expect("overlay buffers");
@@ -193,7 +253,7 @@ fn gpu_overlay_trace_matches_the_cpu_cast() {
 #[test]
 fn a_sync_uploads_only_the_changed_bricks() {
     let ctx = gpu_common::context();
-    let mut ed = EditedOctree::new(base(4)).expect("editor");
+    let mut ed = EditedOctree::new(base(4, false)).expect("editor");
     let mut gpu = GpuOverlay::new(&ctx, DEPTH).expect("overlay buffers");
     let brick = OVERLAY_BRICK_WORDS as u64 * 4;
     let vs = CUBE.size / 128.0;
