@@ -15,11 +15,12 @@ layout(push_constant) uniform Push {
 } pc;
 
 #include "ray.glsl"
-#include "structures_common.glsl"
 
 layout(std430, binding = 0) readonly buffer Rays { Ray rays[]; };
 layout(std430, binding = 1) writeonly buffer Hits { uvec4 hits[]; };
 layout(std430, binding = 2) readonly buffer Grid { uint bits[]; };
+
+#include "structures_common.glsl"
 
 // The cap of the largest grid (depth 16), whatever the push constant says.
 const uint HARD_CAP = 3u << 16;
@@ -36,34 +37,26 @@ void main() {
     if (i >= pc.ray_count) return;
     Ray ray = rays[i];
     vec3 o = ray.origin_sz.xyz;
-    vec3 d = structures_epsilon_fix(ray.dir_sz.xyz);
+    vec3 d;
     float t0, t1;
-    if (ray.dir_sz.xyz == vec3(0.0) || pc.depth < 1u || pc.depth > 16u || !structures_clip(o, d, t0, t1)) {
-        hits[i] = structures_hit(false, 2.0, uvec3(0u), 0u);
+    if (pc.depth < 1u || pc.depth > 16u) {
+        structures_store(i, false, 2.0, uvec3(0u), 0u, 0u);
         return;
     }
+    if (!structures_begin(i, o, ray.dir_sz.xyz, d, t0, t1)) return;
     int n = 1 << pc.depth;
-    float nf = float(n);
-    float h = 1.0 / nf;
     vec3 inv = 1.0 / d;
-    ivec3 cell = clamp(ivec3(floor((o + t0 * d - vec3(1.0)) * nf)), ivec3(0), ivec3(n - 1));
-    ivec3 step_dir = ivec3(greaterThan(d, vec3(0.0))) * 2 - 1;
-    ivec3 ahead = ivec3(greaterThan(d, vec3(0.0)));
-    float t = t0;
+    Dda walk = dda_start(o, d, t0, vec3(1.0), 1.0 / float(n), n);
     uint cap = min(pc.max_iterations, HARD_CAP);
     uint iterations = 0u;
-    while (t <= t1) {
+    while (walk.t <= t1) {
         iterations++;
         if (iterations > cap) break;
-        if (occupied(cell, n)) {
-            hits[i] = structures_hit(true, t, uvec3(cell), iterations);
+        if (occupied(walk.cell, n)) {
+            structures_store(i, true, walk.t, uvec3(walk.cell), pc.depth, iterations);
             return;
         }
-        vec3 te = (vec3(1.0) + vec3(cell + ahead) * h - o) * inv;
-        int a = structures_min_axis(te);
-        t = te[a];
-        cell[a] += step_dir[a];
-        if (cell[a] < 0 || cell[a] >= n) break;
+        if (!dda_advance(walk, o, inv)) break;
     }
-    hits[i] = structures_hit(false, 2.0, uvec3(0u), iterations);
+    structures_store(i, false, 2.0, uvec3(0u), 0u, iterations);
 }

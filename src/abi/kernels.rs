@@ -8,6 +8,7 @@ use super::push::{
     DivergenceProbePush, FirstLightPush, GridTracePush, PagedTracePush, QueryPush, RayTypesPush, ShadePush,
     SpinPush, TracePush,
 };
+use super::push::{BrickmapTracePush, RevellesTracePush, VdbTracePush};
 
 /// Size of a struct member, named through an accessor (the type is all that is used).
 #[doc(hidden)]
@@ -111,6 +112,19 @@ const FIRST_LIGHT_PUSH: BlockAbi = block!(FirstLightPush { width, height });
 const SHADE_PUSH: BlockAbi = block!(ShadePush { clip_from_octree, depth_test, pad0, pad1, pad2 });
 const CONE_PUSH: BlockAbi = block!(ConePush { flags, pad0, ao_tan, shadow_tan });
 const SPIN_PUSH: BlockAbi = block!(SpinPush { iterations, count });
+const BRICKMAP_TRACE_PUSH: BlockAbi =
+    block!(BrickmapTracePush { ray_count, depth, top_count, brick_count, max_iterations });
+const VDB_TRACE_PUSH: BlockAbi = block!(VdbTracePush {
+    ray_count,
+    depth,
+    root_count,
+    upper_count,
+    lower_count,
+    leaf_count,
+    max_iterations
+});
+const REVELLES_TRACE_PUSH: BlockAbi =
+    block!(RevellesTracePush { words_addr, root, ray_count, word_count, max_iterations });
 
 const FRAME_UNIFORM: &[(u32, BlockAbi)] = &[(0, FRAME_BLOCK)];
 const TRACE_BINDINGS: &[BindingAbi] = bindings![(0, StorageBuffer, "Rays"), (1, StorageBuffer, "Hits")];
@@ -221,11 +235,17 @@ pub enum Kernel {
     TraceProfileClock,
     /// `trace.comp` with counters, contours and shader clocks.
     TraceProfileContoursClock,
+    /// `brickmap_trace.comp`: the DDA in DDA through a brickmap (`structures::brickmap`).
+    BrickmapTrace,
+    /// `vdb_trace.comp`: the hierarchical DDA through a 5-4-3 tree (`structures::vdb`).
+    VdbTrace,
+    /// `revelles_trace.comp`: Revelles' parametric traversal on the ESVO words.
+    RevellesTrace,
 }
 
 impl Kernel {
     /// Every kernel, in the order of [`KERNELS`].
-    pub const ALL: [Kernel; 35] = [
+    pub const ALL: [Kernel; 38] = [
         Kernel::Beam,
         Kernel::BeamDag,
         Kernel::BinHistogram,
@@ -261,6 +281,9 @@ impl Kernel {
         Kernel::TraceProfileContours,
         Kernel::TraceProfileClock,
         Kernel::TraceProfileContoursClock,
+        Kernel::BrickmapTrace,
+        Kernel::VdbTrace,
+        Kernel::RevellesTrace,
     ];
 
     /// Its interface (bindings, push-constant and uniform block layouts).
@@ -395,6 +418,31 @@ pub const KERNELS: &[KernelAbi] = &[
     kernel("trace.profile_contours", PROFILE_BINDINGS, Some(TRACE_PUSH), &[]),
     kernel("trace.profile_clock", PROFILE_BINDINGS, Some(TRACE_PUSH), &[]),
     kernel("trace.profile_contours_clock", PROFILE_BINDINGS, Some(TRACE_PUSH), &[]),
+    kernel(
+        "brickmap_trace",
+        bindings![
+            (0, StorageBuffer, "Rays"),
+            (1, StorageBuffer, "Hits"),
+            (2, StorageBuffer, "Top"),
+            (3, StorageBuffer, "Bricks")
+        ],
+        Some(BRICKMAP_TRACE_PUSH),
+        &[],
+    ),
+    kernel(
+        "vdb_trace",
+        bindings![
+            (0, StorageBuffer, "Rays"),
+            (1, StorageBuffer, "Hits"),
+            (2, StorageBuffer, "Root"),
+            (3, StorageBuffer, "Upper"),
+            (4, StorageBuffer, "Lower"),
+            (5, StorageBuffer, "Leaves")
+        ],
+        Some(VDB_TRACE_PUSH),
+        &[],
+    ),
+    kernel("revelles_trace", TRACE_BINDINGS, Some(REVELLES_TRACE_PUSH), &[]),
 ];
 
 #[cfg(test)]

@@ -217,3 +217,55 @@ pub struct ConePush {
     /// Half-angle tangent of the sun cone.
     pub shadow_tan: f32,
 }
+
+/// `glsl/brickmap_trace.comp` (the two-level brickmap of `structures::brickmap`).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct BrickmapTracePush {
+    /// Rays in the batch.
+    pub ray_count: u32,
+    /// Levels of the voxel grid (1..=16).
+    pub depth: u32,
+    /// Entries of the top grid: the kernel checks every fetch against it.
+    pub top_count: u32,
+    /// Bricks (16 words each): the kernel checks every brick index against it.
+    pub brick_count: u32,
+    /// The walk's iteration cap (top and brick steps together).
+    pub max_iterations: u32,
+}
+
+/// `glsl/vdb_trace.comp` (the 5-4-3 tree of `structures::vdb`).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct VdbTracePush {
+    /// Rays in the batch.
+    pub ray_count: u32,
+    /// Levels of the voxel grid (1..=16).
+    pub depth: u32,
+    /// Entries of the root table.
+    pub root_count: u32,
+    /// Entries of the upper tables.
+    pub upper_count: u32,
+    /// Entries of the lower tables.
+    pub lower_count: u32,
+    /// Leaves (16 words each).
+    pub leaf_count: u32,
+    /// The walk's iteration cap (the steps of every level together).
+    pub max_iterations: u32,
+}
+
+/// `glsl/revelles_trace.comp` (Revelles' traversal on the ESVO node buffer).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct RevellesTracePush {
+    /// Device address of the node buffer, low and high words.
+    pub words_addr: [u32; 2],
+    /// Dword index of the root descriptor.
+    pub root: u32,
+    /// Rays in the batch.
+    pub ray_count: u32,
+    /// Dwords in the node buffer: the kernel checks every fetch against it.
+    pub word_count: u32,
+    /// The walk's iteration cap.
+    pub max_iterations: u32,
+}

@@ -15,8 +15,11 @@ use esvo::format::{self, AttributeMode, BuildOptions, Octree, VoxelSet};
 use esvo::profile::rays::{primary_rays, secondary_rays_cpu};
 use esvo::profile::RayType;
 use esvo::render::cpu::entered_face;
-use esvo::render::structures::{GpuGrid, GridTracer};
-use esvo::render::{GpuRay, Lighting, TraceHit};
+use esvo::render::structures::{
+    timed_passes, BrickmapTracer, GpuBrickmap, GpuGrid, GpuRevelles, GpuVdb, GridTracer, RevellesTracer,
+    VdbTracer,
+};
+use esvo::render::{DagTracer, GpuRay, GpuScene, Lighting, TraceHit, Tracer};
 use esvo::scene::Camera;
 use esvo::stats::Summary;
 use esvo::structures::compare::{
@@ -24,12 +27,12 @@ use esvo::structures::compare::{
 };
 use esvo::structures::grid::DEFAULT_MEMORY_LIMIT;
 use esvo::structures::vdb::Vdb;
-use esvo::structures::{Brickmap, DenseGrid, EsvoLoop, Hit, Revelles, Traversal};
+use esvo::structures::{cast_revelles, Brickmap, DenseGrid, EsvoLoop, Hit, Revelles, Traversal};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 /// Version of compare.json (docs/schemas/compare.schema.json).
-const COMPARE_VERSION: u32 = 1;
+const COMPARE_VERSION: u32 = 2;
 /// Warp widths of the SIMD efficiency figures.
 const SIMD_WIDTHS: [usize; 2] = [8, 32];
 /// Seed of the random edits (the same edits for every structure and run).
@@ -42,7 +45,8 @@ const RAY_SEED: u32 = 1;
     after_help = "Structures: esvo, revelles, grid, brickmap, vdb, svdag. Ray types: primary, shadow, \
                   ao, diffuse. Inputs: built-in scene names (see `esvo build --help`) or models \
                   (meshes, point clouds, voxel models), each built at every depth. --device cpu (the \
-                  default) times the CPU traversals."
+                  default) times the CPU traversals; --device gpu times every structure's GPU \
+                  kernel as well (gpu_* columns) and judges its records too."
 )]
 pub struct CompareArgs {
     /// Built-in scenes or model files.
@@ -150,6 +154,21 @@ struct Row {
     differs: Option<u64>,
     identical_percent: Option<f64>,
     agreeing_percent: Option<f64>,
+    /// ESVO: stack writes per ray (the PUSHes not optimised away); Revelles: frames written
+    /// per ray (every descent). Other structures keep no stack.
+    stack_writes_per_ray: Option<f64>,
+    /// Deepest stack any ray used (Revelles: frames; ESVO: the deepest hit level, its stack
+    /// holding one entry per level).
+    max_stack: Option<u32>,
+    /// The GPU kernel (`--device gpu`): Mrays/s of its timestamped passes.
+    gpu_mrays_per_s: Option<Summary>,
+    gpu_iterations_per_ray: Option<f64>,
+    gpu_identical: Option<u64>,
+    gpu_ties: Option<u64>,
+    gpu_differs: Option<u64>,
+    gpu_agreeing_percent: Option<f64>,
+    /// Why the GPU figures are missing (the kernel could not run this structure).
+    gpu_error: Option<String>,
 }
 
 #[derive(serde::Serialize)]
@@ -233,7 +252,11 @@ pub fn run(args: &CompareArgs, global: &super::Global) -> anyhow::Result<()> {
     let gpu = if on_gpu {
         let ctx = super::render::gpu_context(&super::Global { device: None, ..global.clone() })?;
         let grid = GridTracer::new(&ctx)?;
-        Some(GpuTimer { ctx, grid })
+        let brickmap = BrickmapTracer::new(&ctx)?;
+        let vdb = VdbTracer::new(&ctx)?;
+        let esvo = Tracer::with_contours(&ctx, false)?;
+        let dag = DagTracer::new(&ctx)?;
+        Some(GpuTimer { ctx, grid, brickmap, vdb, esvo, dag })
     } else {
         None
     };
@@ -286,19 +309,104 @@ fn open_input(input: &str, depth: u32, model: &ModelArgs) -> anyhow::Result<(Oct
 struct GpuTimer {
     ctx: esvo::gpu::GpuContext,
     grid: GridTracer,
+    brickmap: BrickmapTracer,
+    vdb: VdbTracer,
+    esvo: Tracer,
+    dag: DagTracer,
 }
 
-impl GpuTimer {
-    /// The dense grid kernel on `rays`: the records and the seconds of every pass.
-    fn trace_grid(
-        &self,
-        grid: &DenseGrid,
-        rays: &[Ray],
-        passes: u32,
-    ) -> anyhow::Result<(Vec<Hit>, Vec<f64>)> {
-        let uploaded = GpuGrid::upload(&self.ctx, grid)?;
+/// A GPU kernel's answer for one ray: a structure record, or a G-buffer record of the
+/// ESVO or DAG kernel (judged through its CPU twin, whose leaf it must name).
+enum GpuAnswer {
+    Structure(Hit),
+    Record(TraceHit),
+}
+
+/// The structures of one case uploaded for their kernels.
+struct GpuCase<'a> {
+    timer: &'a GpuTimer,
+    scene: GpuScene,
+    dag: Option<GpuScene>,
+    grid: Option<GpuGrid>,
+    brickmap: Option<GpuBrickmap>,
+    vdb: Option<GpuVdb>,
+}
+
+impl<'a> GpuCase<'a> {
+    fn upload(
+        timer: &'a GpuTimer,
+        octree: &Octree,
+        dag: Option<&Svdag>,
+        grid: Option<&DenseGrid>,
+        map: Option<&Brickmap>,
+        vdb: Option<&Vdb>,
+    ) -> anyhow::Result<Self> {
+        let ctx = &timer.ctx;
+        Ok(GpuCase {
+            timer,
+            scene: GpuScene::upload(ctx, octree)?,
+            dag: dag.map(|d| GpuScene::upload_dag(ctx, d)).transpose()?,
+            grid: grid.map(|g| GpuGrid::upload(ctx, g)).transpose()?,
+            brickmap: map.map(|m| GpuBrickmap::upload(ctx, m)).transpose()?,
+            vdb: vdb.map(|v| GpuVdb::upload(ctx, v)).transpose()?,
+        })
+    }
+
+    /// `kind`'s kernel on `rays`: the answers of the last pass and the seconds of every pass.
+    fn trace(&self, kind: Kind, rays: &[Ray], passes: u32) -> anyhow::Result<(Vec<GpuAnswer>, Vec<f64>)> {
+        let t = self.timer;
+        let ctx = &t.ctx;
         let gpu_rays: Vec<GpuRay> = rays.iter().map(|r| GpuRay::new(r.o, r.d, 0.0, 0.0)).collect();
-        Ok(self.grid.trace_timed(&self.ctx, &uploaded, &gpu_rays, passes)?)
+        let structure =
+            |(hits, s): (Vec<Hit>, Vec<f64>)| (hits.into_iter().map(GpuAnswer::Structure).collect(), s);
+        let missing = || anyhow::anyhow!("{} was not uploaded", kind.name());
+        Ok(match kind {
+            Kind::Grid => structure(t.grid.trace_timed(
+                ctx,
+                self.grid.as_ref().ok_or_else(missing)?,
+                &gpu_rays,
+                passes,
+            )?),
+            Kind::Brickmap => structure(t.brickmap.trace_timed(
+                ctx,
+                self.brickmap.as_ref().ok_or_else(missing)?,
+                &gpu_rays,
+                passes,
+            )?),
+            Kind::Vdb => structure(t.vdb.trace_timed(
+                ctx,
+                self.vdb.as_ref().ok_or_else(missing)?,
+                &gpu_rays,
+                passes,
+            )?),
+            Kind::Revelles => {
+                let tracer = RevellesTracer::new(ctx)?;
+                structure(tracer.trace_timed(ctx, &GpuRevelles(&self.scene), &gpu_rays, passes)?)
+            }
+            Kind::Esvo | Kind::Svdag => {
+                let scene =
+                    if kind == Kind::Esvo { &self.scene } else { self.dag.as_ref().ok_or_else(missing)? };
+                let (words, s) = timed_passes(
+                    ctx,
+                    kind.name(),
+                    &gpu_rays,
+                    esvo::abi::HIT_BYTES,
+                    passes,
+                    |r, h| if kind == Kind::Esvo { t.esvo.bind(r, h) } else { t.dag.bind(r, h) },
+                    |rec, set, n| {
+                        if kind == Kind::Esvo {
+                            t.esvo.record(rec, "esvo trace", scene, set, n)
+                        } else {
+                            t.dag.record(rec, "svdag trace", scene, set, n)
+                        }
+                    },
+                )?;
+                let records = words
+                    .chunks_exact(4)
+                    .map(|c| GpuAnswer::Record(TraceHit::unpack([c[0], c[1], c[2], c[3]])));
+                (records.collect(), s)
+            }
+        })
     }
 }
 
@@ -507,52 +615,37 @@ impl Case<'_> {
             let Err((status, why)) = &slot.built else { continue };
             rows.push(self.row_base(slot, &set, status, Some(why.clone())));
         }
-        // On the GPU, the structures with a kernel; the others are a row that says so.
-        let has_kernel = |k: Kind| gpu.is_none() || k == Kind::Grid;
-        for slot in slots.iter().filter(|s| s.built.is_ok() && !has_kernel(s.kind)) {
-            rows.push(self.row_base(
-                slot,
-                &set,
-                "unsupported",
-                Some("no GPU kernel for this structure yet".into()),
-            ));
-        }
+        // On the GPU (`--device gpu`) every structure is uploaded once for all ray types.
+        let dag_ref: Option<&Svdag> = built(&dag);
+        let gpu_case = match gpu {
+            Some(g) => Some(
+                GpuCase::upload(g, &octree, dag_ref, built(&grid), built(&map), built(&vdb))
+                    .with_context(|| format!("{what}: GPU upload"))?,
+            ),
+            None => None,
+        };
+        let cast_options = CastOptions { contours: false, ..CastOptions::default() };
         for (ray_type, rays) in &rays {
             let reference_hits: Vec<Hit> = rays
                 .iter()
                 .map(|r| reference.cast(r))
                 .collect::<Result<_, _>>()
                 .context("ESVO reference cast")?;
-            let live: Vec<(&Slot, &dyn Traversal)> = slots
-                .iter()
-                .filter(|s| has_kernel(s.kind))
-                .filter_map(|s| s.built.as_ref().ok().map(|b| (s, b.as_ref())))
-                .collect();
-            // Iterations, hits and agreement, outside the CPU timing; a GPU kernel's passes
-            // are timed on the GPU and its last pass's records are judged.
+            let live: Vec<(&Slot, &dyn Traversal)> =
+                slots.iter().filter_map(|s| s.built.as_ref().ok().map(|b| (s, b.as_ref()))).collect();
+            // Iterations, hits and agreement, outside the timing.
             let mut figures = Vec::new();
             let mut seconds = vec![Vec::new(); live.len()];
-            for (k, (slot, structure)) in live.iter().enumerate() {
-                let answers: Vec<Option<Hit>> = match (gpu, slot.kind, grid.as_ref()) {
-                    (Some(g), Kind::Grid, Some(Ok(dense))) => {
-                        let (hits, s) = g.trace_grid(dense, rays, passes)?;
-                        seconds[k] = s;
-                        hits.into_iter().map(Some).collect()
-                    }
-                    _ => rays.iter().map(|r| structure.cast(r).ok()).collect(),
-                };
+            for (slot, structure) in &live {
+                let answers: Vec<Option<Hit>> = rays.iter().map(|r| structure.cast(r).ok()).collect();
                 let mut f = Figures::default();
                 let mut iterations = Vec::with_capacity(rays.len());
-                for ((ray, r), got) in rays.iter().zip(&reference_hits).zip(answers) {
+                for ((ray, r), got) in rays.iter().zip(&reference_hits).zip(&answers) {
                     match got {
                         Some(h) => {
                             iterations.push(h.iterations);
                             f.hits += h.hit as u64;
-                            match judge(ray, r, &h) {
-                                Verdict::Identical => f.identical += 1,
-                                Verdict::Tie => f.ties += 1,
-                                Verdict::Differs => f.differs += 1,
-                            }
+                            f.count(judge(ray, r, h));
                         }
                         None => {
                             iterations.push(0);
@@ -563,12 +656,49 @@ impl Case<'_> {
                 }
                 f.iterations = iterations.iter().map(|&i| i as u64).sum();
                 f.simd = SIMD_WIDTHS.map(|w| simd_efficiency(&iterations, w));
+                f.stack = stack_use(slot.kind, &octree, rays, &cast_options)?;
+                // The GPU kernel's last pass, judged: structure records against the ESVO
+                // reference; ESVO and DAG records through their CPU twin's leaf.
+                if let Some(case) = &gpu_case {
+                    let mut g = Figures::default();
+                    match case.trace(slot.kind, rays, passes) {
+                        Ok((gpu_answers, s)) => {
+                            for (((ray, r), cpu), got) in
+                                rays.iter().zip(&reference_hits).zip(&answers).zip(&gpu_answers)
+                            {
+                                let verdict = match got {
+                                    GpuAnswer::Structure(h) => {
+                                        g.iterations += h.iterations as u64;
+                                        judge(ray, r, h)
+                                    }
+                                    GpuAnswer::Record(rec) => {
+                                        g.iterations += rec.iterations as u64;
+                                        let twin = twin_names_leaf(
+                                            slot.kind,
+                                            &octree,
+                                            dag_ref,
+                                            ray,
+                                            rec,
+                                            &cast_options,
+                                        );
+                                        match (twin, cpu) {
+                                            (true, Some(h)) => judge(ray, r, h),
+                                            _ => Verdict::Differs,
+                                        }
+                                    }
+                                };
+                                g.count(verdict);
+                            }
+                            f.gpu = Some((Box::new(g), s));
+                        }
+                        Err(e) => f.gpu_error = Some(format!("{e:#}")),
+                    }
+                }
                 figures.push((slot.kind, f));
             }
             // Trace-only timing on the CPU, the structures interleaved within every pass.
-            let on_cpu: Vec<bool> = seconds.iter().map(Vec::is_empty).collect();
             for _ in 0..passes {
-                for (k, (_, structure)) in live.iter().enumerate().filter(|(k, _)| on_cpu[*k]) {
+                for (k, (_, structure)) in live.iter().enumerate() {
                     let clock = PassClock::start();
                     let mut sink = 0u64;
                     let mut repeats = 0u64;
@@ -592,15 +722,18 @@ impl Case<'_> {
             for (k, (slot, _)) in live.iter().enumerate() {
                 let f = &figures[k].1;
                 let n = rays.len() as f64;
-                let mrays: Vec<f64> = seconds[k].iter().map(|&s| n / s.max(1e-12) / 1e6).collect();
+                let mrays = |seconds: &[f64]| -> Option<Summary> {
+                    Summary::of(&seconds.iter().map(|&s| n / s.max(1e-12) / 1e6).collect::<Vec<f64>>())
+                };
                 let mut row = self.row_base(slot, &set, "ok", None);
                 let percent = |v: u64| if rays.is_empty() { 100.0 } else { 100.0 * v as f64 / n };
+                let per_ray = |v: u64| if rays.is_empty() { 0.0 } else { v as f64 / n };
                 row.ray_type = Some(ray_type.name());
                 row.rays = Some(rays.len() as u64);
                 row.hits = Some(f.hits);
                 row.cast_errors = Some(f.errors);
-                row.mrays_per_s = Summary::of(&mrays);
-                row.iterations_per_ray = Some(if rays.is_empty() { 0.0 } else { f.iterations as f64 / n });
+                row.mrays_per_s = mrays(&seconds[k]);
+                row.iterations_per_ray = Some(per_ray(f.iterations));
                 row.simd_efficiency_8 = Some(f.simd[0]);
                 row.simd_efficiency_32 = Some(f.simd[1]);
                 row.identical = Some(f.identical);
@@ -608,6 +741,19 @@ impl Case<'_> {
                 row.differs = Some(f.differs);
                 row.identical_percent = Some(percent(f.identical));
                 row.agreeing_percent = Some(percent(f.identical + f.ties));
+                if let Some((writes, deepest)) = f.stack {
+                    row.stack_writes_per_ray = Some(per_ray(writes));
+                    row.max_stack = Some(deepest);
+                }
+                if let Some((g, s)) = &f.gpu {
+                    row.gpu_mrays_per_s = mrays(s);
+                    row.gpu_iterations_per_ray = Some(per_ray(g.iterations));
+                    row.gpu_identical = Some(g.identical);
+                    row.gpu_ties = Some(g.ties);
+                    row.gpu_differs = Some(g.differs);
+                    row.gpu_agreeing_percent = Some(percent(g.identical + g.ties));
+                }
+                row.gpu_error = f.gpu_error.clone();
                 rows.push(row);
             }
         }
@@ -641,6 +787,15 @@ impl Case<'_> {
             differs: None,
             identical_percent: None,
             agreeing_percent: None,
+            stack_writes_per_ray: None,
+            max_stack: None,
+            gpu_mrays_per_s: None,
+            gpu_iterations_per_ray: None,
+            gpu_identical: None,
+            gpu_ties: None,
+            gpu_differs: None,
+            gpu_agreeing_percent: None,
+            gpu_error: None,
         }
     }
 
@@ -690,6 +845,11 @@ impl Case<'_> {
     }
 }
 
+/// The structure when it was asked for and built.
+fn built<T, E>(r: &Option<Result<T, E>>) -> Option<&T> {
+    r.as_ref().and_then(|r| r.as_ref().ok())
+}
+
 fn refused_ref(e: &esvo::structures::StructureError) -> (&'static str, String) {
     let status =
         if matches!(e, esvo::structures::StructureError::TooLarge { .. }) { "too_large" } else { "error" };
@@ -705,11 +865,83 @@ struct Figures {
     ties: u64,
     differs: u64,
     simd: [f64; 2],
+    /// Stack writes of all rays and the deepest stack (ESVO and Revelles).
+    stack: Option<(u64, u32)>,
+    /// The GPU kernel's figures and pass seconds.
+    gpu: Option<(Box<Figures>, Vec<f64>)>,
+    gpu_error: Option<String>,
+}
+
+impl Figures {
+    fn count(&mut self, verdict: Verdict) {
+        match verdict {
+            Verdict::Identical => self.identical += 1,
+            Verdict::Tie => self.ties += 1,
+            Verdict::Differs => self.differs += 1,
+        }
+    }
+}
+
+/// Stack use of the two octree traversals on `rays`: ESVO's stack writes (PUSHes not
+/// optimised away) and deepest hit level (its stack holds one entry per level), Revelles'
+/// frames written and deepest stack.
+fn stack_use(
+    kind: Kind,
+    octree: &Octree,
+    rays: &[Ray],
+    options: &CastOptions,
+) -> anyhow::Result<Option<(u64, u32)>> {
+    let (mut writes, mut deepest) = (0u64, 0u32);
+    match kind {
+        Kind::Esvo => {
+            for r in rays {
+                let c = cast_ray(&octree.words, octree.root, r, options).context("ESVO cast")?;
+                writes += c.counters.stack_writes as u64;
+                if c.hit {
+                    deepest = deepest.max(esvo::constants::S_MAX - c.scale);
+                }
+            }
+        }
+        Kind::Revelles => {
+            for r in rays {
+                let c = cast_revelles(octree, r).context("Revelles cast")?;
+                writes += c.pushes as u64;
+                deepest = deepest.max(c.max_stack);
+            }
+        }
+        _ => return Ok(None),
+    }
+    Ok(Some((writes, deepest)))
+}
+
+/// Whether the ESVO or DAG kernel's record names the leaf (and t) its CPU twin finds.
+fn twin_names_leaf(
+    kind: Kind,
+    octree: &Octree,
+    dag: Option<&Svdag>,
+    ray: &Ray,
+    rec: &TraceHit,
+    options: &CastOptions,
+) -> bool {
+    let gpu_hit = rec.scale < esvo::constants::S_MAX;
+    let same = |hit: bool, t: f32, leaf: (u32, u32, u32)| {
+        hit == gpu_hit
+            && (!hit
+                || (leaf == (rec.node, rec.child, rec.scale) && (t as f64 - rec.t as f64).abs() <= T_TOL))
+    };
+    match kind {
+        Kind::Esvo => cast_ray(&octree.words, octree.root, ray, options)
+            .is_ok_and(|c| same(c.hit, c.t, (c.node, c.child, c.scale))),
+        Kind::Svdag => dag
+            .and_then(|d| d.cast(ray, options).ok())
+            .is_some_and(|c| same(c.hit, c.t, (c.leaf, c.child, c.scale))),
+        _ => false,
+    }
 }
 
 fn print_table(rows: &[Row]) -> anyhow::Result<()> {
     outln!(
-        "{:<14} {:>5} {:<9} {:<8} {:>9} {:>7} {:>9} {:>8} {:>8} {:>7} {:>6} {:>6} {:>8} {:>9}",
+        "{:<14} {:>5} {:<9} {:<8} {:>9} {:>7} {:>9} {:>8} {:>8} {:>7} {:>6} {:>6} {:>8} {:>9} {:>8} {:>8}",
         "input",
         "depth",
         "structure",
@@ -723,7 +955,9 @@ fn print_table(rows: &[Row]) -> anyhow::Result<()> {
         "iter",
         "simd32",
         "agree %",
-        "identical"
+        "identical",
+        "gpu Mr/s",
+        "gpu agr%"
     );
     for r in rows {
         let input: String =
@@ -745,8 +979,10 @@ fn print_table(rows: &[Row]) -> anyhow::Result<()> {
         };
         let (med, spread) =
             r.mrays_per_s.as_ref().map_or((f64::NAN, f64::NAN), |s| (s.median, s.spread_percent));
+        let gpu = r.gpu_mrays_per_s.as_ref().map_or("-".into(), |s| format!("{:.3}", s.median));
+        let gpu_agree = r.gpu_agreeing_percent.map_or("-".into(), |p| format!("{p:.3}"));
         outln!(
-            "{input:<14} {:>5} {:<9} {:<8} {mib:>9.2} {:>7.2} {:>9.3} {edit:>8} {med:>8.3} {:>6.1}% {:>6.1} {:>6.2} {:>8.3} {:>9}",
+            "{input:<14} {:>5} {:<9} {:<8} {mib:>9.2} {:>7.2} {:>9.3} {edit:>8} {med:>8.3} {:>6.1}% {:>6.1} {:>6.2} {:>8.3} {:>9} {gpu:>8} {gpu_agree:>8}",
             r.depth,
             r.structure,
             r.ray_type.unwrap_or("-"),
@@ -765,7 +1001,9 @@ fn print_table(rows: &[Row]) -> anyhow::Result<()> {
 const CSV_HEADER: &str =
     "input,depth,structure,status,error,voxels,bytes,bytes_per_voxel,build_s,edit_kind,edit_s,\
 ray_type,rays,hits,cast_errors,mrays_median,mrays_min,mrays_max,mrays_spread_percent,iterations_per_ray,\
-simd_efficiency_8,simd_efficiency_32,identical,ties,differs,identical_percent,agreeing_percent";
+simd_efficiency_8,simd_efficiency_32,identical,ties,differs,identical_percent,agreeing_percent,\
+stack_writes_per_ray,max_stack,gpu_mrays_median,gpu_mrays_min,gpu_mrays_max,gpu_mrays_spread_percent,\
+gpu_iterations_per_ray,gpu_identical,gpu_ties,gpu_differs,gpu_agreeing_percent,gpu_error";
 
 fn csv_field(s: &str) -> String {
     if s.contains([',', '"', '\n']) {
@@ -783,6 +1021,7 @@ fn csv(rows: &[Row]) -> String {
     out.push('\n');
     for r in rows {
         let s = r.mrays_per_s.as_ref();
+        let g = r.gpu_mrays_per_s.as_ref();
         let fields = [
             csv_field(&r.input),
             r.depth.to_string(),
@@ -811,6 +1050,18 @@ fn csv(rows: &[Row]) -> String {
             opt(r.differs),
             opt(r.identical_percent),
             opt(r.agreeing_percent),
+            opt(r.stack_writes_per_ray),
+            opt(r.max_stack),
+            opt(g.map(|s| s.median)),
+            opt(g.map(|s| s.min)),
+            opt(g.map(|s| s.max)),
+            opt(g.map(|s| s.spread_percent)),
+            opt(r.gpu_iterations_per_ray),
+            opt(r.gpu_identical),
+            opt(r.gpu_ties),
+            opt(r.gpu_differs),
+            opt(r.gpu_agreeing_percent),
+            csv_field(r.gpu_error.as_deref().unwrap_or("")),
         ];
         out.push_str(&fields.join(","));
         out.push('\n');
@@ -819,21 +1070,25 @@ fn csv(rows: &[Row]) -> String {
 }
 
 /// The Pareto plot: memory (bytes) against primary-ray Mrays/s, log-log, one labelled point
-/// per structure, depth and input. `None` without a chart font.
+/// per structure, depth and input: a disc for the CPU figure, a square for the GPU kernel's
+/// (`--device gpu`). `None` without a chart font.
 fn pareto_png(rows: &[Row]) -> anyhow::Result<Option<Vec<u8>>> {
     use plotters::prelude::*;
     if !esvo::profile::plots::register_font() {
         return Ok(None);
     }
-    let points: Vec<(f64, f64, String)> = rows
-        .iter()
-        .filter(|r| r.ray_type == Some("primary"))
-        .filter_map(|r| {
-            let bytes = r.bytes? as f64;
-            let mrays = r.mrays_per_s.as_ref()?.median;
-            (bytes > 0.0 && mrays > 0.0).then(|| (bytes, mrays, format!("{} d{}", r.structure, r.depth)))
-        })
+    let primary = || rows.iter().filter(|r| r.ray_type == Some("primary"));
+    let point = |r: &Row, s: Option<&Summary>, gpu: bool| {
+        let bytes = r.bytes? as f64;
+        let mrays = s?.median;
+        let label = format!("{} d{}{}", r.structure, r.depth, if gpu { " gpu" } else { "" });
+        (bytes > 0.0 && mrays > 0.0).then_some((bytes, mrays, label, gpu))
+    };
+    let points: Vec<(f64, f64, String, bool)> = primary()
+        .filter_map(|r| point(r, r.mrays_per_s.as_ref(), false))
+        .chain(primary().filter_map(|r| point(r, r.gpu_mrays_per_s.as_ref(), true)))
         .collect();
+    let any_gpu = points.iter().any(|p| p.3);
     let (w, h) = (900u32, 600u32);
     let mut pixels = vec![255u8; (w * h * 3) as usize];
     let range = |v: &mut dyn Iterator<Item = f64>| {
@@ -851,7 +1106,14 @@ fn pareto_png(rows: &[Row]) -> anyhow::Result<Option<Vec<u8>>> {
         let e = |e: DrawingAreaErrorKind<_>| anyhow::anyhow!("pareto plot: {e}");
         root.fill(&WHITE).map_err(e)?;
         let mut chart = ChartBuilder::on(&root)
-            .caption("Memory vs primary-ray throughput (CPU, one thread)", ("sans-serif", 22))
+            .caption(
+                if any_gpu {
+                    "Memory vs primary-ray throughput (disc: CPU, one thread; square: GPU kernel)"
+                } else {
+                    "Memory vs primary-ray throughput (CPU, one thread)"
+                },
+                ("sans-serif", 22),
+            )
             .margin(16)
             .x_label_area_size(44)
             .y_label_area_size(64)
@@ -877,10 +1139,18 @@ fn pareto_png(rows: &[Row]) -> anyhow::Result<Option<Vec<u8>>> {
             C[k % C.len()]
         };
         chart
-            .draw_series(points.iter().map(|(x, y, label)| {
+            .draw_series(points.iter().filter(|p| !p.3).map(|(x, y, label, _)| {
                 let c = colour(label);
                 EmptyElement::at((*x, *y))
                     + Circle::new((0, 0), 5, c.filled())
+                    + Text::new(label.clone(), (7, -6), ("sans-serif", 13).into_font().color(&c))
+            }))
+            .map_err(e)?;
+        chart
+            .draw_series(points.iter().filter(|p| p.3).map(|(x, y, label, _)| {
+                let c = colour(label);
+                EmptyElement::at((*x, *y))
+                    + Rectangle::new([(-5, -5), (5, 5)], c.filled())
                     + Text::new(label.clone(), (7, -6), ("sans-serif", 13).into_font().color(&c))
             }))
             .map_err(e)?;

@@ -104,6 +104,17 @@ impl Brickmap {
         self.bricks.len()
     }
 
+    /// The top grid: brick index of every top cell (x fastest), `u32::MAX` where empty.
+    pub fn top(&self) -> &[u32] {
+        &self.top
+    }
+
+    /// The bricks' bit words: bit `x + 8·(y + 8·z)` of brick `b` is bit `i % 64` of word
+    /// `8·b + i / 64`.
+    pub fn brick_words(&self) -> &[u64] {
+        self.bricks.as_flattened()
+    }
+
     fn top_index(&self, b: [u32; 3]) -> Option<usize> {
         if b.iter().any(|&v| v >= self.top_n) {
             return None;

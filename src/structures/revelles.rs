@@ -51,6 +51,8 @@ pub struct RevellesHit {
     pub scale: u32,
     /// Deepest stack the traversal used (frames, the root's included).
     pub max_stack: u32,
+    /// Frames written (descents into a child node, the root's frame included).
+    pub pushes: u32,
 }
 
 /// One node on the traversal stack.
@@ -157,25 +159,27 @@ pub fn cast_words(
     }
     let t0: [f32; 3] = std::array::from_fn(|a| (1.0 - o[a]) / d[a]);
     let t1: [f32; 3] = std::array::from_fn(|a| (2.0 - o[a]) / d[a]);
-    let miss = |iterations, max_stack| RevellesHit {
+    let miss = |iterations, max_stack, pushes| RevellesHit {
         hit: Hit::miss(iterations),
         node: 0,
         child: 0,
         scale: S_MAX,
         max_stack,
+        pushes,
     };
     if !(max3(t0) <= min3(t1) && min3(t1) >= 0.0 && max3(t0) <= 1.0) {
-        return Ok(miss(0, 0));
+        return Ok(miss(0, 0, 0));
     }
     let mut stack = [Frame::default(); S_MAX as usize];
     stack[0] = frame(t0, t1, root, word(words, root)?, [0; 3]);
     let mut depth = 1usize;
     let mut max_stack = 1u32;
+    let mut pushes = 1u32;
     let mut iterations = 0u32;
     while depth > 0 {
         iterations += 1;
         if iterations > max_iterations {
-            return Ok(miss(iterations, max_stack));
+            return Ok(miss(iterations, max_stack, pushes));
         }
         let top = &mut stack[depth - 1];
         let ci = top.next;
@@ -190,7 +194,7 @@ pub fn cast_words(
         let (entry, exit) = (max3(ct0), min3(ct1));
         if entry > 1.0 {
             // Children come in t order: nothing later lies inside the ray's [0, 1].
-            return Ok(miss(iterations, max_stack));
+            return Ok(miss(iterations, max_stack, pushes));
         }
         let c = (ci ^ mirror) as u32;
         if exit < 0.0 || entry > exit || valid_mask(top.x) >> c & 1 == 0 {
@@ -206,6 +210,7 @@ pub fn cast_words(
                 child: c,
                 scale: S_MAX - level,
                 max_stack,
+                pushes,
             });
         }
         if depth >= S_MAX as usize {
@@ -219,9 +224,10 @@ pub fn cast_words(
         let child = parent.wrapping_add(ofs.wrapping_add(rank(x as u8, c)).wrapping_mul(2));
         stack[depth] = frame(ct0, ct1, child, word(words, child)?, coords);
         depth += 1;
+        pushes += 1;
         max_stack = max_stack.max(depth as u32);
     }
-    Ok(miss(iterations, max_stack))
+    Ok(miss(iterations, max_stack, pushes))
 }
 
 #[cfg(test)]

@@ -134,6 +134,18 @@ impl Vdb {
         self.depth
     }
 
+    /// The child tables as a GPU reads them: the root table and the upper and lower nodes'
+    /// tables (`u32::MAX` for an absent child).
+    pub fn tables(&self) -> [&[u32]; 3] {
+        [&self.root, &self.upper, &self.lower]
+    }
+
+    /// The leaves' bit words: bit `x | y << 3 | z << 6` of leaf `f` is bit `i % 64` of word
+    /// `8·f + i / 64`.
+    pub fn leaf_words(&self) -> &[u64] {
+        self.leaves.as_flattened()
+    }
+
     /// Children per axis that lie inside the grid for a node of `level` (small grids use
     /// only the low corner of their nodes).
     fn dims(&self, level: usize) -> i64 {

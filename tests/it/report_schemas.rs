@@ -185,6 +185,6 @@ fn compare_report_matches_its_schema() {
     broken["rows"][0].as_object_mut().expect("row").remove("agreeing_percent");
     assert!(!v.is_valid(&broken), "a row without its agreement figure is rejected");
     let mut broken = report;
-    broken["compare_version"] = Value::from(2);
+    broken["compare_version"] = Value::from(99);
     assert!(!v.is_valid(&broken));
 }

@@ -154,10 +154,10 @@ fn in_place_edits_leave_exactly_the_edited_voxels() {
 }
 
 #[test]
-fn compare_on_the_gpu_times_the_grid_kernel_and_says_which_structures_have_none() {
+fn compare_on_the_gpu_times_every_kernel_beside_the_cpu() {
     let dir = tempfile::tempdir().expect("temp dir");
     let out = esvo()
-        .args(["compare", "sphere", "--depths", "6", "--structures", "esvo,grid", "--rays", "primary,shadow"])
+        .args(["compare", "sphere", "--depths", "6", "--rays", "primary,shadow"])
         .args(["--size", "32x24", "--passes", "2", "--edits", "20", "--device", "gpu", "-o"])
         .arg(dir.path())
         .output()
@@ -166,15 +166,25 @@ fn compare_on_the_gpu_times_the_grid_kernel_and_says_which_structures_have_none(
     let report: Value =
         serde_json::from_slice(&std::fs::read(dir.path().join("compare.json")).expect("json")).expect("json");
     assert_eq!(report["device"], "gpu");
+    assert_eq!(report["compare_version"], 2);
     assert_eq!(report["provenance"]["validation"], true);
     let rows = report["rows"].as_array().expect("rows");
-    let grid: Vec<&Value> = rows.iter().filter(|r| r["structure"] == "grid").collect();
-    assert_eq!(grid.len(), 2, "one grid row per ray type");
-    for r in grid {
-        assert_eq!(r["status"], "ok", "{r}");
-        assert!(r["identical_percent"].as_f64().unwrap() >= 99.9, "{r}");
-        assert!(r["differs"] == 0 && r["mrays_per_s"]["reps"] == 2, "{r}");
+    for structure in ["esvo", "revelles", "grid", "brickmap", "vdb", "svdag"] {
+        let mine: Vec<&Value> = rows.iter().filter(|r| r["structure"] == structure).collect();
+        assert_eq!(mine.len(), 2, "{structure}: one row per ray type");
+        for r in mine {
+            assert_eq!(r["status"], "ok", "{r}");
+            assert!(r["gpu_error"].is_null(), "{r}");
+            // CPU and GPU figures side by side, both judged.
+            assert_eq!(r["mrays_per_s"]["reps"], 2, "{r}");
+            assert_eq!(r["gpu_mrays_per_s"]["reps"], 2, "{r}");
+            assert!(r["gpu_mrays_per_s"]["median"].as_f64().unwrap() > 0.0, "{r}");
+            assert!(r["agreeing_percent"].as_f64().unwrap() >= 99.9, "{r}");
+            assert!(r["gpu_agreeing_percent"].as_f64().unwrap() >= 99.9, "{r}");
+            let stack = ["esvo", "revelles"].contains(&structure);
+            assert_eq!(r["stack_writes_per_ray"].is_number(), stack, "{r}");
+        }
     }
-    let esvo = rows.iter().find(|r| r["structure"] == "esvo").expect("esvo row");
-    assert_eq!(esvo["status"], "unsupported");
+    let csv = std::fs::read_to_string(dir.path().join("compare.csv")).expect("csv");
+    assert!(csv.lines().next().is_some_and(|h| h.contains("gpu_mrays_median")), "{csv}");
 }
