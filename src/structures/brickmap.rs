@@ -6,6 +6,7 @@ use super::grid::{Dda, MAX_GRID_DEPTH};
 use super::{clip_ray, Hit, Memory, StructureError, Traversal, MAX_DDA_ITERATIONS};
 use crate::format::raycast::Ray;
 use crate::format::{morton_decode, Cube, VoxelSource};
+use glam::DVec3;
 
 /// Leaves per brick edge.
 pub const BRICK_EDGE: u32 = 8;
@@ -206,23 +207,23 @@ impl Traversal for Brickmap {
         let h = 1.0 / self.n as f64;
         let brick_h = h * BRICK_EDGE as f64;
         let inner_dims = self.n.min(BRICK_EDGE) as i64;
-        let mut top = Dda::new(o, d, t0, [1.0; 3], brick_h, self.top_n as i64);
+        let mut top = Dda::new(o, d, t0, DVec3::ONE, brick_h, self.top_n as i64);
         let mut iterations = 0;
         while top.t <= t1 {
             iterations += 1;
             if iterations > MAX_DDA_ITERATIONS {
                 return Ok(Hit::miss(iterations));
             }
-            let b = top.cell.map(|v| v as u32);
+            let b = top.cell.as_uvec3().to_array();
             if let Some(brick) = self.brick(b)? {
-                let lo: [f64; 3] = std::array::from_fn(|a| 1.0 + b[a] as f64 * brick_h);
+                let lo = DVec3::ONE + top.cell.as_dvec3() * brick_h;
                 let mut inner = Dda::new(o, d, top.t, lo, h, inner_dims);
                 while inner.t <= t1 {
                     iterations += 1;
                     if iterations > MAX_DDA_ITERATIONS {
                         return Ok(Hit::miss(iterations));
                     }
-                    let l = inner.cell.map(|v| v as u32);
+                    let l = inner.cell.as_uvec3().to_array();
                     let bit = brick_bit(l);
                     if brick[bit / 64] >> (bit % 64) & 1 != 0 {
                         let voxel = std::array::from_fn(|a| b[a] * BRICK_EDGE + l[a]);

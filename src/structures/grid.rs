@@ -4,6 +4,7 @@
 use super::{clip_ray, Hit, Memory, StructureError, Traversal, MAX_DDA_ITERATIONS};
 use crate::format::raycast::Ray;
 use crate::format::{morton_decode, Cube, VoxelSource};
+use glam::{DVec3, I64Vec3};
 
 /// Deepest grid accepted (the DDA's iteration cap covers `3·2^16` cells).
 pub const MAX_GRID_DEPTH: u32 = 16;
@@ -14,13 +15,13 @@ pub const DEFAULT_MEMORY_LIMIT: u64 = 1 << 30;
 /// Amanatides–Woo stepping over cells of edge `h` of a grid with its low corner at `lo`.
 /// The next boundary t is recomputed from the cell each step, so nothing drifts.
 pub(crate) struct Dda {
-    o: [f64; 3],
-    inv: [f64; 3],
-    lo: [f64; 3],
+    o: DVec3,
+    inv: DVec3,
+    lo: DVec3,
     h: f64,
     dims: i64,
-    pub cell: [i64; 3],
-    step: [i64; 3],
+    pub cell: I64Vec3,
+    step: I64Vec3,
     /// t at which the walk entered `cell`.
     pub t: f64,
 }
@@ -28,21 +29,21 @@ pub(crate) struct Dda {
 impl Dda {
     /// Start at `t` in the cell that holds `o + t·d` (clamped into the grid, which absorbs
     /// the rounding of a start on a boundary).
-    pub fn new(o: [f64; 3], d: [f64; 3], t: f64, lo: [f64; 3], h: f64, dims: i64) -> Self {
-        let cell =
-            std::array::from_fn(|a| (((o[a] + t * d[a] - lo[a]) / h).floor() as i64).clamp(0, dims - 1));
-        let step = std::array::from_fn(|a| if d[a] > 0.0 { 1 } else { -1 });
-        Self { o, inv: std::array::from_fn(|a| 1.0 / d[a]), lo, h, dims, cell, step, t }
+    pub fn new(o: DVec3, d: DVec3, t: f64, lo: DVec3, h: f64, dims: i64) -> Self {
+        let cell = ((o + t * d - lo) / h).floor().as_i64vec3().clamp(I64Vec3::ZERO, I64Vec3::splat(dims - 1));
+        let step = I64Vec3::select(d.cmpgt(DVec3::ZERO), I64Vec3::ONE, I64Vec3::NEG_ONE);
+        Self { o, inv: d.recip(), lo, h, dims, cell, step, t }
     }
 
-    fn exit_t(&self, a: usize) -> f64 {
-        let edge = self.cell[a] + i64::from(self.step[a] > 0);
-        (self.lo[a] + edge as f64 * self.h - self.o[a]) * self.inv[a]
+    /// The t at which the ray leaves the current cell through each axis' far side.
+    fn exit_t(&self) -> DVec3 {
+        let edge = self.cell + I64Vec3::select(self.step.cmpgt(I64Vec3::ZERO), I64Vec3::ONE, I64Vec3::ZERO);
+        (self.lo + edge.as_dvec3() * self.h - self.o) * self.inv
     }
 
     /// Step into the next cell (one axis; the lowest on ties); false once outside the grid.
     pub fn advance(&mut self) -> bool {
-        let ts = [self.exit_t(0), self.exit_t(1), self.exit_t(2)];
+        let ts = self.exit_t();
         let a = if ts[0] <= ts[1] && ts[0] <= ts[2] {
             0
         } else if ts[1] <= ts[2] {
@@ -160,14 +161,14 @@ impl Traversal for DenseGrid {
 
     fn cast(&self, ray: &Ray) -> Result<Hit, StructureError> {
         let Some(super::Clipped { o, d, t0, t1 }) = clip_ray(ray)? else { return Ok(Hit::miss(0)) };
-        let mut dda = Dda::new(o, d, t0, [1.0; 3], 1.0 / self.n as f64, self.n as i64);
+        let mut dda = Dda::new(o, d, t0, DVec3::ONE, 1.0 / self.n as f64, self.n as i64);
         let mut iterations = 0;
         while dda.t <= t1 {
             iterations += 1;
             if iterations > MAX_DDA_ITERATIONS {
                 break;
             }
-            let c = dda.cell.map(|v| v as u32);
+            let c = dda.cell.as_uvec3().to_array();
             if self.occupied(c) {
                 return Ok(Hit { hit: true, t: dda.t as f32, voxel: c, level: self.depth, iterations });
             }

@@ -18,6 +18,7 @@ pub mod vdb;
 use crate::constants::S_MAX;
 use crate::format::raycast::{cast_ray, voxel_coords, world_ray, CastOptions, Footprint, Ray, RaycastError};
 use crate::format::{BuildError, Cube, Octree};
+use glam::{DVec3, Vec3};
 
 pub use brickmap::Brickmap;
 pub use grid::DenseGrid;
@@ -146,8 +147,8 @@ pub const MAX_DDA_ITERATIONS: u32 = 3 << 16;
 
 /// A ray clipped to the cube: origin, nudged direction, and its t interval, in f64.
 pub(crate) struct Clipped {
-    pub o: [f64; 3],
-    pub d: [f64; 3],
+    pub o: DVec3,
+    pub d: DVec3,
     pub t0: f64,
     pub t1: f64,
 }
@@ -159,18 +160,13 @@ pub(crate) fn clip_ray(ray: &Ray) -> Result<Option<Clipped>, StructureError> {
     if ray.o.iter().chain(ray.d.iter()).any(|v| !v.is_finite()) {
         return Err(StructureError::BadRay("origin and direction must be finite"));
     }
-    let o: [f64; 3] = std::array::from_fn(|a| ray.o[a] as f64);
-    let d: [f64; 3] = std::array::from_fn(|a| epsilon_fix(ray.d[a]) as f64);
-    let (mut t0, mut t1) = (0.0f64, 1.0f64);
-    for a in 0..3 {
-        let inv = 1.0 / d[a];
-        let (mut ta, mut tb) = ((1.0 - o[a]) * inv, (2.0 - o[a]) * inv);
-        if ta > tb {
-            std::mem::swap(&mut ta, &mut tb);
-        }
-        t0 = t0.max(ta);
-        t1 = t1.min(tb);
-    }
+    let o = Vec3::from_array(ray.o).as_dvec3();
+    let d = Vec3::from_array(ray.d.map(epsilon_fix)).as_dvec3();
+    let inv = d.recip();
+    let (ta, tb) = ((DVec3::ONE - o) * inv, (DVec3::splat(2.0) - o) * inv);
+    // The interval over the three slabs, clamped to [0, 1].
+    let t0 = ta.min(tb).max_element().max(0.0);
+    let t1 = ta.max(tb).min_element().min(1.0);
     Ok(if t0 <= t1 { Some(Clipped { o, d, t0, t1 }) } else { None })
 }
 

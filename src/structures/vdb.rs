@@ -8,6 +8,7 @@ use super::grid::{Dda, MAX_GRID_DEPTH};
 use super::{Hit, Memory, StructureError, Traversal, MAX_DDA_ITERATIONS};
 use crate::format::raycast::Ray;
 use crate::format::{morton_decode, Cube, VoxelSource};
+use glam::{DVec3, I64Vec3};
 
 /// log2 of the children per axis of an upper node, a lower node and a leaf.
 pub const LOG2: [u32; 3] = [5, 4, 3];
@@ -243,15 +244,13 @@ impl Traversal for Vdb {
         let Some(super::Clipped { o, d, t0, t1 }) = super::clip_ray(ray)? else { return Ok(Hit::miss(0)) };
         let h = 1.0 / self.n as f64;
         let span = |log2: u32| h * (1u64 << log2) as f64;
-        let corner = |cell: [i64; 3], lo: [f64; 3], edge: f64| -> [f64; 3] {
-            std::array::from_fn(|a| lo[a] + cell[a] as f64 * edge)
-        };
+        let corner = |cell: I64Vec3, lo: DVec3, edge: f64| lo + cell.as_dvec3() * edge;
         let mut iterations = 0u32;
         let mut tick = || {
             iterations += 1;
             iterations > MAX_DDA_ITERATIONS
         };
-        let mut root = Dda::new(o, d, t0, [1.0; 3], span(ROOT_SPAN_LOG2), self.root_n as i64);
+        let mut root = Dda::new(o, d, t0, DVec3::ONE, span(ROOT_SPAN_LOG2), self.root_n as i64);
         'root: while root.t <= t1 {
             if tick() {
                 break;
@@ -260,7 +259,7 @@ impl Traversal for Vdb {
                 as usize;
             let u = get(&self.root, ri, "root")?;
             if u != EMPTY {
-                let lo_u = corner(root.cell, [1.0; 3], span(ROOT_SPAN_LOG2));
+                let lo_u = corner(root.cell, DVec3::ONE, span(ROOT_SPAN_LOG2));
                 let mut upper = Dda::new(o, d, root.t, lo_u, span(CHILD_SPAN_LOG2[0]), self.dims(0));
                 while upper.t <= t1 {
                     if tick() {
@@ -292,13 +291,12 @@ impl Traversal for Vdb {
                                     }
                                     let bit = index(vox.cell, LOG2[2]);
                                     if leaf[bit / 64] >> (bit % 64) & 1 != 0 {
-                                        let voxel = std::array::from_fn(|a| {
-                                            (root.cell[a] << ROOT_SPAN_LOG2
-                                                | upper.cell[a] << CHILD_SPAN_LOG2[0]
-                                                | lower.cell[a] << CHILD_SPAN_LOG2[1]
-                                                | vox.cell[a])
-                                                as u32
-                                        });
+                                        let voxel = ((root.cell << ROOT_SPAN_LOG2 as i64)
+                                            | (upper.cell << CHILD_SPAN_LOG2[0] as i64)
+                                            | (lower.cell << CHILD_SPAN_LOG2[1] as i64)
+                                            | vox.cell)
+                                            .as_uvec3()
+                                            .to_array();
                                         let t = vox.t as f32;
                                         return Ok(Hit {
                                             hit: true,
@@ -332,6 +330,6 @@ impl Traversal for Vdb {
 }
 
 /// Table index of a child cell inside a node with `2^bits` children per axis.
-fn index(c: [i64; 3], bits: u32) -> usize {
-    (c[0] | c[1] << bits | c[2] << (2 * bits)) as usize
+fn index(c: I64Vec3, bits: u32) -> usize {
+    (c.x | c.y << bits | c.z << (2 * bits)) as usize
 }

@@ -124,6 +124,10 @@ impl Tally {
     }
 
     fn check(&self, what: &str) {
+        eprintln!(
+            "{what}: {} rays, {} identical, {} ties, {} hits",
+            self.total, self.identical, self.ties, self.hits
+        );
         assert!(self.hits > self.total / 10, "{what}: {} hits of {}", self.hits, self.total);
         assert!(
             self.identical as f64 >= 0.999 * self.total as f64,
