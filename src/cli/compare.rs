@@ -322,14 +322,29 @@ enum GpuAnswer {
     Record(TraceHit),
 }
 
-/// The structures of one case uploaded for their kernels.
+/// The structures of one case uploaded for their kernels (an upload the device refuses,
+/// say over its largest buffer, is that structure's `gpu_error`).
 struct GpuCase<'a> {
     timer: &'a GpuTimer,
     scene: GpuScene,
-    dag: Option<GpuScene>,
-    grid: Option<GpuGrid>,
-    brickmap: Option<GpuBrickmap>,
-    vdb: Option<GpuVdb>,
+    dag: Option<Result<GpuScene, String>>,
+    grid: Option<Result<GpuGrid, String>>,
+    brickmap: Option<Result<GpuBrickmap, String>>,
+    vdb: Option<Result<GpuVdb, String>>,
+}
+
+/// An upload's result, its error kept as the structure's `gpu_error`.
+fn keep<T>(r: esvo::render::RenderResult<T>) -> Result<T, String> {
+    r.map_err(|e| e.to_string())
+}
+
+/// An uploaded structure, or why it is not there.
+fn uploaded<'s, T>(slot: &'s Option<Result<T, String>>, kind: Kind) -> anyhow::Result<&'s T> {
+    match slot {
+        Some(Ok(t)) => Ok(t),
+        Some(Err(e)) => bail!("{} upload: {e}", kind.name()),
+        None => bail!("{} was not uploaded", kind.name()),
+    }
 }
 
 impl<'a> GpuCase<'a> {
@@ -345,10 +360,10 @@ impl<'a> GpuCase<'a> {
         Ok(GpuCase {
             timer,
             scene: GpuScene::upload(ctx, octree)?,
-            dag: dag.map(|d| GpuScene::upload_dag(ctx, d)).transpose()?,
-            grid: grid.map(|g| GpuGrid::upload(ctx, g)).transpose()?,
-            brickmap: map.map(|m| GpuBrickmap::upload(ctx, m)).transpose()?,
-            vdb: vdb.map(|v| GpuVdb::upload(ctx, v)).transpose()?,
+            dag: dag.map(|d| keep(GpuScene::upload_dag(ctx, d))),
+            grid: grid.map(|g| keep(GpuGrid::upload(ctx, g))),
+            brickmap: map.map(|m| keep(GpuBrickmap::upload(ctx, m))),
+            vdb: vdb.map(|v| keep(GpuVdb::upload(ctx, v))),
         })
     }
 
@@ -359,33 +374,20 @@ impl<'a> GpuCase<'a> {
         let gpu_rays: Vec<GpuRay> = rays.iter().map(|r| GpuRay::new(r.o, r.d, 0.0, 0.0)).collect();
         let structure =
             |(hits, s): (Vec<Hit>, Vec<f64>)| (hits.into_iter().map(GpuAnswer::Structure).collect(), s);
-        let missing = || anyhow::anyhow!("{} was not uploaded", kind.name());
         Ok(match kind {
-            Kind::Grid => structure(t.grid.trace_timed(
-                ctx,
-                self.grid.as_ref().ok_or_else(missing)?,
-                &gpu_rays,
-                passes,
-            )?),
-            Kind::Brickmap => structure(t.brickmap.trace_timed(
-                ctx,
-                self.brickmap.as_ref().ok_or_else(missing)?,
-                &gpu_rays,
-                passes,
-            )?),
-            Kind::Vdb => structure(t.vdb.trace_timed(
-                ctx,
-                self.vdb.as_ref().ok_or_else(missing)?,
-                &gpu_rays,
-                passes,
-            )?),
+            Kind::Grid => {
+                structure(t.grid.trace_timed(ctx, uploaded(&self.grid, kind)?, &gpu_rays, passes)?)
+            }
+            Kind::Brickmap => {
+                structure(t.brickmap.trace_timed(ctx, uploaded(&self.brickmap, kind)?, &gpu_rays, passes)?)
+            }
+            Kind::Vdb => structure(t.vdb.trace_timed(ctx, uploaded(&self.vdb, kind)?, &gpu_rays, passes)?),
             Kind::Revelles => {
                 let tracer = RevellesTracer::new(ctx)?;
                 structure(tracer.trace_timed(ctx, &GpuRevelles(&self.scene), &gpu_rays, passes)?)
             }
             Kind::Esvo | Kind::Svdag => {
-                let scene =
-                    if kind == Kind::Esvo { &self.scene } else { self.dag.as_ref().ok_or_else(missing)? };
+                let scene = if kind == Kind::Esvo { &self.scene } else { uploaded(&self.dag, kind)? };
                 let (words, s) = timed_passes(
                     ctx,
                     kind.name(),
