@@ -339,7 +339,7 @@ fn keep<T>(r: esvo::render::RenderResult<T>) -> Result<T, String> {
 }
 
 /// An uploaded structure, or why it is not there.
-fn uploaded<'s, T>(slot: &'s Option<Result<T, String>>, kind: Kind) -> anyhow::Result<&'s T> {
+fn uploaded<T>(slot: &Option<Result<T, String>>, kind: Kind) -> anyhow::Result<&T> {
     match slot {
         Some(Ok(t)) => Ok(t),
         Some(Err(e)) => bail!("{} upload: {e}", kind.name()),
