@@ -185,13 +185,13 @@ pub fn parse_size(s: &str) -> anyhow::Result<(u32, u32)> {
 
 /// Which AOV files to write.
 #[derive(Debug, Default, PartialEq)]
-struct Aovs {
-    depth: Option<PathBuf>,
-    normal: Option<PathBuf>,
-    iterations: Option<PathBuf>,
+pub(super) struct Aovs {
+    pub depth: Option<PathBuf>,
+    pub normal: Option<PathBuf>,
+    pub iterations: Option<PathBuf>,
 }
 
-fn parse_aovs(list: &[String]) -> anyhow::Result<Aovs> {
+pub(super) fn parse_aovs(list: &[String]) -> anyhow::Result<Aovs> {
     let mut a = Aovs::default();
     for item in list {
         let (kind, path) = item.split_once('=').filter(|(_, p)| !p.is_empty()).ok_or_else(|| {

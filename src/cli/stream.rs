@@ -3,13 +3,12 @@
 //! [--camera-set orbit:K] [--stats-json PATH] [--stats-csv PATH]`: frames streamed from
 //! the file into a GPU pool of that budget (docs/STREAMING.md).
 
-use super::render::{parse_size, RenderArgs};
+use super::render::{parse_aovs, parse_size, RenderArgs};
 use anyhow::{bail, Context};
 use clap::Args;
 use esvo::output::OutputSet;
-use esvo::render::{image_io, Camera};
-use esvo::stream::frame::{primary_rays, shade};
-use esvo::stream::gpu::{FrameStats, StreamSettings, Streamer};
+use esvo::render::{image_io, Camera, FrameSettings, Renderer, Tracing};
+use esvo::stream::gpu::{paged_settings, FrameStats, StreamSettings, Streamer};
 use esvo::stream::{write_indexed, BlockFile};
 use serde::Serialize;
 use std::path::PathBuf;
@@ -87,6 +86,25 @@ pub fn budget_bytes(mib: f64) -> anyhow::Result<u64> {
     Ok((mib * (1u64 << 20) as f64) as u64)
 }
 
+/// The frame settings of `esvo render` for a streamed frame (no beam, no binning: the
+/// paged trace replaces the scene's own).
+fn settings_of(args: &RenderArgs, camera: Camera) -> anyhow::Result<FrameSettings> {
+    if args.binning.is_some() {
+        bail!("--gpu-budget does not bin rays (--binning)");
+    }
+    if args.ao == Tracing::Cone || args.shadows == Tracing::Cone {
+        bail!("--gpu-budget traces shadows and AO with rays (cones read the whole octree)");
+    }
+    if args.ao_rays > 64 {
+        bail!("--ao-rays {}: at most 64", args.ao_rays);
+    }
+    let mut settings = FrameSettings::new(camera);
+    settings.shading = args.shading;
+    settings.lighting.ao_rays = args.ao_rays;
+    settings.lod_scale = args.lod_scale;
+    Ok(paged_settings(&settings))
+}
+
 pub fn render(args: &RenderArgs, budget_mib: f64, global: &super::Global) -> anyhow::Result<()> {
     let budget = budget_bytes(budget_mib)?;
     let Some(path) = &args.scene.file else {
@@ -95,22 +113,21 @@ pub fn render(args: &RenderArgs, budget_mib: f64, global: &super::Global) -> any
     if args.scene.scene.is_some() || args.scene.svdag {
         bail!("--gpu-budget streams an .esvo file, not --scene or --svdag");
     }
-    if args.aov.iter().any(|a| !a.starts_with("depth=")) {
-        bail!("--gpu-budget writes the depth AOV only (--aov depth=PATH.exr)");
-    }
     if args.frames == Some(0) {
         bail!("--frames 0: at least one frame");
     }
     let (w, h) = parse_size(&args.size)?;
+    let aovs = parse_aovs(&args.aov)?;
     let plan = args.cameras.plan()?;
+    let mut settings = settings_of(args, Camera::overview(esvo::format::Cube::default()))?;
     let mut outputs = OutputSet::new();
     let image = outputs.add(&args.output).context("-o")?;
-    let depth_out = args
-        .aov
-        .iter()
-        .find_map(|a| a.strip_prefix("depth="))
-        .map(|p| outputs.add(&PathBuf::from(p)).context("--aov depth"))
-        .transpose()?;
+    let mut aov = |kind: &str, path: &Option<PathBuf>| {
+        path.as_ref().map(|p| outputs.add(p).with_context(|| format!("--aov {kind}"))).transpose()
+    };
+    let depth_out = aov("depth", &aovs.depth)?;
+    let normal_out = aov("normal", &aovs.normal)?;
+    let iterations_out = aov("iterations", &aovs.iterations)?;
     let json_out = args.stats_json.as_ref().map(|p| outputs.add(p).context("--stats-json")).transpose()?;
     let csv_out = args.stats_csv.as_ref().map(|p| outputs.add(p).context("--stats-csv")).transpose()?;
 
@@ -123,9 +140,9 @@ pub fn render(args: &RenderArgs, budget_mib: f64, global: &super::Global) -> any
     // --camera, --camera-set orbit:K or --camera-path, as for a resident render.
     let cameras = plan.cameras(scene_camera)?;
     let ctx = super::render::gpu_context(global)?;
-    let mut streamer = Streamer::new(&ctx, file, StreamSettings::with_budget(budget))?;
-    let ray_sets: Vec<_> =
-        cameras.iter().map(|c| primary_rays(c, &info.cube, w, h, args.lod_scale)).collect();
+    let stream_settings = StreamSettings { host_copy: false, ..StreamSettings::with_budget(budget) };
+    let mut streamer = Streamer::new(&ctx, file, stream_settings)?;
+    let mut renderer = Renderer::new(&ctx, streamer.scene(), w, h, args.ao_rays)?;
     let mut rows: Vec<Row> = Vec::new();
     let mut last = None;
     let mut converged_all = true;
@@ -146,16 +163,16 @@ pub fn render(args: &RenderArgs, budget_mib: f64, global: &super::Global) -> any
         v
     };
     for (cam, frames) in plan {
-        let rays = &ray_sets[cam];
+        settings.camera = cameras[cam];
         let mut converged = false;
         for _ in 0..frames {
-            let (hits, stats) = streamer.frame(rays)?;
+            let (out, stats) = streamer.render_frame(&mut renderer, &settings)?;
             for f in streamer.take_faults() {
                 errln!("warning: {f}");
             }
             converged = stats.converged;
             rows.push(Row { camera: cam, stats });
-            last = Some((cam, hits));
+            last = Some(out);
             if args.until_converged && converged {
                 break;
             }
@@ -166,11 +183,16 @@ pub fn render(args: &RenderArgs, budget_mib: f64, global: &super::Global) -> any
         converged_all &= converged;
     }
     super::validation_clean(&ctx)?;
-    let Some((cam, hits)) = last else { bail!("no frame rendered") };
-    let picture = shade(streamer.host_pool(), &ray_sets[cam], &hits, &info.cube);
-    let mut files = vec![(image, image_io::encode_png(w, h, &picture.rgba)?)];
+    let Some(out) = last else { bail!("no frame rendered") };
+    let mut files = vec![(image, image_io::encode_png(w, h, &out.rgba)?)];
     if let Some(id) = depth_out {
-        files.push((id, image_io::encode_depth_exr(w, h, &picture.depth)?));
+        files.push((id, image_io::encode_depth_exr(w, h, &out.depth)?));
+    }
+    if let Some(id) = normal_out {
+        files.push((id, image_io::encode_exr_rgb(w, h, &out.normal)?));
+    }
+    if let Some(id) = iterations_out {
+        files.push((id, image_io::encode_iterations_png(w, h, &out.iterations)?));
     }
     if let Some(id) = json_out {
         let report = Report {
@@ -200,8 +222,9 @@ pub fn render(args: &RenderArgs, budget_mib: f64, global: &super::Global) -> any
     let uploaded: u64 = rows.iter().map(|r| r.stats.bytes_uploaded).sum();
     let first_converged = rows.iter().position(|r| r.stats.converged);
     outln!(
-        "wrote {} ({w}x{h}, streamed under {budget_mib} MiB: {} frames, {}, {} of {} blocks resident, {:.2} MiB uploaded)",
+        "wrote {} ({w}x{h}, {:?} shading, streamed under {budget_mib} MiB: {} frames, {}, {} of {} blocks resident, {:.2} MiB uploaded)",
         args.output.display(),
+        args.shading,
         rows.len(),
         match (first_converged, converged_all) {
             (Some(f), true) => format!("converged (first at frame {f})"),
@@ -237,31 +260,41 @@ pub fn bench(
     });
     let frames = args.frames.max(2) as usize * 4;
     let cameras = esvo::profile::camera_set(&format!("orbit:{frames}"), &base)?;
-    let rays: Vec<_> = cameras.iter().map(|c| primary_rays(c, &info.cube, w, h, args.lod_scale)).collect();
+    let mut settings = FrameSettings::new(base);
+    settings.lighting.ao_rays = args.ao_rays.min(64);
+    settings.lod_scale = args.lod_scale;
+    let settings = paged_settings(&settings);
     let ctx = super::render::gpu_context(global)?;
     let file_bytes = 4 * info.word_count;
+    let open = |budget: u64| -> anyhow::Result<Streamer> {
+        let s = StreamSettings { host_copy: false, ..StreamSettings::with_budget(budget) };
+        Ok(Streamer::new(&ctx, BlockFile::open(path)?, s)?)
+    };
     // Resident: every block loaded first (until converged on each camera), then timed.
-    let mut resident =
-        Streamer::new(&ctx, BlockFile::open(path)?, StreamSettings::with_budget(file_bytes + (8 << 20)))?;
-    for r in &rays {
+    let mut resident = open(file_bytes + (8 << 20))?;
+    let mut renderer = Renderer::new(&ctx, resident.scene(), w, h, settings.lighting.ao_rays)?;
+    let at = |c: &Camera| FrameSettings { camera: *c, ..settings };
+    for c in &cameras {
         for _ in 0..MAX_FRAMES_PER_CAMERA {
-            if resident.frame(r)?.1.converged {
+            if resident.render_frame(&mut renderer, &at(c))?.1.converged {
                 break;
             }
             resident.wait_for_loads(std::time::Duration::from_millis(20));
         }
     }
     let mut resident_ms = Vec::new();
-    for r in &rays {
-        resident_ms.push(resident.frame(r)?.1.frame_ms);
+    for c in &cameras {
+        resident_ms.push(resident.render_frame(&mut renderer, &at(c))?.1.frame_ms);
     }
+    drop(renderer);
     drop(resident);
     // Streaming: a cold pool under the budget, one frame per camera, never waiting for loads.
-    let mut streamer = Streamer::new(&ctx, BlockFile::open(path)?, StreamSettings::with_budget(budget))?;
+    let mut streamer = open(budget)?;
+    let mut renderer = Renderer::new(&ctx, streamer.scene(), w, h, settings.lighting.ao_rays)?;
     let mut stream_ms = Vec::new();
     let (mut misses, mut uploaded) = (0u64, 0u64);
-    for r in &rays {
-        let s = streamer.frame(r)?.1;
+    for c in &cameras {
+        let s = streamer.render_frame(&mut renderer, &at(c))?.1;
         for f in streamer.take_faults() {
             errln!("warning: {f}");
         }
@@ -277,7 +310,7 @@ pub fn bench(
         "budget_mib": budget_mib,
         "file_block_bytes": file_bytes,
         "size": [w, h],
-        "frames": rays.len(),
+        "frames": cameras.len(),
         "resident_frame_ms": esvo::stats::Summary::of(&resident_ms),
         "streaming_frame_ms": esvo::stats::Summary::of(&stream_ms),
         "median_ratio": sm / rm,
@@ -291,7 +324,7 @@ pub fn bench(
     } else {
         outln!(
             "{} frames {w}x{h} along an orbit on {}: resident median {rm:.3} ms, streaming under {budget_mib} MiB median {sm:.3} ms (ratio {:.2}, max {:.2}); {misses} ray misses, {:.2} MiB uploaded",
-            rays.len(),
+            cameras.len(),
             ctx.info().name,
             sm / rm,
             max(&stream_ms) / max(&resident_ms),

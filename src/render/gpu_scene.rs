@@ -186,6 +186,38 @@ impl GpuScene {
         })
     }
 
+    /// A scene over a pool of resident blocks (`stream::gpu`): `words` is the pool, of
+    /// `word_count` dwords from the 8 KiB-aligned address `words_addr`; palette
+    /// attributes, which blocks carry inside them (spec §4.6). `root` is the root's dword
+    /// in the file (the paged trace translates it). Frames of it are traced by a hook
+    /// ([`super::renderer::Renderer::record_frame_hooked`]).
+    #[allow(clippy::too_many_arguments)]
+    pub fn from_pool(
+        words: Buffer,
+        words_addr: u64,
+        word_count: usize,
+        root: u32,
+        depth: u32,
+        cube: Cube,
+        has_contours: bool,
+    ) -> Self {
+        GpuScene {
+            words,
+            words_addr,
+            base: None,
+            records: None,
+            root,
+            depth,
+            cube,
+            attributes: AttributeMode::Palette,
+            has_contours,
+            word_count,
+            base_count: 0,
+            record_count: 0,
+            dag: false,
+        }
+    }
+
     /// An SVDAG scene from its uploaded node words and leaf attribute array (`render::dag`).
     #[allow(clippy::too_many_arguments)]
     pub(super) fn from_dag_parts(

@@ -245,11 +245,28 @@ struct BinningPasses {
 }
 
 /// Which ray buffers a trace dispatch reads.
-#[derive(Clone, Copy)]
-enum RayBatch {
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum RayBatch {
+    /// The primary rays.
     Primary,
+    /// The shadow rays (one per primary ray slot).
     Shadow,
+    /// The AO rays (`ao_rays` per primary ray slot).
     Ao,
+}
+
+/// A trace kernel from outside the renderer, recorded in place of the scene's own (the
+/// paged trace of `stream::gpu`): it traces `count` rays of the batch's ray buffer into
+/// its hit buffer ([`Renderer::batch_buffers`]). The renderer orders it like its own.
+pub trait TraceHook {
+    /// Records the trace of `count` rays of `batch`.
+    fn record_trace(
+        &self,
+        rec: &mut Recorder<'_>,
+        label: &str,
+        batch: RayBatch,
+        count: u32,
+    ) -> RenderResult<()>;
 }
 
 /// Storage buffer usage of the per-frame buffers.
@@ -475,6 +492,14 @@ impl Renderer {
     pub fn aov_buffer(&self) -> &Buffer {
         &self.aov
     }
+    /// The ray and hit buffers of a trace batch.
+    pub fn batch_buffers(&self, batch: RayBatch) -> (&Buffer, &Buffer) {
+        match batch {
+            RayBatch::Primary => (&self.primary_rays, &self.primary_hits),
+            RayBatch::Shadow => (&self.shadow_rays, &self.shadow_hits),
+            RayBatch::Ao => (&self.ao_rays, &self.ao_hits),
+        }
+    }
     /// Primary G-buffer records in ray order ([`pixel_of_ray`]).
     pub fn primary_hits_buffer(&self) -> &Buffer {
         &self.primary_hits
@@ -579,6 +604,24 @@ impl Renderer {
         }
     }
 
+    /// A trace batch by `hook`, or by the scene's kernel (binned when `cfg` asks).
+    #[allow(clippy::too_many_arguments)]
+    fn trace_batch(
+        &self,
+        rec: &mut Recorder<'_>,
+        label: &str,
+        scene: &GpuScene,
+        batch: RayBatch,
+        count: u32,
+        cfg: Option<&BinningConfig>,
+        hook: Option<&dyn TraceHook>,
+    ) -> RenderResult<()> {
+        match hook {
+            Some(h) => h.record_trace(rec, label, batch, count),
+            None => self.record_trace(rec, label, scene, batch, count, cfg),
+        }
+    }
+
     /// Records one frame into `rec`. The target must be in `GENERAL` layout when the
     /// commands execute; the host orders earlier and later uses of it (EMBEDDING.md).
     pub fn record(
@@ -679,6 +722,40 @@ impl Renderer {
         request: &FrameRequest<'_>,
         timestamps: Option<(&QueryPool, u32)>,
     ) -> RenderResult<()> {
+        self.record_frame_inner(rec, scene, settings, request, timestamps, None)
+    }
+
+    /// [`Renderer::record_frame`] with every trace recorded by `hook` instead of the
+    /// scene's kernel (docs/STREAMING.md). The beam pre-pass, binning and cones read the
+    /// scene's words themselves, so a hooked frame must have them off.
+    pub fn record_frame_hooked(
+        &mut self,
+        rec: &mut Recorder<'_>,
+        scene: &GpuScene,
+        settings: &FrameSettings,
+        request: &FrameRequest<'_>,
+        hook: &dyn TraceHook,
+    ) -> RenderResult<()> {
+        let binned = settings.binning.is_some_and(|b| b.mode != BinningMode::None);
+        let cones = settings.shading == ShadingMode::Full && cone_flags(settings.ao, settings.shadows) != 0;
+        if settings.beam || binned || cones {
+            return Err(RenderError::InvalidArgument(
+                "a frame with an external trace needs the beam pre-pass, binning and cones off".into(),
+            ));
+        }
+        self.record_frame_inner(rec, scene, settings, request, None, Some(hook))
+    }
+
+    /// The frame of [`Renderer::record_frame_timed`], traced by `hook` when given.
+    fn record_frame_inner(
+        &mut self,
+        rec: &mut Recorder<'_>,
+        scene: &GpuScene,
+        settings: &FrameSettings,
+        request: &FrameRequest<'_>,
+        timestamps: Option<(&QueryPool, u32)>,
+        hook: Option<&dyn TraceHook>,
+    ) -> RenderResult<()> {
         let slot = request.slot as usize;
         if slot >= self.slots.len() {
             return Err(RenderError::InvalidArgument(format!(
@@ -751,7 +828,7 @@ impl Renderer {
         )?;
         rec.compute_to_compute_barrier();
         stamp(rec, 2)?;
-        self.record_trace(rec, "esvo trace primary", scene, RayBatch::Primary, self.ray_count, cfg)?;
+        self.trace_batch(rec, "esvo trace primary", scene, RayBatch::Primary, self.ray_count, cfg, hook)?;
         rec.compute_to_compute_barrier();
         stamp(rec, 3)?;
         let ao = params.ao_rays;
@@ -771,7 +848,7 @@ impl Renderer {
         }
         stamp(rec, 4)?;
         if full && ray_shadows {
-            self.record_trace(rec, "esvo trace shadow", scene, RayBatch::Shadow, self.ray_count, cfg)?;
+            self.trace_batch(rec, "esvo trace shadow", scene, RayBatch::Shadow, self.ray_count, cfg, hook)?;
             if cfg.is_some() {
                 // The binned AO pass below reuses the binner's scratch buffers.
                 rec.compute_to_compute_barrier();
@@ -779,7 +856,7 @@ impl Renderer {
         }
         stamp(rec, 5)?;
         if full && ao > 0 {
-            self.record_trace(rec, "esvo trace ao", scene, RayBatch::Ao, self.ray_count * ao, cfg)?;
+            self.trace_batch(rec, "esvo trace ao", scene, RayBatch::Ao, self.ray_count * ao, cfg, hook)?;
         }
         rec.compute_to_compute_barrier();
         stamp(rec, 6)?;
@@ -907,6 +984,12 @@ impl Renderer {
         }
         self.forget_target(image.view());
         Ok(out)
+    }
+
+    /// The outputs of the last frame, once it completed, with the target's pixels `rgba`
+    /// (read back by the caller): AOVs and G-buffer as [`Renderer::render`] returns them.
+    pub fn read_frame_output(&self, rgba: Vec<u8>) -> RenderResult<RenderOutput> {
+        self.read_output(rgba)
     }
 
     fn read_output(&self, rgba: Vec<u8>) -> RenderResult<RenderOutput> {

@@ -11,8 +11,14 @@ use crate::abi::push::PagedTracePush;
 use crate::abi::{address_words, Kernel, Ray as GpuRay, HIT_BYTES};
 use crate::constants::{FEEDBACK_HEADER_WORDS, PAGE_BYTES, PAGE_DWORDS};
 use crate::gpu::ash::vk;
-use crate::gpu::{Buffer, ComputeKernel, GpuContext, MemoryKind, Recorder, Resource};
+use crate::gpu::{
+    Buffer, ComputeKernel, DescriptorSet, GpuContext, ImageFormat, MemoryKind, Recorder, Resource,
+};
+use crate::render::renderer::{RayBatch, TraceHook};
 use crate::render::trace::trace_groups;
+use crate::render::{
+    FrameRequest, FrameSettings, GpuScene, RenderError, RenderOutput, RenderResult, RenderTarget, Renderer,
+};
 use serde::Serialize;
 use std::collections::VecDeque;
 use std::sync::Arc;
@@ -30,18 +36,23 @@ pub struct StreamSettings {
     pub budget_bytes: u64,
     /// Block ids one frame's feedback list holds; further requests are counted.
     pub feedback_capacity: u32,
-    /// Most bytes of blocks uploaded per frame (the staging buffer's size).
+    /// Most bytes of blocks uploaded per frame (the staging buffer's size); blocks read
+    /// ahead of their upload are bounded by twice this.
     pub upload_bytes_per_frame: u64,
+    /// Keep a host copy of the pool (what the CPU twin reads); off, host memory holds no
+    /// copy of the budget.
+    pub host_copy: bool,
 }
 
 impl StreamSettings {
-    /// A budget in bytes with the default feedback capacity (4096) and upload size
-    /// (a quarter of the budget, 4 MiB at least).
+    /// A budget in bytes with the default feedback capacity (4096), upload size (a
+    /// quarter of the budget, 4 MiB at least) and a host copy of the pool.
     pub fn with_budget(budget_bytes: u64) -> Self {
         StreamSettings {
             budget_bytes,
             feedback_capacity: 4096,
             upload_bytes_per_frame: (budget_bytes / 4).max(4 << 20),
+            host_copy: true,
         }
     }
 }
@@ -136,6 +147,13 @@ impl Feedback {
 }
 
 /// A file streamed into a GPU pool, frame by frame.
+///
+/// A frame is three steps: [`Streamer::begin_frame`] (take the loaded blocks, place them,
+/// fill the staging buffer), recording (the uploads by [`Streamer::record_uploads`], then
+/// the traces, by [`Streamer::record_frame`] with a [`Renderer`] or by the plain
+/// [`Streamer::frame`]), and, once the submission completed, [`Streamer::end_frame`] (read
+/// the feedback, request the missing blocks). One frame at a time: the staging buffer and
+/// the feedback buffer are the streamer's own, reused each frame.
 pub struct Streamer {
     ctx: GpuContext,
     file: Arc<BlockFile>,
@@ -144,7 +162,8 @@ pub struct Streamer {
     residency: Residency,
     loader: Loader,
     kernel: ComputeKernel,
-    pool: Buffer,
+    /// The pool as a scene: the renderer's raygen, secondary and shade kernels read it.
+    scene: GpuScene,
     pool_offset: u64,
     pool_addr: u64,
     table: Buffer,
@@ -152,20 +171,78 @@ pub struct Streamer {
     feedback: Buffer,
     staging: Buffer,
     layout: FeedbackLayout,
-    /// The pool as the GPU holds it (attribute lookups and the CPU twin read it).
+    /// The pool as the GPU holds it (the CPU twin reads it), when `host_copy` is on.
     host_pool: Vec<u32>,
     /// Loaded blocks not yet uploaded (the staging buffer was full, or no room yet).
     pending: VecDeque<(u32, Vec<u32>)>,
+    /// Bytes of the blocks asked of the loader and not delivered yet.
+    requested_bytes: u64,
     /// Load failures not yet reported.
     faults: Vec<String>,
+    /// The frame between `begin_frame` and `end_frame`.
+    open: Option<OpenFrame>,
+    /// Trace sets over the batches of the renderer last used (keyed by its buffers).
+    bound: Option<([vk::Buffer; 6], [DescriptorSet; 3])>,
     frame: u64,
+}
+
+/// What `begin_frame` staged for the frame's recording.
+struct OpenFrame {
+    start: Instant,
+    regions: Vec<(u64, u64, u64)>,
+    placed: u32,
+    staged: u64,
+    evicted: u32,
+    recorded: bool,
+}
+
+/// The paged trace as the renderer's [`TraceHook`]: the pool, the page tables and the
+/// feedback of a [`Streamer`], over the batches of one [`Renderer`].
+pub struct PagedTrace<'a> {
+    streamer: &'a Streamer,
+    sets: &'a [DescriptorSet; 3],
+}
+
+impl TraceHook for PagedTrace<'_> {
+    fn record_trace(
+        &self,
+        rec: &mut Recorder<'_>,
+        label: &str,
+        batch: RayBatch,
+        count: u32,
+    ) -> RenderResult<()> {
+        if count == 0 {
+            return Ok(());
+        }
+        let set = match batch {
+            RayBatch::Primary => &self.sets[0],
+            RayBatch::Shadow => &self.sets[1],
+            RayBatch::Ao => &self.sets[2],
+        };
+        let push = self.streamer.push(count);
+        rec.dispatch_pass(
+            label,
+            &self.streamer.kernel.pipeline,
+            &[set],
+            bytemuck::bytes_of(&push),
+            trace_groups(count),
+        )?;
+        Ok(())
+    }
+}
+
+fn gpu(e: crate::gpu::GpuError) -> StreamError {
+    StreamError::Unsupported(format!("GPU: {e}"))
+}
+
+fn render_err(e: RenderError) -> StreamError {
+    StreamError::Unsupported(format!("render: {e}"))
 }
 
 impl Streamer {
     /// Open the streaming state of `file` on `ctx` under `settings`. A budget below the
     /// root block is [`StreamError::Budget`].
     pub fn new(ctx: &GpuContext, file: BlockFile, settings: StreamSettings) -> Result<Self, StreamError> {
-        let gpu = |e: crate::gpu::GpuError| StreamError::Unsupported(format!("GPU: {e}"));
         let info = file.info().clone();
         let residency = Residency::new(&info, settings.budget_bytes)?;
         let pool_pages = residency.pool_pages();
@@ -187,6 +264,15 @@ impl Streamer {
             .ok_or_else(|| StreamError::Unsupported("the pool has no device address".into()))?;
         let pool_addr = addr.next_multiple_of(PAGE_BYTES as u64);
         let pool_offset = pool_addr - addr;
+        let scene = GpuScene::from_pool(
+            pool,
+            pool_addr,
+            (pool_pages * PAGE_DWORDS) as usize,
+            info.root,
+            info.depth,
+            info.cube,
+            info.has_contours,
+        );
         let storage = vk::BufferUsageFlags::STORAGE_BUFFER;
         let table_bytes = 4 * residency.map.table.len().max(1) as u64;
         let table = ctx
@@ -211,6 +297,7 @@ impl Streamer {
             .map_err(gpu)?;
         let file = Arc::new(file);
         let loader = Loader::start(file.clone())?;
+        let host_words = if settings.host_copy { (pool_pages * PAGE_DWORDS) as usize } else { 0 };
         let mut s = Streamer {
             ctx: ctx.clone(),
             file,
@@ -219,7 +306,7 @@ impl Streamer {
             residency,
             loader,
             kernel,
-            pool,
+            scene,
             pool_offset,
             pool_addr,
             table,
@@ -227,9 +314,12 @@ impl Streamer {
             feedback,
             staging,
             layout,
-            host_pool: vec![0; (pool_pages * PAGE_DWORDS) as usize],
+            host_pool: vec![0; host_words],
             pending: VecDeque::new(),
+            requested_bytes: 0,
             faults: Vec::new(),
+            open: None,
+            bound: None,
             frame: 0,
         };
         // The root block is read before the first frame: without it no ray can start.
@@ -248,9 +338,15 @@ impl Streamer {
         &self.residency
     }
 
-    /// The pool's words as the GPU holds them.
+    /// The pool's words as the GPU holds them (empty unless `host_copy` is on).
     pub fn host_pool(&self) -> &[u32] {
         &self.host_pool
+    }
+
+    /// The pool as a scene, for [`Renderer::new`] and the frames recorded with
+    /// [`Streamer::record_frame`]: palette attributes, node words = the pool.
+    pub fn scene(&self) -> &GpuScene {
+        &self.scene
     }
 
     /// Load failures since the last call, one line each (each block reported once).
@@ -261,12 +357,17 @@ impl Streamer {
     /// Wait up to `timeout` for the loader to deliver at least one block (what a host
     /// with nothing else to do between frames may call).
     pub fn wait_for_loads(&mut self, timeout: std::time::Duration) {
+        if self.requested_bytes == 0 {
+            return;
+        }
         if let Some(l) = self.loader.wait_next(timeout) {
             self.accept(l);
         }
     }
 
     fn accept(&mut self, (id, result): super::loader::Loaded) {
+        let bytes = self.info.blocks.get(id as usize).map_or(0, |b| 4 * b.len as u64);
+        self.requested_bytes = self.requested_bytes.saturating_sub(bytes);
         match result {
             Ok(words) => self.pending.push_back((id, words)),
             Err(e) => {
@@ -276,11 +377,13 @@ impl Streamer {
         }
     }
 
-    /// Trace `rays` through what is resident, after uploading what the loader delivered.
-    /// Returns the G-buffer records (`node` is a physical dword of [`Self::host_pool`])
-    /// and the frame's statistics.
-    pub fn frame(&mut self, rays: &[GpuRay]) -> Result<(Vec<[u32; 4]>, FrameStats), StreamError> {
-        let gpu = |e: crate::gpu::GpuError| StreamError::Unsupported(format!("GPU: {e}"));
+    /// Start a frame on the host: take what the loader delivered, place it in the pool
+    /// (evicting least recently used blocks) and write it, with the page tables, into
+    /// the staging buffer. Never waits for the file. The previous frame must have ended.
+    pub fn begin_frame(&mut self) -> Result<(), StreamError> {
+        if self.open.is_some() {
+            return Err(StreamError::Unsupported("begin_frame before the previous frame ended".into()));
+        }
         let start = Instant::now();
         let frame = self.frame;
         while let Some(l) = self.loader.try_next() {
@@ -303,7 +406,9 @@ impl Streamer {
                     evicted += gone.len() as u32;
                     self.staging.write(staged, &words).map_err(gpu)?;
                     let dst = page as usize * PAGE_DWORDS as usize;
-                    self.host_pool[dst..dst + words.len()].copy_from_slice(&words);
+                    if let Some(host) = self.host_pool.get_mut(dst..dst + words.len()) {
+                        host.copy_from_slice(&words);
+                    }
                     regions.push((staged, self.pool_offset + dst as u64 * 4, bytes));
                     staged += bytes;
                     placed.push(id);
@@ -326,7 +431,224 @@ impl Streamer {
         self.staging.write(upload, &self.residency.map.table).map_err(gpu)?;
         let table_bytes = 4 * self.residency.map.table.len() as u64;
         self.staging.write(upload + table_bytes, &self.residency.map.reverse).map_err(gpu)?;
+        self.open =
+            Some(OpenFrame { start, regions, placed: placed.len() as u32, staged, evicted, recorded: false });
+        Ok(())
+    }
 
+    /// Record the frame's uploads into `rec` (the host's command buffer or esvo's): the
+    /// blocks and page tables from the staging buffer, and the cleared feedback, ordered
+    /// after earlier frames' traces and before later compute work. Once per frame, after
+    /// [`Streamer::begin_frame`].
+    pub fn record_uploads(&mut self, rec: &mut Recorder<'_>) -> Result<(), StreamError> {
+        let open = self
+            .open
+            .as_mut()
+            .ok_or_else(|| StreamError::Unsupported("record_uploads outside a frame".into()))?;
+        if open.recorded {
+            return Err(StreamError::Unsupported("the frame's uploads are recorded already".into()));
+        }
+        open.recorded = true;
+        let upload = self.settings.upload_bytes_per_frame;
+        let table_bytes = 4 * self.residency.map.table.len() as u64;
+        let reverse_bytes = 4 * self.residency.map.reverse.len() as u64;
+        // Earlier traces of the pool and tables are done before they are overwritten.
+        rec.memory_barrier(
+            vk::PipelineStageFlags::COMPUTE_SHADER | vk::PipelineStageFlags::HOST,
+            vk::AccessFlags::SHADER_READ | vk::AccessFlags::SHADER_WRITE | vk::AccessFlags::HOST_WRITE,
+            vk::PipelineStageFlags::TRANSFER,
+            vk::AccessFlags::TRANSFER_READ | vk::AccessFlags::TRANSFER_WRITE,
+        );
+        rec.copy_buffer_regions(&self.staging, self.scene.words_buffer(), &open.regions).map_err(gpu)?;
+        rec.copy_buffer_regions(&self.staging, &self.table, &[(upload, 0, table_bytes)]).map_err(gpu)?;
+        rec.copy_buffer_regions(&self.staging, &self.reverse, &[(upload + table_bytes, 0, reverse_bytes)])
+            .map_err(gpu)?;
+        rec.fill_buffer(&self.feedback, 0).map_err(gpu)?;
+        rec.transfer_to_compute_barrier();
+        Ok(())
+    }
+
+    fn push(&self, ray_count: u32) -> PagedTracePush {
+        PagedTracePush {
+            words_addr: address_words(self.pool_addr),
+            root: self.info.root,
+            ray_count,
+            word_count: self.residency.pool_pages() * PAGE_DWORDS,
+            page_count: self.residency.map.table.len() as u32,
+            pool_pages: self.residency.pool_pages(),
+            block_count: self.info.blocks.len() as u32,
+            feedback_capacity: self.settings.feedback_capacity,
+            pad0: 0,
+        }
+    }
+
+    fn trace_set(&self, rays: &Buffer, hits: &Buffer) -> Result<DescriptorSet, StreamError> {
+        self.kernel
+            .descriptor_set(&[
+                Resource::Buffer(rays),
+                Resource::Buffer(hits),
+                Resource::Buffer(&self.table),
+                Resource::Buffer(&self.reverse),
+                Resource::Buffer(&self.feedback),
+            ])
+            .map_err(gpu)
+    }
+
+    /// The paged trace over `renderer`'s ray batches, to pass to
+    /// [`Renderer::record_frame_hooked`] (its descriptor sets are made on first use).
+    pub fn trace_hook(&mut self, renderer: &Renderer) -> Result<PagedTrace<'_>, StreamError> {
+        let batches = [RayBatch::Primary, RayBatch::Shadow, RayBatch::Ao].map(|b| renderer.batch_buffers(b));
+        let key = [
+            batches[0].0.raw(),
+            batches[0].1.raw(),
+            batches[1].0.raw(),
+            batches[1].1.raw(),
+            batches[2].0.raw(),
+            batches[2].1.raw(),
+        ];
+        if self.bound.as_ref().is_none_or(|(k, _)| *k != key) {
+            let sets = [
+                self.trace_set(batches[0].0, batches[0].1)?,
+                self.trace_set(batches[1].0, batches[1].1)?,
+                self.trace_set(batches[2].0, batches[2].1)?,
+            ];
+            self.bound = Some((key, sets));
+        }
+        let sets = match &self.bound {
+            Some((_, sets)) => sets,
+            None => return Err(StreamError::Unsupported("no trace sets".into())),
+        };
+        Ok(PagedTrace { streamer: self, sets })
+    }
+
+    /// Record a whole shaded frame into `rec`: this frame's uploads, then `renderer`'s
+    /// frame (raygen, the paged primary, shadow and AO traces, shade: every shading mode
+    /// and AOV) as `request` describes, then a barrier that makes the feedback readable
+    /// by the host. Between [`Streamer::begin_frame`] and [`Streamer::end_frame`]; the
+    /// renderer must have been made for [`Streamer::scene`]. The beam pre-pass and
+    /// binning read the words as one octree, so they are turned off; cones are refused.
+    pub fn record_frame(
+        &mut self,
+        rec: &mut Recorder<'_>,
+        renderer: &mut Renderer,
+        settings: &FrameSettings,
+        request: &FrameRequest<'_>,
+    ) -> Result<(), StreamError> {
+        self.record_uploads(rec)?;
+        let settings = paged_settings(settings);
+        let hook = self.trace_hook(renderer)?;
+        renderer
+            .record_frame_hooked(rec, &hook.streamer.scene, &settings, request, &hook)
+            .map_err(render_err)?;
+        rec.to_host_barrier();
+        Ok(())
+    }
+
+    /// End the frame once its submission completed: read the feedback, mark the used
+    /// blocks, send the missing ones to the loader (nearer the root first, then by rays)
+    /// and return the frame's statistics.
+    pub fn end_frame(&mut self) -> Result<FrameStats, StreamError> {
+        let open =
+            self.open.take().ok_or_else(|| StreamError::Unsupported("end_frame outside a frame".into()))?;
+        let frame = self.frame;
+        let fb_words: Vec<u32> = self.feedback.read().map_err(gpu)?;
+        let blocks = self.info.blocks.len() as u32;
+        let fb = Feedback::decode(&fb_words, &self.layout, self.settings.feedback_capacity, blocks);
+        self.residency.touch_pages(fb.used_pages.iter().copied(), frame);
+        // Blocks in flight are bounded (what waits for upload included), so host memory
+        // does not grow with the number of blocks a view asks for.
+        let mut room = (2 * self.settings.upload_bytes_per_frame).saturating_sub(
+            self.requested_bytes + self.pending.iter().map(|(_, w)| 4 * w.len() as u64).sum::<u64>(),
+        );
+        let mut wanted = Vec::new();
+        for id in self.residency.schedule(&fb.requests) {
+            let bytes = 4 * self.info.blocks[id as usize].len as u64;
+            if bytes <= room || (wanted.is_empty() && self.requested_bytes == 0 && self.pending.is_empty()) {
+                room = room.saturating_sub(bytes);
+                self.requested_bytes += bytes;
+                wanted.push(id);
+            } else {
+                self.residency.cancel(id);
+            }
+        }
+        self.loader.request(wanted);
+        let misses: u64 = fb.requests.iter().map(|&(_, n)| n as u64).sum();
+        let loadable = fb.requests.iter().any(|&(b, _)| !self.residency.is_bad(b)) || fb.overflow > 0;
+        let stats = FrameStats {
+            frame,
+            resident_blocks: self.residency.resident(),
+            resident_bytes: (0..blocks)
+                .filter(|&b| self.residency.is_resident(b))
+                .map(|b| 4 * self.info.blocks[b as usize].len as u64)
+                .sum(),
+            requests: fb.count,
+            misses,
+            overflow: fb.overflow,
+            blocks_uploaded: open.placed,
+            bytes_uploaded: open.staged,
+            evicted: open.evicted,
+            frame_ms: open.start.elapsed().as_secs_f64() * 1e3,
+            converged: !loadable && self.pending.is_empty(),
+        };
+        self.frame += 1;
+        Ok(stats)
+    }
+
+    /// One shaded frame in its own submission (the standalone path of `esvo render
+    /// --gpu-budget`): [`Streamer::record_frame`] into an esvo image, read back as
+    /// [`Renderer::render`] returns it, with the frame's statistics.
+    pub fn render_frame(
+        &mut self,
+        renderer: &mut Renderer,
+        settings: &FrameSettings,
+    ) -> Result<(RenderOutput, FrameStats), StreamError> {
+        let ctx = self.ctx.clone();
+        let image = ctx
+            .create_storage_image(
+                "esvo stream output",
+                renderer.width(),
+                renderer.height(),
+                ImageFormat::Rgba8,
+            )
+            .map_err(gpu)?;
+        self.begin_frame()?;
+        let mut failed = None;
+        let submitted = ctx.one_shot("esvo stream frame", |rec| {
+            rec.image_to_general(&image)?;
+            if let Err(e) =
+                self.record_frame(rec, renderer, settings, &FrameRequest::new(RenderTarget::Image(&image)))
+            {
+                failed = Some(e);
+            }
+            Ok(())
+        });
+        if let Some(e) = failed.or(submitted.err().map(gpu)) {
+            self.open = None;
+            return Err(e);
+        }
+        let rgba = ctx.read_image(&image).map_err(gpu)?;
+        renderer.forget_target(image.view());
+        let out = renderer.read_frame_output(rgba).map_err(render_err)?;
+        Ok((out, self.end_frame()?))
+    }
+
+    /// Trace `rays` through what is resident, after uploading what the loader delivered
+    /// (primary rays only, no shading). Returns the G-buffer records (`node` is a
+    /// physical dword of the pool, [`Self::host_pool`]) and the frame's statistics.
+    pub fn frame(&mut self, rays: &[GpuRay]) -> Result<(Vec<[u32; 4]>, FrameStats), StreamError> {
+        self.begin_frame()?;
+        let result = self.trace_rays(rays);
+        let hits = match result {
+            Ok(h) => h,
+            Err(e) => {
+                self.open = None;
+                return Err(e);
+            }
+        };
+        Ok((hits, self.end_frame()?))
+    }
+
+    fn trace_rays(&mut self, rays: &[GpuRay]) -> Result<Vec<[u32; 4]>, StreamError> {
         let count =
             u32::try_from(rays.len()).map_err(|_| StreamError::Unsupported("too many rays".into()))?;
         let ray_buf = self
@@ -342,81 +664,39 @@ impl Streamer {
                 MemoryKind::Readback,
             )
             .map_err(gpu)?;
-        let set = self
-            .kernel
-            .descriptor_set(&[
-                Resource::Buffer(&ray_buf),
-                Resource::Buffer(&hit_buf),
-                Resource::Buffer(&self.table),
-                Resource::Buffer(&self.reverse),
-                Resource::Buffer(&self.feedback),
-            ])
-            .map_err(gpu)?;
-        let push = PagedTracePush {
-            words_addr: address_words(self.pool_addr),
-            root: self.info.root,
-            ray_count: count,
-            word_count: self.residency.pool_pages() * PAGE_DWORDS,
-            page_count: self.residency.map.table.len() as u32,
-            pool_pages: self.residency.pool_pages(),
-            block_count: self.info.blocks.len() as u32,
-            feedback_capacity: self.settings.feedback_capacity,
-            pad0: 0,
-        };
-        let reverse_bytes = 4 * self.residency.map.reverse.len() as u64;
-        self.ctx
-            .one_shot("esvo stream frame", |rec: &mut Recorder<'_>| {
-                rec.host_to_transfer_barrier();
-                rec.copy_buffer_regions(&self.staging, &self.pool, &regions)?;
-                rec.copy_buffer_regions(&self.staging, &self.table, &[(upload, 0, table_bytes)])?;
-                rec.copy_buffer_regions(
-                    &self.staging,
-                    &self.reverse,
-                    &[(upload + table_bytes, 0, reverse_bytes)],
+        let set = self.trace_set(&ray_buf, &hit_buf)?;
+        let push = self.push(count);
+        let ctx = self.ctx.clone();
+        let mut failed = None;
+        ctx.one_shot("esvo stream frame", |rec: &mut Recorder<'_>| {
+            if let Err(e) = self.record_uploads(rec) {
+                failed = Some(e);
+                return Ok(());
+            }
+            if count > 0 {
+                rec.dispatch_pass(
+                    "esvo paged trace",
+                    &self.kernel.pipeline,
+                    &[&set],
+                    bytemuck::bytes_of(&push),
+                    trace_groups(count),
                 )?;
-                rec.fill_buffer(&self.feedback, 0)?;
-                rec.transfer_to_compute_barrier();
-                if count > 0 {
-                    rec.dispatch_pass(
-                        "esvo paged trace",
-                        &self.kernel.pipeline,
-                        &[&set],
-                        bytemuck::bytes_of(&push),
-                        trace_groups(count),
-                    )?;
-                }
-                rec.to_host_barrier();
-                Ok(())
-            })
-            .map_err(gpu)?;
+            }
+            rec.to_host_barrier();
+            Ok(())
+        })
+        .map_err(gpu)?;
+        if let Some(e) = failed {
+            return Err(e);
+        }
         let hits: Vec<u32> = hit_buf.read().map_err(gpu)?;
-        let fb_words: Vec<u32> = self.feedback.read().map_err(gpu)?;
-        let blocks = self.info.blocks.len() as u32;
-        let fb = Feedback::decode(&fb_words, &self.layout, self.settings.feedback_capacity, blocks);
-        self.residency.touch_pages(fb.used_pages.iter().copied(), frame);
-        let wanted = self.residency.schedule(&fb.requests);
-        self.loader.request(wanted);
-        let misses: u64 = fb.requests.iter().map(|&(_, n)| n as u64).sum();
-        let loadable = fb.requests.iter().any(|&(b, _)| !self.residency.is_bad(b)) || fb.overflow > 0;
-        let stats = FrameStats {
-            frame,
-            resident_blocks: self.residency.resident(),
-            resident_bytes: (0..blocks)
-                .filter(|&b| self.residency.is_resident(b))
-                .map(|b| 4 * self.info.blocks[b as usize].len as u64)
-                .sum(),
-            requests: fb.count,
-            misses,
-            overflow: fb.overflow,
-            blocks_uploaded: placed.len() as u32,
-            bytes_uploaded: staged,
-            evicted,
-            frame_ms: start.elapsed().as_secs_f64() * 1e3,
-            converged: !loadable && self.pending.is_empty(),
-        };
-        self.frame += 1;
-        Ok((hits.chunks_exact(4).take(rays.len()).map(|c| [c[0], c[1], c[2], c[3]]).collect(), stats))
+        Ok(hits.chunks_exact(4).take(rays.len()).map(|c| [c[0], c[1], c[2], c[3]]).collect())
     }
+}
+
+/// The settings of a paged frame: `settings` without the beam pre-pass and binning.
+pub fn paged_settings(settings: &FrameSettings) -> FrameSettings {
+    FrameSettings { beam: false, binning: None, ..*settings }
 }
 
 fn nonempty_rays(rays: &[GpuRay]) -> &[GpuRay] {
