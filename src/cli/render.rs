@@ -102,6 +102,9 @@ pub struct RenderArgs {
     /// With --gpu-budget: per-frame statistics as CSV.
     #[arg(long = "stats-csv", requires = "gpu_budget")]
     pub stats_csv: Option<PathBuf>,
+    /// With --gpu-budget: a PNG plot of the rays missing a block per frame.
+    #[arg(long = "stats-plot", requires = "gpu_budget", value_name = "PATH.png")]
+    pub stats_plot: Option<PathBuf>,
 }
 
 /// The cameras of a run (shared by `render` and `bench`): one SPEC, a set around it, or a path.

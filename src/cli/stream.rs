@@ -78,6 +78,50 @@ fn csv_line(r: &Row) -> String {
     )
 }
 
+/// A PNG of the rays that missed a block, per frame, with the camera changes marked.
+fn misses_plot(rows: &[Row], title: &str) -> anyhow::Result<Vec<u8>> {
+    use plotters::prelude::*;
+    const W: u32 = 720;
+    const H: u32 = 300;
+    let text = esvo::profile::plots::register_font();
+    let ymax = rows.iter().map(|r| r.stats.misses).max().unwrap_or(0).max(1) as f64 * 1.1;
+    let xmax = rows.len().max(2) as f64 - 1.0;
+    let mut rgb = vec![255u8; (W * H * 3) as usize];
+    {
+        let fail = |e: &dyn std::fmt::Display| anyhow::anyhow!("--stats-plot: {e}");
+        let root = BitMapBackend::with_buffer(&mut rgb, (W, H)).into_drawing_area();
+        let mut builder = ChartBuilder::on(&root);
+        builder.margin(10);
+        if text {
+            builder.caption(title, ("sans-serif", 15)).x_label_area_size(30).y_label_area_size(60);
+        }
+        let mut chart = builder.build_cartesian_2d(0.0..xmax, 0.0..ymax).map_err(|e| fail(&e))?;
+        if text {
+            chart
+                .configure_mesh()
+                .x_desc("frame")
+                .y_desc("rays missing a block")
+                .draw()
+                .map_err(|e| fail(&e))?;
+        }
+        // A grey line where the camera changes.
+        let changes = rows.windows(2).enumerate().filter(|(_, p)| p[0].camera != p[1].camera);
+        for (i, _) in changes {
+            let x = i as f64 + 1.0;
+            chart
+                .draw_series(LineSeries::new([(x, 0.0), (x, ymax)], RGBColor(200, 200, 200)))
+                .map_err(|e| fail(&e))?;
+        }
+        let points = rows.iter().enumerate().map(|(i, r)| (i as f64, r.stats.misses as f64));
+        chart
+            .draw_series(LineSeries::new(points, RGBColor(31, 119, 180).stroke_width(2)))
+            .map_err(|e| fail(&e))?;
+        root.present().map_err(|e| fail(&e))?;
+    }
+    let rgba: Vec<u8> = rgb.chunks_exact(3).flat_map(|p| [p[0], p[1], p[2], 255]).collect();
+    Ok(image_io::encode_png(W, H, &rgba)?)
+}
+
 /// The budget in bytes of `--gpu-budget MiB`.
 pub fn budget_bytes(mib: f64) -> anyhow::Result<u64> {
     if !(mib.is_finite() && mib > 0.0 && mib <= (1u64 << 24) as f64) {
@@ -130,6 +174,7 @@ pub fn render(args: &RenderArgs, budget_mib: f64, global: &super::Global) -> any
     let iterations_out = aov("iterations", &aovs.iterations)?;
     let json_out = args.stats_json.as_ref().map(|p| outputs.add(p).context("--stats-json")).transpose()?;
     let csv_out = args.stats_csv.as_ref().map(|p| outputs.add(p).context("--stats-csv")).transpose()?;
+    let plot_out = args.stats_plot.as_ref().map(|p| outputs.add(p).context("--stats-plot")).transpose()?;
 
     let file = BlockFile::open(path)?;
     let info = file.info().clone();
@@ -214,6 +259,14 @@ pub fn render(args: &RenderArgs, budget_mib: f64, global: &super::Global) -> any
             text.push('\n');
         }
         files.push((id, text.into_bytes()));
+    }
+    if let Some(id) = plot_out {
+        let title = format!(
+            "{}: {:.1} MiB of blocks, {budget_mib} MiB budget, {w}x{h}",
+            path.file_name().map_or(String::new(), |n| n.to_string_lossy().into_owned()),
+            (4 * info.word_count) as f64 / (1u64 << 20) as f64
+        );
+        files.push((id, misses_plot(&rows, &title)?));
     }
     for (id, bytes) in &files {
         outputs.write(*id, |w| w.write_all(bytes))?;

@@ -381,8 +381,13 @@ impl Streamer {
     /// (evicting least recently used blocks) and write it, with the page tables, into
     /// the staging buffer. Never waits for the file. The previous frame must have ended.
     pub fn begin_frame(&mut self) -> Result<(), StreamError> {
-        if self.open.is_some() {
-            return Err(StreamError::Unsupported("begin_frame before the previous frame ended".into()));
+        match &self.open {
+            // A frame whose recording failed is begun again with what it staged.
+            Some(open) if !open.recorded => return Ok(()),
+            Some(_) => {
+                return Err(StreamError::Unsupported("begin_frame before the previous frame ended".into()))
+            }
+            None => {}
         }
         let start = Instant::now();
         let frame = self.frame;
@@ -536,10 +541,19 @@ impl Streamer {
     ) -> Result<(), StreamError> {
         self.record_uploads(rec)?;
         let settings = paged_settings(settings);
-        let hook = self.trace_hook(renderer)?;
-        renderer
-            .record_frame_hooked(rec, &hook.streamer.scene, &settings, request, &hook)
-            .map_err(render_err)?;
+        let result = match self.trace_hook(renderer) {
+            Ok(hook) => renderer
+                .record_frame_hooked(rec, &hook.streamer.scene, &settings, request, &hook)
+                .map_err(render_err),
+            Err(e) => Err(e),
+        };
+        if let Err(e) = result {
+            // Recording again re-records the same uploads (harmless if these ran).
+            if let Some(open) = self.open.as_mut() {
+                open.recorded = false;
+            }
+            return Err(e);
+        }
         rec.to_host_barrier();
         Ok(())
     }
@@ -548,6 +562,9 @@ impl Streamer {
     /// blocks, send the missing ones to the loader (nearer the root first, then by rays)
     /// and return the frame's statistics.
     pub fn end_frame(&mut self) -> Result<FrameStats, StreamError> {
+        if !self.open.as_ref().is_some_and(|o| o.recorded) {
+            return Err(StreamError::Unsupported("end_frame without a recorded frame".into()));
+        }
         let open =
             self.open.take().ok_or_else(|| StreamError::Unsupported("end_frame outside a frame".into()))?;
         let frame = self.frame;
@@ -623,7 +640,9 @@ impl Streamer {
             Ok(())
         });
         if let Some(e) = failed.or(submitted.err().map(gpu)) {
-            self.open = None;
+            if let Some(open) = self.open.as_mut() {
+                open.recorded = false;
+            }
             return Err(e);
         }
         let rgba = ctx.read_image(&image).map_err(gpu)?;
@@ -641,7 +660,9 @@ impl Streamer {
         let hits = match result {
             Ok(h) => h,
             Err(e) => {
-                self.open = None;
+                if let Some(open) = self.open.as_mut() {
+                    open.recorded = false;
+                }
                 return Err(e);
             }
         };

@@ -61,6 +61,7 @@ mod render_trace;
 mod report_schemas;
 mod scene_contract;
 mod scene_measure;
+mod stream_embed;
 mod stream_gpu;
 mod stream_index;
 mod structures_agree;

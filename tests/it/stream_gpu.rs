@@ -8,9 +8,10 @@ use crate::stream_index::{multi_block, pool};
 use esvo::abi::Hit;
 use esvo::constants::PAGE_BYTES;
 use esvo::format::raycast::{cast_ray, CastOptions, Ray};
+use esvo::render::{FrameSettings, GpuScene, RenderOutput, Renderer, ShadingMode};
 use esvo::scene::camera::Camera;
 use esvo::stream::frame::{primary_rays, shade, Picture};
-use esvo::stream::gpu::{trace_once, FrameStats, StreamSettings, Streamer};
+use esvo::stream::gpu::{paged_settings, trace_once, FrameStats, StreamSettings, Streamer};
 use esvo::stream::pages::block_pages;
 use esvo::stream::{cast_paged, write_indexed, BlockFile, BlockIndex, StreamError};
 use std::collections::BTreeSet;
@@ -245,4 +246,114 @@ fn faults_are_reported_once_and_the_render_goes_on() {
         assert_eq!(unique.len(), faults.len(), "each block reported once: {faults:?}");
         assert!(!s.residency().is_resident(bad as u32));
     }
+}
+
+/// Shaded frames until one is converged (at most `max`): its outputs and all stats.
+fn converge_shaded(
+    streamer: &mut Streamer,
+    renderer: &mut Renderer,
+    settings: &FrameSettings,
+    max: u32,
+) -> (RenderOutput, Vec<FrameStats>) {
+    let mut stats = Vec::new();
+    for _ in 0..max {
+        let (out, s) = streamer.render_frame(renderer, settings).unwrap();
+        let done = s.converged;
+        stats.push(s);
+        if done {
+            return (out, stats);
+        }
+        streamer.wait_for_loads(std::time::Duration::from_millis(200));
+    }
+    panic!("not converged after {max} frames: {:?}", stats.last());
+}
+
+fn bits(v: &[f32]) -> Vec<u32> {
+    v.iter().map(|d| d.to_bits()).collect()
+}
+
+#[test]
+fn quarter_budget_shaded_frames_equal_the_resident_render() {
+    let ctx = context();
+    let dir = tempfile::tempdir().unwrap();
+    let (tree, path) = indexed_file(dir.path());
+    let total = 4 * tree.words.len() as u64;
+    let (w, h) = (64, 48);
+    let scene = GpuScene::upload(&ctx, &tree).unwrap();
+    let mut resident = Renderer::new(&ctx, &scene, w, h, 2).unwrap();
+    let settings_at = |fov: f32| {
+        let mut s = FrameSettings::new(Camera { fov_deg: fov, ..camera(&tree) });
+        s.lighting.ao_rays = 2;
+        paged_settings(&s)
+    };
+    // Shadow and AO rays reach blocks too: narrow the view until every block a shaded
+    // frame needs fits a quarter of the file (measured on a cold pool with room for all).
+    let mut chosen = None;
+    for fov in [30.0, 15.0, 8.0, 4.0, 2.0, 1.0] {
+        let settings = settings_at(fov);
+        let mut full =
+            Streamer::new(&ctx, BlockFile::open(&path).unwrap(), StreamSettings::with_budget(2 * total))
+                .unwrap();
+        let mut r = Renderer::new(&ctx, full.scene(), w, h, 2).unwrap();
+        let (_, stats) = converge_shaded(&mut full, &mut r, &settings, 200);
+        assert_eq!(stats.iter().map(|s| s.evicted).sum::<u32>(), 0);
+        let pages: u64 = (0..tree.blocks.len())
+            .filter(|&b| full.residency().is_resident(b as u32))
+            .map(|b| block_pages(&tree.blocks[b]) as u64)
+            .sum();
+        if (pages + 1) * PAGE_BYTES as u64 <= total / 4 && full.residency().resident() > 2 {
+            chosen = Some(settings);
+            break;
+        }
+    }
+    let settings = chosen.expect("a view whose blocks fit a quarter of the file");
+    let mut paged =
+        Streamer::new(&ctx, BlockFile::open(&path).unwrap(), StreamSettings::with_budget(total / 4)).unwrap();
+    let mut renderer = Renderer::new(&ctx, paged.scene(), w, h, 2).unwrap();
+    let (_, stats) = converge_shaded(&mut paged, &mut renderer, &settings, 400);
+    assert!(stats.len() > 1 && stats[0].misses > 0, "the first frame had missing blocks");
+    assert!(paged.residency().resident() < tree.blocks.len(), "a quarter budget holds only part of the file");
+    assert!(stats.iter().all(|s| s.resident_bytes <= total / 4));
+    // Converged: every shading mode and AOV equals the resident render, bit for bit.
+    for shading in [
+        ShadingMode::Full,
+        ShadingMode::Albedo,
+        ShadingMode::Normal,
+        ShadingMode::Depth,
+        ShadingMode::Iterations,
+    ] {
+        let s = FrameSettings { shading, ..settings };
+        let want = resident.render(&scene, &s).unwrap();
+        let (got, st) = paged.render_frame(&mut renderer, &s).unwrap();
+        assert!(st.converged && st.blocks_uploaded == 0, "{shading:?}: {st:?}");
+        assert!(want.hits.iter().filter(|h| h.hit()).count() > (w * h / 4) as usize);
+        assert_eq!(bits(&got.depth), bits(&want.depth), "{shading:?}: depth AOV");
+        let normals =
+            |o: &RenderOutput| o.normal.iter().flat_map(|n| n.map(f32::to_bits)).collect::<Vec<_>>();
+        assert_eq!(normals(&got), normals(&want), "{shading:?}: normal AOV");
+        assert_eq!(got.iterations, want.iterations, "{shading:?}: iterations");
+        assert!(got.rgba == want.rgba, "{shading:?}: image");
+    }
+    assert_clean(&ctx);
+}
+
+#[test]
+fn hooked_frames_refuse_what_reads_the_whole_octree() {
+    let ctx = context();
+    let dir = tempfile::tempdir().unwrap();
+    let (tree, path) = indexed_file(dir.path());
+    let mut s =
+        Streamer::new(&ctx, BlockFile::open(&path).unwrap(), StreamSettings::with_budget(1 << 20)).unwrap();
+    let mut r = Renderer::new(&ctx, s.scene(), 16, 16, 1).unwrap();
+    let mut settings = FrameSettings::new(camera(&tree));
+    settings.lighting.ao_rays = 1;
+    settings.ao = esvo::render::Tracing::Cone;
+    let err = s.render_frame(&mut r, &settings).err().expect("cones refused");
+    assert!(err.to_string().contains("cones off"), "{err}");
+    // The refused frame left no frame open: the next one renders.
+    settings.ao = esvo::render::Tracing::Rays;
+    let (_, st) = s.render_frame(&mut r, &settings).unwrap();
+    assert_eq!(st.frame, 0);
+    assert!(s.end_frame().is_err(), "no frame is open");
+    assert_clean(&ctx);
 }
