@@ -56,8 +56,9 @@ fn host_command_buffers_stream_to_the_resident_render() {
     let esvo_messages;
     {
         let ctx = GpuContext::borrowed(host.lend(), &ContextOptions::default()).expect("borrow");
-        // Half the file: the pool starts cold and fills over several frames.
-        let budget = StreamSettings { host_copy: false, ..StreamSettings::with_budget(total / 2) };
+        // Room for the whole file (budget pressure is `stream_gpu`'s): the pool starts cold
+        // and fills over several frames.
+        let budget = StreamSettings { host_copy: false, ..StreamSettings::with_budget(2 * total) };
         let mut streamer =
             Streamer::new(&ctx, BlockFile::open(&path).expect("open"), budget).expect("stream");
         let mut renderer = Renderer::new(&ctx, streamer.scene(), w, h, 2).expect("renderer");
@@ -180,7 +181,7 @@ fn host_command_buffers_stream_to_the_resident_render() {
     assert!(last.converged, "converged within 300 frames: {last:?}");
     assert!(stats.len() > 1 && stats[0].misses > 0, "the pool started cold: {stats:?}");
     assert!(stats.iter().map(|s| s.blocks_uploaded).sum::<u32>() > 1);
-    assert!(stats.iter().all(|s| s.resident_bytes <= total / 2));
+    assert!(stats.iter().all(|s| s.resident_bytes <= total && s.overflow == 0));
     // The converged frame equals esvo's own resident render of the whole file.
     let ctx = gpu_common::context();
     let scene = GpuScene::upload(&ctx, &tree).expect("upload");

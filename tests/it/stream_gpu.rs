@@ -348,7 +348,7 @@ fn hooked_frames_refuse_what_reads_the_whole_octree() {
     let mut settings = FrameSettings::new(camera(&tree));
     settings.lighting.ao_rays = 1;
     settings.ao = esvo::render::Tracing::Cone;
-    let err = s.render_frame(&mut r, &settings).err().expect("cones refused");
+    let err = s.render_frame(&mut r, &settings).expect_err("cones refused");
     assert!(err.to_string().contains("cones off"), "{err}");
     // The refused frame left no frame open: the next one renders.
     settings.ao = esvo::render::Tracing::Rays;
