@@ -186,7 +186,8 @@ pub fn render(args: &RenderArgs, budget_mib: f64, global: &super::Global) -> any
     let cameras = plan.cameras(scene_camera)?;
     let ctx = super::render::gpu_context(global)?;
     let stream_settings = StreamSettings { host_copy: false, ..StreamSettings::with_budget(budget) };
-    let mut streamer = Streamer::new(&ctx, file, stream_settings)?;
+    let mut streamer =
+        Streamer::new(&ctx, file, stream_settings).with_context(|| path.display().to_string())?;
     let mut renderer = Renderer::new(&ctx, streamer.scene(), w, h, args.ao_rays)?;
     let mut rows: Vec<Row> = Vec::new();
     let mut last = None;
@@ -321,7 +322,7 @@ pub fn bench(
     let file_bytes = 4 * info.word_count;
     let open = |budget: u64| -> anyhow::Result<Streamer> {
         let s = StreamSettings { host_copy: false, ..StreamSettings::with_budget(budget) };
-        Ok(Streamer::new(&ctx, BlockFile::open(path)?, s)?)
+        Streamer::new(&ctx, BlockFile::open(path)?, s).with_context(|| path.display().to_string())
     };
     // Resident: every block loaded first (until converged on each camera), then timed.
     let mut resident = open(file_bytes + (8 << 20))?;

@@ -357,3 +357,49 @@ fn hooked_frames_refuse_what_reads_the_whole_octree() {
     assert!(s.end_frame().is_err(), "no frame is open");
     assert_clean(&ctx);
 }
+
+#[cfg(feature = "cli")]
+#[test]
+fn cli_streamed_render_equals_the_resident_render() {
+    use crate::common::cli::{assert_one_line_error, run, text};
+    let dir = tempfile::tempdir().unwrap();
+    let (_, path) = indexed_file(dir.path());
+    let p = |name: &str| dir.path().join(name).display().to_string();
+    let file = path.display().to_string();
+    let camera = "eye=1,7,15,target=-1.5,0.5,-2,fov=12";
+    let common = ["--size", "48x32", "--camera", camera, "--ao-rays", "2"];
+    let mut streamed = vec!["render", &file, "--gpu-budget", "4", "--until-converged"];
+    let (png, depth, csv, plot) = (p("s.png"), p("s.exr"), p("s.csv"), p("plot.png"));
+    let depth_arg = format!("depth={depth}");
+    streamed.extend_from_slice(&common);
+    streamed.extend_from_slice(&[
+        "--aov",
+        &depth_arg,
+        "--stats-csv",
+        &csv,
+        "--stats-plot",
+        &plot,
+        "-o",
+        &png,
+    ]);
+    let out = run(&streamed);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert!(text(&out.stdout).contains("converged"), "{}", text(&out.stdout));
+    let (rpng, rdepth) = (p("r.png"), p("r.exr"));
+    let rdepth_arg = format!("depth={rdepth}");
+    let mut resident = vec!["render", &file, "--no-beam", "--aov", &rdepth_arg, "-o", &rpng];
+    resident.extend_from_slice(&common);
+    let out = run(&resident);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert_eq!(std::fs::read(&png).unwrap(), std::fs::read(&rpng).unwrap(), "image");
+    assert_eq!(std::fs::read(&depth).unwrap(), std::fs::read(&rdepth).unwrap(), "depth AOV");
+    let rows = std::fs::read_to_string(&csv).unwrap();
+    assert!(rows.lines().count() > 2 && rows.lines().last().unwrap().ends_with("true"), "{rows}");
+    assert_eq!(image::image_dimensions(&plot).unwrap(), (720, 300));
+    // What reads the whole octree is refused in one line; so is a budget below the root.
+    let out = run(&["render", &file, "--gpu-budget", "4", "--binning", "dir", "-o", &p("x.png")]);
+    assert_one_line_error(&out, "--binning");
+    let out = run(&["render", &file, "--gpu-budget", "0.001", "-o", &p("y.png")]);
+    assert_one_line_error(&out, "smaller than the root block");
+    assert!(!dir.path().join("x.png").exists() && !dir.path().join("y.png").exists());
+}
