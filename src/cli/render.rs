@@ -103,6 +103,9 @@ pub struct RenderArgs {
     /// With --gpu-budget: per-frame statistics as CSV.
     #[arg(long = "stats-csv", requires = "gpu_budget")]
     pub stats_csv: Option<PathBuf>,
+    /// With --gpu-budget: a PNG plot of the rays missing a block per frame.
+    #[arg(long = "stats-plot", requires = "gpu_budget", value_name = "PATH.png")]
+    pub stats_plot: Option<PathBuf>,
 }
 
 /// The cameras of a run (shared by `render` and `bench`): one SPEC, a set around it, or a path.
@@ -186,13 +189,13 @@ pub fn parse_size(s: &str) -> anyhow::Result<(u32, u32)> {
 
 /// Which AOV files to write.
 #[derive(Debug, Default, PartialEq)]
-struct Aovs {
-    depth: Option<PathBuf>,
-    normal: Option<PathBuf>,
-    iterations: Option<PathBuf>,
+pub(super) struct Aovs {
+    pub depth: Option<PathBuf>,
+    pub normal: Option<PathBuf>,
+    pub iterations: Option<PathBuf>,
 }
 
-fn parse_aovs(list: &[String]) -> anyhow::Result<Aovs> {
+pub(super) fn parse_aovs(list: &[String]) -> anyhow::Result<Aovs> {
     let mut a = Aovs::default();
     for item in list {
         let (kind, path) = item.split_once('=').filter(|(_, p)| !p.is_empty()).ok_or_else(|| {
