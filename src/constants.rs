@@ -74,7 +74,7 @@ pub const FACE_NONE: u32 = 6;
 /// Fewest levels of an SVDAG (`dag::MIN_DEPTH`: the leaf brick spans the two finest).
 pub const DAG_MIN_DEPTH: u32 = 2;
 /// Words of an SVDAG interior node before its child pointers (`dag::INTERIOR_HEADER_WORDS`).
-pub const DAG_INTERIOR_HEADER_WORDS: u32 = 2;
+pub const DAG_INTERIOR_HEADER_WORDS: u32 = 1;
 /// Pixel block edge of the beam pre-pass (spec §8.4): one coarse ray per block corner.
 pub const BEAM_BLOCK: u32 = 4;
 

@@ -43,15 +43,10 @@ uint dag_brick_rank(uvec2 b, uint bit) {
     return uint(bitCount(b.x)) + uint(bitCount(b.y & ((1u << (bit - 32u)) - 1u)));
 }
 
-// Leaves below a node: word 1 of an interior node, the popcount of a brick.
-uint dag_node_leaves(uint node, bool brick) {
-    if (brick) return uint(bitCount(esvo_word(node)) + bitCount(esvo_word(node + 1u)));
-    return esvo_word(node + 1u);
-}
-
-// Leaf index of the voxel at integer coordinates `coords` on `level` (1..depth): the leaf
-// counts of the preceding siblings on the path, plus the brick's rank of the voxel's bit
-// (CPU twin: dag::trace::leaf_index, the same words read in the same order).
+// Leaf index of the voxel at integer coordinates `coords` on `level` (1..depth): the
+// prefix leaf counts of the children taken on the path (one add per level, spec §11.1),
+// plus the brick's rank of the voxel's bit (CPU twin: dag::trace::leaf_index, the same
+// words read in the same order).
 uint dag_leaf_index(uint root, int depth, uvec3 coords, int level) {
     uint node = root;
     uint base = 0u;
@@ -61,19 +56,10 @@ uint dag_leaf_index(uint root, int depth, uvec3 coords, int level) {
         if (l + 2 < depth) {
             uint mask = esvo_word(node) & 0xFFu;
             if (((mask >> c) & 1u) == 0u) { esvo_fault = true; return 0u; }
-            uint before = uint(bitCount(mask & ((1u << c) - 1u)));
-            uint after = uint(bitCount(mask >> (c + 1u)));
-            bool child_brick = l + 3 >= depth;
-            uint first = node + DAG_INTERIOR_HEADER_WORDS;
-            uint child = esvo_word(first + before);
-            // The preceding siblings' leaves, or the node's minus those of the child and
-            // the following siblings, whichever side is shorter (at most 3 siblings).
-            if (before <= after) {
-                for (uint k = 0u; k < before; k++) base += dag_node_leaves(esvo_word(first + k), child_brick);
-            } else {
-                base += esvo_word(node + 1u) - dag_node_leaves(child, child_brick);
-                for (uint k = 1u; k <= after; k++) base -= dag_node_leaves(esvo_word(first + before + k), child_brick);
-            }
+            uint rank = uint(bitCount(mask & ((1u << c) - 1u)));
+            uint child = esvo_word(node + DAG_INTERIOR_HEADER_WORDS + rank);
+            // Words n+1.. hold the prefix counts of ranks 1..n-1.
+            if (rank > 0u) base += esvo_word(node + uint(bitCount(mask)) + rank);
             node = child;
             if (esvo_fault) return 0u;
         } else {

@@ -196,6 +196,7 @@ fn dag_info(args: &InfoArgs) -> anyhow::Result<()> {
             "attributes": s.attribute_bytes,
             "esvo_descriptors": s.esvo_descriptor_bytes,
             "leaves_2x2x2": s.bytes_2x2x2,
+            "nodes_without_prefix_counts": s.bytes_without_prefix_counts,
         },
         "bits_per_leaf": s.bits_per_leaf(),
         "bytes_per_leaf": (s.dag_bytes + s.attribute_bytes) as f64 / leaves,

@@ -8,7 +8,7 @@
 //! first copy. Memory is therefore the unique nodes, their hash tables (one `u32` per slot)
 //! and the attribute arrays (leaf order is arrival order), never the whole tree.
 
-use super::{DagAttributes, DagError, Svdag, BRICK_WORDS, INTERIOR_HEADER_WORDS, MIN_DEPTH};
+use super::{interior_words, DagAttributes, DagError, Svdag, BRICK_WORDS, INTERIOR_HEADER_WORDS, MIN_DEPTH};
 use crate::format::attrib::{encode_compact, palette_value};
 use crate::format::{AttributeMode, Attributes, BuildError, Cube, VoxelSource};
 use crate::progress::Progress;
@@ -130,6 +130,8 @@ struct Open {
     mask: u8,
     leaves: u64,
     children: [u32; 8],
+    /// Leaves below each child.
+    child_leaves: [u64; 8],
 }
 
 struct Reducer<'a> {
@@ -197,24 +199,29 @@ impl<'a> Reducer<'a> {
         let c = (code & 7) as usize;
         o.mask |= 1 << c;
         o.children[c] = ptr;
+        o.child_leaves[c] = leaves;
         o.leaves += leaves;
         Ok(())
     }
 
     fn close(&mut self, p: usize, o: Open) -> Result<u32, DagError> {
         self.open[p] = None;
-        let count = u32::try_from(o.leaves).map_err(|_| DagError::TooManyLeaves(o.leaves))?;
-        let mut node = [0u32; 10];
+        u32::try_from(o.leaves).map_err(|_| DagError::TooManyLeaves(o.leaves))?;
+        // Mask, the pointers, then the prefix counts of ranks 1.. (spec §11.1).
+        let children = o.mask.count_ones() as usize;
+        let mut node = [0u32; 16];
         node[0] = o.mask as u32;
-        node[1] = count;
-        let mut n = INTERIOR_HEADER_WORDS as usize;
-        for c in 0..8 {
-            if o.mask & (1 << c) != 0 {
-                node[n] = o.children[c];
-                n += 1;
+        let (mut rank, mut before) = (0usize, 0u64);
+        for c in (0..8).filter(|c| o.mask & (1 << c) != 0) {
+            node[INTERIOR_HEADER_WORDS as usize + rank] = o.children[c];
+            if rank > 0 {
+                // At most the node's count, which fits (checked above).
+                node[children + rank] = before as u32;
             }
+            before += o.child_leaves[c];
+            rank += 1;
         }
-        let ptr = self.intern(p, &node[..n])?;
+        let ptr = self.intern(p, &node[..interior_words(children as u32) as usize])?;
         if p > 0 {
             self.push_child(p - 1, o.code, ptr, o.leaves)?;
         }
@@ -246,7 +253,7 @@ fn node_len(words: &[u32], at: u32, brick: bool) -> usize {
     if brick {
         BRICK_WORDS as usize
     } else {
-        INTERIOR_HEADER_WORDS as usize + (words[at as usize] & 0xFF).count_ones() as usize
+        interior_words((words[at as usize] & 0xFF).count_ones()) as usize
     }
 }
 
@@ -339,8 +346,9 @@ mod tests {
         // Two bricks with the same mask under one root at depth 3.
         let d = from_source(&set(3, &[[0, 0, 0], [4, 0, 0]]), Cube::default(), AttributeMode::Compact, None)
             .unwrap();
-        // brick (2 words) + root (mask, count, two pointers to the same brick).
-        assert_eq!(d.words, vec![1, 0, 0b11, 2, 0, 0]);
+        // brick (2 words) + root (mask, two pointers to the same brick, the second
+        // child's prefix count: the first brick's one leaf).
+        assert_eq!(d.words, vec![1, 0, 0b11, 0, 0, 1]);
         assert_eq!(d.root, 2);
     }
 

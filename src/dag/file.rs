@@ -5,10 +5,13 @@
 //! | tag    | content                                                        |
 //! |--------|----------------------------------------------------------------|
 //! | `DAGH` | header: depth, root, leaf count, word count, attributes, cube, source name |
-//! | `DAGN` | the node words, u32 little-endian                              |
+//! | `DAGP` | the node words (spec §11.1), u32 little-endian                 |
 //! | `DCOL` | palette colours, one u32 per leaf (palette mode)                |
 //! | `DNRM` | palette normals, one u32 per leaf (palette mode)                |
 //! | `DREC` | compact records, 5 bytes per leaf (compact mode)               |
+//!
+//! A file of the earlier node layout (section `DAGN`: interior nodes without prefix
+//! counts) is read too and converted ([`super::count_layout`]); only `DAGP` is written.
 //!
 //! [`load`] reads and validates ([`super::validate`]); every length is checked against the
 //! header and the free memory before anything large is allocated.
@@ -61,10 +64,21 @@ fn header_bytes(d: &Svdag, source: &str) -> Vec<u8> {
 }
 
 fn write_to(d: &Svdag, source: &str, w: &mut dyn Write) -> std::io::Result<()> {
+    write_nodes_as(d, source, tag::DAG_PREFIX_NODES, &d.words, w)
+}
+
+/// [`write_to`] with the node section given (the old layout's, in tests).
+fn write_nodes_as(
+    d: &Svdag,
+    source: &str,
+    nodes_tag: [u8; 4],
+    nodes: &[u32],
+    w: &mut dyn Write,
+) -> std::io::Result<()> {
     let section = |tag, payload| Section { tag, flags: SECTION_REQUIRED, payload };
     let mut sections = vec![
         section(tag::DAG_HEADER, Payload::Bytes(header_bytes(d, source))),
-        section(tag::DAG_NODES, Payload::Words(&d.words)),
+        section(nodes_tag, Payload::Words(nodes)),
     ];
     match &d.attributes {
         DagAttributes::Palette { color, normal } => {
@@ -212,13 +226,31 @@ fn decode(src: &mut dyn ByteSource) -> R<DagFile> {
     let source = String::from_utf8(h[HEADER_FIXED_BYTES..].to_vec())
         .map_err(|_| FileErrorKind::Corrupt("dag header: source name is not UTF-8".into()))?;
     if let Some(s) = sections.iter().find(|s| {
-        ![tag::DAG_HEADER, tag::DAG_NODES, tag::DAG_COLORS, tag::DAG_NORMALS, tag::DAG_RECORDS]
-            .contains(&s.tag)
+        ![
+            tag::DAG_HEADER,
+            tag::DAG_NODES,
+            tag::DAG_PREFIX_NODES,
+            tag::DAG_COLORS,
+            tag::DAG_NORMALS,
+            tag::DAG_RECORDS,
+        ]
+        .contains(&s.tag)
             && s.flags & SECTION_REQUIRED != 0
     }) {
         return corrupt(format!("section '{}' is required but has no place in an SVDAG file", s.name));
     }
-    let nodes = need(tag::DAG_NODES)?;
+    let (nodes, count_layout) = match (find(tag::DAG_PREFIX_NODES), find(tag::DAG_NODES)) {
+        (Some(_), Some(_)) => {
+            return corrupt("an SVDAG file has 'dag prefix nodes' or 'dag nodes', not both")
+        }
+        (Some(s), None) => (s, false),
+        (None, Some(s)) => (s, true),
+        (None, None) => {
+            return Err(FileErrorKind::MissingSection(crate::format::file::section_name(
+                tag::DAG_PREFIX_NODES,
+            )))
+        }
+    };
     let expect = |s: &SectionInfo, count: u64, each: u64| -> R<()> {
         if count.checked_mul(each) != Some(s.length) {
             return corrupt(format!(
@@ -247,7 +279,11 @@ fn decode(src: &mut dyn ByteSource) -> R<DagFile> {
         return corrupt(format!("section '{}' does not belong to a {mode:?} SVDAG", s.name));
     }
     check_memory("the SVDAG", nodes.length + attr_secs.iter().map(|s| s.length).sum::<u64>())?;
-    let words = read_words(src, nodes)?;
+    let mut words = read_words(src, nodes)?;
+    let mut root = root;
+    if count_layout {
+        (words, root) = super::count_layout::convert(&words, root, depth).map_err(FileErrorKind::Dag)?;
+    }
     let attributes = match mode {
         AttributeMode::Palette => DagAttributes::Palette {
             color: read_words(src, attr_secs[0])?,
@@ -386,7 +422,7 @@ pub fn build_to_file(
         let section = |tag, payload| Section { tag, flags: SECTION_REQUIRED, payload };
         let mut sections = vec![
             section(tag::DAG_HEADER, Payload::Bytes(header_bytes(&d, source))),
-            section(tag::DAG_NODES, Payload::Words(&d.words)),
+            section(tag::DAG_PREFIX_NODES, Payload::Words(&d.words)),
         ];
         for (&t, (f, len, crc)) in tags.iter().zip(streams) {
             let reader: Box<dyn std::io::Read> = Box::new(std::io::BufReader::with_capacity(1 << 20, f));
@@ -400,4 +436,53 @@ pub fn build_to_file(
         other => err(FileErrorKind::Output(other)),
     })?;
     Ok(stats)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn old_layout_file(d: &Svdag) -> Vec<u8> {
+        let (words, root) = super::super::count_layout::to_count_layout(&d.words, d.root, d.depth);
+        let old = Svdag { words: words.clone(), root, ..d.clone() };
+        let mut out = Vec::new();
+        write_nodes_as(&old, "sphere", tag::DAG_NODES, &words, &mut out).unwrap();
+        out
+    }
+
+    #[test]
+    fn files_of_the_old_node_layout_still_load() {
+        let scene = crate::scene::by_name("sphere", 6).unwrap();
+        let d =
+            super::super::from_source(scene.as_ref(), scene.cube(), AttributeMode::Palette, None).unwrap();
+        let f = load_from_bytes(&old_layout_file(&d)).unwrap();
+        assert_eq!(super::super::expand(&f.dag), super::super::expand(&d));
+        assert_eq!(super::super::stats(&f.dag), super::super::stats(&d));
+        assert!(f.layout.sections.iter().any(|s| s.tag == tag::DAG_NODES));
+    }
+
+    #[test]
+    fn both_node_sections_or_none_is_an_error() {
+        let scene = crate::scene::by_name("sphere", 4).unwrap();
+        let d =
+            super::super::from_source(scene.as_ref(), scene.cube(), AttributeMode::Compact, None).unwrap();
+        let section = |tag, payload| Section { tag, flags: SECTION_REQUIRED, payload };
+        let records = match &d.attributes {
+            DagAttributes::Compact { records } => records.as_flattened().to_vec(),
+            DagAttributes::Palette { .. } => unreachable!(),
+        };
+        let head = header_bytes(&d, "");
+        for nodes in [vec![tag::DAG_NODES, tag::DAG_PREFIX_NODES], vec![]] {
+            let mut sections = vec![section(tag::DAG_HEADER, Payload::Bytes(head.clone()))];
+            for &t in &nodes {
+                sections.push(section(t, Payload::Words(&d.words)));
+            }
+            sections.push(section(tag::DAG_RECORDS, Payload::Records(&records)));
+            let mut bytes = Vec::new();
+            write_container(&sections, &mut bytes).unwrap();
+            let e = load_from_bytes(&bytes).unwrap_err().to_string();
+            let want = if nodes.is_empty() { "dag prefix nodes" } else { "not both" };
+            assert!(e.contains(want) && e.lines().count() == 1, "{e}");
+        }
+    }
 }

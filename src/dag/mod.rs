@@ -7,9 +7,11 @@
 //! level `D`, child index `c = x | y << 1 | z << 2` as in the ESVO layout (and in the Morton
 //! code of [`crate::format::LeafVoxel`]).
 //!
-//! - **Interior node** (levels `0..=D-3`): word 0 is the child mask (bits 0..=7, the rest
-//!   zero); word 1 is the number of leaf voxels below the node; then one word per present
-//!   child, in ascending child index: the word index of that child's node.
+//! - **Interior node** (levels `0..=D-3`) with `n` children, `2n` words: word 0 is the
+//!   child mask (bits 0..=7, the rest zero); words `1..=n` are the children's word indices
+//!   in ascending child index; words `n+1..=2n-1` are the *prefix leaf counts* of the
+//!   children of rank `1..n`: the leaf voxels below the node's preceding children (rank 0's
+//!   is 0 and not stored).
 //! - **Leaf brick** (level `D-2`, a 4³ block of leaves): two words, the low and high half
 //!   of a 64-bit occupancy mask. Bit `b = c₁ << 3 | c₂`, where `c₁` is the child index at
 //!   level `D-1` and `c₂` at level `D`: byte `c₁` of the mask is the 2³ child mask of the
@@ -23,17 +25,29 @@
 //!
 //! Attributes are not shared: leaf `i` (in Morton order of the voxels, which is the
 //! depth-first order with children in ascending child index) owns entry `i` of flat arrays.
-//! A ray finds `i` from the path: the sum of the leaf counts of the preceding siblings at
-//! every interior level, plus the popcount of the brick mask below bit `b`.
+//! A ray finds `i` from the path: the sum of the prefix counts of the children it takes at
+//! every interior level (one add per level), plus the popcount of the brick mask below bit
+//! `b`.
 
 /// Levels an SVDAG needs at least (the leaf brick spans the two finest).
 pub const MIN_DEPTH: u32 = 2;
-/// Words of an interior node before its child pointers (mask, leaf count).
-pub const INTERIOR_HEADER_WORDS: u32 = 2;
+/// Words of an interior node before its child pointers (the mask).
+pub const INTERIOR_HEADER_WORDS: u32 = 1;
 /// Words of a leaf brick (the 64-bit mask).
 pub const BRICK_WORDS: u32 = 2;
 
 use crate::format::Cube;
+
+/// Words of an interior node with `children` children (mask, pointers, prefix counts).
+pub const fn interior_words(children: u32) -> u32 {
+    2 * children
+}
+
+/// Word index of the prefix leaf count of the child of rank `rank` (`1..children`) of the
+/// interior node at `node` (wrapping: callers bound the index).
+pub const fn prefix_word(node: u32, children: u32, rank: u32) -> u32 {
+    node.wrapping_add(children).wrapping_add(rank)
+}
 
 /// Per-leaf attributes in leaf order.
 #[derive(Clone, Debug, PartialEq)]
@@ -71,6 +85,7 @@ pub struct Svdag {
 }
 
 pub mod build;
+pub mod count_layout;
 pub mod esvo;
 pub mod file;
 pub mod stats;

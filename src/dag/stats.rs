@@ -3,7 +3,7 @@
 //! alternative to the 4³ bricks.
 
 use super::validate::validate_nodes;
-use super::{validate, DagError, Svdag, INTERIOR_HEADER_WORDS};
+use super::{interior_words, validate, DagError, Svdag, INTERIOR_HEADER_WORDS};
 use serde::Serialize;
 
 /// Sizes and counts of a valid DAG.
@@ -29,8 +29,12 @@ pub struct DagStats {
     /// Distinct 2³ masks at level `depth − 1` (the leaves of the 2³ alternative).
     pub unique_2x2x2: u64,
     /// Bytes of the same DAG with 2³ leaves: level `depth − 2` becomes interior nodes
-    /// (mask, count, a pointer per child) pointing to one word per distinct 2³ mask.
+    /// (mask, pointers, prefix counts) pointing to one word per distinct 2³ mask.
     pub bytes_2x2x2: u64,
+    /// Bytes of the node array in the layout without prefix counts (an interior node as
+    /// its mask, its own leaf count and the pointers: `2 + n` words instead of `2n`), the
+    /// cost of the one-add-per-level leaf index.
+    pub bytes_without_prefix_counts: u64,
 }
 
 impl DagStats {
@@ -59,11 +63,14 @@ pub fn geometry_stats(words: &[u32], root: u32, depth: u32, leaf_count: u64) -> 
     let mut tree_per_level = vec![0u64; depth as usize];
     // The unique nodes of one level with their multiplicity in the tree, sorted by word.
     let mut level: Vec<(u32, u64)> = vec![(root, 1)];
+    // Words the layout without prefix counts takes beyond this one (2 + n against 2n).
+    let mut count_layout_extra: i64 = 0;
     for l in 0..brick_level {
         tree_per_level[l as usize] = level.iter().map(|&(_, m)| m).sum();
         let mut next: Vec<(u32, u64)> = Vec::new();
         for &(at, m) in &level {
             let n = (w(at) & 0xFF).count_ones();
+            count_layout_extra += 2 - n as i64;
             for k in 0..n {
                 next.push((w(at + INTERIOR_HEADER_WORDS + k), m));
             }
@@ -89,7 +96,7 @@ pub fn geometry_stats(words: &[u32], root: u32, depth: u32, leaf_count: u64) -> 
         }
         tree_bricks += m;
         tree_fine += m * nz;
-        alt_brick_words += INTERIOR_HEADER_WORDS as u64 + nz;
+        alt_brick_words += interior_words(nz as u32) as u64;
     }
     tree_per_level[brick_level as usize] = tree_bricks;
     tree_per_level[brick_level as usize + 1] = tree_fine;
@@ -107,5 +114,6 @@ pub fn geometry_stats(words: &[u32], root: u32, depth: u32, leaf_count: u64) -> 
         attribute_bytes: 0,
         unique_2x2x2,
         bytes_2x2x2: 4 * (words - 2 * bricks + alt_brick_words + unique_2x2x2),
+        bytes_without_prefix_counts: 4 * (words as i64 + count_layout_extra) as u64,
     })
 }

@@ -14,12 +14,13 @@
 //!   when the ray descends into it, and its children are the leaves.
 //!
 //! The leaf index of a hit is found afterwards by one descent from the root along the hit
-//! voxel's coordinates ([`leaf_index`]): the leaf counts of the preceding siblings at every
-//! interior level plus the brick's popcount below the hit bit. That costs one path per ray
-//! instead of sibling sums at every PUSH of the traversal. GLSL twin:
+//! voxel's coordinates ([`leaf_index`]): the prefix leaf count of the child taken at every
+//! interior level (stored with the node, spec §11.1: one read and one add per level) plus
+//! the brick's popcount below the hit bit. That costs one path per ray instead of an add
+//! at every PUSH of the traversal and a stack of partial sums. GLSL twin:
 //! `glsl/include/dag_raycast.glsl`.
 
-use super::{Svdag, INTERIOR_HEADER_WORDS, MIN_DEPTH};
+use super::{prefix_word, Svdag, INTERIOR_HEADER_WORDS, MIN_DEPTH};
 use crate::constants::{CAST_STACK_SIZE, S_MAX};
 use crate::format::raycast::{voxel_coords, CastCounters, CastOptions, Ray};
 
@@ -315,21 +316,10 @@ pub fn cast_dag(
     })
 }
 
-/// Leaves below the node at word `node` on `level` of a DAG of `depth` levels.
-fn node_leaves(words: &[u32], node: u32, level: u32, depth: u32) -> Result<u32, DagTraceError> {
-    if level + 2 < depth {
-        word(words, node.wrapping_add(1))
-    } else {
-        Ok(brick_mask(words, node)?.count_ones())
-    }
-}
-
 /// The leaf index of the voxel at integer coordinates `coords` on `level` (`1..=depth`):
-/// the leaf counts of the preceding siblings on every interior level of the path, plus the
-/// brick's popcount below the voxel's bit. For a voxel above the leaves, the index of its
-/// first leaf. Sums wrap at 2^32 (the trace's index width). Where fewer siblings follow
-/// the child than precede it, the preceding count is the node's count minus the child's and
-/// the following siblings': at most three siblings are read per level.
+/// the prefix leaf counts of the children taken on every interior level of the path (one
+/// add per level), plus the brick's popcount below the voxel's bit. For a voxel above the
+/// leaves, the index of its first leaf. Sums wrap at 2^32 (the trace's index width).
 pub fn leaf_index(
     words: &[u32],
     root: u32,
@@ -347,29 +337,15 @@ pub fn leaf_index(
     for l in 0..level.min(depth) {
         let c = child_at(l);
         if l + 2 < depth {
-            // Interior node: the children before c, then the pointer to c.
+            // Interior node: the pointer to c, and c's prefix count unless it comes first.
             let mask = word(words, node)? & 0xFF;
             if mask & (1 << c) == 0 {
                 return Err(DagTraceError::MissingChild { node, child: c });
             }
-            let before = (mask & ((1 << c) - 1)).count_ones();
-            let after = (mask >> (c + 1)).count_ones();
-            let first = node.wrapping_add(INTERIOR_HEADER_WORDS);
-            let child = word(words, first.wrapping_add(before))?;
-            // The preceding siblings' leaves, or the node's minus those of the child and of
-            // the following siblings, whichever side is shorter (at most 3 siblings read).
-            if before <= after {
-                for k in 0..before {
-                    let sibling = word(words, first.wrapping_add(k))?;
-                    base = base.wrapping_add(node_leaves(words, sibling, l + 1, depth)?);
-                }
-            } else {
-                let total = word(words, node.wrapping_add(1))?;
-                base = base.wrapping_add(total.wrapping_sub(node_leaves(words, child, l + 1, depth)?));
-                for k in 1..=after {
-                    let sibling = word(words, first.wrapping_add(before + k))?;
-                    base = base.wrapping_sub(node_leaves(words, sibling, l + 1, depth)?);
-                }
+            let rank = (mask & ((1 << c) - 1)).count_ones();
+            let child = word(words, node.wrapping_add(INTERIOR_HEADER_WORDS + rank))?;
+            if rank > 0 {
+                base = base.wrapping_add(word(words, prefix_word(node, mask.count_ones(), rank))?);
             }
             node = child;
         } else {

@@ -8,7 +8,9 @@
 //! marked with a smaller level). Levels strictly increase along every path, so the walk
 //! ends after at most one visit per word; the iteration count is capped all the same.
 
-use super::{DagError, Svdag, BRICK_WORDS, INTERIOR_HEADER_WORDS, MAX_DEPTH, MIN_DEPTH};
+use super::{
+    interior_words, prefix_word, DagError, Svdag, BRICK_WORDS, INTERIOR_HEADER_WORDS, MAX_DEPTH, MIN_DEPTH,
+};
 use serde::Serialize;
 
 /// What a valid DAG holds.
@@ -98,7 +100,7 @@ pub fn validate_nodes(words: &[u32], root: u32, depth: u32, leaf_count: u64) -> 
             if m >> 8 != 0 {
                 return Err(node_err(at, level, format!("child mask word {m:#x} has reserved bits set")));
             }
-            INTERIOR_HEADER_WORDS as usize + m.count_ones() as usize
+            interior_words(m.count_ones()) as usize
         };
         if a + len > words.len() {
             return Err(node_err(
@@ -126,13 +128,21 @@ pub fn validate_nodes(words: &[u32], root: u32, depth: u32, leaf_count: u64) -> 
         next: u32,
         sum: u64,
     }
-    let leaves_of_checked = |at: u32, level: u32| -> u64 {
-        let a = at as usize;
-        if level == brick_level {
-            (words[a] as u64 | (words[a + 1] as u64) << 32).count_ones() as u64
-        } else {
-            words[a + 1] as u64
+    // Leaves below a checked node: along its last children, the prefix count of each
+    // (the leaves before the last child) down to the brick's popcount (at most `depth`
+    // steps; every word read belongs to a checked node).
+    let leaves_of_checked = |mut at: u32, mut level: u32| -> u64 {
+        let mut sum = 0u64;
+        while level < brick_level {
+            let n = (words[at as usize] & 0xFF).count_ones();
+            if n > 1 {
+                sum += words[prefix_word(at, n, n - 1) as usize] as u64;
+            }
+            at = words[(at + INTERIOR_HEADER_WORDS + n - 1) as usize];
+            level += 1;
         }
+        let a = at as usize;
+        sum + (words[a] as u64 | (words[a + 1] as u64) << 32).count_ones() as u64
     };
 
     let root_leaves;
@@ -156,24 +166,30 @@ pub fn validate_nodes(words: &[u32], root: u32, depth: u32, leaf_count: u64) -> 
             let a = f.at as usize;
             let children = (words[a] & 0xFF).count_ones();
             if f.next == children {
-                // All children checked: the stored count must be their sum.
-                let stored = words[a + 1] as u64;
-                if stored != f.sum {
-                    return Err(node_err(
-                        f.at,
-                        f.level,
-                        format!("stores {stored} leaves, its children hold {}", f.sum),
-                    ));
-                }
+                // All children checked (each prefix count was checked before its child).
                 mark[a] = f.level as u8;
-                let (level, sum) = (f.level, f.sum);
+                let sum = f.sum;
                 stack.pop();
                 match stack.last_mut() {
-                    Some(parent) => parent.sum += sum,
+                    Some(parent) => parent.sum = parent.sum.saturating_add(sum),
                     None => break sum,
                 }
-                let _ = level;
                 continue;
+            }
+            if f.next > 0 {
+                // The prefix count of this child: the leaves of the children before it.
+                let at = prefix_word(f.at, children, f.next);
+                let stored = words[at as usize] as u64;
+                if stored != f.sum {
+                    return Err(node_err(
+                        at,
+                        f.level,
+                        format!(
+                            "prefix count {stored} of child rank {}, its preceding children hold {}",
+                            f.next, f.sum
+                        ),
+                    ));
+                }
             }
             let ptr_word = f.at + INTERIOR_HEADER_WORDS + f.next;
             let child = words[ptr_word as usize];
@@ -194,7 +210,7 @@ pub fn validate_nodes(words: &[u32], root: u32, depth: u32, leaf_count: u64) -> 
                         mark[c] = child_level as u8;
                         let n = leaves_of_checked(child, child_level);
                         if let Some(f) = stack.last_mut() {
-                            f.sum += n;
+                            f.sum = f.sum.saturating_add(n);
                         }
                     } else {
                         if stack.len() > MAX_DEPTH as usize {
@@ -205,7 +221,7 @@ pub fn validate_nodes(words: &[u32], root: u32, depth: u32, leaf_count: u64) -> 
                 }
                 Some(l) if l as u32 == child_level => {
                     let n = leaves_of_checked(child, child_level);
-                    f.sum += n;
+                    f.sum = f.sum.saturating_add(n);
                 }
                 Some(OPEN) => {
                     return Err(node_err(
@@ -266,31 +282,45 @@ mod tests {
 
     #[test]
     fn shared_brick_is_valid() {
-        let s = validate(&dag(vec![1, 0, 0b11, 2, 0, 0], 2, 3, 2)).unwrap();
+        let s = validate(&dag(vec![1, 0, 0b11, 0, 0, 1], 2, 3, 2)).unwrap();
         assert_eq!(s.nodes_per_level, vec![1, 1]);
     }
 
     #[test]
     fn each_problem_names_its_word() {
         let cases: Vec<(Svdag, &str)> = vec![
-            (dag(vec![1, 0, 0b11, 3, 0, 0], 2, 3, 2), "word 2 (level 0): stores 3 leaves"),
-            (dag(vec![1, 0, 0b11, 2, 0, 9], 2, 3, 2), "word 5 (level 0): child pointer 9 lies past"),
             (
-                dag(vec![1, 0, 0b11, 2, 0, 1], 2, 3, 2),
-                "word 5 (level 0): child pointer 1 leads into the middle",
+                dag(vec![1, 0, 0b11, 0, 0, 3], 2, 3, 2),
+                "word 5 (level 0): prefix count 3 of child rank 1, its preceding children hold 1",
+            ),
+            (dag(vec![1, 0, 0b11, 0, 9, 1], 2, 3, 2), "word 4 (level 0): child pointer 9 lies past"),
+            (
+                dag(vec![1, 0, 0b11, 0, 1, 1], 2, 3, 2),
+                "word 4 (level 0): child pointer 1 leads into the middle",
             ),
             (
-                dag(vec![1, 0, 0b11, 2, 0, 2], 2, 3, 2),
-                "word 5 (level 0): child pointer 2 leads to an ancestor",
+                dag(vec![1, 0, 0b11, 0, 2, 1], 2, 3, 2),
+                "word 4 (level 0): child pointer 2 leads to an ancestor",
             ),
-            (dag(vec![1, 0, 0x103, 2, 0, 0], 2, 3, 2), "word 2 (level 0): child mask word 0x103"),
+            (dag(vec![1, 0, 0x103, 0, 0, 1], 2, 3, 2), "word 2 (level 0): child mask word 0x103"),
             (dag(vec![0, 0, 0b11, 0, 0, 0], 2, 3, 0), "word 0 (level 1): leaf brick with an empty mask"),
-            (dag(vec![1, 0, 0b1, 1, 0, 7], 2, 3, 1), "word 5 (level 0): word belongs to no node"),
-            (dag(vec![1, 0, 0b11, 2, 0, 0], 2, 3, 3), "the root holds 2 leaves, the DAG says 3"),
+            (dag(vec![1, 0, 0b1, 0, 7], 2, 3, 1), "word 4 (level 0): word belongs to no node"),
+            (dag(vec![1, 0, 0b11, 0, 0, 1], 2, 3, 3), "the root holds 2 leaves, the DAG says 3"),
         ];
         for (d, want) in cases {
             let got = validate(&d).unwrap_err().to_string();
             assert!(got.starts_with(want) || got.contains(want), "{got:?} does not say {want:?}");
         }
+    }
+
+    #[test]
+    fn wrong_prefix_count_deeper_down_is_found() {
+        // Depth 4: root -> one level-1 node with two bricks (1 and 2 leaves).
+        let words = vec![1, 0, 3, 0, 0b11, 0, 2, 1, 0b1, 4];
+        assert_eq!(validate(&dag(words.clone(), 8, 4, 3)).unwrap().nodes_per_level, vec![1, 1, 2]);
+        let mut bad = words;
+        bad[7] = 2;
+        let got = validate(&dag(bad, 8, 4, 3)).unwrap_err().to_string();
+        assert!(got.contains("word 7 (level 1): prefix count 2"), "{got}");
     }
 }

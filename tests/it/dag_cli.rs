@@ -52,13 +52,13 @@ fn build_info_validate_svdag() {
     // A flipped bit in the node words: one line from both commands, naming the file.
     let mut bytes = std::fs::read(&out).unwrap();
     let f = esvo::dag::file::load_file(&out).unwrap();
-    let nodes = f.layout.sections.iter().find(|s| &s.tag == b"DAGN").unwrap();
+    let nodes = f.layout.sections.iter().find(|s| &s.tag == b"DAGP").unwrap();
     bytes[nodes.offset as usize + 5] ^= 4;
     let bad = dir.path().join("bad.esvo");
     std::fs::write(&bad, &bytes).unwrap();
     let b = bad.to_str().unwrap();
-    one_line_error(&esvo(&["info", b]), "bad.esvo: checksum mismatch in section 'dag nodes'");
-    one_line_error(&esvo(&["validate", b]), "bad.esvo: checksum mismatch in section 'dag nodes'");
+    one_line_error(&esvo(&["info", b]), "bad.esvo: checksum mismatch in section 'dag prefix nodes'");
+    one_line_error(&esvo(&["validate", b]), "bad.esvo: checksum mismatch in section 'dag prefix nodes'");
 }
 
 #[test]

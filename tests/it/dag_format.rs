@@ -187,7 +187,7 @@ fn with_words(bytes: &[u8], words: &[u32]) -> Vec<u8> {
     let count = le32(&b, 16) as usize;
     for e in 0..count {
         let at = 64 + 32 * e;
-        if &b[at..at + 4] == b"DAGN" {
+        if &b[at..at + 4] == b"DAGP" {
             let off = u64::from_le_bytes(b[at + 8..at + 16].try_into().unwrap()) as usize;
             for (i, w) in words.iter().enumerate() {
                 b[off + 4 * i..off + 4 * i + 4].copy_from_slice(&w.to_le_bytes());
@@ -211,17 +211,31 @@ fn corrupt_nodes_are_one_clean_error() {
     assert!(dagfile::load_from_bytes(&with_words(&bytes, &d.words)).is_ok());
     let root = d.root as usize;
     let mut cases: Vec<(Vec<u32>, String)> = Vec::new();
-    // A child pointer out of range, to the root (a cycle), a leaf count that disagrees.
-    let first_ptr = root + 2;
+    // A child pointer out of range, to the root (a cycle), prefix leaf counts that
+    // disagree (at the root and deeper down).
+    let first_ptr = root + dag::INTERIOR_HEADER_WORDS as usize;
     let mut w = d.words.clone();
     w[first_ptr] = d.words.len() as u32 + 7;
     cases.push((w, format!("word {first_ptr} (level 0): child pointer")));
     let mut w = d.words.clone();
     w[first_ptr] = d.root;
     cases.push((w, format!("word {first_ptr} (level 0): child pointer {} leads to an ancestor", d.root)));
+    let children = d.words[root].count_ones();
+    assert!(children > 1, "the sphere's root has several children");
+    let last_prefix = dag::prefix_word(d.root, children, children - 1) as usize;
     let mut w = d.words.clone();
-    w[root + 1] += 1;
-    cases.push((w, format!("word {root} (level 0): stores")));
+    w[last_prefix] += 1;
+    cases.push((w, format!("word {last_prefix} (level 0): prefix count")));
+    // A level-1 node with a prefix count: one less there.
+    let (child, n) = (0..children as usize)
+        .map(|k| d.words[first_ptr + k])
+        .map(|c| (c, d.words[c as usize].count_ones()))
+        .find(|&(_, n)| n > 1)
+        .expect("a level-1 node with several children");
+    let deeper = dag::prefix_word(child, n, 1) as usize;
+    let mut w = d.words.clone();
+    w[deeper] -= 1;
+    cases.push((w, format!("word {deeper} (level 1): prefix count")));
     let mut w = d.words.clone();
     w[root] |= 0x100;
     cases.push((w, format!("word {root} (level 0): child mask word")));

@@ -83,7 +83,7 @@ fn upload_refuses_a_malformed_dag() {
     let scene = esvo::scene::by_name("sphere", 5).expect("scene");
     let mut dag = dag_common::encode_source(scene.as_ref(), scene.cube(), AttributeMode::Palette);
     // The root's first child pointer aimed at the root itself: a cycle.
-    dag.words[dag.root as usize + 2] = dag.root;
+    dag.words[(dag.root + esvo::dag::INTERIOR_HEADER_WORDS) as usize] = dag.root;
     let err = GpuScene::upload_dag(&ctx, &dag).err().expect("refused");
     assert!(err.to_string().contains("invalid SVDAG"), "{err}");
     gpu_common::assert_clean(&ctx);

@@ -33,8 +33,10 @@ pub mod tag {
     pub const COMPACT6_RECORDS: [u8; 4] = *b"CRE6";
     /// SVDAG header (spec §11, `crate::dag::file`); its presence marks an SVDAG file.
     pub const DAG_HEADER: [u8; 4] = *b"DAGH";
-    /// SVDAG node words.
+    /// SVDAG node words, layout without prefix counts (read only, converted on load).
     pub const DAG_NODES: [u8; 4] = *b"DAGN";
+    /// SVDAG node words with per-child prefix leaf counts (spec §11.1).
+    pub const DAG_PREFIX_NODES: [u8; 4] = *b"DAGP";
     /// SVDAG palette colours, one u32 per leaf.
     pub const DAG_COLORS: [u8; 4] = *b"DCOL";
     /// SVDAG palette normals, one u32 per leaf.
@@ -44,7 +46,7 @@ pub mod tag {
 }
 
 /// Every tag this build understands.
-pub(super) const KNOWN: [[u8; 4]; 11] = [
+pub(super) const KNOWN: [[u8; 4]; 12] = [
     tag::METADATA,
     tag::BLOCKS,
     tag::BLOCK_TABLE,
@@ -53,6 +55,7 @@ pub(super) const KNOWN: [[u8; 4]; 11] = [
     tag::COMPACT6_RECORDS,
     tag::DAG_HEADER,
     tag::DAG_NODES,
+    tag::DAG_PREFIX_NODES,
     tag::DAG_COLORS,
     tag::DAG_NORMALS,
     tag::DAG_RECORDS,
@@ -69,6 +72,7 @@ pub fn section_name(t: [u8; 4]) -> String {
         tag::COMPACT6_RECORDS => "compact6 records".into(),
         tag::DAG_HEADER => "dag header".into(),
         tag::DAG_NODES => "dag nodes".into(),
+        tag::DAG_PREFIX_NODES => "dag prefix nodes".into(),
         tag::DAG_COLORS => "dag colors".into(),
         tag::DAG_NORMALS => "dag normals".into(),
         tag::DAG_RECORDS => "dag records".into(),
