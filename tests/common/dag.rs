@@ -1,5 +1,6 @@
 //! A small, independent SVDAG encoder for the tests: hash-consing a voxel set into the
-//! layout of `esvo::dag` (interior nodes, 4³ leaf bricks), post-order, so that the trace
+//! layout of `esvo::dag` (interior nodes with prefix leaf counts, 4³ leaf bricks),
+//! post-order, so that the trace
 //! tests do not depend on the library's builder.
 
 #![allow(dead_code)]
@@ -37,16 +38,22 @@ impl Encoder {
         let shift = 3 * (d - level - 1);
         let mut mask = 0u32;
         let mut ptrs = Vec::new();
+        // Prefix leaf counts of the children after the first: the voxels before them.
+        let mut prefixes = Vec::new();
         let mut start = 0;
         while start < v.len() {
             let c = (v[start].morton >> shift) & 7;
             let end = start + v[start..].iter().take_while(|x| (x.morton >> shift) & 7 == c).count();
             mask |= 1 << c;
+            if start > 0 {
+                prefixes.push(start as u32);
+            }
             ptrs.push(self.node(&v[start..end], level + 1));
             start = end;
         }
-        let mut node = vec![mask, v.len() as u32];
+        let mut node = vec![mask];
         node.extend(ptrs);
+        node.extend(prefixes);
         self.intern(level, node)
     }
 }
