@@ -44,6 +44,14 @@ pub struct EditArgs {
     /// Edits as JSON lines (see below).
     #[arg(long)]
     pub script: Option<PathBuf>,
+    /// Rebuild only the subtrees around the edits, into free space between blocks
+    /// (instead of the whole octree).
+    #[arg(long)]
+    pub incremental: bool,
+    /// Compact the octree after the edits (free space and dead words go); with no
+    /// edits, only compact.
+    #[arg(long)]
+    pub repack: bool,
 }
 
 /// The operations by the names users know.
@@ -189,14 +197,25 @@ pub fn run(args: &EditArgs) -> anyhow::Result<()> {
     if let Some(s) = &args.script {
         edits.extend(script_edits(s)?);
     }
-    if edits.is_empty() {
-        bail!("no edits: give --sphere, --box, --voxel, --stamp or --script");
+    if edits.is_empty() && !args.repack {
+        bail!("no edits: give --sphere, --box, --voxel, --stamp or --script (or --repack)");
     }
     let tree = file::load(&args.file)?;
     let name = args.file.display();
+    let leaves_before = tree.summary().leaves;
     let mut ed = EditedOctree::new(tree).with_context(|| format!("{name}"))?;
     let report: EditReport = ed.apply(&edits).with_context(|| format!("{name}: edit"))?;
-    let flushed = ed.flush().with_context(|| format!("{name}: flush"))?;
+    if args.incremental {
+        ed.flush_incremental().with_context(|| format!("{name}: flush"))?;
+    } else {
+        ed.flush().with_context(|| format!("{name}: flush"))?;
+    }
+    let repacked = if args.repack {
+        let r = ed.repack().with_context(|| format!("{name}: repack"))?;
+        format!(", repacked {} → {} bytes", r.bytes_before, r.bytes_after)
+    } else {
+        String::new()
+    };
     file::write(ed.base(), &args.output)?;
     let clipped = if report.clipped > 0 {
         format!(", {} voxels outside the cube clipped", report.clipped)
@@ -204,13 +223,13 @@ pub fn run(args: &EditArgs) -> anyhow::Result<()> {
         String::new()
     };
     outln!(
-        "{}: {} edits ({} voxels{clipped}, {} bricks), {} → {} leaves, written in {:.1} ms",
+        "{}: {} edits ({} voxels{clipped}, {} bricks), {} → {} leaves{repacked}, written in {:.1} ms",
         args.output.display(),
         edits.len(),
         report.voxels,
         report.bricks,
-        flushed.leaves_before,
-        flushed.leaves_after,
+        leaves_before,
+        ed.base().summary().leaves,
         t.elapsed().as_secs_f64() * 1e3
     );
     Ok(())

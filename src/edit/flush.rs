@@ -35,10 +35,10 @@ impl<'a> MergedSource<'a> {
     }
 }
 
-type Sink<'s> = &'s mut dyn FnMut(SourceNode) -> Result<(), BuildError>;
+pub(super) type Sink<'s> = &'s mut dyn FnMut(SourceNode) -> Result<(), BuildError>;
 
-/// The streaming merge state.
-struct Merge<'a, 's> {
+/// The streaming merge state (also used for one subtree by the incremental flush).
+pub(super) struct Merge<'a, 's> {
     depth: u32,
     overlay: &'a Overlay,
     keys: &'a [u64],
@@ -49,7 +49,12 @@ struct Merge<'a, 's> {
     sink: Sink<'s>,
 }
 
-impl Merge<'_, '_> {
+impl<'a, 's> Merge<'a, 's> {
+    /// A merge of the bricks `keys` (sorted) of `overlay`, emitting into `sink`.
+    pub(super) fn new(depth: u32, overlay: &'a Overlay, keys: &'a [u64], sink: Sink<'s>) -> Self {
+        Self { depth, overlay, keys, next: 0, gathered: vec![None; BRICK_VOXELS], sink }
+    }
+
     /// Full-depth Morton range `[lo, hi)` of a node.
     fn range(&self, level: u32, code: u64) -> (u64, u64) {
         let s = 3 * (self.depth - level);
@@ -57,7 +62,7 @@ impl Merge<'_, '_> {
     }
 
     /// Emit every brick that ends at or before `lo`.
-    fn advance(&mut self, lo: u64) -> Result<(), BuildError> {
+    pub(super) fn advance(&mut self, lo: u64) -> Result<(), BuildError> {
         while let Some(&key) = self.keys.get(self.next) {
             if (key + 1) << 9 > lo {
                 break;
@@ -90,7 +95,8 @@ impl Merge<'_, '_> {
         self.keys.get(self.next).is_some_and(|&k| k << 9 < hi)
     }
 
-    fn node(&mut self, n: SourceNode) -> Result<(), BuildError> {
+    /// Pass on one node of the octree (pre-order), merged with the bricks it meets.
+    pub(super) fn node(&mut self, n: SourceNode) -> Result<(), BuildError> {
         let (lo, hi) = self.range(n.level, n.code);
         self.advance(lo)?;
         if !self.meets_brick(hi) {
@@ -144,14 +150,7 @@ impl VoxelSource for MergedSource<'_> {
         &self,
         sink: &mut dyn FnMut(SourceNode) -> Result<(), BuildError>,
     ) -> Result<(), BuildError> {
-        let mut m = Merge {
-            depth: self.base.depth,
-            overlay: self.overlay,
-            keys: &self.keys,
-            next: 0,
-            gathered: vec![None; BRICK_VOXELS],
-            sink,
-        };
+        let mut m = Merge::new(self.base.depth, self.overlay, &self.keys, sink);
         let mut failed: Result<(), BuildError> = Ok(());
         let base = self.base;
         base.for_each_voxel(|v| {

@@ -14,14 +14,19 @@
 pub mod brush;
 mod exact;
 pub mod flush;
+pub mod flush_incremental;
+pub mod freelist;
 pub mod overlay;
 pub mod raycast;
+pub mod repack;
 
 pub use brush::{Edit, Op, Shape, Stamp, MAX_BRUSH_ROWS};
 pub use exact::{base_attributes, stored_of};
 pub use flush::MergedSource;
+pub use flush_incremental::{flush_incremental, IncrementalReport};
 pub use overlay::{Brick, Overlay, VoxelEdit, BRICK_EDGE, BRICK_VOXELS};
 pub use raycast::EditHit;
+pub use repack::{memory_bytes, repack, RepackReport};
 
 use crate::format::{
     build, query, Attributes, BuildError, BuildOptions, Octree, ValidOctree, ValidateError, WalkError,
@@ -194,6 +199,26 @@ impl EditedOctree {
             words_before,
             words_after: self.base.words.len() as u64,
         })
+    }
+
+    /// Merge the overlay into the octree incrementally ([`flush_incremental`]): only the
+    /// subtrees around edited bricks are rebuilt, into free space. On an error nothing
+    /// changes.
+    pub fn flush_incremental(&mut self) -> Result<IncrementalReport, EditError> {
+        if self.overlay.is_empty() {
+            return Ok(IncrementalReport::default());
+        }
+        let (tree, report) = flush_incremental(&self.base, &self.overlay)?;
+        self.base = tree;
+        self.overlay.clear();
+        Ok(report)
+    }
+
+    /// Compact the octree ([`repack`]); the overlay stays as it is.
+    pub fn repack(&mut self) -> Result<RepackReport, EditError> {
+        let (tree, report) = repack(&self.base)?;
+        self.base = tree;
+        Ok(report)
     }
 
     /// Give up the editor: the octree as of the last flush.

@@ -120,6 +120,10 @@ pub enum ValidateError {
     #[error("dword {0} of a node area is neither descriptor, far slot nor header but not zero")]
     /// A node-area dword that nothing uses is not zero.
     Garbage(u32),
+    #[error("dword {0} lies in free space (outside every block) but is not zero")]
+    /// A dword outside every block (free space, spec §4.9) is not zero, or a compact base
+    /// entry of a free qword slot is not `u32::MAX`.
+    FreeSpace(u32),
     #[error("attribute of child {1} of the descriptor at dword {0}: {2}")]
     /// A child's attributes cannot be read (descriptor, child, why).
     Attribute(u32, u32, &'static str),
@@ -354,6 +358,7 @@ impl Octree {
             prev_end = end;
             geoms.push(self.check_block(i, b.start, b.len)?);
         }
+        self.check_free_space()?;
         let expect_root = self.blocks[0].start + NODE_ALIGN;
         if self.root != expect_root {
             return Err(ValidateError::Root(self.root, expect_root));
@@ -390,6 +395,29 @@ impl Octree {
     pub fn into_valid(self) -> Result<ValidOctree, ValidateError> {
         let summary = self.validate()?;
         Ok(ValidOctree { octree: self, summary })
+    }
+
+    /// Free space (spec §4.9): every dword outside the blocks is zero and, in the compact
+    /// modes, every base entry of a qword slot wholly outside them is `u32::MAX`, so that
+    /// nothing can hide between blocks.
+    fn check_free_space(&self) -> Result<(), ValidateError> {
+        let words = &self.words;
+        let base = self.attributes.compact_base().map(|(b, _)| b);
+        let mut from = 0usize;
+        let ends = self.blocks.iter().map(|b| (b.start as usize, (b.start + b.len) as usize));
+        for (start, end) in ends.chain(std::iter::once((words.len(), words.len()))) {
+            if let Some(i) = words[from..start].iter().position(|&w| w != 0) {
+                return Err(ValidateError::FreeSpace((from + i) as u32));
+            }
+            if let Some(b) = base {
+                let slots = from.div_ceil(2)..start / 2;
+                if let Some(q) = slots.clone().find(|&q| b[q] != u32::MAX) {
+                    return Err(ValidateError::FreeSpace(2 * q as u32));
+                }
+            }
+            from = end;
+        }
+        Ok(())
     }
 
     fn check_block(&self, i: usize, start: u32, len: u32) -> Result<BlockGeom, ValidateError> {

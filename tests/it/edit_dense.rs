@@ -4,7 +4,7 @@
 //! `docs/EDITING.md`; octree ∘ overlay, then the flushed octree, must match it voxel for
 //! voxel and attribute for attribute.
 
-use esvo::edit::{base_attributes, stored_of, Edit, EditError, EditedOctree, Op, Shape, Stamp};
+use esvo::edit::{base_attributes, memory_bytes, stored_of, Edit, EditError, EditedOctree, Op, Shape, Stamp};
 use esvo::format::{
     build, morton_decode, morton_encode, AttributeMode, Attributes, BuildError, BuildOptions, Cube,
     SourceNode, StoredAttr, ValidOctree, VoxelSource,
@@ -284,7 +284,61 @@ fn octree_mismatches(tree: &ValidOctree, d: &Dense) -> usize {
 /// Rounds of `per_round` random edits in batches, with a flush after each round; every
 /// stage compared with the dense grid. Returns the number of edits applied.
 fn differential(mode: AttributeMode, seed: u64, rounds: usize, per_round: usize) -> usize {
-    let depth = 6;
+    differential_with(Flush::Full, 6, mode, seed, rounds, per_round)
+}
+
+/// How a round's edits are merged.
+#[derive(Clone, Copy, PartialEq, Eq, Debug)]
+enum Flush {
+    /// The whole octree rebuilt.
+    Full,
+    /// Only the subtrees around edited bricks, into free space; the octree is repacked
+    /// at the end.
+    Incremental,
+}
+
+/// The counts an incremental flush keeps are those validation finds.
+fn assert_counts(tree: &ValidOctree) {
+    let s = tree.summary();
+    assert_eq!(
+        (tree.stats.nodes, tree.stats.leaves, tree.stats.far_pointers, tree.stats.blocks),
+        (s.nodes, s.leaves, s.far_pointers, tree.blocks.len() as u64),
+        "stats after a flush"
+    );
+}
+
+/// Every voxel (internal ones with their LOD values too) as stored.
+fn all_voxels(tree: &ValidOctree) -> Vec<(u32, u64, bool, Option<StoredAttr>)> {
+    let mut v = Vec::new();
+    tree.for_each_voxel(|r| v.push((r.level, r.morton, r.leaf, r.attr))).unwrap();
+    v
+}
+
+/// A fresh build of the octree's leaves with the test's options.
+fn fresh_build(tree: &ValidOctree) -> ValidOctree {
+    let mut nodes = Vec::new();
+    tree.for_each_leaf(|v| {
+        let a = v.attr.map(|a| base_attributes(&a)).unwrap_or_default();
+        nodes.push(SourceNode { level: v.level, code: v.morton, leaf: Some(a), contour: None });
+    })
+    .unwrap();
+    let options = BuildOptions {
+        attributes: tree.attributes.mode(),
+        cube: tree.cube,
+        source_name: "edit-test".into(),
+        block_dwords: 64,
+    };
+    build(&Nodes(tree.depth, nodes), &options).unwrap().into_valid().unwrap()
+}
+
+fn differential_with(
+    how: Flush,
+    depth: u32,
+    mode: AttributeMode,
+    seed: u64,
+    rounds: usize,
+    per_round: usize,
+) -> usize {
     let tree = base(depth, mode, seed);
     let cube = tree.cube;
     let mut dense = dense_of(&tree);
@@ -294,6 +348,7 @@ fn differential(mode: AttributeMode, seed: u64, rounds: usize, per_round: usize)
     let stamp = small_stamp(&mut rng);
     let mut edits = 0;
     let (mut clipped_total, mut covered_total) = (0, 0);
+    let (mut units, mut fallbacks) = (0u64, 0u64);
     for round in 0..rounds {
         let mut left = per_round;
         while left > 0 {
@@ -314,7 +369,22 @@ fn differential(mode: AttributeMode, seed: u64, rounds: usize, per_round: usize)
             edits += batch.len();
         }
         assert_eq!(overlay_mismatches(&ed, &dense, round > 0), 0, "overlay, round {round}");
-        ed.flush().unwrap();
+        match how {
+            Flush::Full => {
+                ed.flush().unwrap();
+            }
+            Flush::Incremental => {
+                // The same edits flushed fully give the same stored values, LOD included.
+                let mut full = ed.clone();
+                full.flush().unwrap();
+                let r = ed.flush_incremental().unwrap();
+                assert_counts(ed.base());
+                assert!(r.units > 0 || r.full, "{r:?}");
+                assert_eq!(all_voxels(ed.base()), all_voxels(full.base()), "LOD values, round {round}");
+                units += r.units;
+                fallbacks += r.full as u64;
+            }
+        }
         assert!(ed.overlay().is_empty());
         assert_eq!(octree_mismatches(ed.base(), &dense), 0, "flushed octree, round {round}");
         assert_eq!(overlay_mismatches(&ed, &dense, true), 0, "queries after the flush, round {round}");
@@ -324,6 +394,23 @@ fn differential(mode: AttributeMode, seed: u64, rounds: usize, per_round: usize)
         assert_eq!(octree_mismatches(&back, &dense), 0);
     }
     assert!(clipped_total > 0 && covered_total > 0, "edits crossed the cube's faces");
+    if how == Flush::Incremental {
+        assert!(units > fallbacks, "{units} units, {fallbacks} full rebuilds");
+        let fresh = fresh_build(ed.base());
+        let before = memory_bytes(ed.base());
+        let r = ed.repack().unwrap();
+        assert_counts(ed.base());
+        assert_eq!(octree_mismatches(ed.base(), &dense), 0, "repacked octree");
+        assert_eq!(all_voxels(ed.base()), all_voxels(&fresh), "repack is a fresh build");
+        assert_eq!((r.bytes_before, r.bytes_after), (before, memory_bytes(ed.base())));
+        let ratio = r.bytes_after as f64 / memory_bytes(&fresh) as f64;
+        eprintln!(
+            "depth {depth} {mode:?}: {units} units in {rounds} rounds; {before} bytes before repack, {} after, fresh build {} ({ratio:.3}x)",
+            r.bytes_after,
+            memory_bytes(&fresh)
+        );
+        assert!(ratio <= 1.1, "repack within 1.1x of a fresh build: {ratio}");
+    }
     assert_eq!(dense.depth, ed.base().depth);
     edits
 }
@@ -336,6 +423,21 @@ fn random_edits_match_a_dense_grid_palette() {
 #[test]
 fn random_edits_match_a_dense_grid_compact() {
     assert_eq!(differential(AttributeMode::Compact, 2, 4, 2500), 10_000);
+}
+
+#[test]
+fn incremental_flushes_match_a_dense_grid_palette() {
+    assert_eq!(differential_with(Flush::Incremental, 7, AttributeMode::Palette, 11, 10, 10_000), 100_000);
+}
+
+#[test]
+fn incremental_flushes_match_a_dense_grid_compact() {
+    assert_eq!(differential_with(Flush::Incremental, 7, AttributeMode::Compact, 12, 20, 100), 2000);
+}
+
+#[test]
+fn incremental_flushes_at_depth_6_with_small_rounds() {
+    assert_eq!(differential_with(Flush::Incremental, 6, AttributeMode::Palette, 13, 30, 20), 600);
 }
 
 #[test]

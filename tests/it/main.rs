@@ -22,6 +22,7 @@ mod dag_trace;
 mod device_bench;
 mod edit_cli;
 mod edit_dense;
+mod edit_kill;
 mod embed_composite;
 mod embed_frames;
 mod embedding;
