@@ -141,3 +141,31 @@ fn bad_input_is_one_line_and_the_output_survives() {
     assert!(names.iter().all(|n| !n.to_string_lossy().contains("esvo-tmp")), "{names:?}");
     assert_eq!(std::fs::read(&input).unwrap(), original);
 }
+
+#[test]
+fn incremental_and_repack_flags() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = dir.path().join("in.esvo");
+    build(&input);
+    let tree = file::load(&input).unwrap();
+    let (o, s) = (tree.cube.origin, tree.cube.size);
+    let sphere = format!("{},{},{},{}", o[0] + s * 0.5, o[1] + s * 0.8, o[2] + s * 0.5, s * 0.1);
+    let full = dir.path().join("full.esvo");
+    let inc = dir.path().join("inc.esvo");
+    let packed = dir.path().join("packed.esvo");
+    for (out, extra) in [(&full, None), (&inc, Some("--incremental"))] {
+        let mut c = esvo();
+        c.arg("edit").arg(&input).arg("-o").arg(out).args(["--sphere", &sphere, "--op", "carve"]);
+        c.args(extra);
+        let r = c.output().unwrap();
+        assert!(r.status.success(), "{}", text(&r.stderr));
+    }
+    assert_eq!(leaves(&full), leaves(&inc), "same voxels either way");
+    let r = esvo().arg("edit").arg(&inc).arg("-o").arg(&packed).arg("--repack").output().unwrap();
+    assert!(r.status.success(), "{}", text(&r.stderr));
+    assert!(text(&r.stdout).contains("repacked"), "{}", text(&r.stdout));
+    assert_eq!(leaves(&packed), leaves(&inc));
+    assert!(std::fs::metadata(&packed).unwrap().len() <= std::fs::metadata(&inc).unwrap().len());
+    let r = esvo().arg("edit").arg(&inc).arg("-o").arg(&packed).output().unwrap();
+    assert_one_line_error(&r, "no edits");
+}

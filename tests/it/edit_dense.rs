@@ -572,3 +572,38 @@ proptest! {
         }
     }
 }
+
+/// Incremental flushes leave free space between blocks; a dword hidden there (or a compact
+/// base entry of a free slot) is refused by validation.
+#[test]
+fn free_space_is_zero_and_validated() {
+    for mode in [AttributeMode::Palette, AttributeMode::Compact] {
+        let tree = base(7, mode, 21);
+        let cube = tree.cube;
+        let mut ed = EditedOctree::new(tree).unwrap();
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(22);
+        let stamp = small_stamp(&mut rng);
+        let mut free = 0;
+        for _ in 0..20 {
+            let edits: Vec<Edit> = (0..5).map(|_| random_edit(&mut rng, &cube, 128, &stamp)).collect();
+            ed.apply(&edits).unwrap();
+            free = ed.flush_incremental().unwrap().free_dwords;
+            if free > 0 {
+                break;
+            }
+        }
+        assert!(free > 0, "the flushes freed a block");
+        let t = ed.base();
+        let gap = t.blocks.windows(2).find(|w| w[1].start > w[0].start + w[0].len).expect("a gap");
+        let at = (gap[0].start + gap[0].len) as usize;
+        let mut bad = (**t).clone();
+        bad.words[at] = 7;
+        assert!(matches!(bad.validate(), Err(esvo::format::ValidateError::FreeSpace(d)) if d as usize == at));
+        if t.attributes.compact().is_some() {
+            let mut bad = (**t).clone();
+            let slot = gap[1].start as usize / 2 - 1;
+            bad.attributes.compact_mut().unwrap().base[slot] = 0;
+            assert!(matches!(bad.validate(), Err(esvo::format::ValidateError::FreeSpace(_))));
+        }
+    }
+}
