@@ -23,6 +23,7 @@ mod device_bench;
 mod edit_cli;
 mod edit_dense;
 mod edit_gpu;
+mod edit_kill;
 mod embed_composite;
 mod embed_frames;
 mod embedding;
