@@ -1,7 +1,7 @@
 //! Query throughput (`esvo::query`): queries/s per kind on 1 and 2 CPU threads, and the GPU
 //! batch kernel (occupancy and segments) on the default Vulkan device.
 //!
-//! `cargo bench --bench query [-- --scene NAME --depth N --file F.esvo --count K --reps R]`
+//! `cargo bench --bench query [-- --scene NAME --depth N --file F.esvo --count K --reps R --top L]`
 //! (`--no-default-features` for the CPU figures alone: no Vulkan, a short build)
 //!
 //! The scene (default `default`, depth 12) is built first. Query points are drawn once
@@ -13,7 +13,8 @@
 //! even when other processes share the cores. `occupied sorted` and `nearest sorted` are
 //! those batches in Morton order of the points (coherent batches: neighbouring queries
 //! share cache lines). `occupied lanes` (and `sorted`) answer the same points through
-//! `Query::occupancy_batch` (descents in lockstep, 1024 points per call).
+//! `Query::occupancy_batch` (16 descents in flight, 1024 points per call). Every kind runs
+//! with the dense table of level `--top` (default `top::DEFAULT_LEVEL`; `--top 0`: none).
 //! `--file` reads the scene's tree from an `.esvo` file written by
 //! `esvo build NAME --depth N` instead of building it (the same tree; the leaves for the
 //! query points still come from the scene).
@@ -32,10 +33,19 @@ struct Args {
     depth: u32,
     count: usize,
     reps: usize,
+    /// Level of the `TopLevels` table (0: none).
+    top: u32,
 }
 
 fn parse_args() -> Args {
-    let mut a = Args { scene: "default".into(), file: None, depth: 12, count: 200_000, reps: 5 };
+    let mut a = Args {
+        scene: "default".into(),
+        file: None,
+        depth: 12,
+        count: 200_000,
+        reps: 5,
+        top: esvo::query::top::DEFAULT_LEVEL,
+    };
     let argv: Vec<String> = std::env::args().skip(1).collect();
     let mut i = 0;
     while i < argv.len() {
@@ -46,6 +56,7 @@ fn parse_args() -> Args {
             "--depth" => a.depth = value.parse().unwrap_or(a.depth),
             "--count" => a.count = value.parse().unwrap_or(a.count),
             "--reps" => a.reps = value.parse().unwrap_or(a.reps),
+            "--top" => a.top = value.parse().unwrap_or(a.top),
             _ => {
                 i += 1;
                 continue;
@@ -226,7 +237,15 @@ fn main() {
         args.count,
         args.reps
     );
-    let q = Query::new(&octree);
+    let plain = Query::new(&octree);
+    let top = (args.top > 0).then(|| esvo::query::TopLevels::new(&plain, args.top).expect("top table"));
+    let q = match &top {
+        Some(t) => plain.with_top(t).expect("the table of this tree"),
+        None => plain,
+    };
+    if let Some(t) = &top {
+        eprintln!("top-level table: level {}, {:.1} MiB", t.level(), t.bytes() as f64 / (1 << 20) as f64);
+    }
     let kinds = workload(&octree, &leaves, args.depth, args.count);
     let mut json = Vec::new();
     println!(

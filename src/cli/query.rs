@@ -66,6 +66,10 @@ pub fn run(args: &QueryArgs, global: &super::Global) -> anyhow::Result<()> {
     };
     let source = args.input.as_ref().map_or("stdin".to_string(), |p| p.display().to_string());
     let q = Query::new(&octree);
+    // The dense table of an upper level: point descents start there (same answers).
+    let top = esvo::query::TopLevels::new(&q, esvo::query::top::DEFAULT_LEVEL)
+        .with_context(|| format!("{}: the tree cannot be read", args.file.display()))?;
+    let q = q.with_top(&top)?;
     let device = if gpu { Some(GpuDevice::new(&octree, global)?) } else { None };
 
     let t0 = Instant::now();

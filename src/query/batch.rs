@@ -1,23 +1,30 @@
 //! Batched point occupancy. One descent is a chain of dependent loads (each descriptor's
-//! address comes from its parent), so a single query waits on memory once per level; a
-//! batch walks [`LANES`] descents in lockstep, one level at a time, so that the loads of
-//! independent queries are in flight together. The answers are those of
-//! [`super::Query::occupancy`], point for point.
+//! address comes from its parent), so a single query waits on memory once per level. A
+//! batch keeps [`LANES`] descents in flight: each round first loads the current
+//! descriptor of every lane (independent loads, with no branch on their values between
+//! them, so that their cache misses overlap), then steps every lane one level; a lane
+//! whose descent ends takes the next point at once, so the loads in flight stay
+//! [`LANES`] until the batch runs dry. With a [`super::TopLevels`] table the descents
+//! start at its level. The answers are those of [`super::Query::occupancy`], point for
+//! point.
 
+use super::top::{mantissas, Start};
 use super::{finite, occupancy_level, Query, QueryError, VoxelRef};
 use crate::abi::descriptor::{child_ptr, is_far, non_leaf_mask, valid_mask};
 use crate::constants::S_MAX;
-use crate::format::raycast::RaycastError;
 
-/// Descents walked together.
+/// Descents in flight.
 pub const LANES: usize = 16;
 
-#[inline(always)]
-fn word(words: &[u32], index: u32) -> Result<u32, RaycastError> {
-    words
-        .get(index as usize)
-        .copied()
-        .ok_or(RaycastError::OutOfBounds { index: index as u64, len: words.len() })
+/// One descent in flight.
+#[derive(Clone, Copy, Default)]
+struct Lane {
+    /// The descriptor read this round (the voxel at `level - 1` on the path).
+    node: u32,
+    level: u32,
+    m: [u32; 3],
+    /// The point's index in the batch.
+    point: usize,
 }
 
 impl Query<'_> {
@@ -35,61 +42,73 @@ impl Query<'_> {
         }
         out.clear();
         out.resize(points.len(), None);
-        for (chunk, answers) in points.chunks(LANES).zip(out.chunks_mut(LANES)) {
-            self.lanes(chunk, max_level, answers)?;
-        }
-        Ok(())
+        self.lanes(points, max_level, out)
     }
 
-    /// One group of at most [`LANES`] descents (the steps of `format::query::locate`).
-    fn lanes(
-        &self,
-        points: &[[f32; 3]],
-        max_level: u32,
-        out: &mut [Option<VoxelRef>],
-    ) -> Result<(), QueryError> {
+    fn lanes(&self, points: &[[f32; 3]], max_level: u32, out: &mut [Option<VoxelRef>]) -> Result<(), QueryError> {
         let words = self.words;
-        let mut node = [self.root; LANES];
-        let mut m = [[0u32; 3]; LANES];
-        let mut live = 0u32;
-        for (i, p) in points.iter().enumerate() {
-            let o = self.cube.to_octree(*p);
-            if o.iter().all(|&v| (1.0..2.0).contains(&v)) {
-                m[i] = o.map(|v| v.to_bits() - 0x3F80_0000);
-                live |= 1 << i;
+        let top = self.top.filter(|t| max_level > t.level());
+        let mut lanes = [Lane::default(); LANES];
+        let mut x = [0u32; LANES];
+        let (mut n, mut next) = (0, 0);
+        loop {
+            // Refill: points answered by the table (or outside the cube) need no lane.
+            while n < LANES && next < points.len() {
+                let point = next;
+                next += 1;
+                let Some(m) = mantissas(self.cube.to_octree(points[point])) else { continue };
+                let (node, level) = match top {
+                    None => (self.root, 1),
+                    Some(t) => match t.start(m) {
+                        Start::Empty => continue,
+                        Start::Leaf(v) => {
+                            out[point] = Some(v);
+                            continue;
+                        }
+                        Start::Node(d) => (d, t.level() + 1),
+                    },
+                };
+                lanes[n] = Lane { node, level, m, point };
+                n += 1;
+            }
+            if n == 0 {
+                return Ok(());
+            }
+            for (x, lane) in x.iter_mut().zip(&lanes[..n]) {
+                *x = super::walk::word(words, lane.node)?;
+            }
+            let mut i = 0;
+            while i < n {
+                let Lane { node, level, m, point } = lanes[i];
+                let s = S_MAX - level;
+                let c = ((m[0] >> s) & 1) | ((m[1] >> s) & 1) << 1 | ((m[2] >> s) & 1) << 2;
+                let xi = x[i];
+                let mut done = (valid_mask(xi) >> c) & 1 == 0;
+                if !done {
+                    let leaf = (non_leaf_mask(xi) >> c) & 1 == 0;
+                    if leaf || level == max_level {
+                        out[point] = Some(VoxelRef { level, coords: m.map(|v| v >> s), node, child: c, leaf });
+                        done = true;
+                    } else {
+                        let mut ofs = child_ptr(xi);
+                        if is_far(xi) {
+                            ofs = super::walk::word(words, node.wrapping_add(ofs.wrapping_mul(2)))?;
+                        }
+                        let rank = (non_leaf_mask(xi) & ((1 << c) - 1)).count_ones();
+                        lanes[i].node = node.wrapping_add(ofs.wrapping_add(rank).wrapping_mul(2));
+                        lanes[i].level = level + 1;
+                    }
+                }
+                if done {
+                    // The last lane takes this one's place (its word is read already).
+                    n -= 1;
+                    lanes[i] = lanes[n];
+                    x[i] = x[n];
+                } else {
+                    i += 1;
+                }
             }
         }
-        let mut level = 1;
-        while live != 0 && level <= max_level {
-            let s = S_MAX - level;
-            let mut lanes = live;
-            while lanes != 0 {
-                let i = lanes.trailing_zeros() as usize;
-                lanes &= lanes - 1;
-                let mi = m[i];
-                let c = ((mi[0] >> s) & 1) | ((mi[1] >> s) & 1) << 1 | ((mi[2] >> s) & 1) << 2;
-                let x = word(words, node[i])?;
-                if (valid_mask(x) >> c) & 1 == 0 {
-                    live &= !(1 << i);
-                    continue;
-                }
-                let leaf = (non_leaf_mask(x) >> c) & 1 == 0;
-                if leaf || level == max_level {
-                    out[i] =
-                        Some(VoxelRef { level, coords: mi.map(|v| v >> s), node: node[i], child: c, leaf });
-                    live &= !(1 << i);
-                    continue;
-                }
-                let mut ofs = child_ptr(x);
-                if is_far(x) {
-                    ofs = word(words, node[i].wrapping_add(ofs.wrapping_mul(2)))?;
-                }
-                let rank = (non_leaf_mask(x) & ((1 << c) - 1)).count_ones();
-                node[i] = node[i].wrapping_add(ofs.wrapping_add(rank).wrapping_mul(2));
-            }
-            level += 1;
-        }
-        Ok(())
     }
 }
 

@@ -20,13 +20,16 @@ pub mod gpu;
 mod nearest;
 pub mod ops;
 mod sweep;
+pub mod top;
 mod walk;
 
 pub use crate::format::query::{locate, occupied, voxel_at, Lookup, VoxelRef};
+pub use top::TopLevels;
 
 use crate::constants::S_MAX;
 use crate::format::raycast::{cast_ray, voxel_coords, CastOptions, Ray, RaycastError};
 use crate::format::{Cube, Octree};
+use glam::{DVec3, Vec3};
 
 /// Errors of a query: unusable input, or words that cannot be read.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -88,23 +91,40 @@ pub struct SweepHit {
     pub normal: [f32; 3],
 }
 
-/// The queries on one octree: the descriptor words, the root and the world cube.
+/// The queries on one octree: the descriptor words, the root and the world cube, and
+/// optionally a dense table of an upper level ([`Query::with_top`]).
 #[derive(Clone, Copy, Debug)]
 pub struct Query<'a> {
     words: &'a [u32],
     root: u32,
     cube: Cube,
+    top: Option<&'a TopLevels>,
 }
 
 impl<'a> Query<'a> {
     /// The queries on `octree`.
     pub fn new(octree: &'a Octree) -> Self {
-        Query { words: &octree.words, root: octree.root, cube: octree.cube }
+        Query { words: &octree.words, root: octree.root, cube: octree.cube, top: None }
     }
 
     /// The queries on raw words (root descriptor at dword `root`) mapped onto `cube`.
     pub fn from_parts(words: &'a [u32], root: u32, cube: Cube) -> Self {
-        Query { words, root, cube }
+        Query { words, root, cube, top: None }
+    }
+
+    /// These queries with the table `top` ([`TopLevels::new`] of the same tree): point
+    /// descents (occupancy, and the start of `nearest`) begin at its level. The answers do
+    /// not change. A table of another tree is refused.
+    pub fn with_top(self, top: &'a TopLevels) -> Result<Self, QueryError> {
+        if !top.fits(self.words, self.root) {
+            return Err(QueryError::BadInput("the top-level table was built on another tree".into()));
+        }
+        Ok(Query { top: Some(top), ..self })
+    }
+
+    /// The top-level table in use, if any.
+    pub fn top(&self) -> Option<&'a TopLevels> {
+        self.top
     }
 
     /// The world cube the octree maps onto.
@@ -129,7 +149,16 @@ impl<'a> Query<'a> {
     pub fn occupancy(&self, p: [f32; 3], level: Option<u32>) -> Result<Option<VoxelRef>, QueryError> {
         finite(&p, "point")?;
         let level = occupancy_level(level)?;
-        Ok(match locate(self.words, self.root, self.cube.to_octree(p), level)? {
+        let o = self.cube.to_octree(p);
+        if let Some(t) = self.top.filter(|t| level > t.level()) {
+            let Some(m) = top::mantissas(o) else { return Ok(None) };
+            return Ok(match t.start(m) {
+                top::Start::Empty => None,
+                top::Start::Leaf(v) => Some(v),
+                top::Start::Node(node) => top::descend(self.words, node, t.level() + 1, m, level)?,
+            });
+        }
+        Ok(match locate(self.words, self.root, o, level)? {
             Lookup::Voxel(v) => Some(v),
             _ => None,
         })
@@ -147,7 +176,7 @@ impl<'a> Query<'a> {
         finite(&p, "point")?;
         let r = self.local_length(radius, "radius")?;
         let q = self.local(p);
-        let Some(found) = nearest::nearest(self.words, self.root, q, r)? else {
+        let Some(found) = nearest::nearest(self.words, self.root, self.top, q, r)? else {
             return Ok(None);
         };
         Ok(Some(Nearest {
@@ -208,7 +237,7 @@ impl<'a> Query<'a> {
         let coords = voxel_coords(pos, scale);
         let leaf = true;
         let voxel = VoxelRef { level, coords, node, child, leaf };
-        let length = (0..3).map(|k| ((b[k] - a[k]) as f64).powi(2)).sum::<f64>().sqrt();
+        let length = path_length(a, b);
         Some(SegmentHit {
             distance: (t as f64 * length) as f32,
             t,
@@ -243,16 +272,16 @@ impl<'a> Query<'a> {
         if !(max_distance.is_finite() && max_distance >= 0.0) {
             return Err(QueryError::BadInput(format!("max distance {max_distance} is not finite and >= 0")));
         }
-        let len = dir.iter().map(|&v| v as f64 * v as f64).sum::<f64>().sqrt();
+        let len = dvec(dir).length();
         if len == 0.0 {
             return Err(QueryError::BadInput("direction is zero".into()));
         }
         let c = self.cube;
-        let centre: [f64; 3] = std::array::from_fn(|k| c.origin[k] as f64 + 0.5 * c.size as f64);
-        let far = (0..3).map(|k| (origin[k] as f64 - centre[k]).powi(2)).sum::<f64>().sqrt()
-            + c.size as f64 * 3f64.sqrt();
+        let centre = dvec(c.origin) + DVec3::splat(0.5 * c.size as f64);
+        let o = dvec(origin);
+        let far = o.distance(centre) + c.size as f64 * 3f64.sqrt();
         let s = (max_distance as f64).min(far) / len;
-        Ok((origin, std::array::from_fn(|k| (origin[k] as f64 + dir[k] as f64 * s) as f32)))
+        Ok((origin, (o + dvec(dir) * s).as_vec3().to_array()))
     }
 
     /// Does any leaf voxel meet the closed world box `[min, max]`?
@@ -288,11 +317,12 @@ impl<'a> Query<'a> {
         let Some(found) = sweep::sweep(self.words, self.root, qa, qb, r)? else {
             return Ok(None);
         };
-        let length = (0..3).map(|k| ((b[k] - a[k]) as f64).powi(2)).sum::<f64>().sqrt();
+        let (da, db) = (dvec(a), dvec(b));
+        let length = path_length(a, b);
         Ok(Some(SweepHit {
             t: found.t as f32,
             distance: (found.t * length) as f32,
-            center: std::array::from_fn(|k| (a[k] as f64 + found.t * (b[k] as f64 - a[k] as f64)) as f32),
+            center: (da + found.t * (db - da)).as_vec3().to_array(),
             voxel: found.voxel,
             normal: found.normal,
         }))
@@ -346,6 +376,17 @@ fn occupancy_level(level: Option<u32>) -> Result<u32, QueryError> {
         Some(l) if (1..=S_MAX).contains(&l) => Ok(l),
         Some(l) => Err(QueryError::BadInput(format!("level {l} is out of range (1..=23)"))),
     }
+}
+
+/// A world point or vector in double precision.
+fn dvec(v: [f32; 3]) -> DVec3 {
+    DVec3::from(v.map(f64::from))
+}
+
+/// World length of the path from `a` to `b` (the difference in single precision, as the
+/// octree ray's direction is).
+fn path_length(a: [f32; 3], b: [f32; 3]) -> f64 {
+    (Vec3::from(b) - Vec3::from(a)).as_dvec3().length()
 }
 
 fn finite(v: &[f32; 3], what: &str) -> Result<(), QueryError> {

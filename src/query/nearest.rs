@@ -3,6 +3,7 @@
 //! It starts at the smallest node whose cube holds the whole search box: the levels above
 //! are one point descent, and a box inside an empty cell (or a leaf) is answered there.
 
+use super::top::{self, TopLevels};
 use super::walk::{self, Children, Node, STACK};
 use super::VoxelRef;
 use crate::format::raycast::RaycastError;
@@ -27,14 +28,20 @@ pub fn box_distance2(q: [f32; 3], lo: [f32; 3], hi: [f32; 3]) -> f32 {
 }
 
 /// Nearest leaf to local point `q` within local distance `r` (inclusive).
-pub fn nearest(words: &[u32], root: u32, q: [f32; 3], r: f32) -> Result<Option<Found>, RaycastError> {
+pub fn nearest(
+    words: &[u32],
+    root: u32,
+    top: Option<&TopLevels>,
+    q: [f32; 3],
+    r: f32,
+) -> Result<Option<Found>, RaycastError> {
     let mut best2 = r * r;
     let mut best: Option<(VoxelRef, [f32; 3], [f32; 3])> = None;
     let (lo, hi) = walk::cell_bounds(0, [0; 3]);
     if box_distance2(q, lo, hi) > best2 {
         return Ok(None);
     }
-    let start = match enclosing(words, walk::root(root), q, r)? {
+    let start = match enclosing(words, walk::root(root), top, q, r)? {
         Start::Node(node) => node,
         Start::Empty => return Ok(None),
         Start::Leaf(voxel) => {
@@ -46,6 +53,10 @@ pub fn nearest(words: &[u32], root: u32, q: [f32; 3], r: f32) -> Result<Option<F
     stack[0] = start;
     let mut len = 1;
     while len > 0 {
+        if best2 == 0.0 && best.is_some() {
+            // Nothing is nearer than a voxel at distance 0 (ties keep the first).
+            break;
+        }
         len -= 1;
         let node = stack[len];
         if node.key as f32 > best2 {
@@ -53,6 +64,18 @@ pub fn nearest(words: &[u32], root: u32, q: [f32; 3], r: f32) -> Result<Option<F
         }
         let ch = Children::read(words, &node)?;
         let level = node.level + 1;
+        // A child's squared distance is a sum of one term per axis, and each axis has only
+        // two child slabs: six terms serve all eight children (the same sums, in the same
+        // order, as `box_distance2` of the child's cube).
+        let e = walk::edge(level);
+        let mut axis = [[0f32; 2]; 3];
+        for (k, slabs) in axis.iter_mut().enumerate() {
+            for (b, term) in slabs.iter_mut().enumerate() {
+                let lo = (node.coords[k] * 2 + b as u32) as f32 * e;
+                let d = (lo - q[k]).max(q[k] - (lo + e)).max(0.0);
+                *term = d * d;
+            }
+        }
         // The children within reach, nearest first.
         let mut near = [(0f32, 0u32); 8];
         let mut n = 0;
@@ -60,15 +83,15 @@ pub fn nearest(words: &[u32], root: u32, q: [f32; 3], r: f32) -> Result<Option<F
         while valid != 0 {
             let c = valid.trailing_zeros();
             valid &= valid - 1;
-            let coords = walk::child_coords(node.coords, c);
-            let (lo, hi) = walk::cell_bounds(level, coords);
-            let d2 = box_distance2(q, lo, hi);
+            let d2 = axis[0][(c & 1) as usize] + axis[1][((c >> 1) & 1) as usize] + axis[2][(c >> 2) as usize];
             if d2 > best2 {
                 continue;
             }
             if ch.is_leaf(c) {
                 if best.is_none() || d2 < best2 {
                     best2 = d2;
+                    let coords = walk::child_coords(node.coords, c);
+                    let (lo, hi) = walk::cell_bounds(level, coords);
                     best = Some((VoxelRef { level, coords, node: node.desc, child: c, leaf: true }, lo, hi));
                 }
                 continue;
@@ -110,10 +133,30 @@ enum Start {
 
 /// Descend from `node` towards `q` while one child cube holds the whole box `q ± r`
 /// (widened by a part in 10^6 and 2^-40 so that rounding never drops a voxel at the rim).
-fn enclosing(words: &[u32], mut node: Node, q: [f32; 3], r: f32) -> Result<Start, RaycastError> {
+/// With a table, the levels down to its own are one lookup when the box lies in one of its
+/// cells (it then lies in one cell of every level above, too).
+fn enclosing(
+    words: &[u32],
+    mut node: Node,
+    top: Option<&TopLevels>,
+    q: [f32; 3],
+    r: f32,
+) -> Result<Start, RaycastError> {
     let pad = r as f64 * 1e-6 + 1.0 / (1u64 << 40) as f64;
     let lo = q.map(|v| v as f64 - r as f64 - pad);
     let hi = q.map(|v| v as f64 + r as f64 + pad);
+    if let Some(t) = top {
+        let cells = (1u64 << t.level()) as f64;
+        let (a, b) = (lo.map(|v| (v * cells).floor()), hi.map(|v| (v * cells).floor()));
+        if (0..3).all(|k| a[k] == b[k] && a[k] >= 0.0 && b[k] < cells) {
+            let cell = a.map(|v| v as u32);
+            match t.start_cell(cell) {
+                top::Start::Empty => return Ok(Start::Empty),
+                top::Start::Leaf(voxel) => return Ok(Start::Leaf(voxel)),
+                top::Start::Node(desc) => node = Node { desc, level: t.level(), coords: cell, key: 0.0 },
+            }
+        }
+    }
     while node.level + 1 < crate::constants::S_MAX {
         let level = node.level + 1;
         let cells = (1u64 << level) as f64;

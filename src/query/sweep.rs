@@ -6,6 +6,7 @@
 use super::walk::{self, Children, Node, STACK};
 use super::VoxelRef;
 use crate::format::raycast::RaycastError;
+use glam::DVec3;
 
 pub struct Found {
     pub t: f64,
@@ -15,7 +16,7 @@ pub struct Found {
 
 /// The smallest t in [0, 1] at which the sphere of radius `r` centred at `c + t·d` meets
 /// the closed cube `[lo, hi]`, if any.
-pub fn first_contact(c: [f64; 3], d: [f64; 3], lo: [f64; 3], hi: [f64; 3], r: f64) -> Option<f64> {
+pub fn first_contact(c: DVec3, d: DVec3, lo: DVec3, hi: DVec3, r: f64) -> Option<f64> {
     let r2 = r * r;
     // Breakpoints: where the centre crosses a face plane, inside (0, 1).
     let mut ts = [0.0f64; 8];
@@ -82,15 +83,15 @@ pub fn sweep(
     b: [f32; 3],
     r: f32,
 ) -> Result<Option<Found>, RaycastError> {
-    let c: [f64; 3] = a.map(f64::from);
-    let d: [f64; 3] = std::array::from_fn(|k| b[k] as f64 - a[k] as f64);
+    let c = DVec3::from(a.map(f64::from));
+    let d = DVec3::from(b.map(f64::from)) - c;
     let r = r as f64;
-    let inv: [f64; 3] = d.map(|v| 1.0 / v);
+    let inv = d.recip();
     // A hair wider than r, so that rounding cannot reject a tangent contact.
     let grown = r * (1.0 + 1e-9) + 1e-12;
     let contact = |level: u32, coords: [u32; 3]| {
         let (lo, hi) = walk::cell_bounds(level, coords);
-        let (lo, hi) = (lo.map(f64::from), hi.map(f64::from));
+        let (lo, hi) = (DVec3::from(lo.map(f64::from)), DVec3::from(hi.map(f64::from)));
         // The cube grown by r contains the rounded cube: a path that misses it (slab
         // test) cannot touch, and most children are rejected here, cheaply.
         let (mut t0, mut t1) = (0.0f64, 1.0f64);
@@ -161,15 +162,15 @@ pub fn sweep(
     }
     Ok(best.map(|voxel| {
         let (lo, hi) = walk::cell_bounds(voxel.level, voxel.coords);
-        let centre: [f64; 3] = std::array::from_fn(|k| c[k] + best_t * d[k]);
-        let mut n: [f64; 3] =
-            std::array::from_fn(|k| centre[k] - centre[k].clamp(lo[k] as f64, hi[k] as f64));
-        let mut len = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
+        let (lo, hi) = (DVec3::from(lo.map(f64::from)), DVec3::from(hi.map(f64::from)));
+        let centre = c + best_t * d;
+        let mut n = centre - centre.clamp(lo, hi);
+        let mut len = n.length();
         if len == 0.0 {
-            n = d.map(|v| -v);
-            len = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
+            n = -d;
+            len = n.length();
         }
-        let normal = if len > 0.0 { n.map(|v| (v / len) as f32) } else { [0.0; 3] };
+        let normal = if len > 0.0 { (n / len).as_vec3().to_array() } else { [0.0; 3] };
         Found { t: best_t, voxel, normal }
     }))
 }

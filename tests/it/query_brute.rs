@@ -4,7 +4,7 @@
 //! within float tolerance (a segment that only grazes a voxel may go either way).
 
 use esvo::format::{build, Attributes, BuildOptions, Cube, Octree, VoxelSet};
-use esvo::query::{Query, QueryError};
+use esvo::query::{Query, QueryError, TopLevels};
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64;
 use std::collections::HashSet;
@@ -69,6 +69,10 @@ fn box_distance(p: [f64; 3], lo: [f64; 3], hi: [f64; 3]) -> f64 {
 fn occupancy_at_every_level_is_exact() {
     let (octree, coords) = scene(1);
     let q = Query::new(&octree);
+    // Top-level tables above, at and below the leaves' level answer as the full descent.
+    let tops: Vec<TopLevels> = [1, 2, 4, DEPTH, DEPTH + 2].map(|l| TopLevels::new(&q, l).expect("table")).into();
+    let tabled: Vec<Query> = tops.iter().map(|t| q.with_top(t).expect("same tree")).collect();
+    let mut batch_points = Vec::new();
     // The occupied cells of every level, from the leaves up.
     let levels: Vec<HashSet<[u32; 3]>> =
         (0..=DEPTH).map(|l| coords.iter().map(|c| c.map(|v| v >> (DEPTH - l))).collect()).collect();
@@ -91,6 +95,10 @@ fn occupancy_at_every_level_is_exact() {
             let want = inside && levels[l as usize].contains(&cell(l));
             let got = q.occupancy(p, level).expect("query");
             assert_eq!(got.is_some(), want, "point {p:?} level {level:?}");
+            for t in &tabled {
+                let top = t.top().map(|t| t.level());
+                assert_eq!(t.occupancy(p, level).expect("query"), got, "point {p:?} level {level:?} top {top:?}");
+            }
             if let Some(v) = got {
                 assert_eq!(v.coords, cell(v.level), "point {p:?}: the voxel contains it");
                 occupied += 1;
@@ -98,6 +106,31 @@ fn occupancy_at_every_level_is_exact() {
         }
     }
     assert!(occupied > 100_000, "only {occupied} occupied answers: the test says little");
+    // Batches, with and without a table, answer point for point as single queries.
+    let mut rng = Pcg64::seed_from_u64(3);
+    for i in 0..20_000 {
+        let p = if i % 2 == 0 {
+            let c = coords[rng.gen_range(0..coords.len())];
+            let e = CUBE.size / (1u32 << DEPTH) as f32;
+            std::array::from_fn(|k| CUBE.origin[k] + (c[k] as f32 + rng.gen::<f32>()) * e)
+        } else {
+            point(&mut rng)
+        };
+        batch_points.push(p);
+    }
+    let mut out = Vec::new();
+    for t in std::iter::once(&q).chain(&tabled) {
+        for level in [None, Some(2), Some(DEPTH - 1)] {
+            t.occupancy_batch(&batch_points, level, &mut out).expect("batch");
+            for (p, got) in batch_points.iter().zip(&out) {
+                assert_eq!(*got, q.occupancy(*p, level).expect("single"), "batch point {p:?} level {level:?}");
+            }
+        }
+    }
+    let (other, _) = scene(2);
+    assert!(matches!(Query::new(&other).with_top(&tops[0]), Err(QueryError::BadInput(_))));
+    assert!(matches!(TopLevels::new(&q, 0), Err(QueryError::BadInput(_))));
+    assert!(matches!(TopLevels::new(&q, 9), Err(QueryError::BadInput(_))));
     for bad in [[f32::NAN, 0.0, 0.0], [0.0, f32::INFINITY, 0.0]] {
         assert!(matches!(q.occupancy(bad, None), Err(QueryError::BadInput(_))));
     }
@@ -112,7 +145,7 @@ fn box_overlap_and_count_are_exact() {
     let mut rng = Pcg64::seed_from_u64(4);
     let shift = 23 - DEPTH;
     let (mut hits, mut total) = (0, 0u64);
-    for i in 0..20_000 {
+    for i in 0..100_000 {
         let a = point(&mut rng);
         // Mostly small boxes (a few leaves), some large ones.
         let scale = if i % 10 == 0 { 0.5 } else { 0.05 };
@@ -133,7 +166,7 @@ fn box_overlap_and_count_are_exact() {
         hits += usize::from(want > 0);
         total += want;
     }
-    assert!(hits > 1_000 && total > 10_000, "{hits} boxes hit, {total} voxels counted");
+    assert!(hits > 5_000 && total > 50_000, "{hits} boxes hit, {total} voxels counted");
     // The whole cube holds every voxel; an inverted box is an error.
     let far: [f32; 3] = std::array::from_fn(|k| CUBE.origin[k] + CUBE.size * 2.0);
     assert_eq!(q.overlap_count([-100.0; 3], far).expect("count"), coords.len() as u64);
@@ -144,14 +177,20 @@ fn box_overlap_and_count_are_exact() {
 fn nearest_voxel_matches_brute_force() {
     let (octree, coords) = scene(5);
     let q = Query::new(&octree);
+    let tops: Vec<TopLevels> = [2, 4, DEPTH].map(|l| TopLevels::new(&q, l).expect("table")).into();
+    let tabled: Vec<Query> = tops.iter().map(|t| q.with_top(t).expect("same tree")).collect();
     let set: HashSet<[u32; 3]> = coords.iter().copied().collect();
     let mut rng = Pcg64::seed_from_u64(6);
     let leaf = CUBE.size / (1u32 << DEPTH) as f32;
     let tol = 1e-5 * CUBE.size as f64;
     let mut found = 0;
-    for i in 0..20_000 {
+    for i in 0..100_000 {
         let p = point(&mut rng);
         let radius = leaf * if i % 4 == 0 { 20.0 } else { 4.0 * rng.gen::<f32>() };
+        let answer = q.nearest(p, radius).expect("nearest");
+        for t in &tabled {
+            assert_eq!(t.nearest(p, radius).expect("nearest"), answer, "{p:?} r {radius}: the table changed it");
+        }
         let lp = local(&q, p);
         let want = coords
             .iter()
@@ -160,7 +199,7 @@ fn nearest_voxel_matches_brute_force() {
                 box_distance(lp, lo, hi) * CUBE.size as f64
             })
             .fold(f64::INFINITY, f64::min);
-        match q.nearest(p, radius).expect("nearest") {
+        match answer {
             Some(n) => {
                 found += 1;
                 assert!(
@@ -183,7 +222,7 @@ fn nearest_voxel_matches_brute_force() {
             None => assert!(want > radius as f64 - tol, "{p:?} r {radius}: missed a voxel {want} away"),
         }
     }
-    assert!(found > 5_000, "only {found} queries found a voxel");
+    assert!(found > 25_000, "only {found} queries found a voxel");
     assert!(matches!(q.nearest([0.0; 3], -1.0), Err(QueryError::BadInput(_))));
     assert!(matches!(q.nearest([0.0; 3], f32::NAN), Err(QueryError::BadInput(_))));
 }
@@ -212,7 +251,7 @@ fn segments_match_brute_force() {
     let set: HashSet<[u32; 3]> = coords.iter().copied().collect();
     let mut rng = Pcg64::seed_from_u64(8);
     let (mut hits, mut grazing) = (0, 0);
-    let n = 20_000;
+    let n = 100_000;
     for _ in 0..n {
         let (a, b) = (point(&mut rng), point(&mut rng));
         let (la, lb) = (local(&q, a), local(&q, b));
@@ -253,7 +292,7 @@ fn segments_match_brute_force() {
             (None, Some(w)) => panic!("{a:?}->{b:?}: missed the voxel at {w:?}"),
         }
     }
-    assert!(hits > 2_000, "only {hits} segments hit");
+    assert!(hits > 10_000, "only {hits} segments hit");
     assert!(grazing <= n / 1000, "{grazing} grazing disagreements");
     // A ray with a maximum distance is the segment up to it.
     let (o, dir) = ([CUBE.origin[0] - 1.0, 3.5, 4.5], [1.0, 0.0, 0.0]);
@@ -308,9 +347,13 @@ fn sphere_sweeps_match_brute_force() {
     let mut rng = Pcg64::seed_from_u64(10);
     let leaf = 1.0 / (1u32 << DEPTH) as f64;
     let mut hits = 0;
-    for _ in 0..3_000 {
-        let (a, b) = (point(&mut rng), point(&mut rng));
-        let radius = CUBE.size / (1u32 << DEPTH) as f32 * rng.gen_range(0.0f32..3.0);
+    let e = CUBE.size / (1u32 << DEPTH) as f32;
+    for i in 0..100_000 {
+        // Paths across the cube, and short moves (most of them: the brute force over long
+        // paths is slow) a few leaves long.
+        let a = point(&mut rng);
+        let b = if i % 32 == 0 { point(&mut rng) } else { a.map(|v| v + e * rng.gen_range(-4.0f32..4.0)) };
+        let radius = e * rng.gen_range(0.0f32..3.0);
         let (la, lb) = (local(&q, a), local(&q, b));
         let d: [f64; 3] = std::array::from_fn(|k| lb[k] - la[k]);
         let r = radius as f64 / CUBE.size as f64;
@@ -342,6 +385,6 @@ fn sphere_sweeps_match_brute_force() {
             (got, want) => panic!("{a:?}->{b:?} r {radius}: {got:?} vs {want:?}"),
         }
     }
-    assert!(hits > 300, "only {hits} sweeps touched");
+    assert!(hits > 1_000, "only {hits} sweeps touched");
     assert!(matches!(q.sweep([0.0; 3], [1.0; 3], -0.5), Err(QueryError::BadInput(_))));
 }
