@@ -43,7 +43,7 @@ void main() {
     SecondaryFrame f = secondary_frame(r.origin_sz.xyz, r.dir_sz.xyz, h.t, h.scale, h.face, internal, n, on_contour);
     precise vec3 s = r.origin_sz.xyz + h.t * r.dir_sz.xyz;
     vec3 pn = f.face_normal == vec3(0.0) ? f.normal : f.face_normal;
-    float d0 = cone_edge(S_MAX - min(h.scale, S_MAX));
+    float d0 = cone_edge(S_MAX - min(h.scale, S_MAX)) * CONE_APEX_FRACTION;
     if (want_shadow) {
         out_f.x = 1.0 - cone_occlusion(f.origin, frame.sun_dir, pc.shadow_tan, SECONDARY_FULL_LENGTH, d0, s, pn);
     }
@@ -52,8 +52,8 @@ void main() {
         precise float weight = 0.0;
         for (uint k = 0u; k < CONE_AO_CONES; k++) {
             vec3 dir = cone_ao_dir(k, f.normal, f.b1, f.b2, f.face_normal);
-            occluded = occluded + CONE_AO_AXES[k].z * cone_occlusion(f.origin, dir, pc.ao_tan, frame.ao_length, d0, s, pn);
-            weight = weight + CONE_AO_AXES[k].z;
+            occluded = occluded + CONE_AO_WEIGHTS[k] * cone_occlusion(f.origin, dir, pc.ao_tan, frame.ao_length, d0, s, pn);
+            weight = weight + CONE_AO_WEIGHTS[k];
         }
         out_f.y = 1.0 - occluded / weight;
     }

@@ -5,7 +5,8 @@
 // Opacity of a voxel from the child masks: a leaf 1, an internal voxel popc(validMask)/8
 // of its own descriptor, an empty slot 0. A cone of diameter D samples the voxel with the
 // largest edge not above D (and not above the height over the surface's plane), adds its
-// opacity front to back, and steps one edge on, or across a whole empty cell.
+// opacity front to back (the part of the step within the cone's length), and steps one
+// edge on, or across a whole empty cell.
 #ifndef ESVO_CONE_GLSL
 #define ESVO_CONE_GLSL
 
@@ -14,7 +15,8 @@
 const float CONE_OPAQUE = 0.99;
 const float CONE_EXIT_EPS = 1.0 / 1048576.0;
 
-// Axes of the AO cones in the frame (b1, b2, n); z (cos theta) is each cone's weight.
+// Axes of the AO cones in the frame (b1, b2, n), and their weights: the cosine-weighted
+// solid angle each stands for (the cap within 30 degrees of n, a fifth of the ring).
 const vec3 CONE_AO_AXES[CONE_AO_CONES] = vec3[](
     vec3(0.0, 0.0, 1.0),
     vec3(0.8660254, 0.0, 0.5),
@@ -22,6 +24,9 @@ const vec3 CONE_AO_AXES[CONE_AO_CONES] = vec3[](
     vec3(-0.7006293, 0.50903696, 0.5),
     vec3(-0.7006293, -0.50903696, 0.5),
     vec3(0.26761657, -0.8236391, 0.5));
+const float CONE_AO_WEIGHTS[CONE_AO_CONES] = float[](0.25, 0.15, 0.15, 0.15, 0.15, 0.15);
+// Apex diameter as a fraction of the edge of the voxel the cone leaves.
+const float CONE_APEX_FRACTION = 0.5;
 
 float cone_edge(uint level) {
     return uintBitsToFloat((127u - min(level, S_MAX)) << 23);
@@ -86,8 +91,11 @@ float cone_occlusion(vec3 o, vec3 d, float tan_half, float length, float d0, vec
         uint empty_level;
         float a = cone_sample(p, level, empty_level);
         if (esvo_fault) break;
-        occ = occ + (1.0 - occ) * a;
-        t = t + (empty_level > 0u ? cone_cell_exit(p, d, empty_level) + CONE_EXIT_EPS : cone_edge(level));
+        // Only the part of the step within the length counts (as for an AO ray).
+        float e = cone_edge(level);
+        precise float inside = clamp((length - t) / e, 0.0, 1.0);
+        occ = occ + (1.0 - occ) * (a * inside);
+        t = t + (empty_level > 0u ? cone_cell_exit(p, d, empty_level) + CONE_EXIT_EPS : e);
     }
     return occ;
 }

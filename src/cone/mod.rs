@@ -19,8 +19,7 @@ use crate::constants::{CONE_AO_CONES, CONE_MAX_STEPS, S_MAX};
 use crate::format::raycast::RaycastError;
 
 /// Cone axes of the ambient-occlusion hemisphere in the frame `(b1, b2, n)`: one along
-/// the normal, five at 60° from it, 72° apart (the same literals as `cone.glsl`). The
-/// third component, cos θ, is each cone's weight (cosine-weighted occlusion).
+/// the normal, five at 60° from it, 72° apart (the same literals as `cone.glsl`).
 pub const AO_CONES: [[f32; 3]; CONE_AO_CONES as usize] = [
     [0.0, 0.0, 1.0],
     [0.866_025_4, 0.0, 0.5],
@@ -29,6 +28,16 @@ pub const AO_CONES: [[f32; 3]; CONE_AO_CONES as usize] = [
     [-0.700_629_3, -0.509_036_96, 0.5],
     [0.267_616_57, -0.823_639_1, 0.5],
 ];
+
+/// Weight of each AO cone: the cosine-weighted solid angle of the part of the hemisphere
+/// it stands for, as the AO rays are cosine-distributed. The axial cone stands for the
+/// cap within 30° of the normal (sin² 30° = 1/4), each of the others for a fifth of the
+/// ring around it (3/20).
+pub const AO_WEIGHTS: [f32; CONE_AO_CONES as usize] = [0.25, 0.15, 0.15, 0.15, 0.15, 0.15];
+
+/// Apex diameter of a cone as a fraction of the edge of the voxel it leaves: half a voxel,
+/// so that the first samples are no coarser than the surface's own voxels.
+pub const APEX_FRACTION: f32 = 0.5;
 
 /// Occlusion at which a cone stops: what lies behind is hidden.
 pub const OPAQUE: f32 = 0.99;
@@ -40,7 +49,8 @@ pub const EXIT_EPS: f32 = 1.0 / 1_048_576.0;
 /// Apertures of the cones, as tangents of their half angles.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ConeParams {
-    /// AO cones (default tan 30°: six cones tile the hemisphere).
+    /// AO cones (default 0.5, a half angle of 26.6°: six cones cover the hemisphere with
+    /// little overlap).
     pub ao_tan: f32,
     /// The sun cone (default 0.02: a sun about 2.3° wide, a soft penumbra).
     pub shadow_tan: f32,
@@ -48,7 +58,7 @@ pub struct ConeParams {
 
 impl Default for ConeParams {
     fn default() -> Self {
-        ConeParams { ao_tan: 0.577_350_3, shadow_tan: 0.02 }
+        ConeParams { ao_tan: 0.5, shadow_tan: 0.02 }
     }
 }
 
@@ -157,7 +167,8 @@ pub fn cell_exit(p: [f32; 3], d: [f32; 3], level: u32) -> f32 {
 
 /// Occlusion (0..1) along one cone: front-to-back accumulation of the voxels' opacities,
 /// at most [`CONE_MAX_STEPS`] steps; the cone ends where it leaves the cube, at its length,
-/// or once [`OPAQUE`].
+/// or once [`OPAQUE`]. A sample whose step (one voxel edge) reaches past the length counts
+/// with the part of the step inside it: an AO ray only sees what lies within its length.
 pub fn occlusion(words: &[u32], root: u32, cone: &Cone) -> Result<f32, RaycastError> {
     let (o, d, s, n) = (cone.origin, cone.dir, cone.plane_point, cone.plane_normal);
     let mut occ = 0.0f32;
@@ -174,8 +185,10 @@ pub fn occlusion(words: &[u32], root: u32, cone: &Cone) -> Result<f32, RaycastEr
         let diameter = cone.start_diameter + t * (2.0 * cone.tan);
         let level = footprint_level(diameter.min(height));
         let v = sample(words, root, p, level)?;
-        occ += (1.0 - occ) * v.opacity;
-        t += if v.empty_level > 0 { cell_exit(p, d, v.empty_level) + EXIT_EPS } else { edge(level) };
+        let e = edge(level);
+        let inside = ((cone.length - t) / e).clamp(0.0, 1.0);
+        occ += (1.0 - occ) * (v.opacity * inside);
+        t += if v.empty_level > 0 { cell_exit(p, d, v.empty_level) + EXIT_EPS } else { e };
     }
     Ok(occ)
 }
@@ -196,7 +209,7 @@ pub struct Surface {
     pub b2: [f32; 3],
     /// Outward normal of the entered face (zero when unknown): cones are mirrored above it.
     pub face_normal: [f32; 3],
-    /// Edge of the hit voxel (the cones' starting diameter).
+    /// Edge of the hit voxel (the cones start at [`APEX_FRACTION`] of it).
     pub edge: f32,
 }
 
@@ -218,7 +231,7 @@ impl Surface {
             dir,
             tan,
             length,
-            start_diameter: self.edge,
+            start_diameter: self.edge * APEX_FRACTION,
             plane_point: self.point,
             plane_normal: self.plane_normal(),
         }
@@ -238,7 +251,7 @@ impl Surface {
 }
 
 /// Open fraction (1 = unoccluded) of the hemisphere of `surface` within `length`: the
-/// cosine-weighted mean of `1 - occlusion` over the [`AO_CONES`].
+/// mean of `1 - occlusion` over the [`AO_CONES`], weighted by [`AO_WEIGHTS`].
 pub fn ambient(
     words: &[u32],
     root: u32,
@@ -247,10 +260,10 @@ pub fn ambient(
     length: f32,
 ) -> Result<f32, RaycastError> {
     let (mut occluded, mut weight) = (0.0f32, 0.0f32);
-    for (k, axis) in AO_CONES.iter().enumerate() {
+    for (k, w) in AO_WEIGHTS.iter().enumerate() {
         let cone = surface.cone(surface.ao_dir(k), params.ao_tan, length);
-        occluded += axis[2] * occlusion(words, root, &cone)?;
-        weight += axis[2];
+        occluded += w * occlusion(words, root, &cone)?;
+        weight += w;
     }
     Ok(1.0 - occluded / weight)
 }
@@ -318,6 +331,33 @@ mod tests {
             }
         }
         assert!(found);
+    }
+
+    #[test]
+    fn weights_are_cosine_weighted_solid_angles_and_the_length_cuts_the_last_step() {
+        // Cosine-weighted measure of the cap within θ of the normal: sin² θ.
+        let cap = 30f32.to_radians().sin().powi(2);
+        assert!((AO_WEIGHTS[0] - cap).abs() < 1e-6);
+        for w in &AO_WEIGHTS[1..] {
+            assert!((w - (1.0 - cap) / 5.0).abs() < 1e-6);
+        }
+        // Into a full cube: the first sample is one opaque voxel of edge 1/16, but the cone
+        // is only a quarter of that long, so a quarter of it counts.
+        let scene = crate::scene::by_name("full-cube", 4).expect("scene");
+        let o =
+            build(scene.as_ref(), &BuildOptions { cube: scene.cube(), ..Default::default() }).expect("build");
+        let cone = Cone {
+            origin: [1.5, 1.5, 1.5],
+            dir: [0.0, 1.0, 0.0],
+            tan: 0.0,
+            length: 1.0 / 64.0,
+            start_diameter: 1.0 / 16.0,
+            plane_point: [1.5, 1.0, 1.5],
+            plane_normal: [0.0, 1.0, 0.0],
+        };
+        assert_eq!(occlusion(&o.words, o.root, &cone).expect("cone"), 0.25);
+        let full = Cone { length: 1.0 / 16.0, ..cone };
+        assert_eq!(occlusion(&o.words, o.root, &full).expect("cone"), 1.0);
     }
 
     #[test]
