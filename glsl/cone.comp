@@ -43,7 +43,7 @@ void main() {
     SecondaryFrame f = secondary_frame(r.origin_sz.xyz, r.dir_sz.xyz, h.t, h.scale, h.face, internal, n, on_contour);
     precise vec3 s = r.origin_sz.xyz + h.t * r.dir_sz.xyz;
     vec3 pn = f.face_normal == vec3(0.0) ? f.normal : f.face_normal;
-    float d0 = cone_edge(S_MAX - min(h.scale, S_MAX)) * CONE_APEX_FRACTION;
+    float d0 = cone_edge(S_MAX - min(h.scale, S_MAX));
     if (want_shadow) {
         out_f.x = 1.0 - cone_occlusion(f.origin, frame.sun_dir, pc.shadow_tan, SECONDARY_FULL_LENGTH, d0, s, pn);
     }

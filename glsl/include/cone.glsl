@@ -25,8 +25,6 @@ const vec3 CONE_AO_AXES[CONE_AO_CONES] = vec3[](
     vec3(-0.7006293, -0.50903696, 0.5),
     vec3(0.26761657, -0.8236391, 0.5));
 const float CONE_AO_WEIGHTS[CONE_AO_CONES] = float[](0.25, 0.15, 0.15, 0.15, 0.15, 0.15);
-// Apex diameter as a fraction of the edge of the voxel the cone leaves.
-const float CONE_APEX_FRACTION = 0.5;
 
 float cone_edge(uint level) {
     return uintBitsToFloat((127u - min(level, S_MAX)) << 23);

@@ -35,10 +35,6 @@ pub const AO_CONES: [[f32; 3]; CONE_AO_CONES as usize] = [
 /// ring around it (3/20).
 pub const AO_WEIGHTS: [f32; CONE_AO_CONES as usize] = [0.25, 0.15, 0.15, 0.15, 0.15, 0.15];
 
-/// Apex diameter of a cone as a fraction of the edge of the voxel it leaves: half a voxel,
-/// so that the first samples are no coarser than the surface's own voxels.
-pub const APEX_FRACTION: f32 = 0.5;
-
 /// Occlusion at which a cone stops: what lies behind is hidden.
 pub const OPAQUE: f32 = 0.99;
 
@@ -49,8 +45,7 @@ pub const EXIT_EPS: f32 = 1.0 / 1_048_576.0;
 /// Apertures of the cones, as tangents of their half angles.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ConeParams {
-    /// AO cones (default 0.5, a half angle of 26.6°: six cones cover the hemisphere with
-    /// little overlap).
+    /// AO cones (default tan 30°: six cones tile the hemisphere).
     pub ao_tan: f32,
     /// The sun cone (default 0.02: a sun about 2.3° wide, a soft penumbra).
     pub shadow_tan: f32,
@@ -58,7 +53,7 @@ pub struct ConeParams {
 
 impl Default for ConeParams {
     fn default() -> Self {
-        ConeParams { ao_tan: 0.5, shadow_tan: 0.02 }
+        ConeParams { ao_tan: 0.577_350_3, shadow_tan: 0.02 }
     }
 }
 
@@ -209,7 +204,7 @@ pub struct Surface {
     pub b2: [f32; 3],
     /// Outward normal of the entered face (zero when unknown): cones are mirrored above it.
     pub face_normal: [f32; 3],
-    /// Edge of the hit voxel (the cones start at [`APEX_FRACTION`] of it).
+    /// Edge of the hit voxel (the cones' starting diameter).
     pub edge: f32,
 }
 
@@ -231,7 +226,7 @@ impl Surface {
             dir,
             tan,
             length,
-            start_diameter: self.edge * APEX_FRACTION,
+            start_diameter: self.edge,
             plane_point: self.point,
             plane_normal: self.plane_normal(),
         }

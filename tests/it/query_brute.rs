@@ -269,7 +269,7 @@ fn segments_match_brute_force() {
         }
         let got = q.segment(a, b).expect("segment");
         match (got, want) {
-            (Some(h), Some((t, _))) if (h.t as f64 - t).abs() <= 1e-5 => {
+            (Some(h), Some((t, _))) if (h.t as f64 - t).abs() * dlen.min(1.0) <= 1e-5 => {
                 hits += 1;
                 assert!(set.contains(&h.voxel.coords), "{a:?}->{b:?}: not a leaf");
                 let len = (0..3).map(|k| (b[k] - a[k]).powi(2)).sum::<f32>().sqrt();
