@@ -45,7 +45,12 @@ impl Query<'_> {
         self.lanes(points, max_level, out)
     }
 
-    fn lanes(&self, points: &[[f32; 3]], max_level: u32, out: &mut [Option<VoxelRef>]) -> Result<(), QueryError> {
+    fn lanes(
+        &self,
+        points: &[[f32; 3]],
+        max_level: u32,
+        out: &mut [Option<VoxelRef>],
+    ) -> Result<(), QueryError> {
         let words = self.words;
         let top = self.top.filter(|t| max_level > t.level());
         let mut lanes = [Lane::default(); LANES];
@@ -87,7 +92,8 @@ impl Query<'_> {
                 if !done {
                     let leaf = (non_leaf_mask(xi) >> c) & 1 == 0;
                     if leaf || level == max_level {
-                        out[point] = Some(VoxelRef { level, coords: m.map(|v| v >> s), node, child: c, leaf });
+                        out[point] =
+                            Some(VoxelRef { level, coords: m.map(|v| v >> s), node, child: c, leaf });
                         done = true;
                     } else {
                         let mut ofs = child_ptr(xi);

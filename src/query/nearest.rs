@@ -83,7 +83,8 @@ pub fn nearest(
         while valid != 0 {
             let c = valid.trailing_zeros();
             valid &= valid - 1;
-            let d2 = axis[0][(c & 1) as usize] + axis[1][((c >> 1) & 1) as usize] + axis[2][(c >> 2) as usize];
+            let d2 =
+                axis[0][(c & 1) as usize] + axis[1][((c >> 1) & 1) as usize] + axis[2][(c >> 2) as usize];
             if d2 > best2 {
                 continue;
             }

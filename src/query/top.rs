@@ -49,7 +49,9 @@ impl TopLevels {
     /// descriptor above `level`: malformed words give an error here.
     pub fn new(q: &Query, level: u32) -> Result<Self, QueryError> {
         if !(1..=MAX_LEVEL).contains(&level) {
-            return Err(QueryError::BadInput(format!("top table level {level} is out of range (1..={MAX_LEVEL})")));
+            return Err(QueryError::BadInput(format!(
+                "top table level {level} is out of range (1..={MAX_LEVEL})"
+            )));
         }
         let words = q.words();
         if words.len() >= LEAF as usize {

@@ -70,7 +70,8 @@ fn occupancy_at_every_level_is_exact() {
     let (octree, coords) = scene(1);
     let q = Query::new(&octree);
     // Top-level tables above, at and below the leaves' level answer as the full descent.
-    let tops: Vec<TopLevels> = [1, 2, 4, DEPTH, DEPTH + 2].map(|l| TopLevels::new(&q, l).expect("table")).into();
+    let tops: Vec<TopLevels> =
+        [1, 2, 4, DEPTH, DEPTH + 2].map(|l| TopLevels::new(&q, l).expect("table")).into();
     let tabled: Vec<Query> = tops.iter().map(|t| q.with_top(t).expect("same tree")).collect();
     let mut batch_points = Vec::new();
     // The occupied cells of every level, from the leaves up.
@@ -97,7 +98,11 @@ fn occupancy_at_every_level_is_exact() {
             assert_eq!(got.is_some(), want, "point {p:?} level {level:?}");
             for t in &tabled {
                 let top = t.top().map(|t| t.level());
-                assert_eq!(t.occupancy(p, level).expect("query"), got, "point {p:?} level {level:?} top {top:?}");
+                assert_eq!(
+                    t.occupancy(p, level).expect("query"),
+                    got,
+                    "point {p:?} level {level:?} top {top:?}"
+                );
             }
             if let Some(v) = got {
                 assert_eq!(v.coords, cell(v.level), "point {p:?}: the voxel contains it");
@@ -123,7 +128,11 @@ fn occupancy_at_every_level_is_exact() {
         for level in [None, Some(2), Some(DEPTH - 1)] {
             t.occupancy_batch(&batch_points, level, &mut out).expect("batch");
             for (p, got) in batch_points.iter().zip(&out) {
-                assert_eq!(*got, q.occupancy(*p, level).expect("single"), "batch point {p:?} level {level:?}");
+                assert_eq!(
+                    *got,
+                    q.occupancy(*p, level).expect("single"),
+                    "batch point {p:?} level {level:?}"
+                );
             }
         }
     }
@@ -189,7 +198,11 @@ fn nearest_voxel_matches_brute_force() {
         let radius = leaf * if i % 4 == 0 { 20.0 } else { 4.0 * rng.gen::<f32>() };
         let answer = q.nearest(p, radius).expect("nearest");
         for t in &tabled {
-            assert_eq!(t.nearest(p, radius).expect("nearest"), answer, "{p:?} r {radius}: the table changed it");
+            assert_eq!(
+                t.nearest(p, radius).expect("nearest"),
+                answer,
+                "{p:?} r {radius}: the table changed it"
+            );
         }
         let lp = local(&q, p);
         let want = coords
