@@ -52,8 +52,8 @@ void main() {
         precise float weight = 0.0;
         for (uint k = 0u; k < CONE_AO_CONES; k++) {
             vec3 dir = cone_ao_dir(k, f.normal, f.b1, f.b2, f.face_normal);
-            occluded = occluded + CONE_AO_AXES[k].z * cone_occlusion(f.origin, dir, pc.ao_tan, frame.ao_length, d0, s, pn);
-            weight = weight + CONE_AO_AXES[k].z;
+            occluded = occluded + CONE_AO_WEIGHTS[k] * cone_occlusion(f.origin, dir, pc.ao_tan, frame.ao_length, d0, s, pn);
+            weight = weight + CONE_AO_WEIGHTS[k];
         }
         out_f.y = 1.0 - occluded / weight;
     }
