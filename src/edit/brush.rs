@@ -13,6 +13,7 @@
 
 use super::EditError;
 use crate::format::{Attributes, Cube, VoxelSet};
+use glam::DVec3;
 use std::sync::Arc;
 
 /// Most grid rows (`y`, `z` pairs) one brush may span, clipped rows included: bounds the
@@ -191,7 +192,7 @@ pub(crate) fn validate(edit: &Edit) -> Result<(), EditError> {
 #[derive(Clone, Copy, Debug)]
 pub(crate) struct Grid {
     /// World → voxel units: `q = (p − origin) · scale`.
-    pub origin: [f64; 3],
+    pub origin: DVec3,
     pub scale: f64,
     /// Voxels per axis, `2^depth`.
     pub n: i64,
@@ -200,10 +201,10 @@ pub(crate) struct Grid {
 impl Grid {
     pub fn new(cube: &Cube, depth: u32) -> Self {
         let n = 1i64 << depth;
-        Self { origin: cube.origin.map(f64::from), scale: n as f64 / cube.size as f64, n }
+        Self { origin: DVec3::from(cube.origin.map(f64::from)), scale: n as f64 / cube.size as f64, n }
     }
-    fn to_voxel(self, p: [f32; 3]) -> [f64; 3] {
-        std::array::from_fn(|a| (p[a] as f64 - self.origin[a]) * self.scale)
+    fn to_voxel(self, p: [f32; 3]) -> DVec3 {
+        (DVec3::from(p.map(f64::from)) - self.origin) * self.scale
     }
     fn inside(self, v: [i64; 3]) -> bool {
         v.iter().all(|&c| (0..self.n).contains(&c))
@@ -239,7 +240,7 @@ pub(crate) fn check_size(edit: &Edit, grid: Grid) -> Result<(), EditError> {
         // A box visits only its rows inside the grid and counts the rest.
         Shape::Box { .. } => Ok(()),
         Shape::Stamp { at, .. } => {
-            let o = grid.to_voxel(*at);
+            let o = grid.to_voxel(*at).to_array();
             let far = o.iter().fold(0.0f64, |m, c| m.max(c.abs()));
             if far > 1e15 {
                 Err(EditError::TooLarge(far))
@@ -257,7 +258,7 @@ pub(crate) fn rasterise(edit: &Edit, grid: Grid, f: &mut dyn FnMut(Covered)) -> 
     match &edit.shape {
         Shape::Voxel(p) => {
             let q = grid.to_voxel(*p);
-            let v = q.map(|c| c.floor() as i64);
+            let v = q.to_array().map(|c| c.floor() as i64);
             if grid.inside(v) {
                 f(Covered { v: v.map(|c| c as u32), normal: edit.attr.normal, attr: None });
             } else {
@@ -330,14 +331,14 @@ pub(crate) fn rasterise(edit: &Edit, grid: Grid, f: &mut dyn FnMut(Covered)) -> 
             let span = |(a, b): (i64, i64)| if a <= b { (b - a + 1) as f64 } else { 0.0 };
             let inside = span(cx) * span(cy) * span(cz);
             clipped += (total - inside) as u64;
-            let centre: [f64; 3] = std::array::from_fn(|a| (qa[a] + qb[a]) * 0.5);
-            let half: [f64; 3] = std::array::from_fn(|a| ((qb[a] - qa[a]) * 0.5).max(1e-9));
+            let centre = (qa + qb) * 0.5;
+            let half = ((qb - qa) * 0.5).max(DVec3::splat(1e-9));
             for z in cz.0..=cz.1 {
                 for y in cy.0..=cy.1 {
                     for x in cx.0..=cx.1 {
-                        let p = [x as f64 + 0.5, y as f64 + 0.5, z as f64 + 0.5];
+                        let p = DVec3::new(x as f64, y as f64, z as f64) + 0.5;
                         // Normal of the face the voxel is nearest to (relative to the half size).
-                        let rel: [f64; 3] = std::array::from_fn(|a| (p[a] - centre[a]) / half[a]);
+                        let rel = (p - centre) / half;
                         let axis = (0..3).max_by(|&a, &b| rel[a].abs().total_cmp(&rel[b].abs())).unwrap_or(0);
                         let mut normal = [0.0; 3];
                         normal[axis] = if rel[axis] < 0.0 { -1.0 } else { 1.0 };
@@ -347,7 +348,7 @@ pub(crate) fn rasterise(edit: &Edit, grid: Grid, f: &mut dyn FnMut(Covered)) -> 
             }
         }
         Shape::Stamp { stamp, at } => {
-            let o = grid.to_voxel(*at).map(|c| c.floor() as i64);
+            let o = grid.to_voxel(*at).to_array().map(|c| c.floor() as i64);
             for (s, attr) in stamp.voxels() {
                 let v: [i64; 3] = std::array::from_fn(|a| o[a] + s[a] as i64);
                 if grid.inside(v) {

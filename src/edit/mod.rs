@@ -171,11 +171,11 @@ impl EditedOctree {
         }
         let n = (1u64 << self.base.depth) as f64;
         let c = self.base.cube;
-        let q: [f64; 3] = std::array::from_fn(|a| ((p[a] - c.origin[a]) as f64 / c.size as f64 * n).floor());
-        if q.iter().any(|&v| v < 0.0 || v >= n) {
+        let q = ((glam::Vec3::from(p) - glam::Vec3::from(c.origin)).as_dvec3() / c.size as f64 * n).floor();
+        if q.cmplt(glam::DVec3::ZERO).any() || q.cmpge(glam::DVec3::splat(n)).any() {
             return Ok(None);
         }
-        self.voxel(q.map(|v| v as u32))
+        self.voxel(q.to_array().map(|v| v as u32))
     }
 
     /// Is the world point in an occupied voxel of octree ∘ overlay?

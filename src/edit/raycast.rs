@@ -7,6 +7,7 @@
 
 use super::{EditError, EditedOctree};
 use crate::format::Attributes;
+use glam::DVec3;
 
 /// A hit of [`EditedOctree::cast_world`].
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -34,8 +35,8 @@ impl EditedOctree {
         let n = (1u64 << self.base().depth) as f64;
         let scale = n / cube.size as f64;
         // Voxel space: q(t) = q0 + t·dq, t in world units.
-        let q0: [f64; 3] = std::array::from_fn(|a| (origin[a] as f64 - cube.origin[a] as f64) * scale);
-        let dq: [f64; 3] = std::array::from_fn(|a| dir[a] as f64 / len * scale);
+        let q0 = (DVec3::from(origin.map(f64::from)) - DVec3::from(cube.origin.map(f64::from))) * scale;
+        let dq = DVec3::from(dir.map(f64::from)) / len * scale;
         let (mut t0, mut t1) = (0.0f64, f64::INFINITY);
         for a in 0..3 {
             if dq[a] == 0.0 {
@@ -51,7 +52,7 @@ impl EditedOctree {
         if t0 >= t1 {
             return Ok(None);
         }
-        let entry: [f64; 3] = std::array::from_fn(|a| q0[a] + t0 * dq[a]);
+        let entry = q0 + t0 * dq;
         let mut v: [i64; 3] = std::array::from_fn(|a| {
             // On the upper face of the entry a negative direction starts in the last voxel.
             let f = entry[a].floor() as i64;
@@ -65,7 +66,7 @@ impl EditedOctree {
             let b = if dq[a] > 0.0 { v + 1 } else { v } as f64;
             (b - q0[a]) / dq[a]
         };
-        let mut t_next: [f64; 3] = std::array::from_fn(|a| next_boundary(v[a], a));
+        let mut t_next = DVec3::from(std::array::from_fn::<f64, 3, _>(|a| next_boundary(v[a], a)));
         let mut t = t0;
         for _ in 0..3 * n as u64 + 3 {
             let c = v.map(|c| c as u32);

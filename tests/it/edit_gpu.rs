@@ -6,6 +6,8 @@
 //! overlay's colour exactly where the overlay decides it. Then the incremental upload:
 //! the bytes a sync copies are those of the changed bricks.
 
+#![cfg(feature = "vulkan")]
+
 use crate::common::gpu as gpu_common;
 
 use esvo::constants::OVERLAY_BRICK_WORDS;
