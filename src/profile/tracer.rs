@@ -50,23 +50,7 @@ impl ProfiledTracer {
         set: &DescriptorSet,
         ray_count: u32,
     ) -> RenderResult<()> {
-        if scene.has_contours() != self.contours {
-            return Err(RenderError::InvalidArgument(
-                "profiled trace variant does not match the scene".into(),
-            ));
-        }
-        if ray_count == 0 {
-            return Ok(());
-        }
-        let push = trace_push(scene, ray_count);
-        rec.dispatch_pass(
-            "trace (profiled)",
-            &self.kernel.pipeline,
-            &[set],
-            bytemuck::bytes_of(&push),
-            trace_groups(ray_count),
-        )?;
-        Ok(())
+        record_trace_variant(&self.kernel, self.contours, "trace (profiled)", rec, scene, set, ray_count)
     }
 }
 
@@ -102,22 +86,30 @@ impl UnbinningTracer {
         set: &DescriptorSet,
         ray_count: u32,
     ) -> RenderResult<()> {
-        if scene.has_contours() != self.contours {
-            return Err(RenderError::InvalidArgument(
-                "unbinning trace variant does not match the scene".into(),
-            ));
-        }
-        if ray_count == 0 {
-            return Ok(());
-        }
-        let push = trace_push(scene, ray_count);
-        rec.dispatch_pass(
-            "trace (unbin)",
-            &self.kernel.pipeline,
-            &[set],
-            bytemuck::bytes_of(&push),
-            trace_groups(ray_count),
-        )?;
-        Ok(())
+        record_trace_variant(&self.kernel, self.contours, "trace (unbin)", rec, scene, set, ray_count)
     }
+}
+
+/// One dispatch of a trace variant with the production kernel's push constants; refuses a
+/// variant built for the other contour setting than the scene's.
+fn record_trace_variant(
+    kernel: &ComputeKernel,
+    contours: bool,
+    label: &str,
+    rec: &mut Recorder<'_>,
+    scene: &GpuScene,
+    set: &DescriptorSet,
+    ray_count: u32,
+) -> RenderResult<()> {
+    if scene.has_contours() != contours {
+        return Err(RenderError::InvalidArgument(format!(
+            "{label}: variant does not match the scene's contours"
+        )));
+    }
+    if ray_count == 0 {
+        return Ok(());
+    }
+    let push = trace_push(scene, ray_count);
+    rec.dispatch_pass(label, &kernel.pipeline, &[set], bytemuck::bytes_of(&push), trace_groups(ray_count))?;
+    Ok(())
 }
