@@ -18,7 +18,7 @@ const MAX_FRAMES_PER_CAMERA: u32 = 2000;
 
 #[derive(Args, Debug)]
 pub struct StreamIndexArgs {
-    /// An .esvo octree file (palette attributes).
+    /// An .esvo octree file.
     pub file: PathBuf,
     /// The copy with its block index.
     #[arg(short = 'o', long = "output")]
@@ -27,12 +27,6 @@ pub struct StreamIndexArgs {
 
 pub fn index(args: &StreamIndexArgs) -> anyhow::Result<()> {
     let octree = esvo::format::file::load(&args.file)?;
-    if octree.attributes.mode() != esvo::format::AttributeMode::Palette {
-        bail!(
-            "{}: streaming needs palette attributes (compact records live outside the blocks)",
-            args.file.display()
-        );
-    }
     let index = write_indexed(&octree, &args.output).with_context(|| args.output.display().to_string())?;
     outln!("wrote {} ({} blocks indexed)", args.output.display(), index.entries.len());
     Ok(())

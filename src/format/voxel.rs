@@ -136,6 +136,11 @@ impl VoxelSet {
         &self.voxels
     }
 
+    /// The voxels in Morton order, taken out of the set (no copy).
+    pub fn into_voxels(self) -> Vec<LeafVoxel> {
+        self.voxels
+    }
+
     /// Number of voxels.
     pub fn len(&self) -> usize {
         self.voxels.len()

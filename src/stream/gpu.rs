@@ -4,9 +4,10 @@
 //! recorded in the frame's own command buffer, in front of the trace: no submission per
 //! block, and no frame ever waits for the file.
 
+use super::index::base_slots;
 use super::loader::Loader;
 use super::residency::Residency;
-use super::{BlockFile, StreamError, StreamInfo};
+use super::{BlockFile, BlockUnit, StreamError, StreamInfo};
 use crate::abi::push::PagedTracePush;
 use crate::abi::{address_words, Kernel, Ray as GpuRay, HIT_BYTES};
 use crate::constants::{FEEDBACK_HEADER_WORDS, PAGE_BYTES, PAGE_DWORDS};
@@ -46,12 +47,13 @@ pub struct StreamSettings {
 
 impl StreamSettings {
     /// A budget in bytes with the default feedback capacity (4096), upload size (a
-    /// quarter of the budget, 4 MiB at least) and a host copy of the pool.
+    /// quarter of the budget, between 4 and 32 MiB: host memory for blocks on their way
+    /// stays bounded whatever the budget) and a host copy of the pool.
     pub fn with_budget(budget_bytes: u64) -> Self {
         StreamSettings {
             budget_bytes,
             feedback_capacity: 4096,
-            upload_bytes_per_frame: (budget_bytes / 4).max(4 << 20),
+            upload_bytes_per_frame: (budget_bytes / 4).clamp(4 << 20, 32 << 20),
             host_copy: true,
         }
     }
@@ -165,6 +167,8 @@ pub struct Streamer {
     /// The pool as a scene: the renderer's raygen, secondary and shade kernels read it.
     scene: GpuScene,
     pool_offset: u64,
+    /// Byte offset of qword slot 0 in the compact base buffer (compact modes).
+    base_offset: u64,
     pool_addr: u64,
     table: Buffer,
     reverse: Buffer,
@@ -174,7 +178,7 @@ pub struct Streamer {
     /// The pool as the GPU holds it (the CPU twin reads it), when `host_copy` is on.
     host_pool: Vec<u32>,
     /// Loaded blocks not yet uploaded (the staging buffer was full, or no room yet).
-    pending: VecDeque<(u32, Vec<u32>)>,
+    pending: VecDeque<(u32, BlockUnit)>,
     /// Bytes of the blocks asked of the loader and not delivered yet.
     requested_bytes: u64,
     /// Load failures not yet reported.
@@ -190,6 +194,8 @@ pub struct Streamer {
 struct OpenFrame {
     start: Instant,
     regions: Vec<(u64, u64, u64)>,
+    /// Copies into the compact base buffer (compact modes).
+    base_regions: Vec<(u64, u64, u64)>,
     placed: u32,
     staged: u64,
     evicted: u32,
@@ -264,15 +270,49 @@ impl Streamer {
             .ok_or_else(|| StreamError::Unsupported("the pool has no device address".into()))?;
         let pool_addr = addr.next_multiple_of(PAGE_BYTES as u64);
         let pool_offset = pool_addr - addr;
-        let scene = GpuScene::from_pool(
-            pool,
-            pool_addr,
-            (pool_pages * PAGE_DWORDS) as usize,
-            info.root,
-            info.depth,
-            info.cube,
-            info.has_contours,
-        );
+        let pool_words = (pool_pages * PAGE_DWORDS) as usize;
+        let (scene, base_offset) = if info.records.is_some() {
+            // The compact base over the pool: one entry per qword slot of the pool, written
+            // with each block; its records follow the block in the pool.
+            let base_bytes = 4 * (pool_words / 2) as u64;
+            let base = ctx
+                .create_buffer(
+                    "esvo stream compact base",
+                    base_bytes + 16,
+                    ADDRESSED,
+                    MemoryKind::DeviceLocal,
+                )
+                .map_err(gpu)?;
+            let at = base
+                .device_address()
+                .ok_or_else(|| StreamError::Unsupported("the compact base has no device address".into()))?;
+            let base_addr = at.next_multiple_of(16);
+            let rb = info.record_bytes().max(1) as u64;
+            let scene = GpuScene::from_pool_compact(
+                (pool, pool_addr),
+                pool_words,
+                (base, base_addr),
+                pool_words / 2,
+                (pool_bytes.saturating_sub(8) / rb) as usize,
+                info.attributes,
+                info.root,
+                info.depth,
+                info.cube,
+                info.has_contours,
+            );
+            (scene, base_addr - at)
+        } else {
+            let scene = GpuScene::from_pool(
+                pool,
+                pool_addr,
+                pool_words,
+                info.root,
+                info.depth,
+                info.cube,
+                info.has_contours,
+            );
+            (scene, 0)
+        };
         let storage = vk::BufferUsageFlags::STORAGE_BUFFER;
         let table_bytes = 4 * residency.map.table.len().max(1) as u64;
         let table = ctx
@@ -286,7 +326,13 @@ impl Streamer {
         let feedback = ctx
             .create_buffer("esvo feedback", 4 * layout.total as u64, storage, MemoryKind::Readback)
             .map_err(gpu)?;
-        let upload = settings.upload_bytes_per_frame.min(pool_bytes);
+        // Room for the largest block that fits the pool, whatever the upload size.
+        let largest = (0..blocks)
+            .filter(|&id| info.unit_pages(id) <= pool_pages)
+            .map(|id| stage_bound(&info, id))
+            .max()
+            .unwrap_or(0);
+        let upload = settings.upload_bytes_per_frame.min(pool_bytes).max(largest);
         let staging = ctx
             .create_buffer(
                 "esvo stream staging",
@@ -308,6 +354,7 @@ impl Streamer {
             kernel,
             scene,
             pool_offset,
+            base_offset,
             pool_addr,
             table,
             reverse,
@@ -323,7 +370,7 @@ impl Streamer {
             frame: 0,
         };
         // The root block is read before the first frame: without it no ray can start.
-        let root = s.file.read_block(0)?;
+        let root = s.file.read_unit(0)?;
         s.pending.push_back((0, root));
         Ok(s)
     }
@@ -344,7 +391,8 @@ impl Streamer {
     }
 
     /// The pool as a scene, for [`Renderer::new`] and the frames recorded with
-    /// [`Streamer::record_frame`]: palette attributes, node words = the pool.
+    /// [`Streamer::record_frame`]: node words = the pool (in the compact modes also its
+    /// records, with a compact base over the pool).
     pub fn scene(&self) -> &GpuScene {
         &self.scene
     }
@@ -366,10 +414,10 @@ impl Streamer {
     }
 
     fn accept(&mut self, (id, result): super::loader::Loaded) {
-        let bytes = self.info.blocks.get(id as usize).map_or(0, |b| 4 * b.len as u64);
+        let bytes = self.info.unit_bytes(id);
         self.requested_bytes = self.requested_bytes.saturating_sub(bytes);
         match result {
-            Ok(words) => self.pending.push_back((id, words)),
+            Ok(unit) => self.pending.push_back((id, unit)),
             Err(e) => {
                 self.residency.fail(id);
                 self.faults.push(format!("{}: {e} (treated as absent)", self.file.path().display()));
@@ -400,22 +448,29 @@ impl Streamer {
         let mut placed = Vec::new();
         let mut evicted = 0u32;
         let mut waiting = VecDeque::new();
-        while let Some((id, words)) = self.pending.pop_front() {
-            let bytes = 4 * words.len() as u64;
-            if staged + bytes > self.settings.upload_bytes_per_frame {
-                waiting.push_back((id, words));
+        let mut base_regions = Vec::new();
+        while let Some((id, unit)) = self.pending.pop_front() {
+            let bytes = unit.bytes();
+            if staged + stage_bound(&self.info, id) > self.settings.upload_bytes_per_frame {
+                waiting.push_back((id, unit));
                 continue;
             }
             match self.residency.place(id, frame) {
                 Some((page, gone)) => {
                     evicted += gone.len() as u32;
-                    self.staging.write(staged, &words).map_err(gpu)?;
                     let dst = page as usize * PAGE_DWORDS as usize;
+                    let (words, base) = pool_image(&self.info, id, page, unit);
+                    self.staging.write(staged, &words).map_err(gpu)?;
                     if let Some(host) = self.host_pool.get_mut(dst..dst + words.len()) {
                         host.copy_from_slice(&words);
                     }
-                    regions.push((staged, self.pool_offset + dst as u64 * 4, bytes));
-                    staged += bytes;
+                    regions.push((staged, self.pool_offset + dst as u64 * 4, 4 * words.len() as u64));
+                    staged += 4 * words.len() as u64;
+                    if !base.is_empty() {
+                        self.staging.write(staged, &base).map_err(gpu)?;
+                        base_regions.push((staged, self.base_offset + dst as u64 * 2, 4 * base.len() as u64));
+                        staged += 4 * base.len() as u64;
+                    }
                     placed.push(id);
                 }
                 None if self.residency.is_bad(id) => {
@@ -424,7 +479,7 @@ impl Streamer {
                         self.file.path().display()
                     ));
                 }
-                None => waiting.push_back((id, words)),
+                None => waiting.push_back((id, unit)),
             }
         }
         self.pending = waiting;
@@ -436,8 +491,15 @@ impl Streamer {
         self.staging.write(upload, &self.residency.map.table).map_err(gpu)?;
         let table_bytes = 4 * self.residency.map.table.len() as u64;
         self.staging.write(upload + table_bytes, &self.residency.map.reverse).map_err(gpu)?;
-        self.open =
-            Some(OpenFrame { start, regions, placed: placed.len() as u32, staged, evicted, recorded: false });
+        self.open = Some(OpenFrame {
+            start,
+            regions,
+            base_regions,
+            placed: placed.len() as u32,
+            staged,
+            evicted,
+            recorded: false,
+        });
         Ok(())
     }
 
@@ -465,6 +527,9 @@ impl Streamer {
             vk::AccessFlags::TRANSFER_READ | vk::AccessFlags::TRANSFER_WRITE,
         );
         rec.copy_buffer_regions(&self.staging, self.scene.words_buffer(), &open.regions).map_err(gpu)?;
+        if let (Some(base), false) = (self.scene.compact_base_buffer(), open.base_regions.is_empty()) {
+            rec.copy_buffer_regions(&self.staging, base, &open.base_regions).map_err(gpu)?;
+        }
         rec.copy_buffer_regions(&self.staging, &self.table, &[(upload, 0, table_bytes)]).map_err(gpu)?;
         rec.copy_buffer_regions(&self.staging, &self.reverse, &[(upload + table_bytes, 0, reverse_bytes)])
             .map_err(gpu)?;
@@ -574,12 +639,11 @@ impl Streamer {
         self.residency.touch_pages(fb.used_pages.iter().copied(), frame);
         // Blocks in flight are bounded (what waits for upload included), so host memory
         // does not grow with the number of blocks a view asks for.
-        let mut room = (2 * self.settings.upload_bytes_per_frame).saturating_sub(
-            self.requested_bytes + self.pending.iter().map(|(_, w)| 4 * w.len() as u64).sum::<u64>(),
-        );
+        let mut room = (2 * self.settings.upload_bytes_per_frame)
+            .saturating_sub(self.requested_bytes + self.pending.iter().map(|(_, u)| u.bytes()).sum::<u64>());
         let mut wanted = Vec::new();
         for id in self.residency.schedule(&fb.requests) {
-            let bytes = 4 * self.info.blocks[id as usize].len as u64;
+            let bytes = self.info.unit_bytes(id);
             if bytes <= room || (wanted.is_empty() && self.requested_bytes == 0 && self.pending.is_empty()) {
                 room = room.saturating_sub(bytes);
                 self.requested_bytes += bytes;
@@ -596,7 +660,7 @@ impl Streamer {
             resident_blocks: self.residency.resident(),
             resident_bytes: (0..blocks)
                 .filter(|&b| self.residency.is_resident(b))
-                .map(|b| 4 * self.info.blocks[b as usize].len as u64)
+                .map(|b| self.info.unit_bytes(b))
                 .sum(),
             requests: fb.count,
             misses,
@@ -713,6 +777,54 @@ impl Streamer {
         let hits: Vec<u32> = hit_buf.read().map_err(gpu)?;
         Ok(hits.chunks_exact(4).take(rays.len()).map(|c| [c[0], c[1], c[2], c[3]]).collect())
     }
+}
+
+/// Most staging bytes block `id` takes: its words, in the compact modes padded to its
+/// pages and followed by its records, then its compact base entries.
+fn stage_bound(info: &StreamInfo, id: u32) -> u64 {
+    let Some(b) = info.blocks.get(id as usize) else { return 0 };
+    match &info.records {
+        Some(_) => info.unit_pages(id) as u64 * PAGE_BYTES as u64 + 4 * base_slots(b).len() as u64,
+        None => 4 * b.len as u64,
+    }
+}
+
+/// What block `id` placed at physical page `page` puts in the pool and, in the compact
+/// modes, in the compact base: the block's words, then (at the first record boundary of
+/// the pool's bytes after them) its records; its base entries renumbered to the
+/// pool's records (entries outside its own run become "no descriptor").
+fn pool_image(info: &StreamInfo, id: u32, page: u32, unit: BlockUnit) -> (Vec<u32>, Vec<u32>) {
+    let (Some(b), Some(e)) =
+        (info.blocks.get(id as usize), info.records.as_ref().and_then(|r| r.entries.get(id as usize)))
+    else {
+        return (unit.words, Vec::new());
+    };
+    let mut words = unit.words;
+    let rb = info.record_bytes().max(1) as u64;
+    let mut first_phys = 0u64;
+    if !unit.records.is_empty() {
+        let start = page as u64 * PAGE_DWORDS as u64 + b.len as u64;
+        first_phys = (4 * start).div_ceil(rb);
+        let pad = (first_phys * rb - 4 * start) as usize;
+        let mut bytes = vec![0u8; pad];
+        bytes.extend_from_slice(&unit.records);
+        bytes.resize(bytes.len().div_ceil(4) * 4, 0);
+        words.extend(bytes.chunks_exact(4).map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]])));
+    }
+    let (lo, hi) = (e.first as u64, e.first as u64 + e.count as u64);
+    let base = unit
+        .base
+        .iter()
+        .map(|&v| {
+            let v = v as u64;
+            if (lo..hi).contains(&v) {
+                u32::try_from(v - lo + first_phys).unwrap_or(u32::MAX)
+            } else {
+                u32::MAX
+            }
+        })
+        .collect();
+    (words, base)
 }
 
 /// The settings of a paged frame: `settings` without the beam pre-pass and binning.

@@ -5,7 +5,7 @@
 use super::StreamError;
 use crate::abi::descriptor::{child_ptr, is_far, non_leaf_mask};
 use crate::constants::{PAGE_BYTES, S_MAX};
-use crate::format::{BlockRange, Octree};
+use crate::format::{AttributeStore, BlockRange, Octree};
 
 /// Section tag of the block index.
 pub const BLOCK_INDEX_TAG: [u8; 4] = *b"BIDX";
@@ -201,5 +201,119 @@ pub(crate) fn crc32_le(bytes: &[u8]) -> u32 {
     } else {
         let swapped: Vec<u8> = bytes.chunks_exact(4).flat_map(|c| [c[3], c[2], c[1], c[0]]).collect();
         crc32fast::hash(&swapped)
+    }
+}
+
+/// Section tag of the per-block compact record ranges (compact attribute modes only).
+pub const RECORD_INDEX_TAG: [u8; 4] = *b"BREC";
+/// Bytes of one record-range entry.
+pub const RECORD_ENTRY_BYTES: usize = 16;
+
+/// The compact attributes a block's descriptors use (`docs/FORMAT.md` §3.6.1): its slice
+/// of `CBAS` (one entry per qword slot of the block) and the run of records those entries
+/// reach, each with its CRC-32, so that a streaming reader fetches them with the block.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct RecordEntry {
+    /// First record (index into `CREC` / `CRE6`).
+    pub first: u32,
+    /// Records in the run.
+    pub count: u32,
+    /// CRC-32 of the block's `CBAS` slice (little-endian `u32`s).
+    pub base_crc32: u32,
+    /// CRC-32 of the run's record bytes.
+    pub records_crc32: u32,
+}
+
+/// The `CBAS` entries of block `b`: qword slots `start/2 .. ⌈(start+len)/2⌉`.
+pub fn base_slots(b: &BlockRange) -> std::ops::Range<usize> {
+    b.start as usize / 2..(b.start as usize + b.len as usize).div_ceil(2)
+}
+
+/// Every block's record range, in block order.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct RecordIndex {
+    /// Entry `i` describes `Octree::blocks[i]`.
+    pub entries: Vec<RecordEntry>,
+}
+
+impl RecordIndex {
+    /// The record ranges of a compact-attribute `octree` (`None` in palette mode). The
+    /// builder numbers records in block order, so each block's run is its own.
+    pub fn build(octree: &Octree) -> Option<Self> {
+        let (base, bytes, rb) = match &octree.attributes {
+            AttributeStore::Compact(c) => (&c.base, c.records.as_flattened(), 5usize),
+            AttributeStore::Compact6(c) => (&c.base, c.records.as_flattened(), 6usize),
+            AttributeStore::Palette => return None,
+        };
+        let entries = octree
+            .blocks
+            .iter()
+            .map(|b| {
+                let slots = base_slots(b);
+                let slice = base.get(slots.clone()).unwrap_or(&[]);
+                let (mut lo, mut hi) = (u64::MAX, 0u64);
+                for (k, &first) in slice.iter().enumerate() {
+                    if first == u32::MAX {
+                        continue;
+                    }
+                    let x = octree.words.get(2 * (slots.start + k)).copied().unwrap_or(0);
+                    let n = crate::abi::descriptor::valid_mask(x).count_ones() as u64;
+                    lo = lo.min(first as u64);
+                    hi = hi.max(first as u64 + n);
+                }
+                let (first, count) = if lo == u64::MAX { (0, 0) } else { (lo, hi - lo) };
+                let run = bytes.get(first as usize * rb..(first + count) as usize * rb).unwrap_or(&[]);
+                let base_bytes: Vec<u8> = slice.iter().flat_map(|v| v.to_le_bytes()).collect();
+                RecordEntry {
+                    first: first as u32,
+                    count: count as u32,
+                    base_crc32: crc32fast::hash(&base_bytes),
+                    records_crc32: crc32fast::hash(run),
+                }
+            })
+            .collect();
+        Some(RecordIndex { entries })
+    }
+
+    /// The section's bytes (little-endian, [`RECORD_ENTRY_BYTES`] per block).
+    pub fn encode(&self) -> Vec<u8> {
+        let mut out = Vec::with_capacity(self.entries.len() * RECORD_ENTRY_BYTES);
+        for e in &self.entries {
+            for v in [e.first, e.count, e.base_crc32, e.records_crc32] {
+                out.extend_from_slice(&v.to_le_bytes());
+            }
+        }
+        out
+    }
+
+    /// Decode and check the section: one entry per block, every run inside the
+    /// `records` records of the file (hostile input).
+    pub fn decode(bytes: &[u8], blocks: usize, records: u64) -> Result<Self, StreamError> {
+        let bad = |m: String| StreamError::Index(m);
+        if bytes.len() != blocks * RECORD_ENTRY_BYTES {
+            return Err(bad(format!(
+                "record index has {} bytes, {blocks} blocks need {}",
+                bytes.len(),
+                blocks * RECORD_ENTRY_BYTES
+            )));
+        }
+        let le32 = |c: &[u8], at: usize| u32::from_le_bytes([c[at], c[at + 1], c[at + 2], c[at + 3]]);
+        let mut entries = Vec::with_capacity(blocks);
+        for (i, c) in bytes.chunks_exact(RECORD_ENTRY_BYTES).enumerate() {
+            let e = RecordEntry {
+                first: le32(c, 0),
+                count: le32(c, 4),
+                base_crc32: le32(c, 8),
+                records_crc32: le32(c, 12),
+            };
+            if e.first as u64 + e.count as u64 > records {
+                return Err(bad(format!(
+                    "block {i}: records {}+{} lie past the {records} records of the file",
+                    e.first, e.count
+                )));
+            }
+            entries.push(e);
+        }
+        Ok(RecordIndex { entries })
     }
 }

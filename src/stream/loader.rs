@@ -1,13 +1,13 @@
 //! The loader thread: reads requested blocks from the file (positioned reads, CRC
-//! checked) while frames go on, and hands back their words.
+//! checked) while frames go on, and hands back their words (and compact attributes).
 
-use super::{BlockFile, StreamError};
+use super::{BlockFile, BlockUnit, StreamError};
 use std::sync::mpsc::{channel, Receiver, Sender};
 use std::sync::Arc;
 use std::thread::JoinHandle;
 
 /// A loaded block, or why it could not be.
-pub type Loaded = (u32, Result<Vec<u32>, StreamError>);
+pub type Loaded = (u32, Result<BlockUnit, StreamError>);
 
 /// A background reader of blocks.
 pub struct Loader {
@@ -27,7 +27,7 @@ impl Loader {
                 // Batches in the order given (the priority order); stops when either side hangs up.
                 while let Ok(batch) = req_rx.recv() {
                     for id in batch {
-                        if res_tx.send((id, file.read_block(id))).is_err() {
+                        if res_tx.send((id, file.read_unit(id))).is_err() {
                             return;
                         }
                     }

@@ -20,8 +20,8 @@ pub mod pages;
 pub mod residency;
 
 pub use cast::{cast_paged, PagedHit, PagedMemory, Translation};
-pub use file::{write_indexed, BlockFile, StreamInfo};
-pub use index::{BlockEntry, BlockIndex, BLOCK_INDEX_TAG};
+pub use file::{write_indexed, BlockFile, BlockUnit, StreamInfo};
+pub use index::{BlockEntry, BlockIndex, RecordEntry, RecordIndex, BLOCK_INDEX_TAG, RECORD_INDEX_TAG};
 pub use pages::PageMap;
 pub use residency::Residency;
 

@@ -3,7 +3,7 @@
 //! current frame pinned. Requests are served nearer-root first, then by how many rays
 //! asked. GPU-free: the frame loop feeds it the feedback and applies its decisions.
 
-use super::pages::{block_pages, PageMap};
+use super::pages::PageMap;
 use super::{StreamError, StreamInfo};
 use crate::constants::PAGE_BYTES;
 
@@ -31,8 +31,10 @@ impl Residency {
     /// An empty pool of `budget_bytes` (rounded down to whole pages) for `info`. A budget
     /// smaller than the root block is an error: the root is always resident.
     pub fn new(info: &StreamInfo, budget_bytes: u64) -> Result<Self, StreamError> {
-        let pool_pages = u32::try_from(budget_bytes / PAGE_BYTES as u64).unwrap_or(u32::MAX / 2).min(1 << 30);
-        let root_pages = block_pages(&info.blocks[0]);
+        let pool_pages = u32::try_from(Self::pool_bytes(info, budget_bytes) / PAGE_BYTES as u64)
+            .unwrap_or(u32::MAX / 2)
+            .min(1 << 30);
+        let root_pages = info.unit_pages(0);
         if root_pages > pool_pages {
             return Err(StreamError::Budget(format!(
                 "a GPU budget of {:.3} MiB is smaller than the root block ({:.3} MiB)",
@@ -47,10 +49,20 @@ impl Residency {
             last_used: vec![0; n],
             bad: vec![false; n],
             in_flight: vec![false; n],
-            pages: info.blocks.iter().map(block_pages).collect(),
+            pages: (0..n as u32).map(|id| info.unit_pages(id)).collect(),
             levels: info.index.entries.iter().map(|e| e.level).collect(),
             owner: vec![None; pool_pages as usize],
         })
+    }
+
+    /// Bytes of the pool a budget buys: all of it in palette mode; in the compact modes
+    /// two thirds, the rest being the compact base table over the pool (4 bytes per qword
+    /// slot of the pool, half its size).
+    pub fn pool_bytes(info: &StreamInfo, budget_bytes: u64) -> u64 {
+        match info.attributes {
+            crate::format::AttributeMode::Palette => budget_bytes,
+            _ => budget_bytes / 3 * 2,
+        }
     }
 
     /// Physical pages of the pool.

@@ -249,27 +249,56 @@ fn faults_are_reported_once_and_the_render_goes_on() {
 }
 
 /// Shaded frames until one is converged (at most `max`): its outputs and all stats.
-fn converge_shaded(
+/// Renders whole frames until `streamer` converges (at most `max`): the last frame, each frame's
+/// stats and the faults reported on the way.
+pub(crate) fn converge_shaded(
     streamer: &mut Streamer,
     renderer: &mut Renderer,
     settings: &FrameSettings,
     max: u32,
-) -> (RenderOutput, Vec<FrameStats>) {
-    let mut stats = Vec::new();
+) -> (RenderOutput, Vec<FrameStats>, Vec<String>) {
+    let (mut stats, mut faults) = (Vec::new(), Vec::new());
     for _ in 0..max {
         let (out, s) = streamer.render_frame(renderer, settings).unwrap();
+        faults.extend(streamer.take_faults());
         let done = s.converged;
         stats.push(s);
         if done {
-            return (out, stats);
+            return (out, stats, faults);
         }
         streamer.wait_for_loads(std::time::Duration::from_millis(200));
     }
     panic!("not converged after {max} frames: {:?}", stats.last());
 }
 
-fn bits(v: &[f32]) -> Vec<u32> {
+pub(crate) fn bits(v: &[f32]) -> Vec<u32> {
     v.iter().map(|d| d.to_bits()).collect()
+}
+
+/// A converged `paged` streamer renders each of `shadings` exactly as the `resident`
+/// renderer does (image, depth, normal and iterations, bit for bit) without an upload, on
+/// a view where at least a quarter of the pixels hit.
+pub(crate) fn assert_converged_frames_equal(
+    paged: &mut Streamer,
+    renderer: &mut Renderer,
+    resident: &mut Renderer,
+    scene: &GpuScene,
+    settings: &FrameSettings,
+    shadings: &[ShadingMode],
+) {
+    for &shading in shadings {
+        let s = FrameSettings { shading, ..*settings };
+        let want = resident.render(scene, &s).unwrap();
+        let (got, st) = paged.render_frame(renderer, &s).unwrap();
+        assert!(st.converged && st.blocks_uploaded == 0, "{shading:?}: {st:?}");
+        assert!(want.hits.iter().filter(|h| h.hit()).count() > want.hits.len() / 4);
+        assert_eq!(bits(&got.depth), bits(&want.depth), "{shading:?}: depth AOV");
+        let normals =
+            |o: &RenderOutput| o.normal.iter().flat_map(|n| n.map(f32::to_bits)).collect::<Vec<_>>();
+        assert_eq!(normals(&got), normals(&want), "{shading:?}: normal AOV");
+        assert_eq!(got.iterations, want.iterations, "{shading:?}: iterations");
+        assert!(got.rgba == want.rgba, "{shading:?}: image");
+    }
 }
 
 #[test]
@@ -295,7 +324,7 @@ fn quarter_budget_shaded_frames_equal_the_resident_render() {
             Streamer::new(&ctx, BlockFile::open(&path).unwrap(), StreamSettings::with_budget(2 * total))
                 .unwrap();
         let mut r = Renderer::new(&ctx, full.scene(), w, h, 2).unwrap();
-        let (_, stats) = converge_shaded(&mut full, &mut r, &settings, 200);
+        let (_, stats, _) = converge_shaded(&mut full, &mut r, &settings, 200);
         assert_eq!(stats.iter().map(|s| s.evicted).sum::<u32>(), 0);
         let pages: u64 = (0..tree.blocks.len())
             .filter(|&b| full.residency().is_resident(b as u32))
@@ -310,30 +339,19 @@ fn quarter_budget_shaded_frames_equal_the_resident_render() {
     let mut paged =
         Streamer::new(&ctx, BlockFile::open(&path).unwrap(), StreamSettings::with_budget(total / 4)).unwrap();
     let mut renderer = Renderer::new(&ctx, paged.scene(), w, h, 2).unwrap();
-    let (_, stats) = converge_shaded(&mut paged, &mut renderer, &settings, 400);
+    let (_, stats, _) = converge_shaded(&mut paged, &mut renderer, &settings, 400);
     assert!(stats.len() > 1 && stats[0].misses > 0, "the first frame had missing blocks");
     assert!(paged.residency().resident() < tree.blocks.len(), "a quarter budget holds only part of the file");
     assert!(stats.iter().all(|s| s.resident_bytes <= total / 4));
     // Converged: every shading mode and AOV equals the resident render, bit for bit.
-    for shading in [
+    let all = [
         ShadingMode::Full,
         ShadingMode::Albedo,
         ShadingMode::Normal,
         ShadingMode::Depth,
         ShadingMode::Iterations,
-    ] {
-        let s = FrameSettings { shading, ..settings };
-        let want = resident.render(&scene, &s).unwrap();
-        let (got, st) = paged.render_frame(&mut renderer, &s).unwrap();
-        assert!(st.converged && st.blocks_uploaded == 0, "{shading:?}: {st:?}");
-        assert!(want.hits.iter().filter(|h| h.hit()).count() > (w * h / 4) as usize);
-        assert_eq!(bits(&got.depth), bits(&want.depth), "{shading:?}: depth AOV");
-        let normals =
-            |o: &RenderOutput| o.normal.iter().flat_map(|n| n.map(f32::to_bits)).collect::<Vec<_>>();
-        assert_eq!(normals(&got), normals(&want), "{shading:?}: normal AOV");
-        assert_eq!(got.iterations, want.iterations, "{shading:?}: iterations");
-        assert!(got.rgba == want.rgba, "{shading:?}: image");
-    }
+    ];
+    assert_converged_frames_equal(&mut paged, &mut renderer, &mut resident, &scene, &settings, &all);
     assert_clean(&ctx);
 }
 

@@ -233,6 +233,8 @@ fn residency_pins_the_root_and_evicts_the_least_recently_used() {
         source: tree.source.clone(),
         blocks: tree.blocks.clone(),
         index: index.clone(),
+        attributes: esvo::format::AttributeMode::Palette,
+        records: None,
     };
     let page = PAGE_DWORDS as u64 * 4;
     let root_pages = block_pages(&tree.blocks[0]) as u64;
