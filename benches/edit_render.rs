@@ -4,12 +4,16 @@
 //!   scene (depth 9) through the plain trace kernel (`trace.comp`), through the overlay
 //!   trace (`overlay_trace.comp`) with an empty overlay, and with an overlay of about 1000
 //!   bricks (carved, filled and painted spheres on the visible surface). Repetitions are
-//!   interleaved (plain, empty, edited) so that load on the machine hits all three alike;
-//!   printed: the median, the spread (min and max) and the ratios of the medians.
+//!   interleaved in alternating order (plain, empty, edited without and with brick
+//!   skipping; then backwards) so that load on the machine hits all alike; printed: the
+//!   median, the spread (min and max) and the ratios of the medians. "Without skipping" is
+//!   the trace before the occupancy grid (`GpuOverlay::set_skipping(false)`: every brick of
+//!   the bricks' box probed), so before and after come from one run of one binary.
 //! - **bytes uploaded per edit**: what `GpuOverlay::sync` copies after a 1-voxel edit and
 //!   after an r = 8 sphere, into an overlay that already holds bricks.
 //!
-//! Usage: `cargo bench --bench edit_render` (`ESVO_EDIT_RENDER_REPS`, default 15).
+//! Usage: `cargo bench --bench edit_render` (`ESVO_EDIT_RENDER_REPS`, default 15;
+//! `ESVO_SHADER_DIR` traces with the kernels of a GLSL folder, for kernel variants).
 
 use esvo::edit::{Edit, EditedOctree, Shape};
 use esvo::format::{build, Attributes, BuildOptions};
@@ -57,7 +61,7 @@ fn stats(mut v: Vec<f64>) -> (f64, f64, f64) {
 
 fn main() {
     let reps: usize = std::env::var("ESVO_EDIT_RENDER_REPS").ok().and_then(|v| v.parse().ok()).unwrap_or(15);
-    let ctx = GpuContext::new(&ContextOptions::default()).expect("GPU context");
+    let ctx = GpuContext::new(&ContextOptions::from_env().expect("ESVO_SHADER_DIR")).expect("GPU context");
     let s = esvo::scene::by_name("sphere", DEPTH).expect("scene");
     let options = BuildOptions { cube: s.cube(), source_name: "sphere".into(), ..BuildOptions::default() };
     let tree = build(s.as_ref(), &options).expect("build").into_valid().expect("valid");
@@ -178,31 +182,57 @@ fn main() {
         .expect("dispatch");
         t.elapsed().as_secs_f64() * 1e3
     };
-    let (mut a, mut b, mut c) = (Vec::new(), Vec::new(), Vec::new());
+    // Four kernels a repetition, in alternating order (forwards, then backwards) so that
+    // neither position in the sequence favours one: plain, empty overlay, the edited
+    // overlay without brick skipping (the trace before the occupancy grid) and with it.
+    let mut times: [Vec<f64>; 4] = Default::default();
+    let mut gpu_before = gpu;
     for k in 0..reps + 2 {
-        let ta = time(&|rec| plain.record(rec, "plain", &scene, &plain_set, count).expect("record"));
-        let tb = time(&|rec| {
-            overlay_tracer.record(rec, "empty", &scene, &empty, &empty_set, count).expect("record")
-        });
-        let tc = time(&|rec| {
-            overlay_tracer.record(rec, "edited", &scene, &gpu, &edited_set, count).expect("record")
-        });
-        if k >= 2 {
-            a.push(ta);
-            b.push(tb);
-            c.push(tc);
+        let mut order = [0usize, 1, 2, 3];
+        if k % 2 == 1 {
+            order.reverse();
+        }
+        for which in order {
+            gpu_before.set_skipping(which != 2);
+            let g = &gpu_before;
+            let t = match which {
+                0 => time(&|rec| plain.record(rec, "plain", &scene, &plain_set, count).expect("record")),
+                1 => time(&|rec| {
+                    overlay_tracer.record(rec, "empty", &scene, &empty, &empty_set, count).expect("record")
+                }),
+                _ => time(&|rec| {
+                    overlay_tracer.record(rec, "edited", &scene, g, &edited_set, count).expect("record")
+                }),
+            };
+            if k >= 2 {
+                times[which].push(t);
+            }
         }
     }
+    let [a, b, c, d] = times;
     let (ma, la, ha) = stats(a);
     let (mb, lb, hb) = stats(b);
     let (mc, lc, hc) = stats(c);
-    println!("trace {SIZE}x{SIZE} primary rays, depth {DEPTH}, {reps} interleaved repetitions (ms: median [min, max]):");
-    println!("  plain trace.comp          {ma:8.2} [{la:.2}, {ha:.2}]");
-    println!("  overlay, empty            {mb:8.2} [{lb:.2}, {hb:.2}]  {:.3}x plain", mb / ma);
+    let (md, ld, hd) = stats(d);
+    let bricks = ed.overlay().len();
+    println!("trace {SIZE}x{SIZE} primary rays, depth {DEPTH}, {reps} repetitions in alternating order (ms: median [min, max]):");
+    println!("  plain trace.comp                     {ma:8.2} [{la:.2}, {ha:.2}]");
+    println!("  overlay, empty                       {mb:8.2} [{lb:.2}, {hb:.2}]  {:.3}x plain", mb / ma);
+    println!("  overlay, {bricks} bricks, no skipping {mc:8.2} [{lc:.2}, {hc:.2}]  {:.3}x plain", mc / ma);
     println!(
-        "  overlay, {} bricks     {mc:8.2} [{lc:.2}, {hc:.2}]  {:.3}x plain, {:.3}x empty",
-        ed.overlay().len(),
-        mc / ma,
-        mc / mb
+        "  overlay, {bricks} bricks, skipping    {md:8.2} [{ld:.2}, {hd:.2}]  {:.3}x plain, {:.3}x no skipping",
+        md / ma,
+        md / mc
+    );
+    let grid = gpu_before.mirror().grid_dims();
+    println!(
+        "  grid {}x{}x{} cells of {} bricks per axis ({} bytes used); added box {:?}, bricks' box {:?}",
+        grid[0],
+        grid[1],
+        grid[2],
+        1u32 << grid[3],
+        gpu_before.mirror().grid_used() * 4,
+        gpu_before.mirror().added_box(),
+        gpu_before.mirror().voxel_box()
     );
 }

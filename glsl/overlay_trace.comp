@@ -6,6 +6,9 @@
 // voxels (at most OVERLAY_MAX_RESUMES times); a voxel the overlay added is a hit with the
 // overlay's attributes (scale GBUF_SCALE_OVERLAY, node = attribute slot); a painted
 // octree voxel keeps its octree record and names the paint's slot in `Voxels`.
+// In a frame (frame_mode OVERLAY_FRAME_PRIMARY) an added voxel's record has the scale of a
+// full-depth voxel instead, and shade.comp / secondary.comp (overlay variants) read the
+// slot from `Voxels`; shadow and AO rays (OVERLAY_FRAME_SECONDARY) write no `Voxels`.
 // CPU twin: EditedOctree::cast_world.
 #extension GL_EXT_buffer_reference : require
 #extension GL_EXT_buffer_reference_uvec2 : require
@@ -22,9 +25,12 @@ layout(push_constant) uniform Push {
     uint word_count;    // dwords in the node buffer: every fetch is checked against it
     uint depth;         // levels of the octree (the overlay's voxels are at full depth)
     uint table_mask;    // slots of the overlay's hash table - 1
-    uint pad0;
+    uint frame_mode;    // OVERLAY_FRAME_*: what the records are for
     uvec4 box_min;      // the bricks' box in voxels, [min, max) (xyz)
     uvec4 box_max;
+    uvec4 added_min;    // the box of the bricks with added voxels, [min, max) (xyz)
+    uvec4 added_max;
+    uvec4 grid;         // occupancy grid: cells per axis (xyz), cell size 2^w bricks; x = 0: none
 } pc;
 
 #include "ray.glsl"
@@ -37,6 +43,8 @@ layout(std430, binding = 1) writeonly buffer Hits { uvec4 hits[]; };
 layout(std430, binding = 2) writeonly buffer Voxels { uvec4 voxels[]; };
 layout(std430, binding = 3) readonly buffer OverlayTable { uvec4 overlay_table[]; };
 layout(std430, binding = 4) readonly buffer OverlayWords { uint overlay_words[]; };
+// Two bits per grid cell over the bricks' box: a brick, a brick with added voxels.
+layout(std430, binding = 5) readonly buffer OverlayGrid { uint overlay_grid[]; };
 
 bool esvo_fault = false;
 uint esvo_word(uint i) {
@@ -48,9 +56,13 @@ uint esvo_word(uint i) {
 #include "overlay.glsl"
 #include "raycast.glsl"
 
+void write_voxel(uint i, uvec4 v) {
+    if (pc.frame_mode != OVERLAY_FRAME_SECONDARY) voxels[i] = v;
+}
+
 void write_miss(uint i, uint iter) {
     hits[i] = pack_hit(2.0, 0u, 0u, 31u, FACE_NONE, iter);
-    voxels[i] = uvec4(OVERLAY_NONE);
+    write_voxel(i, uvec4(OVERLAY_NONE));
 }
 
 void main() {
@@ -74,6 +86,8 @@ void main() {
     vec3 inv = 1.0 / safe;
     float voxel_t = min(min(abs(inv.x), abs(inv.y)), abs(inv.z));
 
+    // The record scale of an added voxel: the marker, or a full-depth voxel's in a frame.
+    uint added_scale = pc.frame_mode == OVERLAY_FRAME_NONE ? GBUF_SCALE_OVERLAY : S_MAX - pc.depth;
     float t = 0.0;
     bool resumed = false;
     ivec3 resumed_voxel = ivec3(-1);
@@ -88,8 +102,8 @@ void main() {
         float t_o = octree_hit ? r.t : 1.0;
         OverlayHit a = overlay_first_added(g0, gd, inv, stp, t, t_o);
         if (a.t <= 1.0 && (!octree_hit || a.t <= t_o)) {
-            hits[i] = pack_hit(a.t, a.slot, 0u, GBUF_SCALE_OVERLAY, a.face, iter);
-            voxels[i] = uvec4(uvec3(a.voxel), a.slot);
+            hits[i] = pack_hit(a.t, a.slot, 0u, added_scale, a.face, iter);
+            write_voxel(i, uvec4(uvec3(a.voxel), a.slot));
             return;
         }
         if (!octree_hit) break;
@@ -103,8 +117,8 @@ void main() {
         uint slot = overlay_find(v >> 3);
         uint li = overlay_local(v);
         if (slot != OVERLAY_NONE && overlay_bit(slot, 0u, li)) {
-            hits[i] = pack_hit(t_hit, slot * 512u + li, 0u, GBUF_SCALE_OVERLAY, face, iter);
-            voxels[i] = uvec4(uvec3(v), slot * 512u + li);
+            hits[i] = pack_hit(t_hit, slot * 512u + li, 0u, added_scale, face, iter);
+            write_voxel(i, uvec4(uvec3(v), slot * 512u + li));
             return;
         }
         if (slot != OVERLAY_NONE && overlay_bit(slot, 1u, li)) {
@@ -115,7 +129,7 @@ void main() {
         }
         bool painted = slot != OVERLAY_NONE && overlay_bit(slot, 2u, li);
         hits[i] = pack_hit(t_hit, r.node, r.child, uint(min(r.scale, 31)), face, iter);
-        voxels[i] = uvec4(uvec3(v), painted ? slot * 512u + li : OVERLAY_NONE);
+        write_voxel(i, uvec4(uvec3(v), painted ? slot * 512u + li : OVERLAY_NONE));
         return;
     }
     write_miss(i, iter);

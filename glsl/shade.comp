@@ -1,10 +1,11 @@
 #version 460
-// variants: dag=ESVO_DAG; hdr=ESVO_HDR; dag_hdr=ESVO_DAG,ESVO_HDR
+// variants: dag=ESVO_DAG; hdr=ESVO_HDR; dag_hdr=ESVO_DAG,ESVO_HDR; overlay=ESVO_OVERLAY_FRAME; overlay_hdr=ESVO_OVERLAY_FRAME,ESVO_HDR
 // Deferred shading: reads the minimal G-buffer of the primary rays and the hits of their
 // shadow and AO rays, fetches attributes only for hits, and writes the output image
 // (tone mapped, sRGB encoded) plus the depth and normal AOVs. CPU twin: render::cpu with
 // the functions of render::shade. The `dag` variant shades SVDAG scenes: the record's
-// node is the leaf index (include/dag_attrib.glsl).
+// node is the leaf index (include/dag_attrib.glsl). The `overlay` variants shade octree ∘
+// edit overlay (include/overlay_attrib.glsl, docs/EDITING.md).
 #extension GL_GOOGLE_include_directive : require
 
 layout(local_size_x = WORKGROUP_SIZE) in;
@@ -37,6 +38,11 @@ layout(push_constant) uniform Push {
 } push;
 // Cone-traced (sun visibility, AO) per ray, or -1 where the ray-traced factor stands.
 layout(std430, binding = 8) readonly buffer Cone { vec2 cone_factors[]; };
+#ifdef ESVO_OVERLAY_FRAME
+layout(std430, binding = 9) readonly buffer OverlayWords { uint overlay_words[]; };
+layout(std430, binding = 10) readonly buffer OverlayVoxels { uvec4 overlay_voxels[]; };
+#include "overlay_attrib.glsl"
+#endif
 
 #include "pixel_order.glsl"
 #include "shading.glsl"
@@ -65,6 +71,9 @@ void main() {
     vec3 albedo, n;
 #ifdef ESVO_DAG
     dag_fetch_attributes(h.node, n_face, albedo, n);
+#elif defined(ESVO_OVERLAY_FRAME)
+    bool added;
+    overlay_fetch_attributes(i, h.node, h.child, n_face, albedo, n, added);
 #else
     fetch_attributes(h.node, h.child, n_face, albedo, n);
 #endif

@@ -187,7 +187,7 @@ pub const FEEDBACK_HEADER_WORDS: u32 = 2;
 /// (the host grows the table until every brick is found within them).
 pub const OVERLAY_MAX_PROBES: u32 = 16;
 /// Overlay trace: dwords of one brick on the GPU (added, removed, painted masks of 16
-/// dwords each, then 512 colours and 512 octahedral normals).
+/// dwords each, then 512 colours and 512 raw normals, spec §5.3).
 pub const OVERLAY_BRICK_WORDS: u32 = 1072;
 /// Overlay trace: most times a ray resumes the ESVO cast past voxels the overlay removed.
 pub const OVERLAY_MAX_RESUMES: u32 = 64;
@@ -198,6 +198,13 @@ pub const OVERLAY_NONE: u32 = 0xFFFF_FFFF;
 /// G-buffer scale of a hit on a voxel the overlay added (its node word is the attribute
 /// slot `brick · 512 + voxel`, not a descriptor).
 pub const GBUF_SCALE_OVERLAY: u32 = 30;
+/// Overlay trace `frame_mode`: a standalone trace (added voxels have [`GBUF_SCALE_OVERLAY`]).
+pub const OVERLAY_FRAME_NONE: u32 = 0;
+/// Overlay trace `frame_mode`: a frame's primary rays (added voxels have a full-depth
+/// voxel's scale; shade and secondary read their attribute slot from the voxel records).
+pub const OVERLAY_FRAME_PRIMARY: u32 = 1;
+/// Overlay trace `frame_mode`: a frame's shadow or AO rays (no voxel records).
+pub const OVERLAY_FRAME_SECONDARY: u32 = 2;
 
 /// Every constant above, by the name the shaders see (`#define NAME VALUEu`).
 pub const SHARED_CONSTANTS: &[(&str, u32)] = &[
@@ -231,6 +238,9 @@ pub const SHARED_CONSTANTS: &[(&str, u32)] = &[
     ("OVERLAY_MAX_STEPS", OVERLAY_MAX_STEPS),
     ("OVERLAY_NONE", OVERLAY_NONE),
     ("GBUF_SCALE_OVERLAY", GBUF_SCALE_OVERLAY),
+    ("OVERLAY_FRAME_NONE", OVERLAY_FRAME_NONE),
+    ("OVERLAY_FRAME_PRIMARY", OVERLAY_FRAME_PRIMARY),
+    ("OVERLAY_FRAME_SECONDARY", OVERLAY_FRAME_SECONDARY),
     ("BEAM_BLOCK", BEAM_BLOCK),
     ("DAG_MIN_DEPTH", DAG_MIN_DEPTH),
     ("DAG_INTERIOR_HEADER_WORDS", DAG_INTERIOR_HEADER_WORDS),

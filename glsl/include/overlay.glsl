@@ -3,10 +3,12 @@
 //
 // The including shader declares `overlay_table` (uvec4 [bx, by, bz, brick slot] per table
 // slot, bx = OVERLAY_NONE: empty; a power-of-two count) and `overlay_words`
-// (OVERLAY_BRICK_WORDS dwords per brick slot), and the push fields `depth`, `table_mask`,
-// `box_min`, `box_max` (the bricks' box in full-depth voxels, [min, max); max.x <= min.x:
-// no brick). Every loop is capped and every index checked: a malformed table reads as
-// "no brick".
+// (OVERLAY_BRICK_WORDS dwords per brick slot), `overlay_grid` (2 bits per cell, edit::gpu's
+// grid), and the push fields `depth`, `table_mask`, `box_min`, `box_max` (the bricks' box
+// in full-depth voxels, [min, max); max.x <= min.x: no brick), `added_min`, `added_max`
+// (the same for the bricks with added voxels) and `grid` (cells per axis, cell size as a
+// power of two in w; x = 0: no grid). Every loop is capped and every index checked: a
+// malformed table reads as "no brick".
 
 #ifndef ESVO_OVERLAY_GLSL
 #define ESVO_OVERLAY_GLSL
@@ -25,9 +27,23 @@ uint overlay_hash(uvec3 b) {
     return ((b.x * 0x8DA6B343u) ^ (b.y * 0xD8163841u) ^ (b.z * 0xCB1AB31Fu)) & pc.table_mask;
 }
 
-// Brick slot of brick coordinates `b`, or OVERLAY_NONE.
+// Grid bits of brick `b`'s cell: bit 0 a brick lies in it, bit 1 one with added voxels
+// does (both when there is no grid: every brick may exist). CPU twin: OverlayMirror::cell.
+uint overlay_cell(ivec3 b) {
+    if (pc.grid.x == 0u) return 3u;
+    ivec3 r = b - ivec3(pc.box_min.xyz >> 3u);
+    if (any(lessThan(r, ivec3(0)))) return 0u;
+    uvec3 c = uvec3(r) >> pc.grid.w;
+    if (any(greaterThanEqual(c, pc.grid.xyz))) return 0u;
+    uint i = c.x + pc.grid.x * (c.y + pc.grid.y * c.z);
+    if ((i >> 4) >= uint(overlay_grid.length())) return 0u;
+    return (overlay_grid[i >> 4] >> ((i & 15u) * 2u)) & 3u;
+}
+
+// Brick slot of brick coordinates `b`, or OVERLAY_NONE. The grid answers for most bricks
+// without a table probe.
 uint overlay_find(ivec3 b) {
-    if (any(lessThan(b, ivec3(0)))) return OVERLAY_NONE;
+    if (any(lessThan(b, ivec3(0))) || (overlay_cell(b) & 1u) == 0u) return OVERLAY_NONE;
     uint h = overlay_hash(uvec3(b));
     uint table_len = uint(overlay_table.length());
     uint bricks = uint(overlay_words.length()) / OVERLAY_BRICK_WORDS;
@@ -95,25 +111,26 @@ OverlayHit overlay_brick_added(vec3 g0, vec3 gd, vec3 inv, ivec3 stp, uint slot,
 }
 
 // First voxel the overlay added on the ray, entered in [ta, tb]: a DDA over the bricks
-// inside the overlay's box, and a voxel DDA inside each brick that exists.
+// inside the box of the bricks with added voxels, and a voxel DDA inside each brick whose
+// grid cell says it holds added voxels and that exists.
 OverlayHit overlay_first_added(vec3 g0, vec3 gd, vec3 inv, ivec3 stp, float ta, float tb) {
     OverlayHit none = OverlayHit(2.0, ivec3(0), OVERLAY_NONE, FACE_NONE);
-    if (pc.box_max.x <= pc.box_min.x) return none;
-    vec3 t0 = (vec3(pc.box_min.xyz) - g0) * inv;
-    vec3 t1 = (vec3(pc.box_max.xyz) - g0) * inv;
+    if (pc.added_max.x <= pc.added_min.x) return none;
+    vec3 t0 = (vec3(pc.added_min.xyz) - g0) * inv;
+    vec3 t1 = (vec3(pc.added_max.xyz) - g0) * inv;
     vec3 tn = min(t0, t1);
     vec3 tf = max(t0, t1);
     float ts = max(ta, max(max(tn.x, tn.y), tn.z));
     float te = min(tb, min(min(tf.x, tf.y), tf.z));
     if (ts > te) return none;
-    ivec3 bmin = ivec3(pc.box_min.xyz >> 3u);
-    ivec3 bmax = ivec3((pc.box_max.xyz >> 3u) - 1u);
+    ivec3 bmin = ivec3(pc.added_min.xyz >> 3u);
+    ivec3 bmax = ivec3((pc.added_max.xyz >> 3u) - 1u);
     ivec3 b = clamp(ivec3(floor((g0 + ts * gd) / 8.0)), bmin, bmax);
     float t = ts;
     for (uint k = 0u; k < OVERLAY_MAX_STEPS; k++) {
         vec3 tb3 = (vec3((b + max(stp, ivec3(0))) * 8) - g0) * inv;
         float tx = min(min(tb3.x, tb3.y), tb3.z);
-        uint slot = overlay_find(b);
+        uint slot = (overlay_cell(b) & 2u) != 0u ? overlay_find(b) : OVERLAY_NONE;
         if (slot != OVERLAY_NONE) {
             OverlayHit h = overlay_brick_added(g0, gd, inv, stp, slot, b, t, min(tx, te));
             if (h.t <= 1.0) return h;

@@ -99,9 +99,12 @@ const OVERLAY_TRACE_PUSH: BlockAbi = block!(OverlayTracePush {
     word_count,
     depth,
     table_mask,
-    pad0,
+    frame_mode,
     box_min,
     box_max,
+    added_min,
+    added_max,
+    grid,
 });
 const OVERLAY_TRACE_BINDINGS: &[BindingAbi] = bindings![
     (0, StorageBuffer, "Rays"),
@@ -109,6 +112,7 @@ const OVERLAY_TRACE_BINDINGS: &[BindingAbi] = bindings![
     (2, StorageBuffer, "Voxels"),
     (3, StorageBuffer, "OverlayTable"),
     (4, StorageBuffer, "OverlayWords"),
+    (5, StorageBuffer, "OverlayGrid"),
 ];
 const PAGED_TRACE_BINDINGS: &[BindingAbi] = bindings![
     (0, StorageBuffer, "Rays"),
@@ -172,6 +176,28 @@ const SHADE_BINDINGS: &[BindingAbi] = bindings![
     (6, StorageImage, "out_image"),
     (7, StorageBuffer, "HostDepth"),
     (8, StorageBuffer, "Cone"),
+];
+const SECONDARY_OVERLAY_BINDINGS: &[BindingAbi] = bindings![
+    (0, UniformBuffer, "Frame"),
+    (1, StorageBuffer, "Primary"),
+    (2, StorageBuffer, "PrimaryHits"),
+    (3, StorageBuffer, "ShadowRays"),
+    (4, StorageBuffer, "AoRays"),
+    (5, StorageBuffer, "OverlayWords"),
+    (6, StorageBuffer, "OverlayVoxels"),
+];
+const SHADE_OVERLAY_BINDINGS: &[BindingAbi] = bindings![
+    (0, UniformBuffer, "Frame"),
+    (1, StorageBuffer, "Primary"),
+    (2, StorageBuffer, "PrimaryHits"),
+    (3, StorageBuffer, "ShadowHits"),
+    (4, StorageBuffer, "AoHits"),
+    (5, StorageBuffer, "Aov"),
+    (6, StorageImage, "out_image"),
+    (7, StorageBuffer, "HostDepth"),
+    (8, StorageBuffer, "Cone"),
+    (9, StorageBuffer, "OverlayWords"),
+    (10, StorageBuffer, "OverlayVoxels"),
 ];
 
 const fn kernel(
@@ -240,6 +266,8 @@ pub enum Kernel {
     Secondary,
     /// `secondary.comp` (dag variant): shadow and AO rays on an SVDAG scene.
     SecondaryDag,
+    /// `secondary.comp` (overlay variant): shadow and AO rays of octree ∘ edit overlay.
+    SecondaryOverlay,
     /// `shade.comp`: deferred shading into the output image.
     Shade,
     /// `shade.comp` (dag variant): shading with the SVDAG leaf attributes.
@@ -248,6 +276,10 @@ pub enum Kernel {
     ShadeDagHdr,
     /// `shade.comp` (hdr variant): linear colour into an HDR (`rgba16f`) target.
     ShadeHdr,
+    /// `shade.comp` (overlay variant): shading of octree ∘ edit overlay.
+    ShadeOverlay,
+    /// `shade.comp` (overlay_hdr variant): the same into an HDR target.
+    ShadeOverlayHdr,
     /// `spin.comp`: a busy loop (timeouts and timing tests).
     Spin,
     /// `trace.comp`: the ray cast.
@@ -276,7 +308,7 @@ pub enum Kernel {
 
 impl Kernel {
     /// Every kernel, in the order of [`KERNELS`].
-    pub const ALL: [Kernel; 43] = [
+    pub const ALL: [Kernel; 46] = [
         Kernel::Beam,
         Kernel::BeamDag,
         Kernel::BinHistogram,
@@ -304,10 +336,13 @@ impl Kernel {
         Kernel::Raygen,
         Kernel::Secondary,
         Kernel::SecondaryDag,
+        Kernel::SecondaryOverlay,
         Kernel::Shade,
         Kernel::ShadeDag,
         Kernel::ShadeDagHdr,
         Kernel::ShadeHdr,
+        Kernel::ShadeOverlay,
+        Kernel::ShadeOverlayHdr,
         Kernel::Spin,
         Kernel::Trace,
         Kernel::TraceContours,
@@ -457,10 +492,13 @@ pub const KERNELS: &[KernelAbi] = &[
     ),
     kernel("secondary", SECONDARY_BINDINGS, None, FRAME_UNIFORM),
     kernel("secondary.dag", SECONDARY_BINDINGS, None, FRAME_UNIFORM),
+    kernel("secondary.overlay", SECONDARY_OVERLAY_BINDINGS, None, FRAME_UNIFORM),
     kernel("shade", SHADE_BINDINGS, Some(SHADE_PUSH), FRAME_UNIFORM),
     kernel("shade.dag", SHADE_BINDINGS, Some(SHADE_PUSH), FRAME_UNIFORM),
     kernel("shade.dag_hdr", SHADE_BINDINGS, Some(SHADE_PUSH), FRAME_UNIFORM),
     kernel("shade.hdr", SHADE_BINDINGS, Some(SHADE_PUSH), FRAME_UNIFORM),
+    kernel("shade.overlay", SHADE_OVERLAY_BINDINGS, Some(SHADE_PUSH), FRAME_UNIFORM),
+    kernel("shade.overlay_hdr", SHADE_OVERLAY_BINDINGS, Some(SHADE_PUSH), FRAME_UNIFORM),
     kernel("spin", bindings![(0, StorageBuffer, "Data")], Some(SPIN_PUSH), &[]),
     kernel("trace", TRACE_BINDINGS, Some(TRACE_PUSH), &[]),
     kernel("trace.contours", TRACE_BINDINGS, Some(TRACE_PUSH), &[]),

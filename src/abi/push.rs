@@ -33,12 +33,20 @@ pub struct OverlayTracePush {
     pub depth: u32,
     /// Slots of the overlay's hash table minus one (a power of two minus one).
     pub table_mask: u32,
-    /// Aligns the boxes to 16 bytes (std430 `uvec4`).
-    pub pad0: u32,
+    /// What the records are for (`OVERLAY_FRAME_*`: standalone, a frame's primary rays,
+    /// its shadow and AO rays).
+    pub frame_mode: u32,
     /// The bricks' box in full-depth voxels, inclusive minimum (xyz, w unused).
     pub box_min: [u32; 4],
     /// Exclusive maximum; `box_max[0] <= box_min[0]`: no brick.
     pub box_max: [u32; 4],
+    /// The box of the bricks that hold added voxels (the brick DDA's), inclusive minimum.
+    pub added_min: [u32; 4],
+    /// Exclusive maximum; `added_max[0] <= added_min[0]`: nothing added.
+    pub added_max: [u32; 4],
+    /// The occupancy grid's cells per axis (xyz) and cell size in bricks as a power of
+    /// two (w); `grid[0] == 0`: no grid, every brick of the box is probed.
+    pub grid: [u32; 4],
 }
 
 /// `glsl/paged_trace.comp` and its contour variant (docs/STREAMING.md).

@@ -7,59 +7,47 @@
 //!   [`OVERLAY_MAX_PROBES`] slots of its hash ([`brick_hash`]); the table doubles until so.
 //! - **Bricks**: [`OVERLAY_BRICK_WORDS`] dwords per brick slot: the added, removed and
 //!   painted masks (16 dwords each; bit `i` = Morton index `i` inside the brick), then 512
-//!   colours (RGBA8, R in the low byte) and 512 normals (octahedral, `packSnorm2x16`).
+//!   colours (RGBA8, R in the low byte) and 512 normals (the palette's raw normal, spec
+//!   §5.3, so a frame shades an added voxel exactly as the flushed octree's palette value).
 //!   Freed slots are reused.
+//! - **Grid**: two bits per cell over the box of the bricks ([`OverlayMirror::grid`]): bit 0
+//!   "a brick lies in the cell", bit 1 "a brick with added voxels does", so that most rays
+//!   skip the table probe; a cell is one brick, or 2ˢ bricks per axis when the box would
+//!   need more than [`GRID_MAX_CELLS`] cells. The bricks with added voxels have their own
+//!   box ([`OverlayMirror::added_box`]): only there does the trace run its brick DDA.
 //!
 //! GPU-free: the renderer (`render::overlay`) copies the dirty ranges into its buffers.
 
 use super::overlay::{Overlay, BRICK_VOXELS};
 use crate::constants::{OVERLAY_BRICK_WORDS, OVERLAY_MAX_PROBES, OVERLAY_NONE};
+use crate::format::attrib::encode_raw_normal;
 use crate::format::morton_decode;
-use std::collections::HashMap;
+use std::collections::{HashMap, HashSet};
+
+/// Most cells of the occupancy grid (2 bits each: 64 KiB, allocated once).
+pub const GRID_MAX_CELLS: u64 = 1 << 18;
+const GRID_WORDS: usize = (GRID_MAX_CELLS / 16) as usize;
 
 const MASK_WORDS: usize = 16;
 const COLOUR_AT: usize = 3 * MASK_WORDS;
 const NORMAL_AT: usize = COLOUR_AT + BRICK_VOXELS;
 const _: () = assert!(NORMAL_AT + BRICK_VOXELS == OVERLAY_BRICK_WORDS as usize);
+// glsl/include/overlay_attrib.glsl reads the colours and normals at these offsets.
+const _: () = assert!(COLOUR_AT == 48 && NORMAL_AT == 560);
 
 /// The table slot a brick's probe sequence starts at (GLSL twin: `overlay_hash`).
 pub fn brick_hash(b: [u32; 3], mask: u32) -> u32 {
     (b[0].wrapping_mul(0x8DA6_B343) ^ b[1].wrapping_mul(0xD816_3841) ^ b[2].wrapping_mul(0xCB1A_B31F)) & mask
 }
 
-/// A unit normal as two snorm16 of its octahedral projection, x in the low half (GLSL:
-/// `unpackSnorm2x16`, then the octahedral inverse). A zero (unknown) normal is
-/// [`NO_NORMAL`], which the quantiser never produces.
-pub fn encode_normal(n: [f32; 3]) -> u32 {
-    let l1 = n[0].abs() + n[1].abs() + n[2].abs();
-    if !(l1 > 0.0 && l1.is_finite()) {
-        return NO_NORMAL;
-    }
-    let (mut x, mut y) = (n[0] / l1, n[1] / l1);
-    if n[2] < 0.0 {
-        let (ox, oy) = (x, y);
-        x = (1.0 - oy.abs()) * if ox >= 0.0 { 1.0 } else { -1.0 };
-        y = (1.0 - ox.abs()) * if oy >= 0.0 { 1.0 } else { -1.0 };
-    }
-    let q = |v: f32| ((v.clamp(-1.0, 1.0) * 32767.0).round() as i16) as u16 as u32;
-    q(x) | q(y) << 16
-}
-
-/// The encoded zero normal: both halves -32768 (the quantiser stays within ±32767).
-pub const NO_NORMAL: u32 = 0x8000_8000;
-
-/// The inverse of [`encode_normal`] (normalised; zero for [`NO_NORMAL`]).
-pub fn decode_normal(w: u32) -> [f32; 3] {
-    if w == NO_NORMAL {
-        return [0.0; 3];
-    }
-    let f = |h: u32| ((h as u16 as i16) as f32 / 32767.0).clamp(-1.0, 1.0);
-    let (x, y) = (f(w & 0xFFFF), f(w >> 16));
-    let z = 1.0 - x.abs() - y.abs();
-    let t = (-z).max(0.0);
-    let n = [x + if x >= 0.0 { -t } else { t }, y + if y >= 0.0 { -t } else { t }, z];
-    let l = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
-    n.map(|c| c / l)
+/// The box of brick keys in full-depth voxels, `[min, max)`.
+fn brick_box(keys: impl Iterator<Item = u64>) -> Option<([u32; 3], [u32; 3])> {
+    let mut it = keys.map(morton_decode);
+    let first = it.next()?;
+    let (lo, hi) = it.fold((first, first), |(lo, hi), b| {
+        (std::array::from_fn(|a| lo[a].min(b[a])), std::array::from_fn(|a| hi[a].max(b[a])))
+    });
+    Some((lo.map(|c| c * 8), hi.map(|c| c * 8 + 8)))
 }
 
 /// What one [`OverlayMirror::sync`] changed, for the renderer to copy.
@@ -73,6 +61,10 @@ pub struct OverlayChanges {
     pub table_slots: Vec<u32>,
     /// Brick slots written, ascending.
     pub bricks: Vec<u32>,
+    /// The grid's geometry changed: upload its used words ([`OverlayMirror::grid_used`]).
+    pub grid_rebuilt: bool,
+    /// Grid words written (when not rebuilt), ascending.
+    pub grid_words: Vec<u32>,
 }
 
 impl OverlayChanges {
@@ -81,7 +73,8 @@ impl OverlayChanges {
         let table =
             if self.resized || self.table_rebuilt { mirror.table.len() } else { self.table_slots.len() };
         let bricks = if self.resized { mirror.capacity() as usize } else { self.bricks.len() };
-        (table * 16 + bricks * OVERLAY_BRICK_WORDS as usize * 4) as u64
+        let grid = if self.grid_rebuilt { mirror.grid_used() } else { self.grid_words.len() };
+        (table * 16 + bricks * OVERLAY_BRICK_WORDS as usize * 4 + grid * 4) as u64
     }
 }
 
@@ -92,6 +85,10 @@ pub struct OverlayMirror {
     slots: HashMap<u64, u32>,
     free: Vec<u32>,
     words: Vec<u32>,
+    /// Keys of the bricks that hold added voxels.
+    added: HashSet<u64>,
+    grid: Vec<u32>,
+    grid_dims: [u32; 4],
 }
 
 impl Default for OverlayMirror {
@@ -108,7 +105,92 @@ impl OverlayMirror {
             slots: HashMap::new(),
             free: (0..16).rev().collect(),
             words: vec![0; 16 * OVERLAY_BRICK_WORDS as usize],
+            added: HashSet::new(),
+            grid: vec![0; GRID_WORDS],
+            grid_dims: [0; 4],
         }
+    }
+
+    /// Words of [`OverlayMirror::grid`] its cells use (the rest is zero).
+    pub fn grid_used(&self) -> usize {
+        let cells: u64 = self.grid_dims[..3].iter().map(|&d| d as u64).product();
+        cells.div_ceil(16) as usize
+    }
+
+    /// The occupancy grid: cell `c = x + dx·(y + dy·z)` (cells counted from the box's
+    /// minimum brick) has its bits at `2·(c mod 16)` of word `c / 16`: bit 0 any brick, bit
+    /// 1 a brick with added voxels. Always [`GRID_MAX_CELLS`] / 16 words, so that its GPU
+    /// buffer never grows.
+    pub fn grid(&self) -> &[u32] {
+        &self.grid
+    }
+
+    /// The grid's cells per axis and, in `w`, the cell size in bricks as a power of two
+    /// (`[0; 4]`: no brick).
+    pub fn grid_dims(&self) -> [u32; 4] {
+        self.grid_dims
+    }
+
+    /// The box of the bricks that hold added voxels, in full-depth voxels, `[min, max)`.
+    pub fn added_box(&self) -> Option<([u32; 3], [u32; 3])> {
+        brick_box(self.added.iter().copied())
+    }
+
+    /// Grid bits (bit 0 any brick, bit 1 added voxels) of brick coordinates `b`, as the GPU
+    /// reads them (`overlay_cell`).
+    pub fn cell(&self, b: [u32; 3]) -> u32 {
+        let Some((lo, _)) = self.voxel_box() else { return 0 };
+        let d = self.grid_dims;
+        let mut c = [0u64; 3];
+        for a in 0..3 {
+            let Some(r) = b[a].checked_sub(lo[a] / 8) else { return 0 };
+            c[a] = (r >> d[3]) as u64;
+            if c[a] >= d[a] as u64 {
+                return 0;
+            }
+        }
+        let i = c[0] + d[0] as u64 * (c[1] + d[1] as u64 * c[2]);
+        self.grid.get((i / 16) as usize).map_or(0, |w| (w >> (2 * (i % 16))) & 3)
+    }
+
+    /// Rebuilds the grid from the bricks and records what changed.
+    fn rebuild_grid(&mut self, ch: &mut OverlayChanges) {
+        let (dims, cells) = match self.voxel_box() {
+            None => ([0; 4], Vec::new()),
+            Some((lo, hi)) => {
+                let ext: [u64; 3] = std::array::from_fn(|a| ((hi[a] - lo[a]) / 8) as u64);
+                let mut shift = 0u32;
+                let count = |s: u32| ext.map(|e| e.div_ceil(1 << s));
+                while count(shift).iter().product::<u64>() > GRID_MAX_CELLS {
+                    shift += 1;
+                }
+                let n = count(shift);
+                let dims = [n[0] as u32, n[1] as u32, n[2] as u32, shift];
+                let cells: Vec<(u64, u32)> = self
+                    .slots
+                    .keys()
+                    .map(|&k| {
+                        let b = morton_decode(k);
+                        let c: [u64; 3] = std::array::from_fn(|a| ((b[a] - lo[a] / 8) >> shift) as u64);
+                        let bits = if self.added.contains(&k) { 3 } else { 1 };
+                        (c[0] + n[0] * (c[1] + n[1] * c[2]), bits)
+                    })
+                    .collect();
+                (dims, cells)
+            }
+        };
+        let mut grid = vec![0u32; GRID_WORDS];
+        for (i, bits) in cells {
+            grid[(i / 16) as usize] |= bits << (2 * (i % 16));
+        }
+        if dims != self.grid_dims {
+            ch.grid_rebuilt = true;
+        } else {
+            ch.grid_words
+                .extend((0..grid.len() as u32).filter(|&w| grid[w as usize] != self.grid[w as usize]));
+        }
+        self.grid = grid;
+        self.grid_dims = dims;
     }
 
     /// The hash table, `[bx, by, bz, brick slot]` per slot.
@@ -139,12 +221,7 @@ impl OverlayMirror {
     /// The box of the mirrored bricks in full-depth voxels, `[min, max)` per axis; `None`
     /// when there is no brick.
     pub fn voxel_box(&self) -> Option<([u32; 3], [u32; 3])> {
-        let mut it = self.slots.keys().map(|&k| morton_decode(k));
-        let first = it.next()?;
-        let (lo, hi) = it.fold((first, first), |(lo, hi), b| {
-            (std::array::from_fn(|a| lo[a].min(b[a])), std::array::from_fn(|a| hi[a].max(b[a])))
-        });
-        Some((lo.map(|c| c * 8), hi.map(|c| c * 8 + 8)))
+        brick_box(self.slots.keys().copied())
     }
 
     /// Brings the mirror up to date with `overlay`'s changed bricks
@@ -170,6 +247,11 @@ impl OverlayMirror {
                     let at = slot as usize * OVERLAY_BRICK_WORDS as usize;
                     let w = &mut self.words[at..at + OVERLAY_BRICK_WORDS as usize];
                     let (added, rem, painted) = brick.masks();
+                    if added.iter().any(|&q| q != 0) {
+                        self.added.insert(key);
+                    } else {
+                        self.added.remove(&key);
+                    }
                     for (m, mask) in [added, rem, painted].iter().enumerate() {
                         for (j, &q) in mask.iter().enumerate() {
                             w[m * MASK_WORDS + 2 * j] = q as u32;
@@ -179,11 +261,12 @@ impl OverlayMirror {
                     for i in 0..BRICK_VOXELS {
                         let a = brick.attr(i);
                         w[COLOUR_AT + i] = u32::from_le_bytes(a.rgba);
-                        w[NORMAL_AT + i] = encode_normal(a.normal);
+                        w[NORMAL_AT + i] = encode_raw_normal(a.normal);
                     }
                     ch.bricks.push(slot);
                 }
                 None => {
+                    self.added.remove(&key);
                     if let Some(s) = self.slots.remove(&key) {
                         self.free.push(s);
                         removed = true;
@@ -202,6 +285,13 @@ impl OverlayMirror {
         ch.table_slots.dedup();
         ch.bricks.sort_unstable();
         ch.bricks.dedup();
+        if !ch.bricks.is_empty() || removed {
+            self.rebuild_grid(&mut ch);
+        }
+        // (The grid's buffer never grows: a resize of the others leaves its words to copy.)
+        if ch.grid_rebuilt {
+            ch.grid_words.clear();
+        }
         ch
     }
 
@@ -279,15 +369,6 @@ mod tests {
     use crate::format::{morton_encode, Attributes, Cube};
 
     #[test]
-    fn normals_round_trip() {
-        for n in [[0.0, 0.0, 1.0], [0.0, 0.0, -1.0], [0.6, -0.8, 0.0], [-0.48, 0.6, -0.64]] {
-            let d = decode_normal(encode_normal(n));
-            assert!((0..3).all(|a| (d[a] - n[a]).abs() < 1e-3), "{n:?} -> {d:?}");
-        }
-        assert_eq!(decode_normal(encode_normal([0.0; 3])), [0.0; 3]);
-    }
-
-    #[test]
     fn sync_finds_every_brick_and_uploads_only_changes() {
         let cube = Cube { origin: [0.0; 3], size: 1.0 };
         let mut o = Overlay::new(10, cube).unwrap();
@@ -315,6 +396,10 @@ mod tests {
             (ch.resized, ch.table_rebuilt, ch.bricks.len(), ch.table_slots.len()),
             (false, false, 1, 0)
         );
+        // The bricks span the cube (128³ bricks): cells of 2³ bricks. The brick lost its
+        // only added voxel, but its cell holds another brick with added voxels: no grid word.
+        assert_eq!(m.grid_dims()[3], 1);
+        assert!(ch.grid_words.is_empty() && !ch.grid_rebuilt);
         assert_eq!(ch.bytes(&m), OVERLAY_BRICK_WORDS as u64 * 4);
         // A new brick: one brick and one table slot.
         o.clear_voxel([1023, 1023, 1023]).unwrap();
@@ -323,10 +408,29 @@ mod tests {
         assert_eq!(m.find([127, 127, 127]), Some(ch.bricks[0]));
         let (lo, hi) = m.voxel_box().unwrap();
         assert_eq!((lo, hi[0]), ([0, 0, 0], 1024));
+        // Every brick's cell has bit 0, and bit 1 where the brick added voxels; a cell's
+        // bits are those of its bricks (set bits counted against the cells' bricks).
+        let lo = m.voxel_box().unwrap().0.map(|c| c / 8);
+        let cell_of = |b: [u32; 3]| -> [u32; 3] { std::array::from_fn(|a| (b[a] - lo[a]) >> 1) };
+        let mut want: HashMap<[u32; 3], u32> = HashMap::new();
+        for k in o.keys_sorted() {
+            let b = morton_decode(k);
+            let added = o.brick(k).unwrap().masks().0.iter().any(|&q| q != 0);
+            *want.entry(cell_of(b)).or_default() |= if added { 3 } else { 1 };
+        }
+        for k in o.keys_sorted() {
+            let b = morton_decode(k);
+            assert_eq!(m.cell(b), want[&cell_of(b)], "brick {b:?}");
+        }
+        let set: u32 = m.grid().iter().map(|w| (w & 0x5555_5555).count_ones()).sum();
+        assert_eq!(set as usize, want.len(), "a grid bit without a brick");
+        let (alo, ahi) = m.added_box().unwrap();
+        assert!(alo.iter().zip(&ahi).all(|(l, h)| l < h));
         // Clearing the overlay empties the table.
         o.clear();
         let ch = m.sync(&mut o);
         assert!(ch.table_rebuilt && m.is_empty() && m.voxel_box().is_none());
+        assert!(ch.grid_rebuilt && m.grid().iter().all(|&w| w == 0) && m.grid_dims() == [0; 4]);
         assert_eq!(m.find(morton_decode(morton_encode(0, 0, 0))), None);
     }
 }

@@ -56,6 +56,8 @@ pub struct GpuScene {
     record_count: usize,
     /// An SVDAG (`render::dag`): `words` are DAG words, `records` the leaf attributes.
     dag: bool,
+    /// A streaming pool in a compact mode: the records live in `words` (from dword 0).
+    records_in_words: bool,
 }
 
 impl GpuScene {
@@ -155,6 +157,7 @@ impl GpuScene {
             base_count: octree.attributes.compact_base().map_or(0, |(b, _)| b.len()),
             record_count: octree.attributes.compact_base().map_or(0, |(_, n)| n),
             dag: false,
+            records_in_words: false,
         }
     }
 
@@ -183,6 +186,7 @@ impl GpuScene {
             base_count: 0,
             record_count: 0,
             dag: false,
+            records_in_words: false,
         })
     }
 
@@ -215,6 +219,33 @@ impl GpuScene {
             base_count: 0,
             record_count: 0,
             dag: false,
+            records_in_words: false,
+        }
+    }
+
+    /// A streaming pool in a compact mode (`stream::gpu`): `words` hold the resident blocks
+    /// and their records, read from dword 0 as one record array of `record_count` records;
+    /// `base` (buffer, address) holds `base_count` entries, one per qword slot of the pool.
+    #[allow(clippy::too_many_arguments)]
+    pub fn from_pool_compact(
+        (words, words_addr): (Buffer, u64),
+        word_count: usize,
+        base: (Buffer, u64),
+        base_count: usize,
+        record_count: usize,
+        mode: AttributeMode,
+        root: u32,
+        depth: u32,
+        cube: Cube,
+        has_contours: bool,
+    ) -> Self {
+        GpuScene {
+            base: Some(base),
+            attributes: mode,
+            base_count,
+            record_count,
+            records_in_words: true,
+            ..GpuScene::from_pool(words, words_addr, word_count, root, depth, cube, has_contours)
         }
     }
 
@@ -244,6 +275,7 @@ impl GpuScene {
             base_count: 0,
             record_count: leaves,
             dag: true,
+            records_in_words: false,
         }
     }
 
@@ -263,7 +295,13 @@ impl GpuScene {
     }
     /// Addresses of the compact base and record arrays (0 in palette mode).
     pub fn compact_addresses(&self) -> (u64, u64) {
-        (self.base.as_ref().map_or(0, |b| b.1), self.records.as_ref().map_or(0, |r| r.1))
+        let records =
+            if self.records_in_words { self.words_addr } else { self.records.as_ref().map_or(0, |r| r.1) };
+        (self.base.as_ref().map_or(0, |b| b.1), records)
+    }
+    /// The compact base buffer, if any (a streaming pool writes its entries).
+    pub fn compact_base_buffer(&self) -> Option<&Buffer> {
+        self.base.as_ref().map(|b| &b.0)
     }
     /// Dword index of the root descriptor.
     pub fn root(&self) -> u32 {

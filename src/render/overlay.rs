@@ -4,17 +4,32 @@
 //! [`GpuOverlay::sync`] copies only what changed since the last sync (the dirty bricks
 //! and table slots of [`OverlayMirror::sync`]) and says how many bytes it copied. The CPU
 //! twin of the trace is `EditedOctree::cast_world` (docs/EDITING.md).
+//!
+//! [`OverlayFrame`] renders whole frames of octree ∘ overlay: the renderer's own frame
+//! ([`Renderer::record_frame_hooked`]) with the overlay trace serving its primary, shadow
+//! and AO rays, and the overlay variants of secondary and shade reading the attributes of
+//! added and painted voxels from the bricks.
 
 use super::error::{RenderError, RenderResult};
 use super::gpu_scene::GpuScene;
+use super::renderer::{OverlayShading, RayBatch, TraceHook};
 use super::trace::{trace_groups, GpuRay, TraceHit, HIT_BYTES};
+use super::{FrameRequest, FrameSettings, RenderOutput, RenderTarget, Renderer};
 use crate::abi::push::OverlayTracePush;
 use crate::abi::{address_words, Kernel};
-use crate::constants::{GBUF_SCALE_OVERLAY, OVERLAY_BRICK_WORDS, OVERLAY_NONE};
+use crate::constants::{
+    GBUF_SCALE_OVERLAY, OVERLAY_BRICK_WORDS, OVERLAY_FRAME_NONE, OVERLAY_FRAME_PRIMARY,
+    OVERLAY_FRAME_SECONDARY, OVERLAY_NONE,
+};
 use crate::edit::gpu::{OverlayChanges, OverlayMirror};
 use crate::edit::Overlay;
 use crate::gpu::ash::vk;
-use crate::gpu::{Buffer, ComputeKernel, DescriptorSet, GpuContext, MemoryKind, Recorder, Resource};
+use crate::gpu::{
+    Buffer, ComputeKernel, DescriptorSet, GpuContext, ImageFormat, MemoryKind, Recorder, Resource,
+};
+use crate::render::binning::BinningMode;
+use crate::render::cone::cone_flags;
+use crate::render::shade::ShadingMode;
 
 const STORAGE: vk::BufferUsageFlags = vk::BufferUsageFlags::STORAGE_BUFFER;
 /// `vkCmdUpdateBuffer` writes at most this many bytes per command.
@@ -27,8 +42,11 @@ pub struct GpuOverlay {
     mirror: OverlayMirror,
     table: Buffer,
     words: Buffer,
+    grid: Buffer,
     last_bytes: u64,
     total_bytes: u64,
+    /// Whether the trace reads the occupancy grid and the added voxels' box.
+    skipping: bool,
 }
 
 impl GpuOverlay {
@@ -44,7 +62,25 @@ impl GpuOverlay {
         let mirror = OverlayMirror::new();
         let table = ctx.upload_buffer("esvo overlay table", mirror.table(), STORAGE)?;
         let words = ctx.upload_buffer("esvo overlay bricks", mirror.words(), STORAGE)?;
-        Ok(Self { ctx: ctx.clone(), depth, mirror, table, words, last_bytes: 0, total_bytes: 0 })
+        let grid = ctx.upload_buffer("esvo overlay grid", mirror.grid(), STORAGE)?;
+        Ok(Self {
+            ctx: ctx.clone(),
+            depth,
+            mirror,
+            table,
+            words,
+            grid,
+            last_bytes: 0,
+            total_bytes: 0,
+            skipping: true,
+        })
+    }
+
+    /// Turns the brick skipping of the trace on (the default) or off: with it off, every
+    /// ray probes the table for every brick of the bricks' box it crosses (the trace as it
+    /// was before the occupancy grid; the benchmark's "before").
+    pub fn set_skipping(&mut self, on: bool) {
+        self.skipping = on;
     }
 
     /// Uploads the bricks of `overlay` changed since the last sync (it consumes
@@ -63,34 +99,58 @@ impl GpuOverlay {
         let table_bytes = std::mem::size_of_val(self.mirror.table()) as u64;
         let words_bytes = std::mem::size_of_val(self.mirror.words()) as u64;
         let mut bytes = 0u64;
-        // Byte ranges still to copy: (into the table?, offset, length).
-        let mut ranges: Vec<(bool, usize, usize)> = Vec::new();
+        // Byte ranges still to copy: (which buffer: 0 table, 1 bricks, 2 grid, offset, length).
+        let mut ranges: Vec<(u8, usize, usize)> = Vec::new();
         let table_fresh = self.table.size() != table_bytes;
         let words_fresh = self.words.size() != words_bytes;
         if table_fresh {
             self.table = self.ctx.upload_buffer("esvo overlay table", self.mirror.table(), STORAGE)?;
             bytes += table_bytes;
         } else if ch.table_rebuilt {
-            ranges.push((true, 0, table_bytes as usize));
+            ranges.push((0, 0, table_bytes as usize));
         } else {
-            ranges.extend(ch.table_slots.iter().map(|&s| (true, s as usize * 16, 16)));
+            ranges.extend(ch.table_slots.iter().map(|&s| (0, s as usize * 16, 16)));
         }
         if words_fresh {
             self.words = self.ctx.upload_buffer("esvo overlay bricks", self.mirror.words(), STORAGE)?;
             bytes += words_bytes;
         } else {
             let brick = OVERLAY_BRICK_WORDS as usize * 4;
-            ranges.extend(ch.bricks.iter().map(|&s| (false, s as usize * brick, brick)));
+            ranges.extend(ch.bricks.iter().map(|&s| (1, s as usize * brick, brick)));
+        }
+        // The grid's buffer has its full size from the start: only used words are copied.
+        if ch.grid_rebuilt {
+            ranges.extend((self.mirror.grid_used() > 0).then(|| (2, 0, self.mirror.grid_used() * 4)));
+        } else {
+            // Runs of consecutive changed words, one copy each.
+            let mut run: Option<(usize, usize)> = None;
+            for &w in &ch.grid_words {
+                let w = w as usize * 4;
+                run = match run {
+                    Some((at, len)) if at + len == w => Some((at, len + 4)),
+                    Some((at, len)) => {
+                        ranges.push((2, at, len));
+                        Some((w, 4))
+                    }
+                    None => Some((w, 4)),
+                };
+            }
+            ranges.extend(run.map(|(at, len)| (2, at, len)));
         }
         // New buffers: descriptor sets bound to the old ones must be made again.
         ch.resized = table_fresh || words_fresh;
         if !ranges.is_empty() {
             let table: &[u8] = bytemuck::cast_slice(self.mirror.table());
             let words: &[u8] = bytemuck::cast_slice(self.mirror.words());
-            let (tb, wb) = (&self.table, &self.words);
+            let grid: &[u8] = bytemuck::cast_slice(self.mirror.grid());
+            let (tb, wb, gb) = (&self.table, &self.words, &self.grid);
             self.ctx.one_shot("esvo overlay sync", |rec| {
-                for &(is_table, at, len) in &ranges {
-                    let (src, dst) = if is_table { (table, tb) } else { (words, wb) };
+                for &(which, at, len) in &ranges {
+                    let (src, dst) = match which {
+                        0 => (table, tb),
+                        1 => (words, wb),
+                        _ => (grid, gb),
+                    };
                     for start in (at..at + len).step_by(UPDATE_CHUNK) {
                         let end = (start + UPDATE_CHUNK).min(at + len);
                         rec.update_buffer(dst, start as u64, &src[start..end])?;
@@ -126,10 +186,18 @@ impl GpuOverlay {
         self.depth
     }
 
-    fn push(&self, scene: &GpuScene, ray_count: u32) -> OverlayTracePush {
-        let (box_min, box_max) = match self.mirror.voxel_box() {
+    fn push(&self, scene: &GpuScene, ray_count: u32, frame_mode: u32) -> OverlayTracePush {
+        let uvec4 = |b: Option<([u32; 3], [u32; 3])>| match b {
             Some((lo, hi)) => ([lo[0], lo[1], lo[2], 0], [hi[0], hi[1], hi[2], 0]),
             None => ([0; 4], [0; 4]),
+        };
+        let (box_min, box_max) = uvec4(self.mirror.voxel_box());
+        // Without skipping: no grid, and the brick DDA over the box of all bricks.
+        let (added_min, added_max, grid) = if self.skipping {
+            let (lo, hi) = uvec4(self.mirror.added_box());
+            (lo, hi, self.mirror.grid_dims())
+        } else {
+            (box_min, box_max, [0; 4])
         };
         OverlayTracePush {
             words_addr: address_words(scene.words_address()),
@@ -138,9 +206,12 @@ impl GpuOverlay {
             word_count: scene.bounds()[0],
             depth: self.depth,
             table_mask: self.mirror.table().len() as u32 - 1,
-            pad0: 0,
+            frame_mode,
             box_min,
             box_max,
+            added_min,
+            added_max,
+            grid,
         }
     }
 }
@@ -195,6 +266,7 @@ impl OverlayTracer {
             ("Voxels", b(voxels)),
             ("OverlayTable", b(&overlay.table)),
             ("OverlayWords", b(&overlay.words)),
+            ("OverlayGrid", b(&overlay.grid)),
         ])?)
     }
 
@@ -207,6 +279,21 @@ impl OverlayTracer {
         overlay: &GpuOverlay,
         set: &DescriptorSet,
         ray_count: u32,
+    ) -> RenderResult<()> {
+        self.record_mode(rec, label, scene, overlay, set, ray_count, OVERLAY_FRAME_NONE)
+    }
+
+    /// [`OverlayTracer::record`] with the records for `frame_mode` (`OVERLAY_FRAME_*`).
+    #[allow(clippy::too_many_arguments)]
+    fn record_mode(
+        &self,
+        rec: &mut Recorder<'_>,
+        label: &str,
+        scene: &GpuScene,
+        overlay: &GpuOverlay,
+        set: &DescriptorSet,
+        ray_count: u32,
+        frame_mode: u32,
     ) -> RenderResult<()> {
         if scene.has_contours() != self.contours {
             return Err(RenderError::InvalidArgument(format!(
@@ -225,7 +312,7 @@ impl OverlayTracer {
         if ray_count == 0 {
             return Ok(());
         }
-        let push = overlay.push(scene, ray_count);
+        let push = overlay.push(scene, ray_count, frame_mode);
         rec.dispatch_pass(
             label,
             &self.kernel.pipeline,
@@ -275,5 +362,149 @@ impl OverlayTracer {
                 OverlayTraceHit { hit, voxel, slot }
             })
             .collect())
+    }
+}
+
+/// Whole frames of octree ∘ overlay through a [`Renderer`] (docs/EDITING.md): the overlay
+/// trace serves the primary, shadow and AO rays, and shading reads the attributes of the
+/// voxels the overlay added or painted. Every shading mode and AOV works; the beam
+/// pre-pass, ray binning and cones read the octree alone and are refused.
+pub struct OverlayFrame {
+    ctx: GpuContext,
+    tracer: OverlayTracer,
+    /// The primary rays' voxel records (the slot shading reads), 16 bytes a ray.
+    voxels: Buffer,
+    /// The primary, shadow and AO trace sets, for the buffers named by the key.
+    sets: Option<([vk::Buffer; 4], [DescriptorSet; 3])>,
+}
+
+/// The overlay trace as the renderer's [`TraceHook`].
+struct OverlayHook<'a> {
+    tracer: &'a OverlayTracer,
+    scene: &'a GpuScene,
+    overlay: &'a GpuOverlay,
+    sets: &'a [DescriptorSet; 3],
+    voxels: &'a Buffer,
+}
+
+impl TraceHook for OverlayHook<'_> {
+    fn record_trace(
+        &self,
+        rec: &mut Recorder<'_>,
+        label: &str,
+        batch: RayBatch,
+        count: u32,
+    ) -> RenderResult<()> {
+        let (set, mode) = match batch {
+            RayBatch::Primary => (&self.sets[0], OVERLAY_FRAME_PRIMARY),
+            RayBatch::Shadow => (&self.sets[1], OVERLAY_FRAME_SECONDARY),
+            RayBatch::Ao => (&self.sets[2], OVERLAY_FRAME_SECONDARY),
+        };
+        self.tracer.record_mode(rec, label, self.scene, self.overlay, set, count, mode)
+    }
+
+    fn overlay(&self) -> Option<OverlayShading<'_>> {
+        Some(OverlayShading { words: &self.overlay.words, voxels: self.voxels })
+    }
+}
+
+impl OverlayFrame {
+    /// The trace kernel for `scene` and the voxel records of `renderer`'s primary rays.
+    pub fn new(ctx: &GpuContext, scene: &GpuScene, renderer: &Renderer) -> RenderResult<Self> {
+        let tracer = OverlayTracer::new(ctx, scene)?;
+        let voxels = ctx.create_buffer(
+            "esvo overlay voxel records",
+            renderer.ray_count() as u64 * HIT_BYTES,
+            STORAGE,
+            MemoryKind::DeviceLocal,
+        )?;
+        Ok(Self { ctx: ctx.clone(), tracer, voxels, sets: None })
+    }
+
+    /// Checks `settings` for an overlay frame: one line naming what it cannot honour.
+    pub fn check_settings(settings: &FrameSettings) -> RenderResult<()> {
+        let binned = settings.binning.is_some_and(|b| b.mode != BinningMode::None);
+        let cones = settings.shading == ShadingMode::Full && cone_flags(settings.ao, settings.shadows) != 0;
+        let what = if settings.beam {
+            "the beam pre-pass"
+        } else if binned {
+            "ray binning"
+        } else if cones {
+            "cone tracing"
+        } else {
+            return Ok(());
+        };
+        Err(RenderError::InvalidArgument(format!(
+            "{what} reads the octree alone and cannot show the edit overlay: turn it off for an overlay frame"
+        )))
+    }
+
+    /// Records one frame of `scene` ∘ `overlay` into `rec` as `request` describes
+    /// ([`Renderer::record_frame`]). `renderer` must be the one this frame was made for.
+    pub fn record_frame(
+        &mut self,
+        rec: &mut Recorder<'_>,
+        renderer: &mut Renderer,
+        scene: &GpuScene,
+        overlay: &GpuOverlay,
+        settings: &FrameSettings,
+        request: &FrameRequest<'_>,
+    ) -> RenderResult<()> {
+        Self::check_settings(settings)?;
+        if renderer.ray_count() as u64 * HIT_BYTES != self.voxels.size() {
+            return Err(RenderError::InvalidArgument(format!(
+                "an overlay frame for {} rays used with a renderer of {} rays",
+                self.voxels.size() / HIT_BYTES,
+                renderer.ray_count()
+            )));
+        }
+        let key = [
+            overlay.table.raw(),
+            overlay.words.raw(),
+            overlay.grid.raw(),
+            renderer.primary_hits_buffer().raw(),
+        ];
+        if self.sets.as_ref().map(|s| s.0) != Some(key) {
+            // New overlay buffers (a sync grew them): bind them again.
+            let bind = |batch| {
+                let (rays, hits) = renderer.batch_buffers(batch);
+                self.tracer.bind(rays, hits, &self.voxels, overlay)
+            };
+            let sets = [bind(RayBatch::Primary)?, bind(RayBatch::Shadow)?, bind(RayBatch::Ao)?];
+            self.sets = Some((key, sets));
+        }
+        let Some((_, sets)) = &self.sets else {
+            return Err(RenderError::InvalidArgument("overlay trace sets missing".into()));
+        };
+        let hook = OverlayHook { tracer: &self.tracer, scene, overlay, sets, voxels: &self.voxels };
+        renderer.record_frame_hooked(rec, scene, settings, request, &hook)
+    }
+
+    /// One standalone frame in its own submission, read back as [`Renderer::render`] does.
+    pub fn render(
+        &mut self,
+        renderer: &mut Renderer,
+        scene: &GpuScene,
+        overlay: &GpuOverlay,
+        settings: &FrameSettings,
+    ) -> RenderResult<RenderOutput> {
+        let ctx = self.ctx.clone();
+        let (w, h) = (renderer.width(), renderer.height());
+        let image = ctx.create_storage_image("esvo overlay output", w, h, ImageFormat::Rgba8)?;
+        let mut failed = None;
+        ctx.one_shot("esvo overlay frame", |rec| {
+            rec.image_to_general(&image)?;
+            let request = FrameRequest::new(RenderTarget::Image(&image));
+            if let Err(e) = self.record_frame(rec, renderer, scene, overlay, settings, &request) {
+                failed = Some(e);
+                return Err(crate::gpu::GpuError::InvalidArgument("overlay frame not recorded".into()));
+            }
+            rec.compute_to_compute_barrier();
+            Ok(())
+        })
+        .map_err(|e| failed.take().unwrap_or(RenderError::Gpu(e)))?;
+        let rgba = ctx.read_image(&image)?;
+        renderer.forget_target(image.view());
+        renderer.read_frame_output(rgba)
     }
 }

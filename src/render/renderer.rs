@@ -267,6 +267,35 @@ pub trait TraceHook {
         batch: RayBatch,
         count: u32,
     ) -> RenderResult<()>;
+
+    /// The edit overlay the frame's secondary and shade passes read (their overlay
+    /// variants, docs/EDITING.md) when the trace is octree ∘ overlay; `None`: the scene's.
+    fn overlay(&self) -> Option<OverlayShading<'_>> {
+        None
+    }
+}
+
+/// What the overlay variants of secondary and shade read: the overlay's bricks and the
+/// primary trace's voxel records (16 bytes a primary ray; `render::overlay`).
+#[derive(Clone, Copy, Debug)]
+pub struct OverlayShading<'a> {
+    /// The bricks (`OverlayWords`).
+    pub words: &'a Buffer,
+    /// The primary rays' voxel records (`OverlayVoxels`).
+    pub voxels: &'a Buffer,
+}
+
+/// The overlay variants of secondary and shade, made on the first overlay frame, and
+/// their sets for one pair of overlay buffers (made again when the buffers change).
+struct OverlayPasses {
+    buffers: [vk::Buffer; 2],
+    secondary: ComputeKernel,
+    shade: ComputeKernel,
+    shade_hdr: Option<ComputeKernel>,
+    /// Per frame-in-flight slot.
+    secondary_sets: Vec<DescriptorSet>,
+    /// Per slot, target view and HDR flag.
+    shade_sets: Vec<(usize, vk::ImageView, bool, DescriptorSet)>,
 }
 
 /// Storage buffer usage of the per-frame buffers.
@@ -300,6 +329,8 @@ pub struct Renderer {
     _coarse: Buffer,
     /// Created on the first frame that bins its rays.
     binning: Option<BinningPasses>,
+    /// Created on the first frame of octree ∘ edit overlay.
+    overlay: Option<OverlayPasses>,
     cone: ConePass,
     width: u32,
     height: u32,
@@ -460,6 +491,7 @@ impl Renderer {
             ao_rays,
             _coarse: coarse,
             binning: None,
+            overlay: None,
             cone,
             width,
             height,
@@ -766,10 +798,15 @@ impl Renderer {
         let (gen, push) = self.composite(scene, settings, request)?;
         let params = self.frame_params_of(scene, settings, &gen)?;
         let shade_index = self.shade_set(slot, request.target)?;
+        let overlay_shade = match hook.and_then(|h| h.overlay()) {
+            Some(ov) => Some(self.overlay_sets(slot, request.target, ov)?),
+            None => None,
+        };
         let binning = settings.binning.filter(|b| b.mode != BinningMode::None);
         if binning.is_some() {
             self.ensure_binning()?;
         }
+        let overlay = overlay_shade.and(self.overlay.as_ref());
         let cfg = binning.as_ref();
         let stamp = |rec: &mut Recorder<'_>, k: u32| -> RenderResult<()> {
             if let Some((pool, first)) = timestamps {
@@ -837,13 +874,11 @@ impl Renderer {
         }
         let ray_shadows = settings.shadows == Tracing::Rays;
         if full && (ray_shadows || ao > 0) {
-            rec.dispatch_pass(
-                "esvo secondary rays",
-                &self.secondary.pipeline,
-                &[&self.slots[slot].secondary_set],
-                &[],
-                groups,
-            )?;
+            let (secondary, set) = match overlay {
+                Some(o) => (&o.secondary, &o.secondary_sets[slot]),
+                None => (&self.secondary, &self.slots[slot].secondary_set),
+            };
+            rec.dispatch_pass("esvo secondary rays", &secondary.pipeline, &[set], &[], groups)?;
             rec.compute_to_compute_barrier();
         }
         stamp(rec, 4)?;
@@ -860,8 +895,13 @@ impl Renderer {
         }
         rec.compute_to_compute_barrier();
         stamp(rec, 6)?;
-        let (_, hdr, set) = &self.slots[slot].shade_sets[shade_index];
-        let shade = if *hdr { self.shade_hdr.as_ref().unwrap_or(&self.shade) } else { &self.shade };
+        let (_, hdr, plain_set) = &self.slots[slot].shade_sets[shade_index];
+        let mut set = plain_set;
+        let mut shade = if *hdr { self.shade_hdr.as_ref().unwrap_or(&self.shade) } else { &self.shade };
+        if let (Some(o), Some(k)) = (overlay, overlay_shade) {
+            set = &o.shade_sets[k].3;
+            shade = if *hdr { o.shade_hdr.as_ref().unwrap_or(&o.shade) } else { &o.shade };
+        }
         rec.dispatch_pass("esvo shade", &shade.pipeline, &[set], bytemuck::bytes_of(&push), groups)?;
         if let Some(depth) = request.depth {
             // Shade's depth writes back into the host's image.
@@ -879,8 +919,11 @@ impl Renderer {
         Ok(())
     }
 
-    fn shade_set(&mut self, slot: usize, target: RenderTarget<'_>) -> RenderResult<usize> {
-        let (view, w, h, resource, hdr) = match target {
+    /// The view, size, image binding and HDR flag of a target.
+    fn target_binding(
+        target: RenderTarget<'_>,
+    ) -> RenderResult<(vk::ImageView, u32, u32, Resource<'_>, bool)> {
+        Ok(match target {
             RenderTarget::Image(img) => {
                 if img.format() != ImageFormat::Rgba8 {
                     return Err(RenderError::InvalidArgument(format!(
@@ -896,7 +939,77 @@ impl Renderer {
             RenderTarget::HostImage { view, width, height, format } => {
                 (view, width, height, Resource::HostImageView(view), format == TargetFormat::Rgba16Float)
             }
+        })
+    }
+
+    /// The index of the overlay variant's shade set of `slot` and `target` (after
+    /// [`Renderer::shade_set`] checked the target), making the variants and sets first.
+    fn overlay_sets(
+        &mut self,
+        slot: usize,
+        target: RenderTarget<'_>,
+        ov: OverlayShading<'_>,
+    ) -> RenderResult<usize> {
+        let (view, _, _, resource, hdr) = Self::target_binding(target)?;
+        let key = [ov.words.raw(), ov.voxels.raw()];
+        let o = match &mut self.overlay {
+            Some(o) => o,
+            None => self.overlay.insert(OverlayPasses {
+                buffers: key,
+                secondary: self.ctx.kernel(Kernel::SecondaryOverlay)?,
+                shade: self.ctx.kernel(Kernel::ShadeOverlay)?,
+                shade_hdr: None,
+                secondary_sets: Vec::new(),
+                shade_sets: Vec::new(),
+            }),
         };
+        if o.buffers != key {
+            // New overlay buffers (they grew): the sets of the old ones are stale.
+            o.buffers = key;
+            o.secondary_sets.clear();
+            o.shade_sets.clear();
+        }
+        let b = Resource::Buffer;
+        let overlay = [("OverlayWords", b(ov.words)), ("OverlayVoxels", b(ov.voxels))];
+        if o.secondary_sets.is_empty() {
+            for fs in &self.slots {
+                let named = [
+                    ("Frame", b(&fs.frame)),
+                    ("Primary", b(&self.primary_rays)),
+                    ("PrimaryHits", b(&self.primary_hits)),
+                    ("ShadowRays", b(&self.shadow_rays)),
+                    ("AoRays", b(&self.ao_rays)),
+                ];
+                o.secondary_sets
+                    .push(o.secondary.descriptor_set_named(&[&named[..], &overlay[..]].concat())?);
+            }
+        }
+        if let Some(k) = o.shade_sets.iter().position(|e| e.0 == slot && e.1 == view && e.2 == hdr) {
+            return Ok(k);
+        }
+        if hdr && o.shade_hdr.is_none() {
+            o.shade_hdr = Some(self.ctx.kernel(Kernel::ShadeOverlayHdr)?);
+        }
+        let shade = if hdr { o.shade_hdr.as_ref().unwrap_or(&o.shade) } else { &o.shade };
+        let fs = &self.slots[slot];
+        let named = [
+            ("Frame", b(&fs.frame)),
+            ("Primary", b(&self.primary_rays)),
+            ("PrimaryHits", b(&self.primary_hits)),
+            ("ShadowHits", b(&self.shadow_hits)),
+            ("AoHits", b(&self.ao_hits)),
+            ("Aov", b(&self.aov)),
+            ("out_image", resource),
+            ("HostDepth", b(&fs.depth)),
+            ("Cone", b(self.cone.factors())),
+        ];
+        let set = shade.descriptor_set_named(&[&named[..], &overlay[..]].concat())?;
+        o.shade_sets.push((slot, view, hdr, set));
+        Ok(o.shade_sets.len() - 1)
+    }
+
+    fn shade_set(&mut self, slot: usize, target: RenderTarget<'_>) -> RenderResult<usize> {
+        let (view, w, h, resource, hdr) = Self::target_binding(target)?;
         if (w, h) != (self.width, self.height) {
             return Err(RenderError::InvalidArgument(format!(
                 "target is {w}x{h}; the renderer renders {}x{}",
@@ -937,6 +1050,9 @@ impl Renderer {
     pub fn forget_target(&mut self, view: vk::ImageView) {
         for slot in &mut self.slots {
             slot.shade_sets.retain(|(v, _, _)| *v != view);
+        }
+        if let Some(o) = &mut self.overlay {
+            o.shade_sets.retain(|e| e.1 != view);
         }
     }
 

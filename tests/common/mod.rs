@@ -4,6 +4,8 @@
 pub mod cli;
 pub mod dag;
 #[cfg(feature = "vulkan")]
+pub mod edits;
+#[cfg(feature = "vulkan")]
 #[path = "../../examples/embed.rs"]
 pub mod embed;
 pub mod file;

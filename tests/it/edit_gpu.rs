@@ -8,126 +8,15 @@
 
 #![cfg(feature = "vulkan")]
 
+use crate::common::edits::{base, random_edit, CUBE, DEPTH};
 use crate::common::gpu as gpu_common;
 
 use esvo::constants::OVERLAY_BRICK_WORDS;
 use esvo::edit::{Edit, EditedOctree, Shape, VoxelEdit};
-use esvo::format::{
-    build, morton_encode, AttributeMode, Attributes, BuildError, BuildOptions, Cube, LeafVoxel, SourceNode,
-    ValidOctree, VoxelSource,
-};
+use esvo::format::{Attributes, ValidOctree};
 use esvo::render::overlay::{GpuOverlay, OverlayTraceHit, OverlayTracer};
 use esvo::render::{GpuRay, GpuScene};
 use rand::{Rng, SeedableRng};
-
-const DEPTH: u32 = 7;
-const CUBE: Cube = Cube { origin: [-0.3, 0.2, 0.1], size: 2.0 };
-
-fn attr(rng: &mut impl Rng) -> Attributes {
-    let n = [rng.gen_range(-1.0f32..1.0), rng.gen_range(-1.0f32..1.0), rng.gen_range(0.1f32..1.0)];
-    let l = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
-    Attributes { rgba: [rng.gen(), rng.gen(), rng.gen(), 255], normal: n.map(|c| c / l), material: 0 }
-}
-
-/// A source with leaves at any level (some above full depth), in pre-order.
-struct Nodes(Vec<SourceNode>);
-
-impl VoxelSource for Nodes {
-    fn depth(&self) -> u32 {
-        DEPTH
-    }
-    fn visit(&self, _: &mut dyn FnMut(LeafVoxel) -> Result<(), BuildError>) -> Result<(), BuildError> {
-        Err(BuildError::Source("adaptive only".into()))
-    }
-    fn visit_nodes(
-        &self,
-        sink: &mut dyn FnMut(SourceNode) -> Result<(), BuildError>,
-    ) -> Result<(), BuildError> {
-        self.0.iter().try_for_each(|n| sink(*n))
-    }
-}
-
-/// A ball, a slab along the bottom face and scattered voxels; with `coarse`, leaves above
-/// full depth too (16³ voxels: one inside the ball, one on the slab and a cube face, one
-/// in a corner; and 4³ ones), which a carve must open voxel by voxel. Small blocks (far
-/// pointers between them).
-fn base(seed: u64, coarse: bool) -> ValidOctree {
-    let mut rng = rand_pcg::Pcg64::seed_from_u64(seed);
-    let n = 1u32 << DEPTH;
-    let c = n as f32 / 2.0;
-    let mut big: Vec<(u32, u64)> = Vec::new();
-    if coarse {
-        big.extend([(3, 0), (3, morton_encode(7, 0, 3)), (3, morton_encode(3, 3, 3))]);
-        big.extend(
-            (0..12).map(|_| {
-                (5, morton_encode(rng.gen_range(0..32), rng.gen_range(0..32), rng.gen_range(0..32)))
-            }),
-        );
-    }
-    // The 4³ leaves that lie inside a 16³ one are dropped (a leaf has no leaf inside).
-    let top: Vec<(u32, u64)> = big.iter().copied().filter(|&(l, _)| l == 3).collect();
-    big.retain(|&(l, code)| l == 3 || !top.iter().any(|&(l2, c2)| code >> (3 * (l - l2)) == c2));
-    big.sort_unstable();
-    big.dedup();
-    let inside_big = |m: u64| big.iter().any(|&(l, code)| m >> (3 * (DEPTH - l)) == code);
-    let mut nodes: Vec<SourceNode> = big
-        .iter()
-        .map(|&(level, code)| SourceNode { level, code, leaf: Some(attr(&mut rng)), contour: None })
-        .collect();
-    let fill = attr(&mut rng);
-    for z in 0..n {
-        for y in 0..n {
-            for x in 0..n {
-                let r = ((x as f32 + 0.5 - c).powi(2)
-                    + (y as f32 + 0.5 - c).powi(2)
-                    + (z as f32 + 0.5 - c).powi(2))
-                .sqrt();
-                let m = morton_encode(x, y, z);
-                if (r < 0.3 * n as f32 || y < 4 || rng.gen_bool(0.002)) && !inside_big(m) {
-                    nodes.push(SourceNode { level: DEPTH, code: m, leaf: Some(fill), contour: None });
-                }
-            }
-        }
-    }
-    nodes.sort_by_key(|s| (s.code << (3 * (DEPTH - s.level)), s.level));
-    let options = BuildOptions {
-        cube: CUBE,
-        attributes: AttributeMode::Palette,
-        block_dwords: 256,
-        ..Default::default()
-    };
-    build(&Nodes(nodes), &options).expect("build").into_valid().expect("valid")
-}
-
-/// A brush at a brick boundary, a cube face or anywhere (voxel units to world).
-fn random_edit(rng: &mut impl Rng) -> (Edit, [f32; 3]) {
-    let n = (1u32 << DEPTH) as f32;
-    let vs = CUBE.size / n;
-    let coord = |rng: &mut dyn rand::RngCore, a: usize| -> f32 {
-        let v = match rng.gen_range(0..4) {
-            0 => (rng.gen_range(0..=(n as u32) / 8) * 8) as f32 + rng.gen_range(-1.0..1.0),
-            1 => [0.0, n][rng.gen_range(0..2)] + rng.gen_range(-3.0..3.0),
-            _ => rng.gen_range(-2.0..n + 2.0),
-        };
-        CUBE.origin[a] + v * vs
-    };
-    let p: [f32; 3] = std::array::from_fn(|a| coord(rng, a));
-    let shape = match rng.gen_range(0..10) {
-        0..=4 => Shape::Sphere { center: p, radius: rng.gen_range(0.0..10.0) * vs },
-        5..=7 => {
-            let ext: [f32; 3] = std::array::from_fn(|_| rng.gen_range(0.0..9.0) * vs);
-            Shape::Box { min: p, max: std::array::from_fn(|a| p[a] + ext[a]) }
-        }
-        _ => Shape::Voxel(p),
-    };
-    let a = attr(rng);
-    let e = match rng.gen_range(0..3) {
-        0 => Edit::fill(shape, a),
-        1 => Edit::carve(shape),
-        _ => Edit::paint(shape, a.rgba),
-    };
-    (e, p)
-}
 
 /// World rays `(origin, direction)`: random, aimed at `targets`, and axis-aligned.
 fn rays(rng: &mut impl Rng, targets: &[[f32; 3]], n: usize) -> Vec<([f32; 3], [f32; 3])> {
@@ -210,12 +99,12 @@ fn compare(
 
 #[test]
 fn gpu_overlay_trace_matches_the_cpu_cast() {
-    trace_rounds(base(3, false), 16);
+    trace_rounds(base(3, false, 1), 16);
 }
 
 #[test]
 fn gpu_overlay_trace_opens_leaves_above_full_depth() {
-    trace_rounds(base(5, true), 17);
+    trace_rounds(base(5, true, 1), 17);
 }
 
 /// Three rounds of random edits on `tree`, each synced incrementally, traced on the GPU
@@ -231,7 +120,7 @@ fn trace_rounds(tree: ValidOctree, seed: u64) {
     let (mut total, mut disagree_all) = (0usize, 0usize);
     // Three rounds of edits, each synced incrementally and traced.
     for round in 0..3 {
-        let edits: Vec<(Edit, [f32; 3])> = (0..120).map(|_| random_edit(&mut rng)).collect();
+        let edits: Vec<(Edit, [f32; 3])> = (0..120).map(|_| random_edit(&mut rng, 10.0, 9.0)).collect();
         targets.extend(edits.iter().map(|e| e.1));
         ed.apply(&edits.iter().map(|e| e.0.clone()).collect::<Vec<_>>()).expect("edits");
         let changes = gpu.sync(ed.overlay_mut()).expect("sync");
@@ -255,7 +144,7 @@ fn trace_rounds(tree: ValidOctree, seed: u64) {
 #[test]
 fn a_sync_uploads_only_the_changed_bricks() {
     let ctx = gpu_common::context();
-    let mut ed = EditedOctree::new(base(4, false)).expect("editor");
+    let mut ed = EditedOctree::new(base(4, false, 1)).expect("editor");
     let mut gpu = GpuOverlay::new(&ctx, DEPTH).expect("overlay buffers");
     let brick = OVERLAY_BRICK_WORDS as u64 * 4;
     let vs = CUBE.size / 128.0;
@@ -276,7 +165,9 @@ fn a_sync_uploads_only_the_changed_bricks() {
     ed.apply(&[Edit::carve(Shape::Voxel(at([20.5, 60.5, 60.5])))]).expect("edit");
     let ch = gpu.sync(ed.overlay_mut()).expect("sync");
     assert_eq!((ch.bricks.len(), ch.table_slots.len()), (1, 1));
-    assert_eq!(gpu.last_upload_bytes(), brick + 16);
+    // Inside the bricks' box: one word of the occupancy grid too.
+    assert_eq!((ch.grid_rebuilt, ch.grid_words.len()), (false, 1));
+    assert_eq!(gpu.last_upload_bytes(), brick + 16 + 4);
     // Nothing changed: nothing copied.
     gpu.sync(ed.overlay_mut()).expect("sync");
     assert_eq!(gpu.last_upload_bytes(), 0);
@@ -291,7 +182,10 @@ fn a_sync_uploads_only_the_changed_bricks() {
     assert!((8..=27).contains(&ch.bricks.len()), "{} bricks", ch.bricks.len());
     assert!(!ch.resized && !ch.table_rebuilt);
     assert_eq!(ch.table_slots.len(), ch.bricks.len(), "every brick is new");
-    assert_eq!(gpu.last_upload_bytes(), ch.bricks.len() as u64 * (brick + 16));
+    // The sphere grew the bricks' box: the grid is uploaded whole.
+    assert!(ch.grid_rebuilt);
+    let grid = gpu.mirror().grid_used() as u64 * 4;
+    assert_eq!(gpu.last_upload_bytes(), ch.bricks.len() as u64 * (brick + 16) + grid);
     assert_eq!(gpu.mirror().len(), touched);
     gpu_common::assert_clean(&ctx);
 }
