@@ -1,7 +1,8 @@
 //! Query throughput (`esvo::query`): queries/s per kind on 1 and 2 CPU threads, and the GPU
 //! batch kernel (occupancy and segments) on the default Vulkan device.
 //!
-//! `cargo bench --bench query [-- --scene NAME --depth N --file F.esvo --count K --reps R --top L]`
+//! `cargo bench --bench query [-- --scene NAME --depth N --file F.esvo --count K --reps R --top L
+//! --only PREFIX]`
 //! (`--no-default-features` for the CPU figures alone: no Vulkan, a short build)
 //!
 //! The scene (default `default`, depth 12) is built first. Query points are drawn once
@@ -13,7 +14,9 @@
 //! even when other processes share the cores. `occupied sorted` and `nearest sorted` are
 //! those batches in Morton order of the points (coherent batches: neighbouring queries
 //! share cache lines). `occupied lanes` (and `sorted`) answer the same points through
-//! `Query::occupancy_batch` (16 descents in flight, 1024 points per call). Every kind runs
+//! `Query::occupancy_batch` (16 descents in flight, 1024 points per call), `nearest lanes`
+//! (and `sorted`) through `Query::nearest_batch` (16 searches in flight, 1024 points per
+//! call). `--only PREFIX` runs the kinds whose name starts with it. Every kind runs
 //! with the dense table of level `--top` (default `top::DEFAULT_LEVEL`; `--top 0`: none).
 //! `--file` reads the scene's tree from an `.esvo` file written by
 //! `esvo build NAME --depth N` instead of building it (the same tree; the leaves for the
@@ -35,6 +38,8 @@ struct Args {
     reps: usize,
     /// Level of the `TopLevels` table (0: none).
     top: u32,
+    /// Only the kinds whose name starts with this.
+    only: String,
 }
 
 fn parse_args() -> Args {
@@ -45,6 +50,7 @@ fn parse_args() -> Args {
         count: 200_000,
         reps: 5,
         top: esvo::query::top::DEFAULT_LEVEL,
+        only: String::new(),
     };
     let argv: Vec<String> = std::env::args().skip(1).collect();
     let mut i = 0;
@@ -57,6 +63,7 @@ fn parse_args() -> Args {
             "--count" => a.count = value.parse().unwrap_or(a.count),
             "--reps" => a.reps = value.parse().unwrap_or(a.reps),
             "--top" => a.top = value.parse().unwrap_or(a.top),
+            "--only" => a.only = value,
             _ => {
                 i += 1;
                 continue;
@@ -122,6 +129,10 @@ fn workload(octree: &Octree, leaves: &[[u32; 3]], depth: u32, count: usize) -> V
         });
         kinds.push((name, sorted));
     }
+    for (i, name) in [(1, "nearest lanes"), (6, "nearest lanes sorted")] {
+        let ops = kinds[i].1.clone();
+        kinds.push((name, ops));
+    }
     for (i, name) in [(0, "occupied lanes"), (5, "occupied lanes sorted")] {
         let ops = kinds[i].1.clone();
         kinds.push((name, ops));
@@ -156,6 +167,20 @@ fn run_ops(q: &Query, ops: &[Op], lanes: bool) -> usize {
     let mut out = Vec::with_capacity(BATCH);
     let mut points = Vec::with_capacity(BATCH);
     let mut n = 0;
+    if let Some(&Op::Nearest { radius, .. }) = ops.first() {
+        let mut near = Vec::with_capacity(BATCH);
+        for chunk in ops.chunks(BATCH) {
+            points.clear();
+            points.extend(chunk.iter().filter_map(|op| match *op {
+                Op::Nearest { p, .. } => Some(p),
+                _ => None,
+            }));
+            if q.nearest_batch(&points, radius, &mut near).is_ok() {
+                n += near.iter().filter(|v| v.is_some()).count();
+            }
+        }
+        return n;
+    }
     for chunk in ops.chunks(BATCH) {
         points.clear();
         points.extend(chunk.iter().filter_map(|op| match *op {
@@ -261,7 +286,10 @@ fn main() {
     #[cfg(feature = "vulkan")]
     let gpu = Gpu::new(&octree);
     for (name, ops) in &kinds {
-        let lanes = name.starts_with("occupied lanes");
+        if !name.starts_with(args.only.as_str()) {
+            continue;
+        }
+        let lanes = name.contains("lanes");
         let (one, one_cpu, found) = cpu_rate(&q, ops, 1, args.reps, lanes);
         let (two, two_cpu, _) = cpu_rate(&q, ops, 2, args.reps, lanes);
         #[cfg(feature = "vulkan")]

@@ -1,4 +1,5 @@
-//! Batched point occupancy. One descent is a chain of dependent loads (each descriptor's
+//! Batched point occupancy (and the entry of the batched nearest search, whose lanes live
+//! in `nearest`). One descent is a chain of dependent loads (each descriptor's
 //! address comes from its parent), so a single query waits on memory once per level. A
 //! batch keeps [`LANES`] descents in flight: each round first loads the current
 //! descriptor of every lane (independent loads, with no branch on their values between
@@ -9,7 +10,7 @@
 //! point.
 
 use super::top::{mantissas, Start};
-use super::{finite, occupancy_level, Query, QueryError, VoxelRef};
+use super::{finite, nearest, occupancy_level, Nearest, Query, QueryError, VoxelRef};
 use crate::abi::descriptor::{child_ptr, is_far, non_leaf_mask, valid_mask};
 use crate::constants::S_MAX;
 
@@ -43,6 +44,29 @@ impl Query<'_> {
         out.clear();
         out.resize(points.len(), None);
         self.lanes(points, max_level, out)
+    }
+
+    /// [`Query::nearest`] of every point within `radius`, into `out` (one entry per point;
+    /// it is cleared first), with `nearest::LANES` searches in flight so that their
+    /// descriptor reads overlap. The answers are those of [`Query::nearest`], point for
+    /// point. A non-finite point fails the whole batch, naming its index.
+    pub fn nearest_batch(
+        &self,
+        points: &[[f32; 3]],
+        radius: f32,
+        out: &mut Vec<Option<Nearest>>,
+    ) -> Result<(), QueryError> {
+        for (i, p) in points.iter().enumerate() {
+            finite(p, &format!("point {i}"))?;
+        }
+        let r = self.local_length(radius, "radius")?;
+        out.clear();
+        out.resize(points.len(), None);
+        let local = |i: usize| self.local(points[i]);
+        nearest::batch(self.words, self.root, self.top, points.len(), local, r, |i, f| {
+            out[i] = Some(self.nearest_world(f))
+        })?;
+        Ok(())
     }
 
     fn lanes(
@@ -149,6 +173,23 @@ mod tests {
             assert!(hits > 50, "{level:?}: {hits} occupied");
         }
         assert!(q.occupancy_batch(&[[0.0; 3], [f32::NAN; 3]], None, &mut out).is_err());
+        // Nearest batches, with and without a table, answer as single queries.
+        let table = crate::query::TopLevels::new(&q, 3).expect("table");
+        let mut near = Vec::new();
+        for q in [q, q.with_top(&table).expect("same tree")] {
+            for radius in [0.0, c.size / 64.0, c.size / 8.0] {
+                q.nearest_batch(&points, radius, &mut near).expect("batch");
+                assert_eq!(near.len(), points.len());
+                let mut hits = 0;
+                for (p, got) in points.iter().zip(&near) {
+                    assert_eq!(*got, q.nearest(*p, radius).expect("single"), "{p:?} r {radius}");
+                    hits += usize::from(got.is_some());
+                }
+                assert!(radius == 0.0 || hits > 50, "r {radius}: {hits} found");
+            }
+        }
+        assert!(q.nearest_batch(&[[0.0; 3], [f32::NAN; 3]], 1.0, &mut near).is_err());
+        assert!(q.nearest_batch(&[[0.0; 3]], -1.0, &mut near).is_err());
         assert!(q.occupancy_batch(&[[0.0; 3]], Some(0), &mut out).is_err());
     }
 }

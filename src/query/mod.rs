@@ -171,20 +171,23 @@ impl<'a> Query<'a> {
 
     /// The nearest leaf voxel within world distance `radius` of `p` (inclusive), with the
     /// distance to it (0 inside), its closest point and a normal. `None` when no voxel is
-    /// that close.
+    /// that close. Ties go to the leaf with the smallest minimum corner (x, then y, then z),
+    /// whatever the order of the search. [`Query::nearest_batch`] answers many at once.
     pub fn nearest(&self, p: [f32; 3], radius: f32) -> Result<Option<Nearest>, QueryError> {
         finite(&p, "point")?;
         let r = self.local_length(radius, "radius")?;
         let q = self.local(p);
-        let Some(found) = nearest::nearest(self.words, self.root, self.top, q, r)? else {
-            return Ok(None);
-        };
-        Ok(Some(Nearest {
+        Ok(nearest::nearest(self.words, self.root, self.top, q, r)?.map(|f| self.nearest_world(f)))
+    }
+
+    /// The world view of a nearest leaf found in local units.
+    fn nearest_world(&self, found: nearest::Found) -> Nearest {
+        Nearest {
             distance: found.distance * self.cube.size,
             voxel: found.voxel,
             point: self.world(found.point),
             normal: found.normal,
-        }))
+        }
     }
 
     /// The first leaf voxel the segment from `a` to `b` meets (the exact ray cast of

@@ -46,7 +46,13 @@ impl Children {
     /// Read the descriptor of `node`. A non-leaf child below the finest level is an error.
     #[inline(always)]
     pub fn read(words: &[u32], node: &Node) -> Result<Self, RaycastError> {
-        let x = word(words, node.desc)?;
+        Self::decode(words, node, word(words, node.desc)?)
+    }
+
+    /// The children of `node` from its descriptor word `x` (already read): the far
+    /// pointer, if any, is the only further read.
+    #[inline(always)]
+    pub fn decode(words: &[u32], node: &Node, x: u32) -> Result<Self, RaycastError> {
         let (valid, non_leaf) = (valid_mask(x), non_leaf_mask(x));
         let mut base = 0;
         if non_leaf != 0 {

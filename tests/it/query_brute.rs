@@ -193,10 +193,15 @@ fn nearest_voxel_matches_brute_force() {
     let leaf = CUBE.size / (1u32 << DEPTH) as f32;
     let tol = 1e-5 * CUBE.size as f64;
     let mut found = 0;
+    // The queries of radius 20 leaves again, as batches on every table (and none).
+    let mut wide = Vec::new();
     for i in 0..100_000 {
         let p = point(&mut rng);
         let radius = leaf * if i % 4 == 0 { 20.0 } else { 4.0 * rng.gen::<f32>() };
         let answer = q.nearest(p, radius).expect("nearest");
+        if i % 4 == 0 {
+            wide.push((p, answer));
+        }
         for t in &tabled {
             assert_eq!(
                 t.nearest(p, radius).expect("nearest"),
@@ -236,6 +241,14 @@ fn nearest_voxel_matches_brute_force() {
         }
     }
     assert!(found > 25_000, "only {found} queries found a voxel");
+    let points: Vec<[f32; 3]> = wide.iter().map(|w| w.0).collect();
+    let mut out = Vec::new();
+    for t in std::iter::once(&q).chain(&tabled) {
+        t.nearest_batch(&points, leaf * 20.0, &mut out).expect("batch");
+        for ((p, want), got) in wide.iter().zip(&out) {
+            assert_eq!(got, want, "{p:?}: the batch changed it");
+        }
+    }
     assert!(matches!(q.nearest([0.0; 3], -1.0), Err(QueryError::BadInput(_))));
     assert!(matches!(q.nearest([0.0; 3], f32::NAN), Err(QueryError::BadInput(_))));
 }
