@@ -11,7 +11,7 @@ use anyhow::{bail, Context};
 use clap::Args;
 use esvo::dag::Svdag;
 use esvo::format::raycast::{cast_ray, CastOptions, Ray};
-use esvo::format::{self, AttributeMode, BuildOptions, Octree, VoxelSet};
+use esvo::format::{self, AttributeMode, BuildOptions, Octree};
 use esvo::profile::rays::{primary_rays, secondary_rays_cpu};
 use esvo::profile::RayType;
 use esvo::render::cpu::entered_face;
@@ -23,7 +23,8 @@ use esvo::render::{DagTracer, GpuRay, GpuScene, Lighting, TraceHit, Tracer};
 use esvo::scene::Camera;
 use esvo::stats::Summary;
 use esvo::structures::compare::{
-    apply_edits, judge, random_edits, simd_efficiency, voxel_set_of, Edit, SvdagTrace, Verdict, T_TOL,
+    apply_edits_undoable, judge, random_edits, simd_efficiency, undo_edits, voxel_set_of, Edit, SvdagTrace,
+    Verdict, T_TOL,
 };
 use esvo::structures::grid::DEFAULT_MEMORY_LIMIT;
 use esvo::structures::vdb::Vdb;
@@ -39,6 +40,15 @@ const SIMD_WIDTHS: [usize; 2] = [8, 32];
 const EDIT_SEED: u64 = 0x5EED_0014;
 /// Seed of the secondary rays' hemisphere samples.
 const RAY_SEED: u32 = 1;
+/// Default `--case-memory-limit` (MiB).
+const DEFAULT_CASE_MEMORY_LIMIT_MIB: u64 = 4096;
+/// Estimated peak bytes of a case per voxel: the voxel set (32 bytes a voxel), the octree
+/// with its attributes, the structures and, with `--device gpu`, their device copies.
+const CASE_BYTES_PER_VOXEL: f64 = 64.0;
+/// Voxels gained per level when a case's count is extrapolated from a smaller depth: a
+/// surface's voxels grow 4× a level (a solid's 8×: the growth measured between two depths
+/// of the run is used where there are two).
+const SURFACE_GROWTH: f64 = 4.0;
 
 #[derive(Args, Debug)]
 #[command(
@@ -64,6 +74,10 @@ pub struct CompareArgs {
     /// Primary rays: one per pixel of a WxH image of the input's camera.
     #[arg(long, default_value = "320x240")]
     pub size: String,
+    /// Primary rays at one depth instead of --size (repeatable), e.g. `--size-at 12=80x60`:
+    /// deep cases trace slowly through the grids, and one run can still cover every depth.
+    #[arg(long = "size-at", value_name = "DEPTH=WxH")]
+    pub size_at: Vec<String>,
     /// Timed passes over the rays per structure and ray type (interleaved across structures).
     #[arg(long, default_value_t = 5)]
     pub passes: u32,
@@ -74,6 +88,11 @@ pub struct CompareArgs {
     /// says so.
     #[arg(long = "memory-limit", value_name = "MIB", default_value_t = DEFAULT_MEMORY_LIMIT >> 20)]
     pub memory_limit: u64,
+    /// Memory limit of one input at one depth in MiB (its voxel set, octree and structures,
+    /// estimated from its voxels at the last smaller depth of the run): a case estimated
+    /// over it is not built, and each of its structures is a row that says so.
+    #[arg(long = "case-memory-limit", value_name = "MIB", default_value_t = DEFAULT_CASE_MEMORY_LIMIT_MIB)]
+    pub case_memory_limit: u64,
     /// Output folder (created when missing).
     #[arg(short = 'o', long = "out")]
     pub out: PathBuf,
@@ -126,7 +145,7 @@ fn parse_list<T>(s: &str, what: &str, parse: impl Fn(&str) -> anyhow::Result<T>)
 
 /// One line of the report: a structure on one ray type (or, when it could not be built, a
 /// line without ray figures that says why).
-#[derive(Clone, Debug, serde::Serialize)]
+#[derive(Clone, Debug, Default, serde::Serialize)]
 struct Row {
     input: String,
     depth: u32,
@@ -171,6 +190,13 @@ struct Row {
     gpu_error: Option<String>,
 }
 
+impl Row {
+    /// A row without figures.
+    fn empty() -> Self {
+        Row { status: "ok", ..Default::default() }
+    }
+}
+
 #[derive(serde::Serialize)]
 struct Settings {
     inputs: Vec<String>,
@@ -178,13 +204,34 @@ struct Settings {
     structures: Vec<&'static str>,
     ray_types: Vec<&'static str>,
     size: [u32; 2],
+    /// Depths whose primary rays come from another image size (`--size-at`).
+    size_at: Vec<SizeAt>,
     passes: u32,
     edits: usize,
     memory_limit_bytes: u64,
+    case_memory_limit_bytes: u64,
     simd_widths: [usize; 2],
     t_tolerance: f64,
     /// Clock of the CPU passes: `thread_run_time` or `wall` (GPU passes: timestamps).
     cpu_clock: &'static str,
+}
+
+/// One `--size-at DEPTH=WxH`.
+#[derive(Clone, Copy, Debug, serde::Serialize)]
+struct SizeAt {
+    depth: u32,
+    size: [u32; 2],
+}
+
+/// `DEPTH=WxH` of `--size-at`.
+fn parse_size_at(s: &str) -> anyhow::Result<SizeAt> {
+    let (depth, size) = s
+        .split_once('=')
+        .ok_or_else(|| anyhow::anyhow!("--size-at {s}: expected DEPTH=WxH, e.g. 12=80x60"))?;
+    let depth: u32 =
+        depth.trim().parse().map_err(|_| anyhow::anyhow!("--size-at {s}: '{depth}' is not a depth"))?;
+    let (w, h) = parse_size(size.trim()).with_context(|| format!("--size-at {s}"))?;
+    Ok(SizeAt { depth, size: [w, h] })
 }
 
 #[derive(serde::Serialize)]
@@ -206,13 +253,27 @@ pub fn run(args: &CompareArgs, global: &super::Global) -> anyhow::Result<()> {
         Some(other) => bail!("--device {other}: expected cpu or gpu (ESVO_DEVICE picks the Vulkan device)"),
     };
     let (width, height) = parse_size(&args.size)?;
-    let depths: Vec<u32> = parse_list(&args.depths, "depths", |s| {
+    let mut depths: Vec<u32> = parse_list(&args.depths, "depths", |s| {
         let d: u32 = s.parse().map_err(|_| anyhow::anyhow!("--depths: '{s}' is not a depth"))?;
         if !(1..=format::MAX_DEPTH).contains(&d) {
             bail!("--depths: {d} is out of range (1..={})", format::MAX_DEPTH);
         }
         Ok(d)
     })?;
+    // Ascending, so that a deep case's memory is estimated from the smaller depths before it.
+    depths.sort_unstable();
+    depths.dedup();
+    let mut size_at: Vec<SizeAt> = Vec::new();
+    for s in &args.size_at {
+        let at = parse_size_at(s)?;
+        if !depths.contains(&at.depth) {
+            bail!("--size-at {s}: depth {} is not one of --depths", at.depth);
+        }
+        if size_at.iter().any(|a| a.depth == at.depth) {
+            bail!("--size-at {s}: depth {} is given twice", at.depth);
+        }
+        size_at.push(at);
+    }
     let mut kinds: Vec<Kind> = parse_list(&args.structures, "structures", Kind::parse)?;
     kinds.dedup();
     let ray_types: Vec<RayType> =
@@ -224,6 +285,7 @@ pub fn run(args: &CompareArgs, global: &super::Global) -> anyhow::Result<()> {
         bail!("--edits {}: at most 10000000", args.edits);
     }
     let limit = args.memory_limit.checked_mul(1 << 20).context("--memory-limit: too large")?;
+    let case_limit = args.case_memory_limit.checked_mul(1 << 20).context("--case-memory-limit: too large")?;
     if args.out.exists() && !args.out.is_dir() {
         bail!("{}: exists and is not a folder", args.out.display());
     }
@@ -242,9 +304,11 @@ pub fn run(args: &CompareArgs, global: &super::Global) -> anyhow::Result<()> {
         structures: kinds.iter().map(|k| k.name()).collect(),
         ray_types: ray_types.iter().map(|t| t.name()).collect(),
         size: [width, height],
+        size_at: size_at.clone(),
         passes: args.passes,
         edits: args.edits,
         memory_limit_bytes: limit,
+        case_memory_limit_bytes: case_limit,
         simd_widths: SIMD_WIDTHS,
         t_tolerance: T_TOL,
         cpu_clock: cpu_clock_name(),
@@ -262,10 +326,28 @@ pub fn run(args: &CompareArgs, global: &super::Global) -> anyhow::Result<()> {
     };
     let mut rows = Vec::new();
     for input in &args.inputs {
+        // (depth, voxels) of the cases of this input measured so far.
+        let mut measured: Vec<(u32, u64)> = Vec::new();
         for &depth in &depths {
+            if let Some(why) = case_too_large(input, depth, &measured, case_limit) {
+                rows.extend(kinds.iter().map(|&k| refused_case_row(input, depth, k, &why)));
+                continue;
+            }
             let (octree, camera) = open_input(input, depth, &args.model)?;
+            let [width, height] =
+                size_at.iter().find(|a| a.depth == depth).map_or([width, height], |a| a.size);
             let case = Case { input, depth, kinds: &kinds, ray_types: &ray_types, width, height, limit };
-            rows.extend(case.measure(&octree, camera, args.passes, args.edits, gpu.as_ref())?);
+            let case_rows = case.measure(octree, camera, args.passes, args.edits, gpu.as_ref())?;
+            if let Some(peak) = peak_resident_bytes() {
+                errln!(
+                    "compare: {input} at depth {depth} done, peak resident memory so far {} MiB",
+                    peak >> 20
+                );
+            }
+            if let Some(r) = case_rows.first() {
+                measured.push((depth, r.voxels));
+            }
+            rows.extend(case_rows);
         }
     }
     if let Some(g) = &gpu {
@@ -280,6 +362,53 @@ pub fn run(args: &CompareArgs, global: &super::Global) -> anyhow::Result<()> {
     };
     print_table(&report.rows)?;
     write_outputs(&args.out, &report)
+}
+
+/// Why `input` at `depth` is not built: its voxels, extrapolated from the cases of the input
+/// measured so far (`(depth, voxels)`, ascending), would need more than `limit` bytes.
+/// `None` when it fits or nothing smaller was measured (the first depth is always built;
+/// a model's build checks its own estimate, `--max-memory`).
+fn case_too_large(input: &str, depth: u32, measured: &[(u32, u64)], limit: u64) -> Option<(String, u64)> {
+    let &(d1, v1) = measured.last()?;
+    let growth = match measured.iter().rev().nth(1) {
+        Some(&(d0, v0)) if v0 > 0 && v1 > v0 => {
+            ((v1 as f64 / v0 as f64).powf(1.0 / (d1 - d0) as f64)).min(8.0)
+        }
+        _ => SURFACE_GROWTH,
+    };
+    let voxels = v1 as f64 * growth.powi(depth.saturating_sub(d1) as i32);
+    let bytes = voxels * CASE_BYTES_PER_VOXEL;
+    (bytes > limit as f64).then(|| {
+        let why = format!(
+            "{input} at depth {depth}: about {voxels:.2e} voxels ({growth:.1}× a level from depth {d1}), \
+             ~{:.0} MiB for the case ({CASE_BYTES_PER_VOXEL} B a voxel), over the --case-memory-limit of {} MiB",
+            bytes / (1u64 << 20) as f64,
+            limit >> 20
+        );
+        (why, voxels as u64)
+    })
+}
+
+/// The process's peak resident memory (`VmHWM`), where Linux reports it.
+fn peak_resident_bytes() -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kib: u64 = line.trim_start_matches("VmHWM:").trim().trim_end_matches("kB").trim().parse().ok()?;
+    Some(kib * 1024)
+}
+
+/// The row of a structure whose whole case was not built ([`case_too_large`]); `voxels`
+/// is the estimate.
+fn refused_case_row(input: &str, depth: u32, kind: Kind, (why, voxels): &(String, u64)) -> Row {
+    Row {
+        input: input.to_string(),
+        depth,
+        structure: kind.name(),
+        status: "too_large",
+        error: Some(why.clone()),
+        voxels: *voxels,
+        ..Row::empty()
+    }
 }
 
 /// The octree of a scene or model at `depth`, and the camera its primary rays come from.
@@ -500,49 +629,60 @@ fn edit_in_place<S: Clone + Traversal>(
 impl Case<'_> {
     fn measure(
         &self,
-        source_octree: &Octree,
+        source_octree: Octree,
         camera: Camera,
         passes: u32,
         n_edits: usize,
         gpu: Option<&GpuTimer>,
     ) -> anyhow::Result<Vec<Row>> {
         let what = format!("{} at depth {}", self.input, self.depth);
-        let set = voxel_set_of(source_octree).with_context(|| format!("{what}: reading the leaves"))?;
+        let set = voxel_set_of(&source_octree).with_context(|| format!("{what}: reading the leaves"))?;
         let cube = source_octree.cube;
+        // Only the set is read from here on: a deep case keeps one copy of its voxels.
+        drop(source_octree);
         let options = BuildOptions { cube, source_name: self.input.to_string(), ..Default::default() };
-        // The reference and both octree traversals read the octree built from the set.
-        let (octree, esvo_s) = timed(|| format::build(&set, &options));
-        let octree = octree.with_context(|| format!("{what}: octree build"))?;
         let want = |k: Kind| self.kinds.contains(&k);
-        let (grid, grid_s) = timed(|| want(Kind::Grid).then(|| DenseGrid::build(&set, cube, self.limit)));
-        let (map, map_s) = timed(|| want(Kind::Brickmap).then(|| Brickmap::build(&set, cube, self.limit)));
-        let (vdb, vdb_s) = timed(|| want(Kind::Vdb).then(|| Vdb::build(&set, cube, self.limit)));
-        let (dag, dag_s) = timed(|| {
-            want(Kind::Svdag).then(|| esvo::dag::from_source(&set, cube, AttributeMode::Palette, None))
-        });
-        let dag: Option<Result<Svdag, (&'static str, String)>> =
-            dag.map(|d| d.map_err(|e| ("error", format!("svdag: {e}"))));
+        let voxels = set.len() as u64;
 
-        // Edit cost: the same edits everywhere; rebuilds start from the edited voxel set.
+        // Edit cost of the structures without in-place edits: the same edits everywhere,
+        // applied to the set, which is rebuilt from and then restored. First, so that the
+        // rebuilds never share the memory with the structures of the case.
         let edits = random_edits(&set, n_edits, EDIT_SEED);
-        let (edited, apply_s) = timed(|| apply_edits(&set, &edits));
+        let ((edited, undo), apply_s) = timed(|| apply_edits_undoable(set, &edits));
         let (rebuilt, rebuild_s) = timed(|| format::build(&edited, &options));
-        rebuilt.with_context(|| format!("{what}: octree rebuild after the edits"))?;
+        drop(rebuilt.with_context(|| format!("{what}: octree rebuild after the edits"))?);
         let (rebuilt_dag, dag_rebuild_s) = timed(|| {
             want(Kind::Svdag).then(|| esvo::dag::from_source(&edited, cube, AttributeMode::Palette, None))
         });
         if let Some(r) = rebuilt_dag {
-            r.with_context(|| format!("{what}: svdag rebuild after the edits"))?;
+            drop(r.with_context(|| format!("{what}: svdag rebuild after the edits"))?);
         }
-        let check = |name: &str, voxels: u64| -> anyhow::Result<()> {
-            if voxels != edited.len() as u64 {
-                bail!(
-                    "{what}: {name} holds {voxels} voxels after the edits, the edited set {}",
-                    edited.len()
-                );
+        let edited_voxels = edited.len() as u64;
+        let set = undo_edits(edited, undo);
+        if set.len() as u64 != voxels {
+            bail!("{what}: the set holds {} voxels after undoing the edits, {voxels} before", set.len());
+        }
+        let check = |name: &str, count: u64| -> anyhow::Result<()> {
+            if count != edited_voxels {
+                bail!("{what}: {name} holds {count} voxels after the edits, the edited set {edited_voxels}");
             }
             Ok(())
         };
+
+        // Smallest first, so that a build's working memory meets as few structures as can be.
+        let (dag, dag_s) = timed(|| {
+            want(Kind::Svdag).then(|| esvo::dag::from_source(&set, cube, AttributeMode::Palette, None))
+        });
+        // The reference and both octree traversals read the octree built from the set.
+        let (octree, esvo_s) = timed(|| format::build(&set, &options));
+        let octree = octree.with_context(|| format!("{what}: octree build"))?;
+        let (vdb, vdb_s) = timed(|| want(Kind::Vdb).then(|| Vdb::build(&set, cube, self.limit)));
+        let (map, map_s) = timed(|| want(Kind::Brickmap).then(|| Brickmap::build(&set, cube, self.limit)));
+        let (grid, grid_s) = timed(|| want(Kind::Grid).then(|| DenseGrid::build(&set, cube, self.limit)));
+        let dag: Option<Result<Svdag, (&'static str, String)>> =
+            dag.map(|d| d.map_err(|e| ("error", format!("svdag: {e}"))));
+        // Every structure is built: the traces and the GPU copies need no voxel set.
+        drop(set);
 
         let mut slots: Vec<Slot> = Vec::new();
         for &kind in self.kinds {
@@ -558,12 +698,7 @@ impl Case<'_> {
                     Some(Ok(g)) => {
                         let (s, v) = edit_in_place(g, &edits, DenseGrid::set)?;
                         check("grid", v)?;
-                        Slot {
-                            kind,
-                            built: Ok(Box::new(g.clone())),
-                            build_s: grid_s,
-                            edit: Some(("in_place", s)),
-                        }
+                        Slot { kind, built: Ok(Box::new(g)), build_s: grid_s, edit: Some(("in_place", s)) }
                     }
                     Some(Err(e)) => Slot { kind, built: Err(refused_ref(e)), build_s: grid_s, edit: None },
                     None => continue,
@@ -572,12 +707,7 @@ impl Case<'_> {
                     Some(Ok(m)) => {
                         let (s, v) = edit_in_place(m, &edits, Brickmap::set)?;
                         check("brickmap", v)?;
-                        Slot {
-                            kind,
-                            built: Ok(Box::new(m.clone())),
-                            build_s: map_s,
-                            edit: Some(("in_place", s)),
-                        }
+                        Slot { kind, built: Ok(Box::new(m)), build_s: map_s, edit: Some(("in_place", s)) }
                     }
                     Some(Err(e)) => Slot { kind, built: Err(refused_ref(e)), build_s: map_s, edit: None },
                     None => continue,
@@ -586,12 +716,7 @@ impl Case<'_> {
                     Some(Ok(t)) => {
                         let (s, v) = edit_in_place(t, &edits, Vdb::set)?;
                         check("vdb", v)?;
-                        Slot {
-                            kind,
-                            built: Ok(Box::new(t.clone())),
-                            build_s: vdb_s,
-                            edit: Some(("in_place", s)),
-                        }
+                        Slot { kind, built: Ok(Box::new(t)), build_s: vdb_s, edit: Some(("in_place", s)) }
                     }
                     Some(Err(e)) => Slot { kind, built: Err(refused_ref(e)), build_s: vdb_s, edit: None },
                     None => continue,
@@ -615,7 +740,7 @@ impl Case<'_> {
         let mut rows = Vec::new();
         for slot in slots.iter().filter(|s| s.built.is_err()) {
             let Err((status, why)) = &slot.built else { continue };
-            rows.push(self.row_base(slot, &set, status, Some(why.clone())));
+            rows.push(self.row_base(slot, voxels, status, Some(why.clone())));
         }
         // On the GPU (`--device gpu`) every structure is uploaded once for all ray types.
         let dag_ref: Option<&Svdag> = built(&dag);
@@ -727,7 +852,7 @@ impl Case<'_> {
                 let mrays = |seconds: &[f64]| -> Option<Summary> {
                     Summary::of(&seconds.iter().map(|&s| n / s.max(1e-12) / 1e6).collect::<Vec<f64>>())
                 };
-                let mut row = self.row_base(slot, &set, "ok", None);
+                let mut row = self.row_base(slot, voxels, "ok", None);
                 let percent = |v: u64| if rays.is_empty() { 100.0 } else { 100.0 * v as f64 / n };
                 let per_ray = |v: u64| if rays.is_empty() { 0.0 } else { v as f64 / n };
                 row.ray_type = Some(ray_type.name());
@@ -762,7 +887,7 @@ impl Case<'_> {
         Ok(rows)
     }
 
-    fn row_base(&self, slot: &Slot, set: &VoxelSet, status: &'static str, error: Option<String>) -> Row {
+    fn row_base(&self, slot: &Slot, voxels: u64, status: &'static str, error: Option<String>) -> Row {
         let memory = slot.built.as_ref().ok().map(|b| b.memory());
         Row {
             input: self.input.to_string(),
@@ -770,34 +895,13 @@ impl Case<'_> {
             structure: slot.kind.name(),
             status,
             error,
-            voxels: memory.map_or(set.len() as u64, |m| m.voxels),
+            voxels: memory.map_or(voxels, |m| m.voxels),
             bytes: memory.map(|m| m.bytes),
             bytes_per_voxel: memory.map(|m| m.bytes_per_voxel()).filter(|v| v.is_finite()),
             build_s: Some(slot.build_s),
             edit_kind: slot.edit.map(|e| e.0),
             edit_s: slot.edit.map(|e| e.1),
-            ray_type: None,
-            rays: None,
-            hits: None,
-            cast_errors: None,
-            mrays_per_s: None,
-            iterations_per_ray: None,
-            simd_efficiency_8: None,
-            simd_efficiency_32: None,
-            identical: None,
-            ties: None,
-            differs: None,
-            identical_percent: None,
-            agreeing_percent: None,
-            stack_writes_per_ray: None,
-            max_stack: None,
-            gpu_mrays_per_s: None,
-            gpu_iterations_per_ray: None,
-            gpu_identical: None,
-            gpu_ties: None,
-            gpu_differs: None,
-            gpu_agreeing_percent: None,
-            gpu_error: None,
+            ..Row::empty()
         }
     }
 

@@ -23,7 +23,17 @@ const MAX_EXPANSION: u64 = 1 << 24;
 /// its full-depth voxels.
 pub fn voxel_set_of(octree: &Octree) -> Result<VoxelSet, StructureError> {
     let depth = octree.depth;
-    let mut voxels = Vec::new();
+    let bad_word = |_| StructureError::OutOfBounds { what: "octree word", index: 0, len: octree.words.len() };
+    // Counted first so that the set is allocated once at its size (a growing vector may
+    // hold twice the voxels, and a deep set is the largest buffer of a comparison).
+    let mut total = 0u64;
+    octree
+        .for_each_leaf(|v| {
+            let below = depth.saturating_sub(v.level).min(21);
+            total = total.saturating_add((1u64 << (3 * below)).min(MAX_EXPANSION));
+        })
+        .map_err(bad_word)?;
+    let mut voxels = Vec::with_capacity(usize::try_from(total).unwrap_or(0));
     let mut too_many = None;
     octree
         .for_each_leaf(|v| {
@@ -37,11 +47,7 @@ pub fn voxel_set_of(octree: &Octree) -> Result<VoxelSet, StructureError> {
             let base = v.morton << (3 * below);
             voxels.extend((0..count).map(|k| LeafVoxel { morton: base | k, attr }));
         })
-        .map_err(|_| StructureError::OutOfBounds {
-            what: "octree word",
-            index: 0,
-            len: octree.words.len(),
-        })?;
+        .map_err(bad_word)?;
     if let Some(node) = too_many {
         return Err(StructureError::TooDeep { node });
     }
@@ -184,13 +190,35 @@ pub fn random_edits(set: &VoxelSet, count: usize, seed: u64) -> Vec<Edit> {
 
 /// `set` with `edits` applied in order (a later edit of a leaf wins); new leaves get
 /// default attributes. What a structure without in-place edits rebuilds from.
-pub fn apply_edits(set: &VoxelSet, edits: &[Edit]) -> VoxelSet {
+pub fn apply_edits(set: VoxelSet, edits: &[Edit]) -> VoxelSet {
+    apply_edits_undoable(set, edits).0
+}
+
+/// What [`undo_edits`] needs to turn an edited set back into the set it came from: every
+/// edited code and the leaves the edits emptied or replaced.
+#[derive(Clone, Debug, Default)]
+pub struct EditUndo {
+    edited: std::collections::HashSet<u64>,
+    originals: Vec<LeafVoxel>,
+}
+
+/// [`apply_edits`], in place (a deep set is the largest buffer of a comparison, and a copy
+/// would double it), keeping what [`undo_edits`] needs to restore `set`.
+pub fn apply_edits_undoable(set: VoxelSet, edits: &[Edit]) -> (VoxelSet, EditUndo) {
     let mut state: std::collections::HashMap<u64, bool> = std::collections::HashMap::new();
     for e in edits {
         state.insert(morton_encode(e.coords[0], e.coords[1], e.coords[2]), e.on);
     }
-    let mut voxels: Vec<LeafVoxel> =
-        set.voxels().iter().filter(|v| state.get(&v.morton) != Some(&false)).copied().collect();
+    let depth = VoxelSource::depth(&set);
+    let mut originals = Vec::new();
+    let mut voxels = set.into_voxels();
+    voxels.retain(|v| match state.get(&v.morton) {
+        Some(&on) => {
+            originals.push(*v);
+            on
+        }
+        None => true,
+    });
     voxels.extend(
         state
             .iter()
@@ -199,7 +227,17 @@ pub fn apply_edits(set: &VoxelSet, edits: &[Edit]) -> VoxelSet {
     );
     // VoxelSet::new keeps the last of equal codes: existing leaves keep their attributes
     // only when not re-set, which is what an edit means.
-    VoxelSet::new(VoxelSource::depth(set), voxels)
+    let undo = EditUndo { edited: state.into_keys().collect(), originals };
+    (VoxelSet::new(depth, voxels), undo)
+}
+
+/// The set that [`apply_edits_undoable`] edited into `set`, exactly (attributes included).
+pub fn undo_edits(set: VoxelSet, undo: EditUndo) -> VoxelSet {
+    let depth = VoxelSource::depth(&set);
+    let mut voxels = set.into_voxels();
+    voxels.retain(|v| !undo.edited.contains(&v.morton));
+    voxels.extend(undo.originals);
+    VoxelSet::new(depth, voxels)
 }
 
 #[cfg(test)]
@@ -226,7 +264,7 @@ mod tests {
         assert!(edits.iter().all(|e| e.coords.iter().all(|&c| c < 16)));
         assert_eq!(edits, random_edits(&set, 10, 7), "deterministic");
         let done = apply_edits(
-            &set,
+            set,
             &[
                 Edit { coords: [1, 2, 3], on: false },
                 Edit { coords: [0, 0, 0], on: true },
@@ -236,5 +274,17 @@ mod tests {
         );
         let coords: Vec<[u32; 3]> = done.voxels().iter().map(|v| morton_decode(v.morton)).collect();
         assert_eq!(coords, vec![[4, 5, 6], [9, 9, 9]]);
+    }
+
+    #[test]
+    fn undone_edits_restore_the_set_exactly() {
+        let red = Attributes { rgba: [255, 0, 0, 255], ..Attributes::default() };
+        let set = VoxelSet::from_coords(5, (0..20).map(|k| [k, (k * 7) % 32, (k * 13) % 32]), red);
+        let edits = random_edits(&set, 400, 11);
+        let (edited, undo) = apply_edits_undoable(set.clone(), &edits);
+        assert_ne!(edited.voxels(), set.voxels(), "the edits change the set");
+        assert_eq!(edited.voxels(), apply_edits(set.clone(), &edits).voxels());
+        let restored = undo_edits(edited, undo);
+        assert_eq!(restored.voxels(), set.voxels());
     }
 }

@@ -141,6 +141,20 @@ pub trait Traversal {
     }
 }
 
+/// A borrowed structure traverses as its owner does (a comparison traces the structures it
+/// built in place, without a copy).
+impl<T: Traversal + ?Sized> Traversal for &T {
+    fn cube(&self) -> Cube {
+        (**self).cube()
+    }
+    fn cast(&self, ray: &Ray) -> Result<Hit, StructureError> {
+        (**self).cast(ray)
+    }
+    fn memory(&self) -> Memory {
+        (**self).memory()
+    }
+}
+
 /// Default iteration cap of the grid walks (a ray crosses at most `3·2^depth` cells of a
 /// grid; this is the cap of the largest grid the builders accept).
 pub const MAX_DDA_ITERATIONS: u32 = 3 << 16;

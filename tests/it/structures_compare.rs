@@ -93,6 +93,57 @@ fn a_structure_over_the_memory_limit_is_a_row_that_says_so() {
 }
 
 #[test]
+fn size_at_sets_one_depths_rays_and_a_case_over_its_limit_is_rows_that_say_so() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let out = esvo()
+        .args(["compare", "sphere", "--depths", "6,5,9", "--structures", "esvo,grid", "--rays", "primary"])
+        .args(["--size", "16x12", "--size-at", "6=8x6", "--passes", "1", "--edits", "10"])
+        .args(["--case-memory-limit", "1", "-o"])
+        .arg(dir.path())
+        .output()
+        .expect("run");
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let report: Value =
+        serde_json::from_slice(&std::fs::read(dir.path().join("compare.json")).expect("json")).expect("json");
+    let settings = &report["settings"];
+    assert_eq!(settings["depths"], serde_json::json!([5, 6, 9]), "ascending");
+    assert_eq!(settings["size_at"], serde_json::json!([{ "depth": 6, "size": [8, 6] }]));
+    assert_eq!(settings["case_memory_limit_bytes"], 1 << 20);
+    let rows = report["rows"].as_array().expect("rows");
+    let rays = |d: u32| -> Vec<u64> {
+        rows.iter().filter(|r| r["depth"] == d).map(|r| r["rays"].as_u64().unwrap_or(0)).collect()
+    };
+    // Primary rays are the pixels the sphere's camera covers: at most the image size.
+    assert!(rays(5).iter().all(|&n| n > 48 && n <= 16 * 12), "{:?}", rays(5));
+    assert!(rays(6).iter().all(|&n| n > 0 && n <= 8 * 6), "{:?}", rays(6));
+    // Depth 9, extrapolated from depths 5 and 6, needs far more than 1 MiB: one row per
+    // structure, not built.
+    let deep: Vec<&Value> = rows.iter().filter(|r| r["depth"] == 9).collect();
+    assert_eq!(deep.len(), 2, "{deep:#?}");
+    for r in deep {
+        assert_eq!(r["status"], "too_large");
+        assert!(r["error"].as_str().unwrap().contains("--case-memory-limit"), "{r}");
+        assert!(r["voxels"].as_u64().unwrap() > 0 && r["bytes"].is_null(), "{r}");
+    }
+    let bad = [
+        (vec!["--size-at", "6"], "expected DEPTH=WxH"),
+        (vec!["--size-at", "7=8x6"], "not one of --depths"),
+        (vec!["--size-at", "6=8x6", "--size-at", "6=4x4"], "given twice"),
+        (vec!["--size-at", "6=0x6"], "--size"),
+    ];
+    for (args, needle) in bad {
+        let out = esvo()
+            .args(["compare", "sphere", "--depths", "5,6", "-o"])
+            .arg(dir.path().join("bad"))
+            .args(&args)
+            .output()
+            .expect("run");
+        assert_one_line_error(&out, needle);
+    }
+    assert!(!dir.path().join("bad").exists(), "nothing written");
+}
+
+#[test]
 fn compare_refuses_bad_arguments_in_one_line() {
     let dir = tempfile::tempdir().expect("temp dir");
     let d = dir.path().to_str().expect("utf-8");
@@ -122,7 +173,7 @@ fn in_place_edits_leave_exactly_the_edited_voxels() {
         .expect("visit");
     let set = esvo::format::VoxelSet::new(6, voxels);
     let edits = random_edits(&set, 2000, 3);
-    let edited = apply_edits(&set, &edits);
+    let edited = apply_edits(set.clone(), &edits);
     assert_ne!(edited.len(), set.len(), "the edits change the set");
     let cube = scene.cube();
     let mut grid = DenseGrid::build(&set, cube, DEFAULT_MEMORY_LIMIT).expect("grid");
