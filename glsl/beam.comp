@@ -1,5 +1,5 @@
 #version 460
-// variants: dag=ESVO_DAG
+// variants: dag=ESVO_DAG; dag_packed=ESVO_DAG,ESVO_DAG_PACKED
 // Beam optimisation, coarse pass (SPEC.md §8.4): one ray per corner of each 4x4
 // pixel block, cast with a 4*2.83-pixel footprint and contours off; stores a conservative
 // start t for the full-resolution rays of the blocks around it.

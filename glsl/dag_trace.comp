@@ -1,8 +1,10 @@
 #version 460
+// variants: packed=ESVO_DAG_PACKED
 // Trace a buffer of rays through an SVDAG (SPEC.md §11): the ESVO loop of trace.comp with
 // DAG node fetches (include/dag_raycast.glsl). Writes the same G-buffer record as
 // trace.comp, with `node` = the leaf index of the hit voxel (its first leaf for a voxel
-// above the leaves), so that shading reads the flat attribute arrays directly.
+// above the leaves), so that shading reads the flat attribute arrays directly. The
+// `packed` variant reads the GPU layout of SPEC.md §11.6 (child masks in the pointers).
 #extension GL_EXT_buffer_reference : require
 #extension GL_EXT_buffer_reference_uvec2 : require
 #extension GL_GOOGLE_include_directive : require

@@ -7,6 +7,13 @@
 // level-D-1 voxel takes byte c1 of the brick when the ray descends into it. A fetch outside
 // the words, a bad depth or a path without the hit child ends the ray as a miss with scale
 // S_MAX + 1; the loop is capped at MAX_RAYCAST_ITERATIONS and the leaf walk at the depth.
+//
+// With ESVO_DAG_PACKED defined the words are the GPU layout of SPEC.md §11.6: every child
+// pointer word of an interior node holds `child << 8 | child_mask` (a brick child's mask is
+// dag_brick_children of it). The child's mask then comes with the pointer at PUSH (only
+// the root's is read from its node), the stack keeps the packed word so that POP reads
+// nothing, and a PUSH into a level-D-1 voxel reads the one brick word holding its byte.
+// The float steps and the hits are those of the pointer layout on the same DAG.
 
 #ifndef ESVO_DAG_RAYCAST_GLSL
 #define ESVO_DAG_RAYCAST_GLSL
@@ -50,16 +57,25 @@ uint dag_brick_rank(uvec2 b, uint bit) {
 uint dag_leaf_index(uint root, int depth, uvec3 coords, int level) {
     uint node = root;
     uint base = 0u;
+#ifdef ESVO_DAG_PACKED
+    uint mask = depth > 2 ? esvo_word(root) & 0xFFu : 0u;
+#endif
     for (int l = 0; l < level && l < depth; l++) {
         uint s = uint(level - 1 - l);
         uint c = ((coords.x >> s) & 1u) | (((coords.y >> s) & 1u) << 1) | (((coords.z >> s) & 1u) << 2);
         if (l + 2 < depth) {
+#ifndef ESVO_DAG_PACKED
             uint mask = esvo_word(node) & 0xFFu;
+#endif
             if (((mask >> c) & 1u) == 0u) { esvo_fault = true; return 0u; }
             uint rank = uint(bitCount(mask & ((1u << c) - 1u)));
             uint child = esvo_word(node + DAG_INTERIOR_HEADER_WORDS + rank);
             // Words n+1.. hold the prefix counts of ranks 1..n-1.
             if (rank > 0u) base += esvo_word(node + uint(bitCount(mask)) + rank);
+#ifdef ESVO_DAG_PACKED
+            mask = child & 0xFFu;
+            child >>= 8;
+#endif
             node = child;
             if (esvo_fault) return 0u;
         } else {
@@ -117,11 +133,20 @@ DagCastResult dag_cast(vec3 o, vec3 d, float orig_sz, float dir_sz, uint root, i
     // non-leaf) so that the shifted tests are raycast.glsl's.
     uint parent = root;
     uint cached = 0u;
-    bool fetched = false;
-    uvec2 brick = uvec2(0u);
     int idx = 0;
     precise vec3 pos = vec3(1.0);
     int scale = s_max - 1;
+#ifdef ESVO_DAG_PACKED
+    // The root's mask: every other parent's comes with the word that leads to it.
+    if (!esvo_fault) {
+        uint m = scale > brick_scale ? esvo_word(root) & 0xFFu
+                                     : dag_brick_children(uvec2(esvo_word(root), esvo_word(root + 1u)));
+        cached = (m << 8) | m;
+    }
+#else
+    bool fetched = false;
+    uvec2 brick = uvec2(0u);
+#endif
     precise float scale_exp2 = 0.5;
     if (1.5 * tx_coef - tx_bias > t_min) { idx ^= 1; pos.x = 1.5; }
     if (1.5 * ty_coef - ty_bias > t_min) { idx ^= 2; pos.y = 1.5; }
@@ -133,6 +158,7 @@ DagCastResult dag_cast(vec3 o, vec3 d, float orig_sz, float dir_sz, uint root, i
         iter += 1u;
         if (iter > MAX_RAYCAST_ITERATIONS) break;
 
+#ifndef ESVO_DAG_PACKED
         // L2: interior node or brick (a level-D-1 parent is set at its PUSH).
         if (!fetched) {
             if (scale > brick_scale) {
@@ -146,6 +172,7 @@ DagCastResult dag_cast(vec3 o, vec3 d, float orig_sz, float dir_sz, uint root, i
             fetched = true;
         }
         if (esvo_fault) break;
+#endif
 
         // L3
         precise float tx_corner = pos.x * tx_coef - tx_bias;
@@ -172,18 +199,32 @@ DagCastResult dag_cast(vec3 o, vec3 d, float orig_sz, float dir_sz, uint root, i
                 if ((child_masks & 0x80u) == 0u) break; // leaf hit
 
                 if (tc_max < h) {
+#ifdef ESVO_DAG_PACKED
+                    stack_node[scale] = (parent << 8) | (cached & 0xFFu);
+#else
                     stack_node[scale] = parent;
+#endif
                     stack_tmax[scale] = t_max;
                 }
                 h = tc_max;
 
                 uint c = uint(child_shift ^ 7);
+#ifdef ESVO_DAG_PACKED
+                if (scale > brick_scale) {
+                    uint w = esvo_word(parent + DAG_INTERIOR_HEADER_WORDS + uint(bitCount(cached & ((1u << c) - 1u))));
+                    parent = w >> 8;
+                    cached = ((w & 0xFFu) << 8) | (w & 0xFFu);
+                } else {
+                    cached = ((esvo_word(parent + (c >> 2)) >> (8u * (c & 3u))) & 0xFFu) << 8;
+                }
+#else
                 if (scale > brick_scale) {
                     parent = esvo_word(parent + DAG_INTERIOR_HEADER_WORDS + uint(bitCount(cached & ((1u << c) - 1u))));
                     fetched = false;
                 } else {
                     cached = dag_brick_byte(brick, c) << 8;
                 }
+#endif
 
                 idx = 0;
                 scale -= 1;
@@ -214,7 +255,13 @@ DagCastResult dag_cast(vec3 o, vec3 d, float orig_sz, float dir_sz, uint root, i
             scale = clamp(findMSB(differing_bits), 0, s_max);
             scale_exp2 = uintBitsToFloat(uint(scale - s_max + 127) << 23);
 
+#ifdef ESVO_DAG_PACKED
+            uint w = stack_node[scale];
+            parent = w >> 8;
+            cached = ((w & 0xFFu) << 8) | (w & 0xFFu);
+#else
             parent = stack_node[scale];
+#endif
             t_max = stack_tmax[scale];
 
             int shx = floatBitsToInt(pos.x) >> scale;
@@ -226,7 +273,9 @@ DagCastResult dag_cast(vec3 o, vec3 d, float orig_sz, float dir_sz, uint root, i
             idx = (shx & 1) | ((shy & 1) << 1) | ((shz & 1) << 2);
 
             h = 0.0;
+#ifndef ESVO_DAG_PACKED
             fetched = false;
+#endif
         }
     }
 

@@ -216,6 +216,8 @@ pub enum Kernel {
     Beam,
     /// `beam.comp` (dag variant): the beam pre-pass on an SVDAG.
     BeamDag,
+    /// `beam.comp` (dag_packed variant): the same on the packed GPU layout (spec §11.6).
+    BeamDagPacked,
     /// `bin_histogram.comp`: digit histogram of one radix pass.
     BinHistogram,
     /// `bin_key.comp`: binning keys of the rays.
@@ -240,6 +242,8 @@ pub enum Kernel {
     ConstantsProbeMarked,
     /// `dag_trace.comp`: the ray cast on an SVDAG (spec §11).
     DagTrace,
+    /// `dag_trace.comp` (packed variant): the ray cast on the packed GPU layout (spec §11.6).
+    DagTracePacked,
     /// `divergence_probe.comp`: planted divergence for the SIMD counters.
     DivergenceProbe,
     /// `first_light.comp`: the device smoke test image.
@@ -308,9 +312,10 @@ pub enum Kernel {
 
 impl Kernel {
     /// Every kernel, in the order of [`KERNELS`].
-    pub const ALL: [Kernel; 46] = [
+    pub const ALL: [Kernel; 48] = [
         Kernel::Beam,
         Kernel::BeamDag,
+        Kernel::BeamDagPacked,
         Kernel::BinHistogram,
         Kernel::BinKey,
         Kernel::BinPermute,
@@ -323,6 +328,7 @@ impl Kernel {
         Kernel::ConstantsProbe,
         Kernel::ConstantsProbeMarked,
         Kernel::DagTrace,
+        Kernel::DagTracePacked,
         Kernel::DivergenceProbe,
         Kernel::FirstLight,
         Kernel::OverlayTrace,
@@ -385,6 +391,7 @@ impl Kernel {
 pub const KERNELS: &[KernelAbi] = &[
     kernel("beam", BEAM_BINDINGS, None, FRAME_UNIFORM),
     kernel("beam.dag", BEAM_BINDINGS, None, FRAME_UNIFORM),
+    kernel("beam.dag_packed", BEAM_BINDINGS, None, FRAME_UNIFORM),
     kernel(
         "bin_histogram",
         bindings![(0, StorageBuffer, "Keys"), (1, StorageBuffer, "Hist")],
@@ -443,6 +450,7 @@ pub const KERNELS: &[KernelAbi] = &[
     kernel("constants_probe", PROBE_BINDINGS, None, &[]),
     kernel("constants_probe.marked", PROBE_BINDINGS, None, &[]),
     kernel("dag_trace", TRACE_BINDINGS, Some(DAG_TRACE_PUSH), &[]),
+    kernel("dag_trace.packed", TRACE_BINDINGS, Some(DAG_TRACE_PUSH), &[]),
     kernel("divergence_probe", bindings![(0, StorageBuffer, "Counters")], Some(PROBE_PUSH), &[]),
     kernel("first_light", bindings![(0, StorageImage, "target")], Some(FIRST_LIGHT_PUSH), &[]),
     kernel("overlay_trace", OVERLAY_TRACE_BINDINGS, Some(OVERLAY_TRACE_PUSH), &[]),

@@ -88,6 +88,7 @@ pub mod build;
 pub mod count_layout;
 pub mod esvo;
 pub mod file;
+pub mod gpu_layout;
 pub mod stats;
 pub mod trace;
 pub mod validate;

@@ -7,6 +7,10 @@
 //! packed 5-byte records in compact mode. The trace writes the leaf index as the G-buffer
 //! record's `node`, so the `.dag` variants of the beam, secondary and shade kernels read
 //! attributes straight from that array and never an ESVO attachment.
+//!
+//! The words go up in the packed layout of spec §11.6 (`dag::gpu_layout`: each child
+//! pointer carries the child's mask) when the DAG has at most 2²⁴ words, else as stored;
+//! the scene records which ([`DagLayout`]) and the kernels are picked to match.
 
 use super::error::{RenderError, RenderResult};
 use super::gpu_scene::{nonempty, upload_aligned, GpuScene};
@@ -14,6 +18,7 @@ use super::trace::{trace_groups, GpuRay, Tracer, HIT_BYTES};
 use crate::abi::push::DagTracePush;
 use crate::abi::{address_words, Kernel};
 use crate::constants::S_MAX;
+use crate::dag::gpu_layout::{packed_words, MAX_PACKED_WORDS};
 use crate::dag::{DagAttributes, Svdag, MIN_DEPTH};
 use crate::format::AttributeMode;
 use crate::gpu::ash::vk;
@@ -22,11 +27,52 @@ use crate::gpu::{Buffer, ComputeKernel, DescriptorSet, GpuContext, MemoryKind, R
 /// Most leaves a DAG scene may have: two attribute words per leaf stay addressable.
 pub const MAX_GPU_LEAVES: u64 = (u32::MAX / 2) as u64;
 
+/// How the words of a DAG scene are laid out on the GPU (spec §11.6).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum DagLayout {
+    /// The stored words: child pointers (`dag_trace`, `beam.dag`).
+    Pointers,
+    /// Each child pointer as `child << 8 | child mask` (`dag_trace.packed`,
+    /// `beam.dag_packed`); DAGs of at most [`MAX_PACKED_WORDS`] words.
+    Packed,
+}
+
+impl DagLayout {
+    fn trace_kernel(self) -> Kernel {
+        match self {
+            DagLayout::Pointers => Kernel::DagTrace,
+            DagLayout::Packed => Kernel::DagTracePacked,
+        }
+    }
+}
+
 impl GpuScene {
     /// Uploads an SVDAG and its attributes (one submission per buffer), after checking
-    /// that it is well-formed (`dag::validate`). Needs `bufferDeviceAddress`.
+    /// that it is well-formed (`dag::validate`): in the packed layout when it fits
+    /// (at most [`MAX_PACKED_WORDS`] words), else as stored. Needs `bufferDeviceAddress`.
     pub fn upload_dag(ctx: &GpuContext, dag: &Svdag) -> RenderResult<Self> {
+        let layout =
+            if dag.words.len() <= MAX_PACKED_WORDS { DagLayout::Packed } else { DagLayout::Pointers };
+        Self::upload_dag_as(ctx, dag, layout)
+    }
+
+    /// [`GpuScene::upload_dag`] in a chosen layout; `Packed` is refused for a DAG of more
+    /// than [`MAX_PACKED_WORDS`] words.
+    pub fn upload_dag_as(ctx: &GpuContext, dag: &Svdag, layout: DagLayout) -> RenderResult<Self> {
         check_dag(dag)?;
+        let packed;
+        let words = match layout {
+            DagLayout::Pointers => &dag.words,
+            DagLayout::Packed => {
+                packed = packed_words(dag).ok_or_else(|| {
+                    RenderError::InvalidArgument(format!(
+                        "{} DAG words: the packed layout holds at most {MAX_PACKED_WORDS}",
+                        dag.words.len()
+                    ))
+                })?;
+                &packed
+            }
+        };
         let (mode, attributes) = match &dag.attributes {
             DagAttributes::Palette { color, normal } => {
                 let words: Vec<u32> = color.iter().zip(normal).flat_map(|(&c, &n)| [c, n]).collect();
@@ -36,23 +82,42 @@ impl GpuScene {
         };
         Self::dag_scene(
             ctx,
-            &dag.words,
+            words,
             dag.root,
             dag.depth,
             dag.leaf_count as usize,
             mode,
             &attributes,
             dag.cube,
+            layout,
         )
     }
 
     /// DAG words without attributes and unchecked (tests of hostile words, ray-only use):
     /// the kernels' own bounds keep any words safe to trace.
     pub fn dag_from_words(ctx: &GpuContext, words: &[u32], root: u32, depth: u32) -> RenderResult<Self> {
+        Self::dag_from_words_as(ctx, words, root, depth, DagLayout::Pointers)
+    }
+
+    /// [`GpuScene::dag_from_words`] with the words taken as `layout` (unchecked, as they
+    /// are); `Packed` words are at most [`MAX_PACKED_WORDS`].
+    pub fn dag_from_words_as(
+        ctx: &GpuContext,
+        words: &[u32],
+        root: u32,
+        depth: u32,
+        layout: DagLayout,
+    ) -> RenderResult<Self> {
         if !(MIN_DEPTH..=S_MAX).contains(&depth) {
             return Err(RenderError::InvalidArgument(format!("DAG depth {depth} ({MIN_DEPTH}..={S_MAX})")));
         }
-        Self::dag_scene(ctx, words, root, depth, 0, AttributeMode::Palette, &[], Default::default())
+        if layout == DagLayout::Packed && words.len() > MAX_PACKED_WORDS {
+            return Err(RenderError::InvalidArgument(format!(
+                "{} packed DAG words (at most {MAX_PACKED_WORDS})",
+                words.len()
+            )));
+        }
+        Self::dag_scene(ctx, words, root, depth, 0, AttributeMode::Palette, &[], Default::default(), layout)
     }
 
     #[allow(clippy::too_many_arguments)]
@@ -65,6 +130,7 @@ impl GpuScene {
         mode: AttributeMode,
         attributes: &[u32],
         cube: crate::format::Cube,
+        layout: DagLayout,
     ) -> RenderResult<Self> {
         if !ctx.info().has("bufferDeviceAddress") {
             return Err(RenderError::Unsupported(format!(
@@ -74,7 +140,7 @@ impl GpuScene {
         }
         let nodes = upload_aligned(ctx, "esvo dag nodes", nonempty(words), 16)?;
         let attrs = upload_aligned(ctx, "esvo dag attributes", nonempty(attributes), 16)?;
-        Ok(GpuScene::from_dag_parts(nodes, words.len(), attrs, leaves, root, depth, cube, mode))
+        Ok(GpuScene::from_dag_parts(nodes, words.len(), attrs, leaves, root, depth, cube, mode, layout))
     }
 }
 
@@ -104,15 +170,15 @@ pub fn check_dag(dag: &Svdag) -> RenderResult<()> {
 pub enum SceneTracer {
     /// The ESVO trace kernel.
     Octree(Tracer),
-    /// The SVDAG trace kernel.
-    Dag(DagTracer),
+    /// The SVDAG trace kernels, and the layout of the scene the frame kernels serve.
+    Dag(DagTracer, DagLayout),
 }
 
 impl SceneTracer {
     /// The trace kernel for the scene's kind.
     pub fn new(ctx: &GpuContext, scene: &GpuScene) -> RenderResult<Self> {
-        Ok(if scene.is_dag() {
-            SceneTracer::Dag(DagTracer::new(ctx)?)
+        Ok(if let Some(layout) = scene.dag_layout() {
+            SceneTracer::Dag(DagTracer::new(ctx)?, layout)
         } else {
             SceneTracer::Octree(Tracer::new(ctx, scene)?)
         })
@@ -121,14 +187,14 @@ impl SceneTracer {
     /// Fails when `scene` is not of this tracer's flavour.
     pub fn check(&self, scene: &GpuScene) -> RenderResult<()> {
         let (dag, contours) = match self {
-            SceneTracer::Octree(t) => (false, t.contours()),
-            SceneTracer::Dag(_) => (true, false),
+            SceneTracer::Octree(t) => (None, t.contours()),
+            SceneTracer::Dag(_, layout) => (Some(*layout), false),
         };
-        if scene.is_dag() != dag || scene.has_contours() != contours {
+        if scene.dag_layout() != dag || scene.has_contours() != contours {
             return Err(RenderError::InvalidArgument(format!(
                 "a renderer for {} used on {}",
                 flavour(dag, contours),
-                flavour(scene.is_dag(), scene.has_contours())
+                flavour(scene.dag_layout(), scene.has_contours())
             )));
         }
         Ok(())
@@ -138,7 +204,7 @@ impl SceneTracer {
     pub fn bind(&self, rays: &Buffer, hits: &Buffer) -> RenderResult<DescriptorSet> {
         match self {
             SceneTracer::Octree(t) => t.bind(rays, hits),
-            SceneTracer::Dag(t) => t.bind(rays, hits),
+            SceneTracer::Dag(t, _) => t.bind(rays, hits),
         }
     }
 
@@ -153,7 +219,7 @@ impl SceneTracer {
     ) -> RenderResult<()> {
         match self {
             SceneTracer::Octree(t) => t.record(rec, label, scene, set, ray_count),
-            SceneTracer::Dag(t) => t.record(rec, label, scene, set, ray_count),
+            SceneTracer::Dag(t, _) => t.record(rec, label, scene, set, ray_count),
         }
     }
 
@@ -161,7 +227,7 @@ impl SceneTracer {
     pub fn trace(&self, ctx: &GpuContext, scene: &GpuScene, rays: &[GpuRay]) -> RenderResult<Vec<[u32; 4]>> {
         match self {
             SceneTracer::Octree(t) => t.trace(ctx, scene, rays),
-            SceneTracer::Dag(t) => t.trace(ctx, scene, rays),
+            SceneTracer::Dag(t, _) => t.trace(ctx, scene, rays),
         }
     }
 
@@ -169,34 +235,53 @@ impl SceneTracer {
     pub(super) fn frame_kernels(&self) -> [Kernel; 3] {
         match self {
             SceneTracer::Octree(_) => [Kernel::Beam, Kernel::Secondary, Kernel::Shade],
-            SceneTracer::Dag(_) => [Kernel::BeamDag, Kernel::SecondaryDag, Kernel::ShadeDag],
+            SceneTracer::Dag(_, DagLayout::Pointers) => {
+                [Kernel::BeamDag, Kernel::SecondaryDag, Kernel::ShadeDag]
+            }
+            SceneTracer::Dag(_, DagLayout::Packed) => {
+                [Kernel::BeamDagPacked, Kernel::SecondaryDag, Kernel::ShadeDag]
+            }
         }
     }
 }
 
-fn flavour(dag: bool, contours: bool) -> &'static str {
+fn flavour(dag: Option<DagLayout>, contours: bool) -> &'static str {
     match (dag, contours) {
-        (true, _) => "an SVDAG",
-        (false, true) => "an octree with contours",
-        (false, false) => "an octree without contours",
+        (Some(DagLayout::Pointers), _) => "an SVDAG (pointer layout)",
+        (Some(DagLayout::Packed), _) => "an SVDAG (packed layout)",
+        (None, true) => "an octree with contours",
+        (None, false) => "an octree without contours",
     }
 }
 
-/// The `dag_trace` kernel: one G-buffer record per ray, `node` = leaf index.
+/// The `dag_trace` kernels: one G-buffer record per ray, `node` = leaf index. Each scene
+/// is traced by the kernel of its layout (`dag_trace` or `dag_trace.packed`); both have the
+/// same bindings, so a descriptor set serves both.
 pub struct DagTracer {
-    kernel: ComputeKernel,
+    pointers: ComputeKernel,
+    packed: ComputeKernel,
 }
 
 impl DagTracer {
-    /// The SVDAG trace pipeline.
+    /// The SVDAG trace pipelines.
     pub fn new(ctx: &GpuContext) -> RenderResult<Self> {
-        Ok(DagTracer { kernel: ctx.kernel(Kernel::DagTrace)? })
+        Ok(DagTracer {
+            pointers: ctx.kernel(DagLayout::Pointers.trace_kernel())?,
+            packed: ctx.kernel(DagLayout::Packed.trace_kernel())?,
+        })
+    }
+
+    fn kernel(&self, layout: DagLayout) -> &ComputeKernel {
+        match layout {
+            DagLayout::Pointers => &self.pointers,
+            DagLayout::Packed => &self.packed,
+        }
     }
 
     /// The descriptor set binding `rays` (read) and `hits` (written).
     pub fn bind(&self, rays: &Buffer, hits: &Buffer) -> RenderResult<DescriptorSet> {
         Ok(self
-            .kernel
+            .packed
             .descriptor_set_named(&[("Rays", Resource::Buffer(rays)), ("Hits", Resource::Buffer(hits))])?)
     }
 
@@ -210,7 +295,7 @@ impl DagTracer {
         set: &DescriptorSet,
         ray_count: u32,
     ) -> RenderResult<()> {
-        let Some(depth) = scene.dag_depth() else {
+        let (Some(depth), Some(layout)) = (scene.dag_depth(), scene.dag_layout()) else {
             return Err(RenderError::InvalidArgument("the DAG trace kernel used on an octree".into()));
         };
         if ray_count == 0 {
@@ -225,7 +310,7 @@ impl DagTracer {
         };
         rec.dispatch_pass(
             label,
-            &self.kernel.pipeline,
+            &self.kernel(layout).pipeline,
             &[set],
             bytemuck::bytes_of(&push),
             trace_groups(ray_count),

@@ -7,6 +7,7 @@
 //! The kernels are bounds-safe on their own as well (every fetch is checked against
 //! [`GpuScene::bounds`]), which is what keeps [`GpuScene::from_words`] safe.
 
+use super::dag::DagLayout;
 use super::error::{RenderError, RenderResult};
 use crate::constants::PAGE_BYTES;
 use crate::format::{AttributeMode, AttributeStore, Cube, Octree, ValidOctree};
@@ -54,8 +55,9 @@ pub struct GpuScene {
     word_count: usize,
     base_count: usize,
     record_count: usize,
-    /// An SVDAG (`render::dag`): `words` are DAG words, `records` the leaf attributes.
-    dag: bool,
+    /// An SVDAG (`render::dag`) in this GPU layout: `words` are DAG words, `records` the
+    /// leaf attributes.
+    dag: Option<DagLayout>,
     /// A streaming pool in a compact mode: the records live in `words` (from dword 0).
     records_in_words: bool,
 }
@@ -156,7 +158,7 @@ impl GpuScene {
             word_count: octree.words.len(),
             base_count: octree.attributes.compact_base().map_or(0, |(b, _)| b.len()),
             record_count: octree.attributes.compact_base().map_or(0, |(_, n)| n),
-            dag: false,
+            dag: None,
             records_in_words: false,
         }
     }
@@ -185,7 +187,7 @@ impl GpuScene {
             word_count: words.len(),
             base_count: 0,
             record_count: 0,
-            dag: false,
+            dag: None,
             records_in_words: false,
         })
     }
@@ -218,7 +220,7 @@ impl GpuScene {
             word_count,
             base_count: 0,
             record_count: 0,
-            dag: false,
+            dag: None,
             records_in_words: false,
         }
     }
@@ -260,6 +262,7 @@ impl GpuScene {
         depth: u32,
         cube: Cube,
         mode: AttributeMode,
+        layout: DagLayout,
     ) -> Self {
         GpuScene {
             words,
@@ -274,19 +277,24 @@ impl GpuScene {
             word_count,
             base_count: 0,
             record_count: leaves,
-            dag: true,
+            dag: Some(layout),
             records_in_words: false,
         }
     }
 
     /// Whether this is an SVDAG scene (traced by `dag_trace`, shaded by leaf index).
     pub fn is_dag(&self) -> bool {
+        self.dag.is_some()
+    }
+
+    /// The GPU layout of an SVDAG scene's words (spec §11.6); `None` for an octree.
+    pub fn dag_layout(&self) -> Option<DagLayout> {
         self.dag
     }
 
     /// The levels of an SVDAG scene; `None` for an octree.
     pub fn dag_depth(&self) -> Option<u32> {
-        self.dag.then_some(self.depth)
+        self.dag.map(|_| self.depth)
     }
 
     /// Device address of dword 0 of the node pool (8 KiB aligned, spec §4.8).

@@ -30,7 +30,7 @@ pub use crate::scene::camera_path;
 pub use camera::{pixel_of_ray, tiled_ray_count, Camera, RayGen};
 pub use camera::{DepthConvention, MatrixCamera};
 pub use cone::Tracing;
-pub use dag::{DagTracer, SceneTracer};
+pub use dag::{DagLayout, DagTracer, SceneTracer};
 pub use error::{RenderError, RenderResult};
 pub use gpu_scene::{GpuScene, SceneUpload};
 pub use params::FrameParams;

@@ -3,7 +3,8 @@
 //! same voxels: the primary hits are bit-identical (t, child, scale, iterations) and every
 //! pixel whose hit is a leaf is within 2/255 per channel. Pixels hit above the leaves (LOD
 //! cut-off) may differ: the octree shades them with filtered attributes, the DAG with the
-//! voxel's first leaf; they are counted and must stay rare at these sizes.
+//! voxel's first leaf; they are counted and must stay rare at these sizes. The DAG goes up
+//! in the packed layout (spec §11.6); its frames equal those of the pointer layout exactly.
 
 #![cfg(feature = "vulkan")]
 
@@ -12,7 +13,7 @@ use crate::common::gpu as gpu_common;
 use crate::common::render as render_common;
 
 use esvo::format::{build, AttributeMode, BuildOptions};
-use esvo::render::{FrameSettings, GpuScene, Renderer, ShadingMode};
+use esvo::render::{DagLayout, FrameSettings, GpuScene, Renderer, ShadingMode};
 
 #[test]
 fn shaded_dag_frames_equal_the_octree_frames() {
@@ -27,11 +28,18 @@ fn shaded_dag_frames_equal_the_octree_frames() {
         let esvo_scene = GpuScene::upload(&ctx, &octree).expect("upload octree");
         let dag_scene = GpuScene::upload_dag(&ctx, &dag).expect("upload DAG");
         assert!(dag_scene.is_dag() && !esvo_scene.is_dag());
+        assert_eq!(dag_scene.dag_layout(), Some(DagLayout::Packed));
+        let ptr_scene = GpuScene::upload_dag_as(&ctx, &dag, DagLayout::Pointers).expect("upload DAG");
         let mut esvo_r = Renderer::new(&ctx, &esvo_scene, w, h, 2).expect("renderer");
         let mut dag_r = Renderer::new(&ctx, &dag_scene, w, h, 2).expect("DAG renderer");
+        let mut ptr_r = Renderer::new(&ctx, &ptr_scene, w, h, 2).expect("DAG renderer");
         assert!(
             esvo_r.render(&dag_scene, &FrameSettings::new(scene.camera())).is_err(),
             "flavours are checked"
+        );
+        assert!(
+            dag_r.render(&ptr_scene, &FrameSettings::new(scene.camera())).is_err(),
+            "layouts are checked"
         );
         for (shading, beam) in
             [(ShadingMode::Full, true), (ShadingMode::Albedo, false), (ShadingMode::Normal, true)]
@@ -42,6 +50,15 @@ fn shaded_dag_frames_equal_the_octree_frames() {
             settings.lighting.ao_rays = 2;
             let a = esvo_r.render(&esvo_scene, &settings).expect("octree frame");
             let b = dag_r.render(&dag_scene, &settings).expect("DAG frame");
+            let p = ptr_r.render(&ptr_scene, &settings).expect("pointer-layout DAG frame");
+            assert!(b.rgba == p.rgba, "{name} {shading:?}: packed and pointer layouts shade alike");
+            for (k, (hb, hp)) in b.hits.iter().zip(&p.hits).enumerate() {
+                assert_eq!(
+                    (hb.t.to_bits(), hb.node, hb.child, hb.scale, hb.iterations),
+                    (hp.t.to_bits(), hp.node, hp.child, hp.scale, hp.iterations),
+                    "{name} {shading:?}: packed and pointer hits of pixel {k}"
+                );
+            }
             let leaf_scale = 23 - depth;
             let (mut hits, mut lod, mut worst) = (0, 0, 0u8);
             for (k, (ha, hb)) in a.hits.iter().zip(&b.hits).enumerate() {

@@ -1,7 +1,9 @@
 //! The SVDAG ray cast (`esvo::dag::trace`) against the ESVO reference cast on the same
 //! voxels (contours off): every ray gives the bit-identical t, position, scale, child,
 //! iteration and step counts, and the leaf index names the hit voxel and its attributes.
-//! Then the GPU kernel (`dag_trace.comp`) against the CPU twin, and hostile words on both.
+//! Then the GPU kernel (`dag_trace.comp`) against the CPU twin in both GPU layouts (spec
+//! §11.6: pointers, and child masks packed into the pointers), the two layouts against each
+//! other, and hostile words on both.
 //! DAGs come from the independent test encoder (tests/common/dag.rs).
 
 use crate::common::dag as dag_common;
@@ -245,8 +247,9 @@ fn hostile_words_end_in_a_result_or_an_error() {
 mod gpu {
     use super::*;
     use crate::common::gpu as gpu_common;
+    use esvo::dag::gpu_layout::packed_words;
     use esvo::format::query::occupied;
-    use esvo::render::{DagTracer, GpuRay, GpuScene, TraceHit};
+    use esvo::render::{DagLayout, DagTracer, GpuRay, GpuScene, TraceHit};
 
     fn to_gpu(r: &Ray) -> GpuRay {
         GpuRay::new(r.o, r.d, r.orig_sz, r.dir_sz)
@@ -299,19 +302,20 @@ mod gpu {
         }
     }
 
-    #[test]
-    fn gpu_dag_trace_matches_the_cpu_twin() {
-        let ctx = gpu_common::context();
-        let tracer = DagTracer::new(&ctx).expect("dag tracer");
-        let mut rng = rand_pcg::Pcg64::seed_from_u64(0xDA6_0004);
-        let mut total = Tally::default();
+    /// Random sets of depths 2..=`2 + depths - 1` and the built-in scenes with random and
+    /// camera rays.
+    fn gpu_cases(
+        rng: &mut rand_pcg::Pcg64,
+        sets: u32,
+        depths: u32,
+    ) -> Vec<(String, Svdag, Octree, Vec<Ray>)> {
         let mut cases: Vec<(String, Svdag, Octree, Vec<Ray>)> = Vec::new();
-        for round in 0..8 {
-            let depth = 2 + round % 6;
-            let set = random_set(depth, &mut rng);
+        for round in 0..sets {
+            let depth = 2 + round % depths;
+            let set = random_set(depth, rng);
             let dag = dag_common::encode(set.voxels(), depth, Cube::default(), AttributeMode::Palette);
             let octree = esvo_of(&set, Cube::default());
-            let rays = test_rays(set.voxels(), depth, &mut rng, 600);
+            let rays = test_rays(set.voxels(), depth, rng, 600);
             cases.push((format!("random set {round} (depth {depth})"), dag, octree, rays));
         }
         for entry in esvo::scene::entries() {
@@ -320,7 +324,7 @@ mod gpu {
             let voxels = dag_common::voxels(scene.as_ref());
             let dag = dag_common::encode(&voxels, depth, scene.cube(), AttributeMode::Palette);
             let octree = esvo_of(scene.as_ref(), scene.cube());
-            let mut rays = test_rays(&voxels, depth, &mut rng, 1500);
+            let mut rays = test_rays(&voxels, depth, rng, 1500);
             let gen = esvo::scene::RayGen::new(&scene.camera(), &octree.cube, 64, 48);
             for j in 0..48 {
                 for i in 0..64 {
@@ -330,24 +334,147 @@ mod gpu {
             }
             cases.push((entry.name.to_string(), dag, octree, rays));
         }
+        cases
+    }
+
+    /// Both layouts against the CPU twin; `upload_dag` picks the packed one for these.
+    #[test]
+    fn gpu_dag_trace_matches_the_cpu_twin() {
+        let ctx = gpu_common::context();
+        let tracer = DagTracer::new(&ctx).expect("dag tracer");
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(0xDA6_0004);
+        let mut total = Tally::default();
+        let cases = gpu_cases(&mut rng, 8, 6);
         for (what, dag, octree, rays) in &cases {
-            let scene = GpuScene::upload_dag(&ctx, dag).expect("upload");
-            let records =
-                tracer.trace(&ctx, &scene, &rays.iter().map(to_gpu).collect::<Vec<_>>()).expect("trace");
-            let gpu: Vec<TraceHit> = records.into_iter().map(TraceHit::from_record).collect();
-            let mut tally = Tally::default();
-            compare(dag, octree, rays, &gpu, &mut tally, what);
-            eprintln!("{what}: {tally:?}");
-            assert!(tally.same as f64 >= 0.999 * tally.rays as f64, "{what}: {tally:?}");
-            assert!(tally.iter_ok as f64 >= 0.999 * tally.rays as f64, "{what}: {tally:?}");
-            total.rays += tally.rays;
-            total.same += tally.same;
-            total.ties += tally.ties;
-            total.iter_ok += tally.iter_ok;
-            total.hits += tally.hits;
+            for layout in [DagLayout::Packed, DagLayout::Pointers] {
+                let scene = if layout == DagLayout::Packed {
+                    GpuScene::upload_dag(&ctx, dag).expect("upload")
+                } else {
+                    GpuScene::upload_dag_as(&ctx, dag, layout).expect("upload")
+                };
+                assert_eq!(scene.dag_layout(), Some(layout), "{what}");
+                let records =
+                    tracer.trace(&ctx, &scene, &rays.iter().map(to_gpu).collect::<Vec<_>>()).expect("trace");
+                let gpu: Vec<TraceHit> = records.into_iter().map(TraceHit::from_record).collect();
+                let mut tally = Tally::default();
+                let what = format!("{what} ({layout:?})");
+                compare(dag, octree, rays, &gpu, &mut tally, &what);
+                eprintln!("{what}: {tally:?}");
+                assert!(tally.same as f64 >= 0.999 * tally.rays as f64, "{what}: {tally:?}");
+                assert!(tally.iter_ok as f64 >= 0.999 * tally.rays as f64, "{what}: {tally:?}");
+                total.rays += tally.rays;
+                total.same += tally.same;
+                total.ties += tally.ties;
+                total.iter_ok += tally.iter_ok;
+                total.hits += tally.hits;
+            }
         }
         eprintln!("all: {total:?}");
-        assert!(total.hits > 10_000, "too few hits: {total:?}");
+        assert!(total.hits > 20_000, "too few hits: {total:?}");
+        gpu_common::assert_clean(&ctx);
+    }
+
+    /// The packed kernel's records equal the pointer kernel's, all four words, on every ray
+    /// (the same float steps; only where the masks come from differs).
+    #[test]
+    fn gpu_packed_layout_hits_equal_the_pointer_layout() {
+        let ctx = gpu_common::context();
+        let tracer = DagTracer::new(&ctx).expect("dag tracer");
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(0xDA6_0006);
+        let (mut rays_total, mut hits, mut lod) = (0usize, 0usize, 0usize);
+        for (what, dag, _, rays) in &gpu_cases(&mut rng, 24, 8) {
+            let gpu_rays: Vec<GpuRay> = rays.iter().map(to_gpu).collect();
+            let packed = GpuScene::upload_dag_as(&ctx, dag, DagLayout::Packed).expect("upload");
+            let pointers = GpuScene::upload_dag_as(&ctx, dag, DagLayout::Pointers).expect("upload");
+            let a = tracer.trace(&ctx, &packed, &gpu_rays).expect("packed trace");
+            let b = tracer.trace(&ctx, &pointers, &gpu_rays).expect("pointer trace");
+            assert_eq!(a.len(), rays.len());
+            for (k, (ra, rb)) in a.iter().zip(&b).enumerate() {
+                assert_eq!(ra, rb, "{what}: ray {k} {:?}", rays[k]);
+                let h = TraceHit::from_record(*ra);
+                hits += usize::from(h.hit());
+                lod += usize::from(h.hit() && h.scale != 23 - dag.depth);
+            }
+            rays_total += rays.len();
+        }
+        eprintln!("{rays_total} rays, {hits} hits, {lod} above the leaves");
+        assert!(
+            rays_total > 40_000 && hits > 15_000 && lod > 500,
+            "{rays_total} rays, {hits} hits, {lod} LOD"
+        );
+        gpu_common::assert_clean(&ctx);
+    }
+
+    /// The packed kernel on hostile words (random words, packed pointers bent anywhere,
+    /// truncated arrays, bad roots), uploaded unchecked: every dispatch finishes, no
+    /// validation message, the iteration cap holds, a faulted ray is a miss, and the
+    /// unbent packed words still trace as the pointer words do.
+    #[test]
+    fn gpu_packed_dag_trace_survives_hostile_words() {
+        let ctx = gpu_common::context();
+        let tracer = DagTracer::new(&ctx).expect("dag tracer");
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(0xDA6_0007);
+        let set = random_set(6, &mut rng);
+        let good = dag_common::encode(set.voxels(), 6, Cube::default(), AttributeMode::Palette);
+        let packed = packed_words(&good).expect("packs");
+        let rays = test_rays(set.voxels(), 6, &mut rng, 300);
+        let gpu_rays: Vec<GpuRay> = rays.iter().map(to_gpu).collect();
+        let unbent =
+            GpuScene::dag_from_words_as(&ctx, &packed, good.root, 6, DagLayout::Packed).expect("upload");
+        let reference = GpuScene::dag_from_words(&ctx, &good.words, good.root, 6).expect("upload");
+        assert_eq!(
+            tracer.trace(&ctx, &unbent, &gpu_rays).expect("trace"),
+            tracer.trace(&ctx, &reference, &gpu_rays).expect("trace"),
+            "unbent packed words"
+        );
+        let (mut faults, mut total) = (0usize, 0usize);
+        let len = packed.len() as u32;
+        for round in 0..30 {
+            let mut words = packed.clone();
+            match round % 5 {
+                0 => words.iter_mut().for_each(|w| *w = rng.gen()),
+                1 => {
+                    // Packed pointers past the end, with any mask.
+                    for _ in 0..6 {
+                        let i = rng.gen_range(0..words.len());
+                        words[i] = rng.gen_range(len..1 << 24) << 8 | rng.gen_range(0..256u32);
+                    }
+                }
+                2 => words.truncate(rng.gen_range(1..words.len())),
+                3 => {
+                    // Packed pointers to any word (cycles, wrong node kinds) with any mask.
+                    for _ in 0..8 {
+                        let i = rng.gen_range(0..words.len());
+                        words[i] = rng.gen_range(0..len) << 8 | rng.gen_range(0..256u32);
+                    }
+                }
+                _ => {
+                    // Right pointers, wrong masks: the masks claim children that are not there.
+                    for w in words.iter_mut().filter(|w| **w > 0xFF) {
+                        *w |= rng.gen_range(0..256u32);
+                    }
+                }
+            }
+            let root =
+                if round % 6 == 5 { words.len() as u32 + 7 } else { good.root.min(words.len() as u32 - 1) };
+            let scene =
+                GpuScene::dag_from_words_as(&ctx, &words, root, 6, DagLayout::Packed).expect("upload");
+            let records = tracer.trace(&ctx, &scene, &gpu_rays).expect("hostile trace finishes");
+            for r in records {
+                let g = TraceHit::from_record(r);
+                assert!(g.iterations <= esvo::constants::MAX_RAYCAST_ITERATIONS + 1, "round {round}: {g:?}");
+                let fault = g.scale == 24;
+                assert!(!fault || !g.hit(), "a faulted ray is a miss");
+                faults += usize::from(fault);
+                total += 1;
+            }
+        }
+        eprintln!("{total} hostile rays, {faults} faulted");
+        assert!(faults > 500, "the hostile words must fault ({faults})");
+        assert!(
+            GpuScene::dag_from_words_as(&ctx, &vec![0; (1 << 24) + 1], 0, 6, DagLayout::Packed).is_err(),
+            "packed words beyond 24-bit indices are refused"
+        );
         gpu_common::assert_clean(&ctx);
     }
 
