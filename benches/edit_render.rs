@@ -9,17 +9,23 @@
 //!   median, the spread (min and max) and the ratios of the medians. "Without skipping" is
 //!   the trace before the occupancy grid (`GpuOverlay::set_skipping(false)`: every brick of
 //!   the bricks' box probed), so before and after come from one run of one binary.
+//! - **frame time with an overlay**: whole 256×256 frames of the same view (raygen,
+//!   primary trace, secondary rays, shadow and 4 AO rays a pixel, shade: the default
+//!   `FrameSettings` without the beam pre-pass, which an overlay frame refuses) through the
+//!   plain `Renderer` frame and through `OverlayFrame` with an empty overlay and with the
+//!   ~1000-brick overlay (one-kernel and split overlay traces); interleaved as above.
 //! - **bytes uploaded per edit**: what `GpuOverlay::sync` copies after a 1-voxel edit and
 //!   after an r = 8 sphere, into an overlay that already holds bricks.
 //!
 //! Usage: `cargo bench --bench edit_render` (`ESVO_EDIT_RENDER_REPS`, default 15;
+//! `ESVO_EDIT_RENDER_ONLY=trace` or `=frame` runs one of the two timings;
 //! `ESVO_SHADER_DIR` traces with the kernels of a GLSL folder, for kernel variants).
 
 use esvo::edit::{Edit, EditedOctree, Shape};
 use esvo::format::{build, Attributes, BuildOptions};
 use esvo::gpu::{ash::vk, ContextOptions, GpuContext, MemoryKind};
-use esvo::render::overlay::{GpuOverlay, OverlayTracer};
-use esvo::render::{GpuRay, GpuScene, Tracer};
+use esvo::render::overlay::{GpuOverlay, OverlayFrame, OverlayTracer};
+use esvo::render::{Camera, FrameRequest, FrameSettings, GpuRay, GpuScene, RenderTarget, Renderer, Tracer};
 use rand::{Rng, SeedableRng};
 use std::time::Instant;
 
@@ -155,6 +161,14 @@ fn main() {
         );
     }
 
+    let only = std::env::var("ESVO_EDIT_RENDER_ONLY").unwrap_or_default();
+    if only != "trace" {
+        let camera = Camera::new(world(eye).into(), world([1.5; 3]).into());
+        frames(&ctx, &scene, &gpu, ed.overlay().len(), camera, reps);
+    }
+    if only == "frame" {
+        return;
+    }
     // Trace time: plain, overlay (empty), overlay (edited).
     let count = rays.len() as u32;
     let ray_buf = ctx.upload_buffer("bench rays", &rays, vk::BufferUsageFlags::STORAGE_BUFFER).expect("rays");
@@ -235,4 +249,79 @@ fn main() {
         gpu_before.mirror().added_box(),
         gpu_before.mirror().voxel_box()
     );
+}
+
+/// Whole frames: the plain renderer, and overlay frames with an empty overlay and with
+/// `edited` (one-kernel and split traces), `reps` interleaved repetitions.
+fn frames(
+    ctx: &GpuContext,
+    scene: &GpuScene,
+    edited: &GpuOverlay,
+    bricks: usize,
+    camera: Camera,
+    reps: usize,
+) {
+    let mut settings = FrameSettings::new(camera);
+    settings.beam = false;
+    let ao = settings.lighting.ao_rays;
+    let image =
+        ctx.create_storage_image("bench frame", SIZE, SIZE, esvo::gpu::ImageFormat::Rgba8).expect("image");
+    ctx.one_shot("bench image", |rec| rec.image_to_general(&image)).expect("layout");
+    let empty = GpuOverlay::new(ctx, DEPTH).expect("empty overlay");
+    // One renderer per configuration, so that no descriptor set is made again between frames.
+    let renderer = || Renderer::new(ctx, scene, SIZE, SIZE, ao).expect("renderer");
+    let mut plain = renderer();
+    let mut rs: Vec<(Renderer, OverlayFrame)> = (0..4)
+        .map(|_| {
+            let r = renderer();
+            let f = OverlayFrame::new(ctx, scene, &r).expect("overlay frame");
+            (r, f)
+        })
+        .collect();
+    let names = [
+        "plain Renderer frame".to_string(),
+        "OverlayFrame, empty overlay (plain path)".to_string(),
+        "OverlayFrame, empty overlay, overlay kernels".to_string(),
+        format!("OverlayFrame, {bricks} bricks, one kernel"),
+        format!("OverlayFrame, {bricks} bricks, split"),
+    ];
+    let n = names.len();
+    let mut times: Vec<Vec<f64>> = vec![Vec::new(); n];
+    for k in 0..reps + 2 {
+        let mut order: Vec<usize> = (0..n).collect();
+        if k % 2 == 1 {
+            order.reverse();
+        }
+        for which in order {
+            let t = Instant::now();
+            ctx.one_shot("bench frame", |rec| {
+                let request = FrameRequest::new(RenderTarget::Image(&image));
+                let r = match which {
+                    0 => plain.record_frame(rec, scene, &settings, &request),
+                    _ => {
+                        let (r, f) = &mut rs[which - 1];
+                        let overlay = if which <= 2 { &empty } else { edited };
+                        f.set_plain_when_empty(which == 1);
+                        f.set_split(which == 4);
+                        f.record_frame(rec, r, scene, overlay, &settings, &request)
+                    }
+                };
+                r.expect("frame");
+                Ok(())
+            })
+            .expect("frame");
+            if k >= 2 {
+                times[which].push(t.elapsed().as_secs_f64() * 1e3);
+            }
+        }
+    }
+    let (m0, _, _) = stats(times[0].clone());
+    println!(
+        "frames {SIZE}x{SIZE} (full shading, ray shadows, {ao} AO rays, no beam), depth {DEPTH}, \
+         {reps} repetitions in alternating order (ms: median [min, max]):"
+    );
+    for (name, t) in names.iter().zip(times) {
+        let (m, lo, hi) = stats(t);
+        println!("  {name:48} {m:8.2} [{lo:.2}, {hi:.2}]  {:.3}x plain", m / m0);
+    }
 }
