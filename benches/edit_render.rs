@@ -13,7 +13,8 @@
 //!   primary trace, secondary rays, shadow and 4 AO rays a pixel, shade: the default
 //!   `FrameSettings` without the beam pre-pass, which an overlay frame refuses) through the
 //!   plain `Renderer` frame and through `OverlayFrame` with an empty overlay and with the
-//!   ~1000-brick overlay (one-kernel and split overlay traces); interleaved as above.
+//!   ~1000-brick overlay; interleaved as above. An empty overlay is timed twice: through
+//!   `OverlayFrame`'s plain path (the default) and through the overlay kernels.
 //! - **bytes uploaded per edit**: what `GpuOverlay::sync` copies after a 1-voxel edit and
 //!   after an r = 8 sphere, into an overlay that already holds bricks.
 //!
@@ -252,7 +253,7 @@ fn main() {
 }
 
 /// Whole frames: the plain renderer, and overlay frames with an empty overlay and with
-/// `edited` (one-kernel and split traces), `reps` interleaved repetitions.
+/// `edited`, `reps` interleaved repetitions.
 fn frames(
     ctx: &GpuContext,
     scene: &GpuScene,
@@ -271,7 +272,7 @@ fn frames(
     // One renderer per configuration, so that no descriptor set is made again between frames.
     let renderer = || Renderer::new(ctx, scene, SIZE, SIZE, ao).expect("renderer");
     let mut plain = renderer();
-    let mut rs: Vec<(Renderer, OverlayFrame)> = (0..4)
+    let mut rs: Vec<(Renderer, OverlayFrame)> = (0..3)
         .map(|_| {
             let r = renderer();
             let f = OverlayFrame::new(ctx, scene, &r).expect("overlay frame");
@@ -282,8 +283,7 @@ fn frames(
         "plain Renderer frame".to_string(),
         "OverlayFrame, empty overlay (plain path)".to_string(),
         "OverlayFrame, empty overlay, overlay kernels".to_string(),
-        format!("OverlayFrame, {bricks} bricks, one kernel"),
-        format!("OverlayFrame, {bricks} bricks, split"),
+        format!("OverlayFrame, {bricks} bricks"),
     ];
     let n = names.len();
     let mut times: Vec<Vec<f64>> = vec![Vec::new(); n];
@@ -302,7 +302,6 @@ fn frames(
                         let (r, f) = &mut rs[which - 1];
                         let overlay = if which <= 2 { &empty } else { edited };
                         f.set_plain_when_empty(which == 1);
-                        f.set_split(which == 4);
                         f.record_frame(rec, r, scene, overlay, &settings, &request)
                     }
                 };

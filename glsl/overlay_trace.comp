@@ -1,6 +1,5 @@
 #version 460
 // variants: contours=ESVO_CONTOURS
-// variants: classify=ESVO_OVERLAY_CLASSIFY; list=ESVO_OVERLAY_LIST; contours_list=ESVO_CONTOURS,ESVO_OVERLAY_LIST
 // The ray cast of octree ∘ overlay (docs/EDITING.md): trace.comp's ESVO cast combined
 // with a DDA over the overlay's bricks (include/overlay.glsl), the nearer hit winning.
 // An octree hit on a voxel the overlay removed resumes the cast past the run of removed
@@ -11,13 +10,6 @@
 // full-depth voxel instead, and shade.comp / secondary.comp (overlay variants) read the
 // slot from `Voxels`; shadow and AO rays (OVERLAY_FRAME_SECONDARY) write no `Voxels`.
 // CPU twin: EditedOctree::cast_world.
-//
-// The split trace of a frame (render::overlay, docs/EDITING.md) runs three passes: the plain
-// trace.comp over every ray, then the `classify` variant over its records, which keeps the
-// record of every ray the overlay cannot change (no added voxel's box on [0, t_hit], no brick
-// at or beside the hit voxel) and appends the others to `List`, then the `list` variant, an
-// indirect dispatch over the listed rays only, which casts them as the one-kernel trace does.
-// The records are the one-kernel trace's: the plain cast is this kernel's first cast.
 #extension GL_EXT_buffer_reference : require
 #extension GL_EXT_buffer_reference_uvec2 : require
 #extension GL_GOOGLE_include_directive : require
@@ -45,11 +37,7 @@ layout(push_constant) uniform Push {
 #include "hit.glsl"
 
 layout(std430, binding = 0) readonly buffer Rays { Ray rays[]; };
-#ifdef ESVO_OVERLAY_CLASSIFY
-layout(std430, binding = 1) buffer Hits { uvec4 hits[]; };
-#else
 layout(std430, binding = 1) writeonly buffer Hits { uvec4 hits[]; };
-#endif
 // Per ray: the hit's full-depth voxel and its overlay attribute slot (OVERLAY_NONE: the
 // octree's attributes); all OVERLAY_NONE on a miss.
 layout(std430, binding = 2) writeonly buffer Voxels { uvec4 voxels[]; };
@@ -57,11 +45,6 @@ layout(std430, binding = 3) readonly buffer OverlayTable { uvec4 overlay_table[]
 layout(std430, binding = 4) readonly buffer OverlayWords { uint overlay_words[]; };
 // Two bits per grid cell over the bricks' box: a brick, a brick with added voxels.
 layout(std430, binding = 5) readonly buffer OverlayGrid { uint overlay_grid[]; };
-#if defined(ESVO_OVERLAY_CLASSIFY) || defined(ESVO_OVERLAY_LIST)
-// The rays the split trace casts again: the indirect dispatch's group counts (x, y, z),
-// the number of rays listed, then their indices.
-layout(std430, binding = 6) buffer List { uint list[]; };
-#endif
 
 bool esvo_fault = false;
 uint esvo_word(uint i) {
@@ -82,81 +65,8 @@ void write_miss(uint i, uint iter) {
     write_voxel(i, uvec4(OVERLAY_NONE));
 }
 
-#ifdef ESVO_OVERLAY_CLASSIFY
-// Whether brick `b` may exist: inside the bricks' box and its grid cell holds a brick.
-bool overlay_may_hold(ivec3 b) {
-    if (pc.box_max.x <= pc.box_min.x) return false;
-    ivec3 lo = ivec3(pc.box_min.xyz >> 3u);
-    ivec3 hi = ivec3((pc.box_max.xyz - 1u) >> 3u);
-    if (any(lessThan(b, lo)) || any(greaterThan(b, hi))) return false;
-    return (overlay_cell(b) & 1u) != 0u;
-}
-
 void main() {
     uint i = (gl_WorkGroupID.y * gl_NumWorkGroups.x + gl_WorkGroupID.x) * WORKGROUP_SIZE + gl_LocalInvocationID.x;
-    if (i >= pc.ray_count) return;
-    Ray ray = rays[i];
-    uvec4 rec = hits[i];
-    GHit h = unpack_hit(rec);
-    // trace.comp's record of an empty slot is already this kernel's miss.
-    if (ray.dir_sz.xyz == vec3(0.0)) {
-        write_voxel(i, uvec4(OVERLAY_NONE));
-        return;
-    }
-    // A depth the overlay trace refuses, or a table that does not fit its buffers: the
-    // one-kernel cast decides (it reads such a table as "no brick").
-    bool again = pc.depth < 3u || pc.depth > S_MAX - 2u
-        || pc.table_mask >= uint(overlay_table.length()) || uint(overlay_words.length()) < OVERLAY_BRICK_WORDS;
-    bool octree_hit = h.t <= 1.0 && h.scale < S_MAX;
-    float t_o = octree_hit ? h.t : 1.0;
-    int n = 1 << min(pc.depth, 30u);
-    float fn = float(n);
-    vec3 g0 = (ray.origin_sz.xyz - 1.0) * fn;
-    vec3 gd = ray.dir_sz.xyz * fn;
-    ivec3 stp = ivec3(gd.x > 0.0 ? 1 : -1, gd.y > 0.0 ? 1 : -1, gd.z > 0.0 ? 1 : -1);
-    vec3 inv = 1.0 / (vec3(stp) * max(abs(gd), vec3(1e-20)));
-    if (pc.added_max.x > pc.added_min.x) {
-        // The added voxels' box, two voxels wider on every side (rounding), on [0, t_o].
-        vec3 t0 = (vec3(pc.added_min.xyz) - 2.0 - g0) * inv;
-        vec3 t1 = (vec3(pc.added_max.xyz) + 2.0 - g0) * inv;
-        vec3 tn = min(t0, t1);
-        vec3 tf = max(t0, t1);
-        float ts = max(0.0, max(max(tn.x, tn.y), tn.z));
-        float te = min(t_o, min(min(tf.x, tf.y), tf.z));
-        again = again || ts <= te;
-    }
-    if (octree_hit && !again) {
-        // The bricks within two voxels of the hit point (the cast's voxel is the one there;
-        // the margin covers rounding), two per axis at most.
-        vec3 p = g0 + h.t * gd;
-        ivec3 lo = ivec3(floor(p - 2.0)) >> 3;
-        ivec3 hi = ivec3(floor(p + 2.0)) >> 3;
-        for (uint k = 0u; k < 8u; k++) {
-            bvec3 upper = bvec3((k & 1u) != 0u, (k & 2u) != 0u, (k & 4u) != 0u);
-            again = again || overlay_may_hold(mix(lo, hi, upper));
-        }
-    }
-    if (again) {
-        uint j = atomicAdd(list[3], 1u);
-        if (4u + j < uint(list.length())) {
-            list[4u + j] = i;
-            uint g = j / WORKGROUP_SIZE + 1u;
-            atomicMax(list[0], min(g, TRACE_GROUPS_X));
-            atomicMax(list[1], (g + TRACE_GROUPS_X - 1u) / TRACE_GROUPS_X);
-            atomicMax(list[2], 1u);
-        }
-        return;
-    }
-    write_voxel(i, uvec4(OVERLAY_NONE));
-    if (!octree_hit) hits[i] = pack_hit(2.0, 0u, 0u, 31u, FACE_NONE, h.iter);
-}
-#else
-void main() {
-    uint i = (gl_WorkGroupID.y * gl_NumWorkGroups.x + gl_WorkGroupID.x) * WORKGROUP_SIZE + gl_LocalInvocationID.x;
-#ifdef ESVO_OVERLAY_LIST
-    if (i >= list[3] || 4u + i >= uint(list.length())) return;
-    i = list[4u + i];
-#endif
     if (i >= pc.ray_count) return;
     Ray ray = rays[i];
     if (ray.dir_sz.xyz == vec3(0.0) || pc.depth < 3u || pc.depth > S_MAX - 2u) {
@@ -224,4 +134,3 @@ void main() {
     }
     write_miss(i, iter);
 }
-#endif

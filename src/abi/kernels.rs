@@ -114,15 +114,6 @@ const OVERLAY_TRACE_BINDINGS: &[BindingAbi] = bindings![
     (4, StorageBuffer, "OverlayWords"),
     (5, StorageBuffer, "OverlayGrid"),
 ];
-const OVERLAY_SPLIT_BINDINGS: &[BindingAbi] = bindings![
-    (0, StorageBuffer, "Rays"),
-    (1, StorageBuffer, "Hits"),
-    (2, StorageBuffer, "Voxels"),
-    (3, StorageBuffer, "OverlayTable"),
-    (4, StorageBuffer, "OverlayWords"),
-    (5, StorageBuffer, "OverlayGrid"),
-    (6, StorageBuffer, "List"),
-];
 const PAGED_TRACE_BINDINGS: &[BindingAbi] = bindings![
     (0, StorageBuffer, "Rays"),
     (1, StorageBuffer, "Hits"),
@@ -257,12 +248,6 @@ pub enum Kernel {
     OverlayTrace,
     /// `overlay_trace.comp` with contours.
     OverlayTraceContours,
-    /// `overlay_trace.comp` (classify variant): the split trace's test of the plain records.
-    OverlayTraceClassify,
-    /// `overlay_trace.comp` (list variant): the split trace's cast of the listed rays.
-    OverlayTraceList,
-    /// `overlay_trace.comp` (contours_list variant): the same with contours.
-    OverlayTraceContoursList,
     /// `paged_trace.comp`: the ray cast over a partly resident pool (docs/STREAMING.md).
     PagedTrace,
     /// `paged_trace.comp` with contours.
@@ -323,7 +308,7 @@ pub enum Kernel {
 
 impl Kernel {
     /// Every kernel, in the order of [`KERNELS`].
-    pub const ALL: [Kernel; 49] = [
+    pub const ALL: [Kernel; 46] = [
         Kernel::Beam,
         Kernel::BeamDag,
         Kernel::BinHistogram,
@@ -342,9 +327,6 @@ impl Kernel {
         Kernel::FirstLight,
         Kernel::OverlayTrace,
         Kernel::OverlayTraceContours,
-        Kernel::OverlayTraceClassify,
-        Kernel::OverlayTraceList,
-        Kernel::OverlayTraceContoursList,
         Kernel::PagedTrace,
         Kernel::PagedTraceContours,
         Kernel::GridTrace,
@@ -465,9 +447,6 @@ pub const KERNELS: &[KernelAbi] = &[
     kernel("first_light", bindings![(0, StorageImage, "target")], Some(FIRST_LIGHT_PUSH), &[]),
     kernel("overlay_trace", OVERLAY_TRACE_BINDINGS, Some(OVERLAY_TRACE_PUSH), &[]),
     kernel("overlay_trace.contours", OVERLAY_TRACE_BINDINGS, Some(OVERLAY_TRACE_PUSH), &[]),
-    kernel("overlay_trace.classify", OVERLAY_SPLIT_BINDINGS, Some(OVERLAY_TRACE_PUSH), &[]),
-    kernel("overlay_trace.list", OVERLAY_SPLIT_BINDINGS, Some(OVERLAY_TRACE_PUSH), &[]),
-    kernel("overlay_trace.contours_list", OVERLAY_SPLIT_BINDINGS, Some(OVERLAY_TRACE_PUSH), &[]),
     kernel("paged_trace", PAGED_TRACE_BINDINGS, Some(PAGED_TRACE_PUSH), &[]),
     kernel("paged_trace.contours", PAGED_TRACE_BINDINGS, Some(PAGED_TRACE_PUSH), &[]),
     kernel(

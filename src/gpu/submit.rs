@@ -132,51 +132,6 @@ impl<'a> Recorder<'a> {
         unsafe { self.ctx.device().cmd_dispatch(self.cmd, x, y, z) };
     }
 
-    /// `vkCmdDispatchIndirect` with the bound pipeline and sets: the group counts are the
-    /// three `u32` at `offset` of `args` (made with `INDIRECT_BUFFER` usage; the host orders
-    /// their writes before with a barrier into `DRAW_INDIRECT`).
-    pub fn dispatch_indirect(&mut self, args: &Buffer, offset: u64) -> GpuResult<()> {
-        if !offset.is_multiple_of(4)
-            || offset.saturating_add(12) > args.size()
-            || !args.usage().contains(vk::BufferUsageFlags::INDIRECT_BUFFER)
-        {
-            return Err(GpuError::InvalidArgument(format!(
-                "indirect dispatch arguments at byte {offset} of `{}` ({} bytes, usage {:?})",
-                args.name(),
-                args.size(),
-                args.usage()
-            )));
-        }
-        // SAFETY: recording; the 12 argument bytes lie inside the live buffer, which has
-        // indirect usage (checked above); binding state is the caller's.
-        unsafe { self.ctx.device().cmd_dispatch_indirect(self.cmd, args.raw(), offset) };
-        Ok(())
-    }
-
-    /// [`Recorder::dispatch_pass`] with the group counts read from `args` at `offset`
-    /// ([`Recorder::dispatch_indirect`]).
-    pub fn dispatch_indirect_pass(
-        &mut self,
-        label: &str,
-        pipeline: &ComputePipeline,
-        sets: &[&DescriptorSet],
-        push: &[u8],
-        args: &Buffer,
-        offset: u64,
-    ) -> GpuResult<()> {
-        self.begin_label(label);
-        let result = (|| {
-            self.bind_pipeline(pipeline)?;
-            if !sets.is_empty() {
-                self.bind_descriptor_sets(pipeline, 0, sets)?;
-            }
-            self.push_constants(pipeline, push)?;
-            self.dispatch_indirect(args, offset)
-        })();
-        self.end_label();
-        result
-    }
-
     /// One labelled pass: bind `pipeline` and `sets` (from set 0), push `push`, dispatch.
     pub fn dispatch_pass(
         &mut self,

@@ -8,20 +8,13 @@
 //! [`OverlayFrame`] renders whole frames of octree ∘ overlay: the renderer's own frame
 //! ([`Renderer::record_frame_hooked`]) with the overlay trace serving its primary, shadow
 //! and AO rays, and the overlay variants of secondary and shade reading the attributes of
-//! added and painted voxels from the bricks.
-//!
-//! A frame's traces are split by default ([`OverlayFrame::set_split`]): the plain trace
-//! (`trace.comp`) casts every ray, a classifier (`overlay_trace.comp`, classify variant)
-//! keeps the record of each ray the overlay cannot change and lists the others, and the
-//! overlay cast (list variant, an indirect dispatch) casts only those again. The records
-//! equal the one-kernel trace's (the plain cast is its first cast), but for the voxel of an
-//! octree hit the overlay leaves alone, which frames do not read. A frame with an empty
-//! overlay is the plain frame ([`OverlayFrame::set_plain_when_empty`]).
+//! added and painted voxels from the bricks. A frame with an empty overlay is the plain
+//! frame ([`OverlayFrame::set_plain_when_empty`]).
 
 use super::error::{RenderError, RenderResult};
 use super::gpu_scene::GpuScene;
 use super::renderer::{OverlayShading, RayBatch, TraceHook};
-use super::trace::{trace_groups, GpuRay, TraceHit, Tracer, HIT_BYTES};
+use super::trace::{trace_groups, GpuRay, TraceHit, HIT_BYTES};
 use super::{FrameRequest, FrameSettings, RenderOutput, RenderTarget, Renderer};
 use crate::abi::push::OverlayTracePush;
 use crate::abi::{address_words, Kernel};
@@ -303,23 +296,6 @@ impl OverlayTracer {
         ray_count: u32,
         frame_mode: u32,
     ) -> RenderResult<()> {
-        self.check(scene, overlay)?;
-        if ray_count == 0 {
-            return Ok(());
-        }
-        let push = overlay.push(scene, ray_count, frame_mode);
-        rec.dispatch_pass(
-            label,
-            &self.kernel.pipeline,
-            &[set],
-            bytemuck::bytes_of(&push),
-            trace_groups(ray_count),
-        )?;
-        Ok(())
-    }
-
-    /// Whether this kernel fits `scene` and `overlay`.
-    fn check(&self, scene: &GpuScene, overlay: &GpuOverlay) -> RenderResult<()> {
         if scene.has_contours() != self.contours {
             return Err(RenderError::InvalidArgument(format!(
                 "overlay trace kernel (contours {}) used on a scene with contours {}",
@@ -334,6 +310,17 @@ impl OverlayTracer {
                 scene.depth()
             )));
         }
+        if ray_count == 0 {
+            return Ok(());
+        }
+        let push = overlay.push(scene, ray_count, frame_mode);
+        rec.dispatch_pass(
+            label,
+            &self.kernel.pipeline,
+            &[set],
+            bytemuck::bytes_of(&push),
+            trace_groups(ray_count),
+        )?;
         Ok(())
     }
 
@@ -386,84 +373,20 @@ impl OverlayTracer {
 pub struct OverlayFrame {
     ctx: GpuContext,
     tracer: OverlayTracer,
-    split: SplitTrace,
     /// The primary rays' voxel records (the slot shading reads), 16 bytes a ray.
     voxels: Buffer,
-    /// The primary, shadow and AO trace sets (one-kernel, then the split trace's plain,
-    /// classify and list sets), for the buffers named by the key.
-    sets: Option<([vk::Buffer; 4], FrameSets)>,
-    use_split: bool,
+    /// The primary, shadow and AO trace sets, for the buffers named by the key.
+    sets: Option<([vk::Buffer; 4], [DescriptorSet; 3])>,
     plain_when_empty: bool,
-}
-
-/// The kernels of the split trace and the list of the rays it casts again.
-struct SplitTrace {
-    plain: Tracer,
-    classify: ComputeKernel,
-    cast: ComputeKernel,
-    /// The indirect dispatch's group counts, the count of listed rays, the ray indices.
-    list: Buffer,
-}
-
-/// Per batch (primary, shadow, AO): the one-kernel set, and the split trace's plain,
-/// classify and list sets.
-struct FrameSets {
-    one: [DescriptorSet; 3],
-    plain: [DescriptorSet; 3],
-    classify: [DescriptorSet; 3],
-    cast: [DescriptorSet; 3],
 }
 
 /// The overlay trace as the renderer's [`TraceHook`].
 struct OverlayHook<'a> {
     tracer: &'a OverlayTracer,
-    split: Option<&'a SplitTrace>,
     scene: &'a GpuScene,
     overlay: &'a GpuOverlay,
-    sets: &'a FrameSets,
+    sets: &'a [DescriptorSet; 3],
     voxels: &'a Buffer,
-}
-
-impl OverlayHook<'_> {
-    /// The split trace of batch `k`: plain trace, classify, cast of the listed rays.
-    fn record_split(
-        &self,
-        rec: &mut Recorder<'_>,
-        split: &SplitTrace,
-        label: &str,
-        k: usize,
-        count: u32,
-        mode: u32,
-    ) -> RenderResult<()> {
-        self.tracer.check(self.scene, self.overlay)?;
-        if count == 0 {
-            return Ok(());
-        }
-        let (cs, ds) = (vk::PipelineStageFlags::COMPUTE_SHADER, vk::PipelineStageFlags::DRAW_INDIRECT);
-        let (tr, tw) = (vk::PipelineStageFlags::TRANSFER, vk::AccessFlags::TRANSFER_WRITE);
-        let rw = vk::AccessFlags::SHADER_READ | vk::AccessFlags::SHADER_WRITE;
-        // The earlier batch's reads of the list (its cast and indirect arguments) are done
-        // before the list is emptied.
-        rec.memory_barrier(cs, rw, tr, tw);
-        rec.update_buffer(&split.list, 0, &[0u8; 16])?;
-        rec.memory_barrier(tr, tw, cs, rw);
-        split.plain.record(rec, label, self.scene, &self.sets.plain[k], count)?;
-        rec.compute_to_compute_barrier();
-        let push = self.overlay.push(self.scene, count, mode);
-        let push = bytemuck::bytes_of(&push);
-        let groups = trace_groups(count);
-        let classify = &split.classify.pipeline;
-        rec.dispatch_pass("esvo overlay classify", classify, &[&self.sets.classify[k]], push, groups)?;
-        rec.memory_barrier(
-            cs,
-            vk::AccessFlags::SHADER_WRITE,
-            cs | ds,
-            rw | vk::AccessFlags::INDIRECT_COMMAND_READ,
-        );
-        let cast = &split.cast.pipeline;
-        rec.dispatch_indirect_pass("esvo overlay cast", cast, &[&self.sets.cast[k]], push, &split.list, 0)?;
-        Ok(())
-    }
 }
 
 impl TraceHook for OverlayHook<'_> {
@@ -474,17 +397,12 @@ impl TraceHook for OverlayHook<'_> {
         batch: RayBatch,
         count: u32,
     ) -> RenderResult<()> {
-        let (k, mode) = match batch {
-            RayBatch::Primary => (0, OVERLAY_FRAME_PRIMARY),
-            RayBatch::Shadow => (1, OVERLAY_FRAME_SECONDARY),
-            RayBatch::Ao => (2, OVERLAY_FRAME_SECONDARY),
+        let (set, mode) = match batch {
+            RayBatch::Primary => (&self.sets[0], OVERLAY_FRAME_PRIMARY),
+            RayBatch::Shadow => (&self.sets[1], OVERLAY_FRAME_SECONDARY),
+            RayBatch::Ao => (&self.sets[2], OVERLAY_FRAME_SECONDARY),
         };
-        match self.split {
-            Some(split) => self.record_split(rec, split, label, k, count, mode),
-            None => {
-                self.tracer.record_mode(rec, label, self.scene, self.overlay, &self.sets.one[k], count, mode)
-            }
-        }
+        self.tracer.record_mode(rec, label, self.scene, self.overlay, set, count, mode)
     }
 
     fn overlay(&self) -> Option<OverlayShading<'_>> {
@@ -502,45 +420,7 @@ impl OverlayFrame {
             STORAGE,
             MemoryKind::DeviceLocal,
         )?;
-        // Room for every ray of the largest batch (each is listed at most once).
-        let max_rays = [RayBatch::Primary, RayBatch::Shadow, RayBatch::Ao]
-            .into_iter()
-            .map(|b| renderer.batch_buffers(b).0.size() / std::mem::size_of::<GpuRay>() as u64)
-            .max()
-            .unwrap_or(0);
-        let list = ctx.create_buffer(
-            "esvo overlay split list",
-            16 + 4 * max_rays,
-            STORAGE | vk::BufferUsageFlags::INDIRECT_BUFFER | vk::BufferUsageFlags::TRANSFER_DST,
-            MemoryKind::DeviceLocal,
-        )?;
-        let contours = scene.has_contours();
-        let split = SplitTrace {
-            plain: Tracer::new(ctx, scene)?,
-            classify: ctx.kernel(Kernel::OverlayTraceClassify)?,
-            cast: ctx.kernel(if contours {
-                Kernel::OverlayTraceContoursList
-            } else {
-                Kernel::OverlayTraceList
-            })?,
-            list,
-        };
-        Ok(Self {
-            ctx: ctx.clone(),
-            tracer,
-            split,
-            voxels,
-            sets: None,
-            use_split: true,
-            plain_when_empty: true,
-        })
-    }
-
-    /// Traces every batch in one overlay kernel (`false`) or split (`true`, the default):
-    /// the plain trace, the classifier and the overlay cast of the rays it lists. Both give
-    /// the same frames; the split is the faster where few rays meet the edits.
-    pub fn set_split(&mut self, on: bool) {
-        self.use_split = on;
+        Ok(Self { ctx: ctx.clone(), tracer, voxels, sets: None, plain_when_empty: true })
     }
 
     /// Renders the plain frame (the renderer's own kernels) when the overlay holds no brick
@@ -604,46 +484,17 @@ impl OverlayFrame {
         ];
         if self.sets.as_ref().map(|s| s.0) != Some(key) {
             // New overlay buffers (a sync grew them): bind them again.
-            let batches = [RayBatch::Primary, RayBatch::Shadow, RayBatch::Ao];
-            let b = Resource::Buffer;
-            let split = &self.split;
-            let named = |kernel: &ComputeKernel, batch| -> RenderResult<DescriptorSet> {
+            let bind = |batch| {
                 let (rays, hits) = renderer.batch_buffers(batch);
-                Ok(kernel.descriptor_set_named(&[
-                    ("Rays", b(rays)),
-                    ("Hits", b(hits)),
-                    ("Voxels", b(&self.voxels)),
-                    ("OverlayTable", b(&overlay.table)),
-                    ("OverlayWords", b(&overlay.words)),
-                    ("OverlayGrid", b(&overlay.grid)),
-                    ("List", b(&split.list)),
-                ])?)
+                self.tracer.bind(rays, hits, &self.voxels, overlay)
             };
-            let mut one = Vec::new();
-            let (mut plain, mut classify, mut cast) = (Vec::new(), Vec::new(), Vec::new());
-            for batch in batches {
-                let (rays, hits) = renderer.batch_buffers(batch);
-                one.push(self.tracer.bind(rays, hits, &self.voxels, overlay)?);
-                plain.push(split.plain.bind(rays, hits)?);
-                classify.push(named(&split.classify, batch)?);
-                cast.push(named(&split.cast, batch)?);
-            }
-            let three = |v: Vec<DescriptorSet>| -> RenderResult<[DescriptorSet; 3]> {
-                v.try_into().map_err(|_| RenderError::InvalidArgument("three trace sets expected".into()))
-            };
-            let sets = FrameSets {
-                one: three(one)?,
-                plain: three(plain)?,
-                classify: three(classify)?,
-                cast: three(cast)?,
-            };
+            let sets = [bind(RayBatch::Primary)?, bind(RayBatch::Shadow)?, bind(RayBatch::Ao)?];
             self.sets = Some((key, sets));
         }
         let Some((_, sets)) = &self.sets else {
             return Err(RenderError::InvalidArgument("overlay trace sets missing".into()));
         };
-        let split = self.use_split.then_some(&self.split);
-        let hook = OverlayHook { tracer: &self.tracer, split, scene, overlay, sets, voxels: &self.voxels };
+        let hook = OverlayHook { tracer: &self.tracer, scene, overlay, sets, voxels: &self.voxels };
         renderer.record_frame_hooked(rec, scene, settings, request, &hook)
     }
 

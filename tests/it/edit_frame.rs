@@ -149,14 +149,16 @@ fn overlay_frames_refuse_what_reads_the_octree_alone() {
 }
 
 /// Whether two frames are the same, bit for bit: pixels, depth, normals, iterations and
-/// the G-buffer records.
+/// the G-buffer records of the hits.
 fn same(a: &RenderOutput, b: &RenderOutput) -> Result<(), String> {
     let depth = a.depth.iter().zip(&b.depth).filter(|(x, y)| x.to_bits() != y.to_bits()).count();
     let normal =
         a.normal.iter().zip(&b.normal).filter(|(x, y)| x.map(f32::to_bits) != y.map(f32::to_bits)).count();
     let rgba = a.rgba.chunks(4).zip(b.rgba.chunks(4)).filter(|(x, y)| x != y).count();
     let iterations = a.iterations.iter().zip(&b.iterations).filter(|(x, y)| x != y).count();
-    let hits = a.hits.iter().zip(&b.hits).filter(|(x, y)| x != y).count();
+    // Records of misses may differ in fields no pass reads (the overlay trace writes its
+    // own miss record); every hit's record must be equal.
+    let hits = a.hits.iter().zip(&b.hits).filter(|(x, y)| (x.hit() || y.hit()) && x != y).count();
     let lens = (a.rgba.len(), a.depth.len(), a.hits.len()) == (b.rgba.len(), b.depth.len(), b.hits.len());
     if lens && depth + normal + rgba + iterations + hits == 0 {
         Ok(())
@@ -166,53 +168,9 @@ fn same(a: &RenderOutput, b: &RenderOutput) -> Result<(), String> {
 }
 
 #[test]
-fn split_overlay_frames_equal_one_kernel_frames() {
-    // The split trace (plain trace, classify, cast of the listed rays) against the overlay
-    // kernel alone, bit for bit, in every mode, with views from several sides so that the
-    // primary, shadow and AO rays meet added, removed and painted voxels and miss them.
-    let ctx = gpu_common::context();
-    let mut rng = rand_pcg::Pcg64::seed_from_u64(43);
-    let mut ed = EditedOctree::new(base(44, false, 16)).expect("editor");
-    let edits: Vec<Edit> = (0..120).map(|_| random_edit(&mut rng, 10.0, 8.0).0).collect();
-    ed.apply(&edits).expect("edits");
-    let scene = GpuScene::upload(&ctx, ed.base()).expect("upload");
-    let mut gpu = GpuOverlay::new(&ctx, DEPTH).expect("overlay buffers");
-    gpu.sync(ed.overlay_mut()).expect("sync");
-    assert!(gpu.mirror().len() > 50, "{} bricks", gpu.mirror().len());
-    let mut renderer = Renderer::new(&ctx, &scene, W, H, 4).expect("renderer");
-    let mut one = Renderer::new(&ctx, &scene, W, H, 4).expect("renderer");
-    let mut split = OverlayFrame::new(&ctx, &scene, &renderer).expect("overlay frame");
-    let mut kernel = OverlayFrame::new(&ctx, &scene, &one).expect("overlay frame");
-    kernel.set_split(false);
-    let centre = Vec3::from(CUBE.origin) + Vec3::splat(0.5 * CUBE.size);
-    let cameras = [
-        Camera::new(centre + Vec3::new(0.75, 0.55, 0.9) * CUBE.size, centre),
-        Camera::new(centre + Vec3::new(-0.9, -0.35, -1.1) * CUBE.size, centre - Vec3::splat(0.3 * CUBE.size)),
-        Camera::new(centre + Vec3::new(0.1, 1.3, -0.2) * CUBE.size, centre),
-        // Inside the cube: rays start among the edits.
-        Camera::new(centre + Vec3::new(0.2, 0.1, 0.3) * CUBE.size, centre + Vec3::new(-0.5, -0.2, 0.1)),
-    ];
-    for (c, camera) in cameras.iter().enumerate() {
-        for mode in [ShadingMode::Full, ShadingMode::Albedo, ShadingMode::Iterations] {
-            let mut settings = FrameSettings::new(*camera);
-            settings.shading = mode;
-            settings.beam = false;
-            settings.lighting.ao_rays = 4;
-            let got = split.render(&mut renderer, &scene, &gpu, &settings).expect("split frame");
-            let want = kernel.render(&mut one, &scene, &gpu, &settings).expect("one-kernel frame");
-            assert!(want.depth.iter().any(|d| d.is_finite()), "camera {c}: no hit");
-            if let Err(e) = same(&got, &want) {
-                panic!("camera {c} {mode:?}: {e}");
-            }
-        }
-    }
-    gpu_common::assert_clean(&ctx);
-}
-
-#[test]
 fn empty_overlay_frames_equal_plain_frames() {
     // An overlay without bricks renders the plain frame (its fast path), and the overlay
-    // kernels on it (split and one-kernel) give that frame too.
+    // kernels on it give that frame too, bit for bit.
     let ctx = gpu_common::context();
     let tree = base(45, false, 16);
     let scene = GpuScene::upload(&ctx, &tree).expect("upload");
@@ -227,12 +185,11 @@ fn empty_overlay_frames_equal_plain_frames() {
     settings.lighting.ao_rays = 4;
     let want = plain.render(&scene, &settings).expect("plain frame");
     assert!(want.depth.iter().any(|d| d.is_finite()), "no hit");
-    for (fast, split) in [(true, true), (false, true), (false, false)] {
+    for fast in [true, false] {
         frame.set_plain_when_empty(fast);
-        frame.set_split(split);
         let got = frame.render(&mut renderer, &scene, &gpu, &settings).expect("overlay frame");
         if let Err(e) = same(&got, &want) {
-            panic!("plain path {fast}, split {split}: {e}");
+            panic!("plain path {fast}: {e}");
         }
     }
     gpu_common::assert_clean(&ctx);
