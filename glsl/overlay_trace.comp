@@ -92,7 +92,46 @@ void main() {
     bool resumed = false;
     ivec3 resumed_voxel = ivec3(-1);
     uint iter = 0u;
-    for (uint k = 0u; k <= OVERLAY_MAX_RESUMES; k++) {
+    {
+        // The first cast, straight-line for the common case (no brick at the hit); only a
+        // voxel the overlay removed enters the resume loop below.
+        esvo_overlay_t_min = 0.0;
+        CastResult r = esvo_cast(o, d, ray.origin_sz.w, ray.dir_sz.w, pc.root);
+        iter = r.iter;
+        bool octree_hit = r.t <= 1.0 && r.scale < int(S_MAX);
+        float t_o = octree_hit ? r.t : 1.0;
+        OverlayHit a = overlay_first_added(g0, gd, inv, stp, 0.0, t_o);
+        if (a.t <= 1.0 && (!octree_hit || a.t <= t_o)) {
+            hits[i] = pack_hit(a.t, a.slot, 0u, added_scale, a.face, iter);
+            write_voxel(i, uvec4(uvec3(a.voxel), a.slot));
+            return;
+        }
+        if (!octree_hit) {
+            write_miss(i, iter);
+            return;
+        }
+        ivec3 v = clamp(ivec3(floor((r.pos - 1.0) * fn)), ivec3(0), ivec3(n - 1));
+        uint slot = overlay_find(v >> 3);
+        uint li = overlay_local(v);
+        if (slot != OVERLAY_NONE && overlay_bit(slot, 0u, li)) {
+            hits[i] = pack_hit(r.t, slot * 512u + li, 0u, added_scale, r.face, iter);
+            write_voxel(i, uvec4(uvec3(v), slot * 512u + li));
+            return;
+        }
+        if (slot == OVERLAY_NONE || !overlay_bit(slot, 1u, li)) {
+            bool painted = slot != OVERLAY_NONE && overlay_bit(slot, 2u, li);
+            hits[i] = pack_hit(r.t, r.node, r.child, uint(min(r.scale, 31)), r.face, iter);
+            write_voxel(i, uvec4(uvec3(v), painted ? slot * 512u + li : OVERLAY_NONE));
+            return;
+        }
+        t = overlay_skip_removed(g0, inv, stp, v, n, resumed_voxel);
+        resumed = true;
+        if (t > 1.0) {
+            write_miss(i, iter);
+            return;
+        }
+    }
+    for (uint k = 1u; k <= OVERLAY_MAX_RESUMES; k++) {
         // Resumed casts start a little inside the next voxel, so the cast cannot land on
         // the removed one again through rounding.
         esvo_overlay_t_min = resumed ? t + 1e-3 * voxel_t : 0.0;
