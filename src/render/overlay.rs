@@ -8,7 +8,8 @@
 //! [`OverlayFrame`] renders whole frames of octree ∘ overlay: the renderer's own frame
 //! ([`Renderer::record_frame_hooked`]) with the overlay trace serving its primary, shadow
 //! and AO rays, and the overlay variants of secondary and shade reading the attributes of
-//! added and painted voxels from the bricks.
+//! added and painted voxels from the bricks. A frame with an empty overlay is the plain
+//! frame ([`OverlayFrame::set_plain_when_empty`]).
 
 use super::error::{RenderError, RenderResult};
 use super::gpu_scene::GpuScene;
@@ -376,6 +377,7 @@ pub struct OverlayFrame {
     voxels: Buffer,
     /// The primary, shadow and AO trace sets, for the buffers named by the key.
     sets: Option<([vk::Buffer; 4], [DescriptorSet; 3])>,
+    plain_when_empty: bool,
 }
 
 /// The overlay trace as the renderer's [`TraceHook`].
@@ -418,7 +420,13 @@ impl OverlayFrame {
             STORAGE,
             MemoryKind::DeviceLocal,
         )?;
-        Ok(Self { ctx: ctx.clone(), tracer, voxels, sets: None })
+        Ok(Self { ctx: ctx.clone(), tracer, voxels, sets: None, plain_when_empty: true })
+    }
+
+    /// Renders the plain frame (the renderer's own kernels) when the overlay holds no brick
+    /// (`true`, the default), or the overlay frame even then (`false`: benchmarks, tests).
+    pub fn set_plain_when_empty(&mut self, on: bool) {
+        self.plain_when_empty = on;
     }
 
     /// Checks `settings` for an overlay frame: one line naming what it cannot honour.
@@ -451,6 +459,16 @@ impl OverlayFrame {
         request: &FrameRequest<'_>,
     ) -> RenderResult<()> {
         Self::check_settings(settings)?;
+        if self.plain_when_empty && overlay.mirror().is_empty() {
+            if scene.depth() != overlay.depth {
+                return Err(RenderError::InvalidArgument(format!(
+                    "overlay of depth {} on a scene of depth {}",
+                    overlay.depth,
+                    scene.depth()
+                )));
+            }
+            return renderer.record_frame(rec, scene, settings, request);
+        }
         if renderer.ray_count() as u64 * HIT_BYTES != self.voxels.size() {
             return Err(RenderError::InvalidArgument(format!(
                 "an overlay frame for {} rays used with a renderer of {} rays",

@@ -147,3 +147,50 @@ fn overlay_frames_refuse_what_reads_the_octree_alone() {
     assert!(out.depth.iter().any(|d| d.is_finite()));
     gpu_common::assert_clean(&ctx);
 }
+
+/// Whether two frames are the same, bit for bit: pixels, depth, normals, iterations and
+/// the G-buffer records of the hits.
+fn same(a: &RenderOutput, b: &RenderOutput) -> Result<(), String> {
+    let depth = a.depth.iter().zip(&b.depth).filter(|(x, y)| x.to_bits() != y.to_bits()).count();
+    let normal =
+        a.normal.iter().zip(&b.normal).filter(|(x, y)| x.map(f32::to_bits) != y.map(f32::to_bits)).count();
+    let rgba = a.rgba.chunks(4).zip(b.rgba.chunks(4)).filter(|(x, y)| x != y).count();
+    let iterations = a.iterations.iter().zip(&b.iterations).filter(|(x, y)| x != y).count();
+    // Records of misses may differ in fields no pass reads (the overlay trace writes its
+    // own miss record); every hit's record must be equal.
+    let hits = a.hits.iter().zip(&b.hits).filter(|(x, y)| (x.hit() || y.hit()) && x != y).count();
+    let lens = (a.rgba.len(), a.depth.len(), a.hits.len()) == (b.rgba.len(), b.depth.len(), b.hits.len());
+    if lens && depth + normal + rgba + iterations + hits == 0 {
+        Ok(())
+    } else {
+        Err(format!("{depth} depth, {normal} normal, {rgba} colour, {iterations} iteration, {hits} record pixels differ"))
+    }
+}
+
+#[test]
+fn empty_overlay_frames_equal_plain_frames() {
+    // An overlay without bricks renders the plain frame (its fast path), and the overlay
+    // kernels on it give that frame too, bit for bit.
+    let ctx = gpu_common::context();
+    let tree = base(45, false, 16);
+    let scene = GpuScene::upload(&ctx, &tree).expect("upload");
+    let gpu = GpuOverlay::new(&ctx, DEPTH).expect("overlay buffers");
+    let mut plain = Renderer::new(&ctx, &scene, W, H, 4).expect("renderer");
+    let mut renderer = Renderer::new(&ctx, &scene, W, H, 4).expect("renderer");
+    let mut frame = OverlayFrame::new(&ctx, &scene, &renderer).expect("overlay frame");
+    let centre = Vec3::from(CUBE.origin) + Vec3::splat(0.5 * CUBE.size);
+    let mut settings =
+        FrameSettings::new(Camera::new(centre + Vec3::new(0.75, 0.55, 0.9) * CUBE.size, centre));
+    settings.beam = false;
+    settings.lighting.ao_rays = 4;
+    let want = plain.render(&scene, &settings).expect("plain frame");
+    assert!(want.depth.iter().any(|d| d.is_finite()), "no hit");
+    for fast in [true, false] {
+        frame.set_plain_when_empty(fast);
+        let got = frame.render(&mut renderer, &scene, &gpu, &settings).expect("overlay frame");
+        if let Err(e) = same(&got, &want) {
+            panic!("plain path {fast}: {e}");
+        }
+    }
+    gpu_common::assert_clean(&ctx);
+}
