@@ -1,11 +1,11 @@
 //! The nearest leaf voxel within a radius: a depth-first search, nearest child first, that
 //! skips every cube farther than the best distance so far (initially the radius).
 //!
-//! A search box `q ± r` across the border of a top-level table's cells starts at the
-//! cells it meets (one lookup each, at most 8 when the box is no wider than a cell)
-//! instead of the root. Otherwise (no table, a box in one cell, a wider box) the search
-//! starts at the smallest node whose cube holds the whole box: the levels above
-//! are one point descent, and a box inside an empty cell (or a leaf) is answered there.
+//! With a top-level table, the search starts at the table's cells that the search box
+//! `q ± r` meets (one lookup each, at most 8 when the box is no wider than a cell): a box
+//! inside an empty cell (or a leaf above the table's level) is answered there, and the
+//! descriptors of the cells are read like any other node's (in [`batch`], together with
+//! the other searches' reads). Without a table, or for a wider box, it starts at the root.
 //!
 //! Ties (leaves at the same squared distance in f32) go to the leaf with the smallest
 //! minimum corner (in finest-grid cells, compared x, then y, then z), so that the answer
@@ -67,7 +67,7 @@ pub fn nearest(
                 &mut fresh
             }
         };
-        s.start(words, root, top, q, r)?;
+        s.start(root, top, q, r);
         while let Some(node) = s.next() {
             let x = walk::word(words, node.desc)?;
             s.expand(words, &node, x)?;
@@ -110,7 +110,7 @@ pub fn batch(
             }
             if next < count {
                 point[lane] = next;
-                s.start(words, root, top, local(next), r)?;
+                s.start(root, top, local(next), r);
                 next += 1;
             } else {
                 n -= 1;
@@ -158,42 +158,28 @@ impl Search {
 
     /// Begin the search for the nearest leaf to `q` within `r` (local units), dropping
     /// the previous one.
-    pub fn start(
-        &mut self,
-        words: &[u32],
-        root: u32,
-        top: Option<&TopLevels>,
-        q: [f32; 3],
-        r: f32,
-    ) -> Result<(), RaycastError> {
+    pub fn start(&mut self, root: u32, top: Option<&TopLevels>, q: [f32; 3], r: f32) {
         self.q = q;
         self.best2 = r * r;
         self.best = None;
         self.inside = false;
         self.len = 0;
         let (lo, hi) = walk::cell_bounds(0, [0; 3]);
-        if box_distance2(q, lo, hi) > self.best2 {
-            return Ok(());
+        let key = box_distance2(q, lo, hi);
+        if key > self.best2 {
+            return;
         }
         if let Some(t) = top {
             if self.seed_cells(t, r) {
-                return Ok(());
+                return;
             }
         }
-        match enclosing(words, walk::root(root), top, q, r)? {
-            Start::Node(node) => {
-                self.stack[0] = node;
-                self.len = 1;
-            }
-            Start::Empty => {}
-            Start::Leaf(voxel) => self.offer_leaf(voxel),
-        }
-        Ok(())
+        self.stack[0] = Node { key: key as f64, ..walk::root(root) };
+        self.len = 1;
     }
 
     /// Seed the stack with the table's cells that the search box meets, nearest last;
-    /// `false` (nothing done) when the box lies in one cell or spans more than two cells
-    /// on an axis.
+    /// `false` (nothing done) when the box spans more than two cells on an axis.
     fn seed_cells(&mut self, t: &TopLevels, r: f32) -> bool {
         let (lo, hi) = search_box(self.q, r);
         let level = t.level();
@@ -209,10 +195,6 @@ impl Search {
                 return false;
             }
             (a[k], b[k]) = (x as u32, y as u32);
-        }
-        if a == b {
-            // One cell: the enclosing descent goes on below it without distance tests.
-            return false;
         }
         let mut near = [(0f32, [0u32; 3], 0u32); 8];
         let mut n = 0;
@@ -370,63 +352,6 @@ impl Default for Search {
 fn search_box(q: [f32; 3], r: f32) -> ([f64; 3], [f64; 3]) {
     let pad = r as f64 * 1e-6 + 1.0 / (1u64 << 40) as f64;
     (q.map(|v| v as f64 - r as f64 - pad), q.map(|v| v as f64 + r as f64 + pad))
-}
-
-/// Where the search starts.
-enum Start {
-    /// The smallest node whose cube holds the search box.
-    Node(Node),
-    /// The box lies in an empty cell: nothing is within reach.
-    Empty,
-    /// The box lies in this leaf, which holds `q`: distance 0.
-    Leaf(VoxelRef),
-}
-
-/// Descend from `node` towards `q` while one child cube holds the whole [`search_box`].
-/// With a table, the levels down to its own are one lookup when the box lies in one of its
-/// cells (it then lies in one cell of every level above, too).
-fn enclosing(
-    words: &[u32],
-    mut node: Node,
-    top: Option<&TopLevels>,
-    q: [f32; 3],
-    r: f32,
-) -> Result<Start, RaycastError> {
-    let (lo, hi) = search_box(q, r);
-    if let Some(t) = top {
-        let cells = (1u64 << t.level()) as f64;
-        let (a, b) = (lo.map(|v| (v * cells).floor()), hi.map(|v| (v * cells).floor()));
-        if (0..3).all(|k| a[k] == b[k] && a[k] >= 0.0 && b[k] < cells) {
-            let cell = a.map(|v| v as u32);
-            match t.start_cell(cell) {
-                top::Start::Empty => return Ok(Start::Empty),
-                top::Start::Leaf(voxel) => return Ok(Start::Leaf(voxel)),
-                top::Start::Node(desc) => node = Node { desc, level: t.level(), coords: cell, key: 0.0 },
-            }
-        }
-    }
-    while node.level + 1 < crate::constants::S_MAX {
-        let level = node.level + 1;
-        let cells = (1u64 << level) as f64;
-        let mut coords = [0u32; 3];
-        for k in 0..3 {
-            let (a, b) = ((lo[k] * cells).floor(), (hi[k] * cells).floor());
-            if a != b || a < 0.0 || b >= cells {
-                return Ok(Start::Node(node));
-            }
-            coords[k] = a as u32;
-        }
-        let c = (coords[0] & 1) | (coords[1] & 1) << 1 | (coords[2] & 1) << 2;
-        let ch = Children::read(words, &node)?;
-        if (ch.valid >> c) & 1 == 0 {
-            return Ok(Start::Empty);
-        }
-        if ch.is_leaf(c) {
-            return Ok(Start::Leaf(VoxelRef { level, coords, node: node.desc, child: c, leaf: true }));
-        }
-        node = Node { desc: ch.desc(c), level, coords, key: 0.0 };
-    }
-    Ok(Start::Node(node))
 }
 
 /// From the closest point towards `q`; inside the cube, the outward normal of its nearest face.
