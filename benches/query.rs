@@ -15,7 +15,7 @@
 //! those batches in Morton order of the points (coherent batches: neighbouring queries
 //! share cache lines). `occupied lanes` (and `sorted`) answer the same points through
 //! `Query::occupancy_batch` (16 descents in flight, 1024 points per call), `nearest lanes`
-//! (and `sorted`) through `Query::nearest_batch` (16 searches in flight, 1024 points per
+//! (and `sorted`) through `Query::nearest_batch` (32 searches in flight, 1024 points per
 //! call). `--only PREFIX` runs the kinds whose name starts with it. Every kind runs
 //! with the dense table of level `--top` (default `top::DEFAULT_LEVEL`; `--top 0`: none).
 //! `--file` reads the scene's tree from an `.esvo` file written by

@@ -24,7 +24,7 @@ use crate::constants::S_MAX;
 use crate::format::raycast::RaycastError;
 
 /// Searches in flight in [`batch`].
-pub const LANES: usize = 16;
+pub const LANES: usize = 32;
 
 /// The result in local octree units.
 pub struct Found {
