@@ -100,7 +100,7 @@ mod gpu {
     /// The normal AOV of `out` is the records' normals (no contours here), not the fallback
     /// face normals, on a view with slanted surfaces: the lookups found their records.
     fn assert_record_normals(tree: &ValidOctree, out: &RenderOutput) {
-        let (base, bytes, _) = arrays(tree);
+        let (base, bytes, rb) = arrays(tree);
         let (mut hits, mut agree, mut slanted) = (0, 0, 0);
         for (h, n) in out.hits.iter().zip(&out.normal) {
             if !h.hit() {
@@ -109,8 +109,11 @@ mod gpu {
             hits += 1;
             let valid = esvo::abi::descriptor::valid_mask(tree.words[h.node as usize]);
             let k = base[h.node as usize / 2] + (valid & ((1u32 << h.child) - 1)).count_ones();
-            let r: [u8; 5] = bytes[5 * k as usize..5 * k as usize + 5].try_into().unwrap();
-            let cpu = esvo::format::attrib::decode_compact(r).normal;
+            let r = &bytes[rb * k as usize..rb * (k as usize + 1)];
+            let cpu = match rb {
+                5 => esvo::format::attrib::decode_compact(r.try_into().unwrap()).normal,
+                _ => esvo::format::attrib::decode_compact6(r.try_into().unwrap()).normal,
+            };
             if (0..3).all(|a| (cpu[a] - n[a]).abs() < 1e-3) {
                 agree += 1;
                 slanted += usize::from(cpu.iter().filter(|c| c.abs() > 0.05).count() > 1);
@@ -130,9 +133,21 @@ mod gpu {
 
     #[test]
     fn quarter_budget_compact_frames_equal_the_resident_render() {
+        quarter_budget_frames_equal_the_resident_render(AttributeMode::Compact);
+    }
+
+    #[test]
+    fn quarter_budget_compact6_frames_equal_the_resident_render() {
+        quarter_budget_frames_equal_the_resident_render(AttributeMode::Compact6);
+    }
+
+    /// A file with `mode` attributes streamed under a quarter of its size (words, base
+    /// and records) converges, and then its frames equal the resident render bit for bit.
+    fn quarter_budget_frames_equal_the_resident_render(mode: AttributeMode) {
         let ctx = context();
         let dir = tempfile::tempdir().unwrap();
-        let (tree, path) = indexed_at(dir.path(), AttributeMode::Compact, 9);
+        let (tree, path) = indexed_at(dir.path(), mode, 9);
+        assert_eq!(arrays(&tree).2, if mode == AttributeMode::Compact { 5 } else { 6 });
         let total = file_bytes(&path);
         let (w, h) = (64, 48);
         let scene = GpuScene::upload(&ctx, &tree).unwrap();
