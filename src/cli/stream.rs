@@ -51,12 +51,12 @@ struct Report<'a> {
     frames: &'a [Row],
 }
 
-const CSV_HEADER: &str = "camera,frame,resident_blocks,resident_bytes,requests,misses,overflow,blocks_uploaded,bytes_uploaded,evicted,frame_ms,converged";
+const CSV_HEADER: &str = "camera,frame,resident_blocks,resident_bytes,requests,misses,overflow,blocks_uploaded,bytes_uploaded,evicted,waiting,frame_ms,converged";
 
 fn csv_line(r: &Row) -> String {
     let s = &r.stats;
     format!(
-        "{},{},{},{},{},{},{},{},{},{},{:.3},{}",
+        "{},{},{},{},{},{},{},{},{},{},{},{:.3},{}",
         r.camera,
         s.frame,
         s.resident_blocks,
@@ -67,6 +67,7 @@ fn csv_line(r: &Row) -> String {
         s.blocks_uploaded,
         s.bytes_uploaded,
         s.evicted,
+        s.waiting,
         s.frame_ms,
         s.converged
     )
@@ -282,9 +283,30 @@ pub fn render(args: &RenderArgs, budget_mib: f64, global: &super::Global) -> any
         info.blocks.len(),
         uploaded as f64 / (1u64 << 20) as f64
     );
-    if args.until_converged && !converged_all {
-        errln!("warning: {}: not converged after {MAX_FRAMES_PER_CAMERA} frames per camera", path.display());
+    // Per camera: the frames it took to converge (counted from its first frame), or why not.
+    let mut per_camera = Vec::new();
+    for cam in 0..cameras.len() {
+        let own: Vec<&FrameStats> = rows.iter().filter(|r| r.camera == cam).map(|r| &r.stats).collect();
+        let Some(last) = own.last() else { continue };
+        per_camera.push(match own.iter().position(|s| s.converged) {
+            Some(f) if last.converged => format!("{}", f + 1),
+            _ => "-".to_string(),
+        });
+        // Blocks read but none placed: the pool is full of blocks the previous frame used.
+        if !last.converged && last.waiting > 0 && last.blocks_uploaded == 0 {
+            errln!(
+                "warning: {}: camera {cam} not converged after {} frames: {} blocks read from the file \
+                 found no room in the {budget_mib} MiB pool, full of blocks the view uses (a view that \
+                 needs more than the budget never converges)",
+                path.display(),
+                own.len(),
+                last.waiting
+            );
+        } else if args.until_converged && !last.converged {
+            errln!("warning: {}: camera {cam} not converged after {} frames", path.display(), own.len());
+        }
     }
+    outln!("frames to converge per camera: {}", per_camera.join(" "));
     Ok(())
 }
 

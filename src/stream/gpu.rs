@@ -80,6 +80,10 @@ pub struct FrameStats {
     pub bytes_uploaded: u64,
     /// Blocks evicted to make room.
     pub evicted: u32,
+    /// Blocks read from the file that found no room in the pool this frame (the blocks
+    /// the previous frame used fill it): a view that keeps blocks waiting needs more than
+    /// the budget and does not converge.
+    pub waiting: u32,
     /// Wall time of the frame: recording, submission, trace and readback, milliseconds.
     pub frame_ms: f64,
     /// Nothing was missing: no ray stopped at an absent block that could still be loaded.
@@ -199,6 +203,7 @@ struct OpenFrame {
     placed: u32,
     staged: u64,
     evicted: u32,
+    waiting: u32,
     recorded: bool,
 }
 
@@ -448,6 +453,7 @@ impl Streamer {
         let mut placed = Vec::new();
         let mut evicted = 0u32;
         let mut waiting = VecDeque::new();
+        let mut no_room = 0u32;
         let mut base_regions = Vec::new();
         while let Some((id, unit)) = self.pending.pop_front() {
             let bytes = unit.bytes();
@@ -479,7 +485,10 @@ impl Streamer {
                         self.file.path().display()
                     ));
                 }
-                None => waiting.push_back((id, unit)),
+                None => {
+                    no_room += 1;
+                    waiting.push_back((id, unit));
+                }
             }
         }
         self.pending = waiting;
@@ -498,6 +507,7 @@ impl Streamer {
             placed: placed.len() as u32,
             staged,
             evicted,
+            waiting: no_room,
             recorded: false,
         });
         Ok(())
@@ -668,6 +678,7 @@ impl Streamer {
             blocks_uploaded: open.placed,
             bytes_uploaded: open.staged,
             evicted: open.evicted,
+            waiting: open.waiting,
             frame_ms: open.start.elapsed().as_secs_f64() * 1e3,
             converged: !loadable && self.pending.is_empty(),
         };

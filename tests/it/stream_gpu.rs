@@ -355,6 +355,69 @@ fn quarter_budget_shaded_frames_equal_the_resident_render() {
     assert_clean(&ctx);
 }
 
+/// A view that needs more blocks than the budget holds: once the pool is full of blocks
+/// the view uses, the blocks read from the file find no room (`waiting`), nothing more is
+/// placed and the frames never converge; with room for the file the same view converges
+/// without a block waiting. The command names the cause.
+#[test]
+fn a_view_larger_than_the_budget_keeps_blocks_waiting() {
+    let ctx = context();
+    let dir = tempfile::tempdir().unwrap();
+    let (tree, path) = indexed_file(dir.path());
+    let total = 4 * tree.words.len() as u64;
+    let mut settings = FrameSettings::new(camera(&tree));
+    settings.lighting.ao_rays = 2;
+    let settings = paged_settings(&settings);
+    let (w, h) = (32, 24);
+    let mut full =
+        Streamer::new(&ctx, BlockFile::open(&path).unwrap(), StreamSettings::with_budget(2 * total)).unwrap();
+    let mut r = Renderer::new(&ctx, full.scene(), w, h, 2).unwrap();
+    let (_, stats, _) = converge_shaded(&mut full, &mut r, &settings, 300);
+    assert!(stats.iter().all(|s| s.waiting == 0), "{stats:?}");
+    let needed: Vec<u32> =
+        (0..tree.blocks.len() as u32).filter(|&b| full.residency().is_resident(b)).collect();
+    let pages: u64 = needed.iter().map(|&b| block_pages(&tree.blocks[b as usize]) as u64).sum();
+    assert!(needed.len() > 8, "{} blocks needed", needed.len());
+    // A quarter of what the view needs (above the root block).
+    let root = block_pages(&tree.blocks[0]) as u64;
+    let budget = (pages / 4).max(root + 2) * PAGE_BYTES as u64;
+    let mut small =
+        Streamer::new(&ctx, BlockFile::open(&path).unwrap(), StreamSettings::with_budget(budget)).unwrap();
+    let mut r = Renderer::new(&ctx, small.scene(), w, h, 2).unwrap();
+    let mut stats = Vec::new();
+    for _ in 0..60 {
+        let (_, s) = small.render_frame(&mut r, &settings).unwrap();
+        stats.push(s);
+        small.wait_for_loads(std::time::Duration::from_millis(50));
+    }
+    assert!(stats.iter().all(|s| !s.converged && s.resident_bytes <= budget), "{stats:?}");
+    let stuck = &stats[stats.len() - 10..];
+    assert!(stuck.iter().all(|s| s.waiting > 0 && s.blocks_uploaded == 0 && s.misses > 0), "{stuck:?}");
+    assert!(small.residency().resident() < needed.len());
+    assert!(small.take_faults().is_empty());
+    assert_clean(&ctx);
+
+    #[cfg(feature = "cli")]
+    {
+        use crate::common::cli::{run, text};
+        let file = path.display().to_string();
+        let png = dir.path().join("w.png").display().to_string();
+        let mib = format!("{}", budget as f64 / (1u64 << 20) as f64);
+        let args = ["render", &file, "--gpu-budget", &mib, "--frames", "200", "--size", "32x24"];
+        let out = run(&[&args[..], &["--ao-rays", "2", "-o", &png]].concat());
+        assert!(out.status.success(), "{}", text(&out.stderr));
+        let (stdout, stderr) = (text(&out.stdout), text(&out.stderr));
+        assert!(
+            stdout.contains("not converged") && stdout.contains("frames to converge per camera: -"),
+            "{stdout}"
+        );
+        assert!(
+            stderr.contains("camera 0 not converged after 200 frames") && stderr.contains("found no room"),
+            "{stderr}"
+        );
+    }
+}
+
 #[test]
 fn hooked_frames_refuse_what_reads_the_whole_octree() {
     let ctx = context();
