@@ -13,6 +13,22 @@ use super::image::{ImageFormat, StorageImage};
 use super::pipeline::ComputePipeline;
 use super::query::{QueryKind, QueryPool};
 
+/// Largest region of one buffer copy: larger ones are split. Lavapipe (Mesa 25) crashes
+/// on one region of 3.2 GB (the whole-scene upload of a 3 GB octree); the result of a
+/// split copy is the same.
+const COPY_REGION_BYTES: u64 = 1 << 30;
+
+/// Append the copy of `size` bytes from `src` to `dst` as regions of at most
+/// [`COPY_REGION_BYTES`].
+fn push_split(copies: &mut Vec<vk::BufferCopy>, src: u64, dst: u64, size: u64) {
+    let mut done = 0;
+    while done < size {
+        let n = (size - done).min(COPY_REGION_BYTES);
+        copies.push(vk::BufferCopy { src_offset: src + done, dst_offset: dst + done, size: n });
+        done += n;
+    }
+}
+
 /// Records esvo commands into one command buffer in the recording state.
 ///
 /// Every method takes esvo objects of the same context and checks that; the caller keeps
@@ -340,9 +356,10 @@ impl<'a> Recorder<'a> {
                 dst.size()
             )));
         }
-        let region = [vk::BufferCopy { src_offset: 0, dst_offset: 0, size }];
-        // SAFETY: recording; both buffers live with TRANSFER usage; the region fits both.
-        unsafe { self.ctx.device().cmd_copy_buffer(self.cmd, src.raw(), dst.raw(), &region) };
+        let mut regions = Vec::new();
+        push_split(&mut regions, 0, 0, size);
+        // SAFETY: recording; both buffers live with TRANSFER usage; the regions fit both.
+        unsafe { self.ctx.device().cmd_copy_buffer(self.cmd, src.raw(), dst.raw(), &regions) };
         Ok(())
     }
 
@@ -467,7 +484,7 @@ impl<'a> Recorder<'a> {
                     dst.name()
                 )));
             }
-            copies.push(vk::BufferCopy { src_offset, dst_offset, size });
+            push_split(&mut copies, src_offset, dst_offset, size);
         }
         if copies.is_empty() {
             return Ok(());

@@ -200,3 +200,52 @@ fn float_image_clear_and_read_back() {
     assert!(matches!(bad, Err(GpuError::InvalidArgument(_))));
     assert_clean(&ctx);
 }
+
+/// A copy of more than 2 GiB in one call (what the whole-scene upload of a 3 GB octree
+/// records) arrives whole: lavapipe crashed on it as one region (SIGSEGV), so esvo splits
+/// it. About 4.5 GiB of memory: `cargo test --test it copy_over_2_gib -- --ignored`.
+#[test]
+#[ignore = "allocates 4.5 GiB"]
+fn a_copy_over_2_gib_arrives_whole() {
+    let ctx = context();
+    let size: u64 = 9 << 28;
+    let mut src =
+        ctx.create_buffer("big source", size, vk::BufferUsageFlags::empty(), MemoryKind::Upload).unwrap();
+    let chunk_words = 1usize << 24;
+    let mut chunk = vec![0u32; chunk_words];
+    for k in 0..(size / 4) as usize / chunk_words {
+        for (i, w) in chunk.iter_mut().enumerate() {
+            *w = (k * chunk_words + i) as u32;
+        }
+        src.write((k * chunk_words * 4) as u64, &chunk).unwrap();
+    }
+    drop(chunk);
+    let dst =
+        ctx.create_buffer("big copy", size, vk::BufferUsageFlags::empty(), MemoryKind::DeviceLocal).unwrap();
+    let probe =
+        ctx.create_buffer("probe", 3 * 4096, vk::BufferUsageFlags::empty(), MemoryKind::Readback).unwrap();
+    // Probes at the start, across 2 GiB and at the end.
+    let at = [0u64, (1 << 31) - 2048, size - 4096];
+    ctx.one_shot("big copy", |rec| {
+        rec.host_to_transfer_barrier();
+        rec.copy_buffer(&src, &dst, size)?;
+        rec.memory_barrier(
+            vk::PipelineStageFlags::TRANSFER,
+            vk::AccessFlags::TRANSFER_WRITE,
+            vk::PipelineStageFlags::TRANSFER,
+            vk::AccessFlags::TRANSFER_READ,
+        );
+        for (k, &o) in at.iter().enumerate() {
+            rec.copy_buffer_region(&dst, o, &probe, 4096 * k as u64, 4096)?;
+        }
+        rec.to_host_barrier();
+        Ok(())
+    })
+    .unwrap();
+    let got = probe.read::<u32>().unwrap();
+    for (k, &o) in at.iter().enumerate() {
+        let want: Vec<u32> = (0..1024).map(|i| (o / 4) as u32 + i).collect();
+        assert_eq!(got[1024 * k..1024 * (k + 1)], want[..], "probe at byte {o}");
+    }
+    assert_clean(&ctx);
+}
