@@ -169,6 +169,14 @@ pub const QUERY_OCCUPIED: u32 = 0;
 pub const QUERY_SEGMENT: u32 = 1;
 /// Query kernel status: the descent read outside the words.
 pub const QUERY_FAULT: u32 = 2;
+/// Query kernel status: the search stopped at its cap of descriptor reads (no answer).
+pub const QUERY_CAPPED: u32 = 3;
+/// Query kernel op: box overlap (any leaf, or the count).
+pub const QUERY_OVERLAP: u32 = 4;
+/// Query kernel op: nearest leaf within a radius.
+pub const QUERY_NEAREST: u32 = 5;
+/// Descriptor reads one overlap or nearest query may make (`QueryPush::max_steps`).
+pub const QUERY_MAX_STEPS: u32 = 1 << 20;
 /// Cone pass flag: ambient occlusion by cones (`--ao cone`).
 pub const CONE_AO: u32 = 1;
 /// Cone pass flag: sun visibility by one cone (`--shadows cone`).
@@ -290,6 +298,10 @@ pub const SHARED_CONSTANTS: &[(&str, u32)] = &[
     ("QUERY_OCCUPIED", QUERY_OCCUPIED),
     ("QUERY_SEGMENT", QUERY_SEGMENT),
     ("QUERY_FAULT", QUERY_FAULT),
+    ("QUERY_CAPPED", QUERY_CAPPED),
+    ("QUERY_OVERLAP", QUERY_OVERLAP),
+    ("QUERY_NEAREST", QUERY_NEAREST),
+    ("QUERY_MAX_STEPS", QUERY_MAX_STEPS),
     ("RAY_DIFFUSE", RAY_DIFFUSE),
     ("DEPTH_TEST_NONE", DEPTH_TEST_NONE),
     ("DEPTH_TEST_LESS", DEPTH_TEST_LESS),

@@ -122,7 +122,7 @@ const PAGED_TRACE_BINDINGS: &[BindingAbi] = bindings![
     (4, StorageBuffer, "Feedback"),
 ];
 const GRID_TRACE_PUSH: BlockAbi = block!(GridTracePush { ray_count, depth, word_count, max_iterations });
-const QUERY_PUSH: BlockAbi = block!(QueryPush { words_addr, root, count, word_count, pad0 });
+const QUERY_PUSH: BlockAbi = block!(QueryPush { words_addr, root, count, word_count, max_steps });
 const BIN_KEY_PUSH: BlockAbi = block!(BinKeyPush { ray_count, mode, dir_res, key_bits });
 const BIN_RADIX_PUSH: BlockAbi = block!(BinRadixPush { ray_count, shift, blocks, bins });
 const BIN_SCAN_PUSH: BlockAbi = block!(BinScanPush { count });

@@ -115,8 +115,8 @@ pub struct QueryPush {
     pub count: u32,
     /// Dwords in the node buffer: the kernel checks every fetch against it.
     pub word_count: u32,
-    /// Rounds the block up to its std430 size.
-    pub pad0: u32,
+    /// Descriptor reads an overlap or nearest query may make (`QUERY_MAX_STEPS`).
+    pub max_steps: u32,
 }
 
 /// `glsl/bin_key.comp`.

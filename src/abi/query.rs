@@ -2,7 +2,9 @@
 //! [`QueryAnswer`] out per query, in octree space.
 
 /// `QUERY_*` codes of a [`QueryItem`], and the fault status of a [`QueryAnswer`].
-pub use crate::constants::{QUERY_FAULT, QUERY_OCCUPIED, QUERY_SEGMENT};
+pub use crate::constants::{
+    QUERY_CAPPED, QUERY_FAULT, QUERY_NEAREST, QUERY_OCCUPIED, QUERY_OVERLAP, QUERY_SEGMENT,
+};
 
 /// One query (`struct QueryItem` in `glsl/query.comp`; std430, 32 bytes).
 #[repr(C)]
@@ -25,7 +27,13 @@ pub struct QueryItem {
 ///   [`QUERY_FAULT`];
 /// - segment: `a` the G-buffer record of the cast (`pack_hit`: t bits, node,
 ///   child | scale << 3 | face << 8, iterations), `b = [pos.x, pos.y, pos.z, status]` as
-///   float bits (the hit position of spec §7.5 E3), status 1 or [`QUERY_FAULT`].
+///   float bits (the hit position of spec §7.5 E3), status 1 or [`QUERY_FAULT`];
+/// - overlap (`a`, `b`: the box's first and last finest-grid cells as i32 bits, `level`
+///   1 for "any" only): `a = [any, count low, count high, reads]`, `b = [0, 0, 0, status]`;
+/// - nearest (`a`: the local point, `b.x` the local radius): `a = [x, y, z, node]` of the
+///   leaf, `b = [child | level << 3 | found << 8, distance bits, reads, status]`;
+///
+/// status 1, [`QUERY_FAULT`] or [`QUERY_CAPPED`] (the search met its cap of reads).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, bytemuck::Pod, bytemuck::Zeroable)]
 pub struct QueryAnswer {

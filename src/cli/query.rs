@@ -19,8 +19,9 @@ World coordinates (the octree's cube). Output: one JSON object per input line, i
 and one line on stderr; the others are still answered. Exit status: 0 when every line was \
 answered, 1 when any failed. Throughput goes to stderr at the end. Schema: docs/QUERY.md.\n\
 Device: no --device, or --device cpu, answers on the CPU; --device gpu (the default Vulkan device) \
-or a Vulkan device name or index sends occupied, segment and ray to the GPU query kernel (the other \
-ops stay on the CPU). ESVO_DEVICE alone keeps query on the CPU.")]
+or a Vulkan device name or index sends occupied, nearest, segment, ray and overlap to the GPU query \
+kernel (sweep stays on the CPU, and so does a nearest or overlap search that needs more than the \
+kernel's cap of descriptor reads: same answers). ESVO_DEVICE alone keeps query on the CPU.")]
 pub struct QueryArgs {
     /// The .esvo file.
     pub file: PathBuf,
@@ -212,7 +213,11 @@ impl GpuDevice {
                 Err(o) => return o.clone(),
             };
             let answer = match job {
-                Some(Ok((item, Some(rec)))) => gpu::decode(q, &line.op, item, rec),
+                // A search over the kernel's cap is answered again on the CPU (no cap).
+                Some(Ok((item, Some(rec)))) => match gpu::decode(q, &line.op, item, rec) {
+                    Err(esvo::query::QueryError::Capped(_)) => ops::answer(q, &line.op),
+                    a => a,
+                },
                 Some(Ok((_, None))) => Err(esvo::query::QueryError::Fault),
                 Some(Err(e)) => Err(e.clone()),
                 None => ops::answer(q, &line.op),

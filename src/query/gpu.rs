@@ -1,15 +1,27 @@
-//! The query batch on the GPU (`glsl/query.comp`): point occupancy and segment casts, in
-//! octree space, one thread per query. [`cpu_answer`] is its CPU twin, record for record;
-//! [`GpuQueries::answer`] turns records back into the [`Answer`]s of the CPU queries.
+//! The query batch on the GPU (`glsl/query.comp`): point occupancy, segment casts, box
+//! overlap and the nearest leaf, in octree space, one thread per query. [`cpu_answer`] is
+//! its CPU twin, record for record; [`decode`] turns records back into the [`Answer`]s of
+//! the CPU queries. Sweeps stay on the CPU.
+//!
+//! Overlap and nearest run a depth-first search on a fixed stack of [`walk::STACK`] nodes
+//! and make at most `max_steps` descriptor reads ([`QUERY_MAX_STEPS`] by default): a search
+//! that needs more answers [`QUERY_CAPPED`] ([`QueryError::Capped`]), never a partial count
+//! or a farther leaf. Nearest computes its squared distances in f32 in the CPU's order, so
+//! the voxel (and the tie rule) are the CPU's exactly; its distance is the kernel's `sqrt`
+//! of that sum (correctly rounded on lavapipe, 3 ulp at most by the Vulkan precision rules),
+//! and its closest point and normal are derived from the voxel on the host, as the CPU does.
 
+use super::nearest;
 use super::ops::{Answer, Op};
+use super::walk::{self, Children, Node};
 use super::{occupancy_level, Query, QueryError, VoxelRef};
 use crate::abi::push::QueryPush;
 use crate::abi::query::{
-    QueryAnswer, QueryItem, QUERY_ANSWER_BYTES, QUERY_FAULT, QUERY_OCCUPIED, QUERY_SEGMENT,
+    QueryAnswer, QueryItem, QUERY_ANSWER_BYTES, QUERY_CAPPED, QUERY_FAULT, QUERY_NEAREST, QUERY_OCCUPIED,
+    QUERY_OVERLAP, QUERY_SEGMENT,
 };
 use crate::abi::{address_words, Hit, Kernel};
-use crate::constants::{FACE_NONE, S_MAX};
+use crate::constants::{FACE_NONE, QUERY_MAX_STEPS, S_MAX};
 use crate::format::query::{locate, Lookup};
 use crate::format::raycast::{cast_ray, CastOptions, Ray};
 use crate::gpu::ash::vk;
@@ -23,7 +35,7 @@ pub const BATCH: usize = 1 << 20;
 
 /// The kernel answers this op (the others stay on the CPU).
 pub fn on_gpu(op: &Op) -> bool {
-    matches!(op, Op::Occupied { .. } | Op::Segment { .. } | Op::Ray { .. })
+    !matches!(op, Op::Sweep { .. })
 }
 
 /// The kernel's record of `op`, validated as the CPU query validates it; `None` for an op
@@ -40,6 +52,22 @@ pub fn item(q: &Query, op: &Op) -> Result<Option<QueryItem>, QueryError> {
             })
         }
         Op::Segment { a, b } => segment_item(q, a, b)?,
+        Op::Overlap { min, max, count } => {
+            // The closed box in finest-grid cells (-1 ..= 2^23: i32 bits in the float fields).
+            let g = q.grid_box(min, max)?;
+            let bits = |v: [i64; 3]| v.map(|c| f32::from_bits(c as i32 as u32));
+            Some(QueryItem {
+                a: bits(g.min),
+                op: QUERY_OVERLAP,
+                b: bits(g.max),
+                level: u32::from(!count.unwrap_or(true)),
+            })
+        }
+        Op::Nearest { p, radius } => {
+            super::finite(&p, "point")?;
+            let r = q.local_length(radius, "radius")?;
+            Some(QueryItem { a: q.local(p), op: QUERY_NEAREST, b: [r, 0.0, 0.0], level: 0 })
+        }
         Op::Ray { origin, dir, max } => {
             let (a, b) = q.ray_segment(origin, dir, max)?;
             segment_item(q, a, b)?
@@ -56,6 +84,11 @@ fn segment_item(q: &Query, a: [f32; 3], b: [f32; 3]) -> Result<Option<QueryItem>
 
 /// What `glsl/query.comp` writes for `item` (the CPU twin of the kernel).
 pub fn cpu_answer(words: &[u32], root: u32, item: &QueryItem) -> QueryAnswer {
+    cpu_answer_capped(words, root, item, QUERY_MAX_STEPS)
+}
+
+/// [`cpu_answer`] with `max_steps` descriptor reads per overlap or nearest query.
+pub fn cpu_answer_capped(words: &[u32], root: u32, item: &QueryItem, max_steps: u32) -> QueryAnswer {
     let fault = QueryAnswer { a: [QUERY_FAULT, 0, 0, 0], b: [0, 0, 0, QUERY_FAULT] };
     match item.op {
         QUERY_OCCUPIED => match locate(words, root, item.a, item.level) {
@@ -88,8 +121,180 @@ pub fn cpu_answer(words: &[u32], root: u32, item: &QueryItem) -> QueryAnswer {
                 Err(_) => fault,
             }
         }
+        QUERY_OVERLAP => {
+            let bits = |v: [f32; 3]| v.map(|x| x.to_bits() as i32);
+            overlap(words, root, bits(item.a), bits(item.b), item.level != 0, max_steps)
+        }
+        QUERY_NEAREST => nearest(words, root, item.a, item.b[0], max_steps),
         _ => fault,
     }
+}
+
+/// A record whose second `uvec4` is `[0, 0, 0, status]` (overlap).
+fn record(a: [u32; 4], status: u32) -> QueryAnswer {
+    QueryAnswer { a, b: [0, 0, 0, status] }
+}
+
+/// How the cube at `level`, `coords` lies against the closed cell box: 0 outside, 1 partly
+/// inside, 2 inside (`box_relation` of the kernel).
+fn relation(bmin: [i32; 3], bmax: [i32; 3], level: u32, coords: [u32; 3]) -> u32 {
+    let shift = S_MAX - level;
+    let mut inside = true;
+    for k in 0..3 {
+        let lo = (coords[k] << shift) as i32;
+        let hi = lo.wrapping_add(((1u32 << shift) - 1) as i32);
+        if lo > bmax[k] || hi < bmin[k] {
+            return 0;
+        }
+        inside &= lo >= bmin[k] && hi <= bmax[k];
+    }
+    if inside {
+        2
+    } else {
+        1
+    }
+}
+
+/// The kernel's box overlap (the search of `boxes::overlap`, capped).
+fn overlap(
+    words: &[u32],
+    root: u32,
+    bmin: [i32; 3],
+    bmax: [i32; 3],
+    any: bool,
+    max_steps: u32,
+) -> QueryAnswer {
+    if relation(bmin, bmax, 0, [0; 3]) == 0 {
+        return record([0; 4], 1);
+    }
+    // `key` 1.0 marks a subtree inside the box.
+    let mut stack = [Node::default(); walk::STACK];
+    stack[0] = walk::root(root);
+    let (mut len, mut steps, mut count) = (1usize, 0u32, 0u64);
+    let partial =
+        |count: u64, steps: u32, status: u32| record([0, count as u32, (count >> 32) as u32, steps], status);
+    while len > 0 {
+        if steps >= max_steps {
+            return partial(count, steps, QUERY_CAPPED);
+        }
+        steps += 1;
+        len -= 1;
+        let node = stack[len];
+        let inside = node.key != 0.0;
+        let Ok(ch) = Children::read(words, &node) else { return partial(count, steps, QUERY_FAULT) };
+        let level = node.level + 1;
+        let mut valid = ch.valid;
+        while valid != 0 {
+            let c = valid.trailing_zeros();
+            valid &= valid - 1;
+            let coords = walk::child_coords(node.coords, c);
+            let rel = if inside { 2 } else { relation(bmin, bmax, level, coords) };
+            if rel == 0 {
+                continue;
+            }
+            if ch.is_leaf(c) || (any && rel == 2) {
+                if any {
+                    return record([1, 1, 0, steps], 1);
+                }
+                count += 1;
+                continue;
+            }
+            if len >= walk::STACK {
+                return partial(count, steps, QUERY_FAULT);
+            }
+            stack[len] = Node { desc: ch.desc(c), level, coords, key: if rel == 2 { 1.0 } else { 0.0 } };
+            len += 1;
+        }
+    }
+    record([u32::from(count > 0), count as u32, (count >> 32) as u32, steps], 1)
+}
+
+/// The kernel's nearest leaf to the local point `q` within `r` (`nearest::Search` without
+/// a top table, capped): `[x, y, z, node]`, `[child | level << 3 | found << 8, distance
+/// bits, reads, status]`.
+fn nearest(words: &[u32], root: u32, q: [f32; 3], r: f32, max_steps: u32) -> QueryAnswer {
+    let mut best = [0u32; 4];
+    let fail = |best: [u32; 4], steps: u32, status: u32| QueryAnswer { a: best, b: [0, 0, steps, status] };
+    if q.iter().any(|v| !v.is_finite()) || r.is_nan() || r < 0.0 {
+        return fail(best, 0, QUERY_FAULT);
+    }
+    let mut best2 = r * r;
+    let (mut found, mut inside, mut best_lc, mut corner, mut steps) = (false, false, 0u32, [0u32; 3], 0u32);
+    let key = nearest::box_distance2(q, [0.0; 3], [1.0; 3]);
+    let mut stack = [Node::default(); walk::STACK];
+    let mut len = 0;
+    if !(key > best2) {
+        stack[0] = Node { key: key as f64, ..walk::root(root) };
+        len = 1;
+    }
+    while !inside && len > 0 {
+        len -= 1;
+        let node = stack[len];
+        if !(node.key as f32 <= best2) {
+            continue;
+        }
+        if steps >= max_steps {
+            return fail(best, steps, QUERY_CAPPED);
+        }
+        steps += 1;
+        let Ok(ch) = Children::read(words, &node) else { return fail(best, steps, QUERY_FAULT) };
+        let level = node.level + 1;
+        let e = walk::edge(level);
+        let mut axis = [[0f32; 2]; 3];
+        for (k, slabs) in axis.iter_mut().enumerate() {
+            for (b, term) in slabs.iter_mut().enumerate() {
+                let lo = (node.coords[k] * 2 + b as u32) as f32 * e;
+                let d = (lo - q[k]).max(q[k] - (lo + e)).max(0.0);
+                *term = d * d;
+            }
+        }
+        let mut near = [(0f32, 0u32); 8];
+        let mut n = 0;
+        let mut valid = ch.valid;
+        while valid != 0 {
+            let c = valid.trailing_zeros();
+            valid &= valid - 1;
+            let d2 =
+                axis[0][(c & 1) as usize] + axis[1][((c >> 1) & 1) as usize] + axis[2][(c >> 2) as usize];
+            if d2 > best2 {
+                continue;
+            }
+            if ch.is_leaf(c) {
+                let cc = walk::child_coords(node.coords, c);
+                let cn = cc.map(|v| v << (S_MAX - level));
+                if !found || d2 < best2 || cn < corner {
+                    best2 = d2;
+                    found = true;
+                    best = [cc[0], cc[1], cc[2], node.desc];
+                    best_lc = c | level << 3;
+                    corner = cn;
+                    let (lo, hi) = walk::cell_bounds(level, cc);
+                    inside = d2 == 0.0 && (0..3).all(|k| lo[k] < q[k] && q[k] < hi[k]);
+                }
+                continue;
+            }
+            let mut i = n;
+            while i > 0 && near[i - 1].0 < d2 {
+                near[i] = near[i - 1];
+                i -= 1;
+            }
+            near[i] = (d2, c);
+            n += 1;
+        }
+        for &(d2, c) in &near[..n] {
+            if d2 > best2 {
+                continue;
+            }
+            if len >= walk::STACK {
+                return fail(best, steps, QUERY_FAULT);
+            }
+            stack[len] =
+                Node { desc: ch.desc(c), level, coords: walk::child_coords(node.coords, c), key: d2 as f64 };
+            len += 1;
+        }
+    }
+    let dist = if found { best2.sqrt().to_bits() } else { 0 };
+    QueryAnswer { a: best, b: [best_lc | u32::from(found) << 8, dist, steps, 1] }
 }
 
 /// The answer of `op` from its record (`item` is what was sent).
@@ -97,7 +302,32 @@ pub fn decode(q: &Query, op: &Op, item: &QueryItem, ans: &QueryAnswer) -> Result
     if ans.a[0] == QUERY_FAULT && item.op == QUERY_OCCUPIED || ans.b[3] == QUERY_FAULT {
         return Err(QueryError::Fault);
     }
+    if ans.b[3] == QUERY_CAPPED {
+        return Err(QueryError::Capped(if item.op == QUERY_NEAREST { ans.b[2] } else { ans.a[3] }));
+    }
     Ok(match item.op {
+        QUERY_OVERLAP => {
+            let n = u64::from(ans.a[1]) | u64::from(ans.a[2]) << 32;
+            if item.level != 0 {
+                Answer::Overlap { any: ans.a[0] == 1, count: None }
+            } else {
+                Answer::Overlap { any: n > 0, count: Some(n) }
+            }
+        }
+        QUERY_NEAREST => Answer::Nearest(((ans.b[0] >> 8) & 1 != 0).then(|| {
+            let level = ((ans.b[0] >> 3) & 31).min(S_MAX);
+            let voxel = VoxelRef {
+                level,
+                coords: [ans.a[0], ans.a[1], ans.a[2]],
+                node: ans.a[3],
+                child: ans.b[0] & 7,
+                leaf: true,
+            };
+            // The closest point and normal follow from the voxel, as on the CPU.
+            let found =
+                nearest::Found { distance: f32::from_bits(ans.b[1]), ..nearest::finish(item.a, voxel) };
+            q.nearest_world(found)
+        })),
         QUERY_OCCUPIED => Answer::Occupied((ans.a[0] == 1).then(|| {
             let level = (ans.a[2] >> 3) & 31;
             let coords = item.a.map(|v| (v.to_bits() - 0x3F80_0000) >> (S_MAX - level.min(S_MAX)));
@@ -135,6 +365,17 @@ impl GpuQueries {
         scene: &GpuScene,
         items: &[QueryItem],
     ) -> RenderResult<Vec<QueryAnswer>> {
+        self.run_capped(ctx, scene, items, QUERY_MAX_STEPS)
+    }
+
+    /// [`GpuQueries::run`] with `max_steps` descriptor reads per overlap or nearest query.
+    pub fn run_capped(
+        &self,
+        ctx: &GpuContext,
+        scene: &GpuScene,
+        items: &[QueryItem],
+        max_steps: u32,
+    ) -> RenderResult<Vec<QueryAnswer>> {
         let mut out = Vec::with_capacity(items.len());
         for chunk in items.chunks(BATCH) {
             let count = chunk.len() as u32;
@@ -154,7 +395,7 @@ impl GpuQueries {
                 root: scene.root(),
                 count,
                 word_count: scene.bounds()[0],
-                pad0: 0,
+                max_steps,
             };
             ctx.one_shot("query", |rec| {
                 rec.dispatch_pass(

@@ -44,6 +44,10 @@ pub enum QueryError {
     /// The GPU kernel's descent read outside the words (malformed words).
     #[error("the query kernel read outside the octree words (malformed tree)")]
     Fault,
+    /// The GPU kernel's search stopped at its cap of descriptor reads (the count given):
+    /// it has no answer (the CPU query has no cap).
+    #[error("the query kernel stopped at its cap of {0} descriptor reads")]
+    Capped(u32),
 }
 
 /// The nearest occupied voxel found by [`Query::nearest`].

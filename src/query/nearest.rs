@@ -332,12 +332,7 @@ impl Search {
 
     /// The answer, once [`Search::next`] is `None`.
     pub fn found(&self) -> Option<Found> {
-        let voxel = self.best?;
-        let (lo, hi) = walk::cell_bounds(voxel.level, voxel.coords);
-        let q = self.q;
-        let point: [f32; 3] = std::array::from_fn(|k| q[k].clamp(lo[k], hi[k]));
-        let distance = box_distance2(q, lo, hi).sqrt();
-        Some(Found { distance, voxel, point, normal: normal(q, point, lo, hi) })
+        Some(finish(self.q, self.best?))
     }
 }
 
@@ -345,6 +340,15 @@ impl Default for Search {
     fn default() -> Self {
         Self::new()
     }
+}
+
+/// The answer for the nearest leaf `voxel` to the local point `q`: its distance, closest
+/// point and normal.
+pub fn finish(q: [f32; 3], voxel: VoxelRef) -> Found {
+    let (lo, hi) = walk::cell_bounds(voxel.level, voxel.coords);
+    let point: [f32; 3] = std::array::from_fn(|k| q[k].clamp(lo[k], hi[k]));
+    let distance = box_distance2(q, lo, hi).sqrt();
+    Found { distance, voxel, point, normal: normal(q, point, lo, hi) }
 }
 
 /// The search box `q ± r`, widened by a part in 10^6 and 2^-40 so that rounding never
