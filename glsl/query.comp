@@ -158,14 +158,14 @@ uvec4[2] nearest(vec3 q, float r) {
         key += d * d;
     }
     uint len = 0u;
-    if (!(key > best2)) {
+    if (key <= best2) { // no NaN: q finite, r not NaN (checked above)
         stack_node[0] = uvec4(pc.root, 0u, 0u, 0u);
         stack_key[0] = key;
         len = 1u;
     }
     while (!inside && len > 0u) {
         len--;
-        if (!(stack_key[len] <= best2)) continue;
+        if (stack_key[len] > best2) continue;
         if (steps >= pc.max_steps) return uvec4[2](best, uvec4(0u, 0u, steps, QUERY_CAPPED));
         steps++;
         uvec4 nd = stack_node[len];

@@ -223,14 +223,15 @@ fn nearest(words: &[u32], root: u32, q: [f32; 3], r: f32, max_steps: u32) -> Que
     let key = nearest::box_distance2(q, [0.0; 3], [1.0; 3]);
     let mut stack = [Node::default(); walk::STACK];
     let mut len = 0;
-    if !(key > best2) {
+    // No NaN here: q is finite and r is not NaN (checked above).
+    if key <= best2 {
         stack[0] = Node { key: key as f64, ..walk::root(root) };
         len = 1;
     }
     while !inside && len > 0 {
         len -= 1;
         let node = stack[len];
-        if !(node.key as f32 <= best2) {
+        if node.key as f32 > best2 {
             continue;
         }
         if steps >= max_steps {
