@@ -86,9 +86,15 @@ fn json_lines_in_order_with_bad_lines_reported_and_skipped() {
         .map(|i| {
             let x = (i % 20) as f32 / 20.0;
             let z = (i / 20) as f32 / 20.0;
-            match i % 3 {
+            match i % 5 {
                 0 => format!(r#"{{"op":"occupied","p":[{x},0.02,{z}]}}"#),
                 1 => format!(r#"{{"op":"segment","a":[{x},1.5,{z}],"b":[{z},-0.5,{x}]}}"#),
+                2 => format!(
+                    r#"{{"op":"overlap","min":[{x},-0.1,{z}],"max":[{},0.1,{}]}}"#,
+                    x + 0.05,
+                    z + 0.05
+                ),
+                3 => format!(r#"{{"op":"overlap","min":[{z},0.0,{x}],"max":[0.95,0.2,0.95],"count":false}}"#),
                 _ => format!(r#"{{"op":"nearest","p":[{x},0.3,{z}],"radius":0.2}}"#),
             }
         })
@@ -100,4 +106,6 @@ fn json_lines_in_order_with_bad_lines_reported_and_skipped() {
     assert!(one.0 && two.0 && gpu.0, "{}{}{}", one.2, two.2, gpu.2);
     assert_eq!(one.1, two.1);
     assert_eq!(one.1, gpu.1);
+    let counted: u64 = gpu.1.iter().filter_map(|v| v["count"].as_u64()).sum();
+    assert!(counted > 0, "the GPU overlaps count leaves");
 }
