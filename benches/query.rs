@@ -1,5 +1,5 @@
 //! Query throughput (`esvo::query`): queries/s per kind on 1 and 2 CPU threads, and the GPU
-//! batch kernel (occupancy and segments) on the default Vulkan device.
+//! batch kernel (occupancy, nearest, segments and overlap) on the default Vulkan device.
 //!
 //! `cargo bench --bench query [-- --scene NAME --depth N --file F.esvo --count K --reps R --top L
 //! --only PREFIX]`

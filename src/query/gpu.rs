@@ -8,7 +8,8 @@
 //! that needs more answers [`QUERY_CAPPED`] ([`QueryError::Capped`]), never a partial count
 //! or a farther leaf. Nearest computes its squared distances in f32 in the CPU's order, so
 //! the voxel (and the tie rule) are the CPU's exactly; its distance is the kernel's `sqrt`
-//! of that sum (correctly rounded on lavapipe, 3 ulp at most by the Vulkan precision rules),
+//! of that sum (correctly rounded on lavapipe; Vulkan allows a few ulp, the precision of
+//! `1 / inversesqrt`: the tests allow 4),
 //! and its closest point and normal are derived from the voxel on the host, as the CPU does.
 
 use super::nearest;
