@@ -1,9 +1,10 @@
 #version 460
 // Batch queries (esvo::query, docs/QUERY.md) in octree space: point occupancy (the descent
 // of format::query::locate), segment casts (the ray cast of SPEC.md §7 without footprint
-// or contours), box overlap (query::boxes) and the nearest leaf (query::nearest). CPU twin:
+// or contours), box overlap (query::boxes), the nearest leaf (query::nearest) and sphere
+// sweeps (query::sweep, in f32). CPU twin:
 // query::gpu::cpu_answer. Every fetch is checked against the word count, the descent is
-// bounded by S_MAX levels, the overlap and nearest stacks by QUERY_STACK entries and their
+// bounded by S_MAX levels, the overlap, nearest and sweep stacks by QUERY_STACK entries and their
 // descriptor reads by pc.max_steps: malformed words give the QUERY_FAULT status, a search
 // that reaches the cap QUERY_CAPPED, never an out-of-range read or a partial answer.
 #extension GL_EXT_buffer_reference : require
@@ -19,7 +20,7 @@ layout(push_constant) uniform Push {
     uint root;          // dword index of the root descriptor
     uint count;         // queries in the batch
     uint word_count;    // dwords in the node buffer: every fetch is checked against it
-    uint max_steps;     // descriptor reads an overlap or nearest query may make
+    uint max_steps;     // descriptor reads an overlap, nearest or sweep query may make
 } pc;
 
 #include "hit.glsl"
@@ -232,6 +233,160 @@ uvec4[2] nearest(vec3 q, float r) {
     return uvec4[2](best, uvec4(best_lc | (found ? 1u << 8 : 0u), dist, steps, 1u));
 }
 
+// Kernel sweep constants (query::gpu::SWEEP_*): 64, 2^-60, 2^-20, 2^-22, exact in f32.
+const float SWEEP_LIMIT = 64.0;
+const float SWEEP_TINY = 0.000000000000000000867361737988403547205962240695953369140625;
+const float SWEEP_SLACK = 0.00000095367431640625;
+const float SWEEP_GROW = 0.0000002384185791015625;
+
+// First contact of the sphere of radius r centred at c + t d with the cube [lo, hi], after
+// the slab test against the cube grown by `grown`; -1 for none (query::gpu::sweep_contact,
+// step for step, `precise`).
+float sweep_contact(vec3 c, vec3 d, vec3 lo, vec3 hi, float r, float grown) {
+    precise float t0 = 0.0, t1 = 1.0;
+    for (uint k = 0u; k < 3u; ++k) {
+        if (d[k] == 0.0) {
+            precise float l = lo[k] - grown;
+            precise float h = hi[k] + grown;
+            if (c[k] < l || c[k] > h) return -1.0;
+            continue;
+        }
+        precise float u = (lo[k] - grown - c[k]) / d[k];
+        precise float v = (hi[k] + grown - c[k]) / d[k];
+        t0 = max(t0, min(u, v));
+        t1 = min(t1, max(u, v));
+    }
+    if (t0 > t1) return -1.0;
+    precise float r2 = r * r;
+    float ts[8];
+    ts[0] = 0.0;
+    uint n = 1u;
+    for (uint k = 0u; k < 3u; ++k) {
+        if (d[k] == 0.0) continue;
+        for (uint p = 0u; p < 2u; ++p) {
+            float plane = p == 0u ? lo[k] : hi[k];
+            precise float t = (plane - c[k]) / d[k];
+            if (t > 0.0 && t < 1.0) {
+                uint i = n;
+                while (i > 1u && ts[i - 1u] > t) {
+                    ts[i] = ts[i - 1u];
+                    i--;
+                }
+                ts[i] = t;
+                n++;
+            }
+        }
+    }
+    ts[n] = 1.0;
+    n++;
+    for (uint j = 0u; j + 1u < n; ++j) {
+        float p0 = ts[j], p1 = ts[j + 1u];
+        precise float tm = 0.5 * (p0 + p1);
+        precise float a = 0.0, b = 0.0, cc = -r2;
+        for (uint k = 0u; k < 3u; ++k) {
+            precise float x = c[k] + tm * d[k];
+            precise float m;
+            if (x < lo[k]) m = lo[k] - c[k];
+            else if (x > hi[k]) m = hi[k] - c[k];
+            else continue;
+            a += d[k] * d[k];
+            b -= 2.0 * m * d[k];
+            cc += m * m;
+        }
+        precise float f0 = (a * p0 + b) * p0 + cc;
+        if (f0 <= 0.0) return p0;
+        precise float disc = b * b - 4.0 * a * cc;
+        if (a == 0.0 || disc < 0.0) continue;
+        precise float s = sqrt(disc);
+        precise float q = -0.5 * (b + (b < 0.0 ? -s : s));
+        precise float u = q / a;
+        precise float v = cc / q;
+        float root = q == 0.0 ? 0.0 : v < u ? v : u;
+        precise float lo_t = p0 - SWEEP_SLACK;
+        precise float hi_t = p1 + SWEEP_SLACK;
+        if (root >= lo_t && root <= hi_t) return root < p0 ? p0 : root > p1 ? p1 : root;
+    }
+    return -1.0;
+}
+
+float sweep_tiny(float v) { return abs(v) < SWEEP_TINY ? 0.0 : v; }
+
+// First contact of the sphere of local radius r moving from a to b (query::gpu::sweep).
+// Answer: [x, y, z, node], [child | level << 3 | found << 8, t bits, reads, status].
+uvec4[2] sweep(vec3 a, vec3 b, float r) {
+    uvec4 best = uvec4(0u);
+    bool bad = any(isnan(a)) || any(isinf(a)) || any(greaterThan(abs(a), vec3(SWEEP_LIMIT)))
+        || any(isnan(b)) || any(isinf(b)) || any(greaterThan(abs(b), vec3(SWEEP_LIMIT)))
+        || isnan(r) || isinf(r) || abs(r) > SWEEP_LIMIT || r < 0.0;
+    if (bad) return uvec4[2](best, uvec4(0u, 0u, 0u, QUERY_FAULT));
+    vec3 c = vec3(sweep_tiny(a.x), sweep_tiny(a.y), sweep_tiny(a.z));
+    precise vec3 dd = b - c;
+    vec3 d = vec3(sweep_tiny(dd.x), sweep_tiny(dd.y), sweep_tiny(dd.z));
+    r = sweep_tiny(r);
+    precise float grown = r + r * SWEEP_SLACK + SWEEP_GROW;
+    float best_t = uintBitsToFloat(0x7F800000u);
+    uint best_lc = 0u, steps = 0u;
+    bool found = false;
+    float t_root = sweep_contact(c, d, vec3(0.0), vec3(1.0), r, grown);
+    if (t_root < 0.0) return uvec4[2](best, uvec4(0u, 0u, 0u, 1u));
+    stack_node[0] = uvec4(pc.root, 0u, 0u, 0u);
+    stack_key[0] = t_root;
+    uint len = 1u;
+    while (len > 0u) {
+        len--;
+        if (stack_key[len] >= best_t) continue;
+        if (steps >= pc.max_steps) return uvec4[2](best, uvec4(0u, 0u, steps, QUERY_CAPPED));
+        steps++;
+        uvec4 nd = stack_node[len];
+        uint level = nd.y >> 23;
+        uvec3 coords = uvec3(nd.y & 0x7FFFFFu, nd.z, nd.w);
+        uint x = esvo_word(nd.x);
+        uint base = esvo_fault ? 0u : child_base(nd.x, level, x);
+        if (esvo_fault) return uvec4[2](best, uvec4(0u, 0u, steps, QUERY_FAULT));
+        uint non_leaf = DESC_NON_LEAF_MASK(x);
+        uint valid = DESC_VALID_MASK(x);
+        float e = cell_edge(level + 1u);
+        float order_t[8];
+        uint order_c[8];
+        uint n = 0u;
+        for (uint k = 0u; k < 8u && valid != 0u; ++k) {
+            uint ci = uint(findLSB(valid));
+            valid &= valid - 1u;
+            uvec3 cc = child_coords(coords, ci);
+            precise vec3 lo = vec3(cc) * e;
+            precise vec3 hi = lo + e;
+            float t = sweep_contact(c, d, lo, hi, r, grown);
+            if (t < 0.0 || t >= best_t) continue;
+            if (((non_leaf >> ci) & 1u) == 0u) {
+                best_t = t;
+                found = true;
+                best = uvec4(cc, nd.x);
+                best_lc = ci | ((level + 1u) << 3);
+                continue;
+            }
+            uint i = n;
+            while (i > 0u && order_t[i - 1u] < t) {
+                order_t[i] = order_t[i - 1u];
+                order_c[i] = order_c[i - 1u];
+                i--;
+            }
+            order_t[i] = t;
+            order_c[i] = ci;
+            n++;
+        }
+        for (uint j = 0u; j < n; ++j) {
+            if (order_t[j] >= best_t) continue;
+            if (len >= QUERY_STACK) return uvec4[2](best, uvec4(0u, 0u, steps, QUERY_FAULT));
+            uint ci = order_c[j];
+            uvec3 cc = child_coords(coords, ci);
+            stack_node[len] = uvec4(child_desc(base, non_leaf, ci), cc.x | ((level + 1u) << 23), cc.y, cc.z);
+            stack_key[len] = order_t[j];
+            len++;
+        }
+    }
+    return uvec4[2](best, uvec4(best_lc | (found ? 1u << 8 : 0u), found ? floatBitsToUint(best_t) : 0u, steps, 1u));
+}
+
 void main() {
     // 2-D grid of workgroups, as the trace kernel: large batches exceed the x limit.
     uint i = (gl_WorkGroupID.y * gl_NumWorkGroups.x + gl_WorkGroupID.x) * WORKGROUP_SIZE + gl_LocalInvocationID.x;
@@ -254,6 +409,10 @@ void main() {
         answers[2u * i + 1u] = r[1];
     } else if (q.op == QUERY_NEAREST) {
         uvec4[2] r = nearest(q.a, q.b.x);
+        answers[2u * i] = r[0];
+        answers[2u * i + 1u] = r[1];
+    } else if (q.op == QUERY_SWEEP) {
+        uvec4[2] r = sweep(q.a, q.b, uintBitsToFloat(q.level));
         answers[2u * i] = r[0];
         answers[2u * i + 1u] = r[1];
     } else {

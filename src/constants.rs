@@ -175,6 +175,8 @@ pub const QUERY_CAPPED: u32 = 3;
 pub const QUERY_OVERLAP: u32 = 4;
 /// Query kernel op: nearest leaf within a radius.
 pub const QUERY_NEAREST: u32 = 5;
+/// Query kernel op: first contact of a sphere moving along a segment.
+pub const QUERY_SWEEP: u32 = 6;
 /// Descriptor reads one overlap or nearest query may make (`QueryPush::max_steps`).
 pub const QUERY_MAX_STEPS: u32 = 1 << 20;
 /// Cone pass flag: ambient occlusion by cones (`--ao cone`).
@@ -301,6 +303,7 @@ pub const SHARED_CONSTANTS: &[(&str, u32)] = &[
     ("QUERY_CAPPED", QUERY_CAPPED),
     ("QUERY_OVERLAP", QUERY_OVERLAP),
     ("QUERY_NEAREST", QUERY_NEAREST),
+    ("QUERY_SWEEP", QUERY_SWEEP),
     ("QUERY_MAX_STEPS", QUERY_MAX_STEPS),
     ("RAY_DIFFUSE", RAY_DIFFUSE),
     ("DEPTH_TEST_NONE", DEPTH_TEST_NONE),

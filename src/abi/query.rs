@@ -3,7 +3,7 @@
 
 /// `QUERY_*` codes of a [`QueryItem`], and the fault status of a [`QueryAnswer`].
 pub use crate::constants::{
-    QUERY_CAPPED, QUERY_FAULT, QUERY_NEAREST, QUERY_OCCUPIED, QUERY_OVERLAP, QUERY_SEGMENT,
+    QUERY_CAPPED, QUERY_FAULT, QUERY_NEAREST, QUERY_OCCUPIED, QUERY_OVERLAP, QUERY_SEGMENT, QUERY_SWEEP,
 };
 
 /// One query (`struct QueryItem` in `glsl/query.comp`; std430, 32 bytes).
@@ -32,6 +32,9 @@ pub struct QueryItem {
 ///   1 for "any" only): `a = [any, count low, count high, reads]`, `b = [0, 0, 0, status]`;
 /// - nearest (`a`: the local point, `b.x` the local radius): `a = [x, y, z, node]` of the
 ///   leaf, `b = [child | level << 3 | found << 8, distance bits, reads, status]`;
+/// - sweep (`a`: the local start, `b` the local end, `level` the local radius's bits):
+///   `a = [x, y, z, node]` of the leaf, `b = [child | level << 3 | found << 8, t bits,
+///   reads, status]`;
 ///
 /// status 1, [`QUERY_FAULT`] or [`QUERY_CAPPED`] (the search met its cap of reads).
 #[repr(C)]

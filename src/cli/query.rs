@@ -19,9 +19,10 @@ World coordinates (the octree's cube). Output: one JSON object per input line, i
 and one line on stderr; the others are still answered. Exit status: 0 when every line was \
 answered, 1 when any failed. Throughput goes to stderr at the end. Schema: docs/QUERY.md.\n\
 Device: no --device, or --device cpu, answers on the CPU; --device gpu (the default Vulkan device) \
-or a Vulkan device name or index sends occupied, nearest, segment, ray and overlap to the GPU query \
-kernel (sweep stays on the CPU, and so does a nearest or overlap search that needs more than the \
-kernel's cap of descriptor reads: same answers). ESVO_DEVICE alone keeps query on the CPU.")]
+or a Vulkan device name or index sends every op to the GPU query kernel (a nearest, overlap or \
+sweep search that needs more than the kernel's cap of descriptor reads, and a sweep beyond 64 cube \
+edges, is answered again on the CPU: same answers, but for a sweep's contact, which the kernel finds \
+in f32: within 2^-10 cube edges of the CPU's, docs/QUERY.md). ESVO_DEVICE alone keeps query on the CPU.")]
 pub struct QueryArgs {
     /// The .esvo file.
     pub file: PathBuf,

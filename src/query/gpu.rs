@@ -1,7 +1,7 @@
 //! The query batch on the GPU (`glsl/query.comp`): point occupancy, segment casts, box
 //! overlap and the nearest leaf, in octree space, one thread per query. [`cpu_answer`] is
 //! its CPU twin, record for record; [`decode`] turns records back into the [`Answer`]s of
-//! the CPU queries. Sweeps stay on the CPU.
+//! the CPU queries.
 //!
 //! Overlap and nearest run a depth-first search on a fixed stack of [`walk::STACK`] nodes
 //! and make at most `max_steps` descriptor reads ([`QUERY_MAX_STEPS`] by default): a search
@@ -11,15 +11,22 @@
 //! of that sum (correctly rounded on lavapipe; Vulkan allows a few ulp, the precision of
 //! `1 / inversesqrt`: the tests allow 4),
 //! and its closest point and normal are derived from the voxel on the host, as the CPU does.
+//!
+//! Sweep is the search of `sweep::sweep` in f32 (the same walk, slab test and piecewise
+//! quadratic first contact; [`sweep_contact`]), capped as overlap and nearest. It is not
+//! the f64 CPU sweep bit for bit: its contact time is within f32 rounding of it (the tests
+//! state the tolerance), and a sweep whose local start, end or radius exceeds
+//! [`SWEEP_LIMIT`] stays on the CPU.
 
 use super::nearest;
 use super::ops::{Answer, Op};
+use super::sweep as cpu_sweep;
 use super::walk::{self, Children, Node};
 use super::{occupancy_level, Query, QueryError, VoxelRef};
 use crate::abi::push::QueryPush;
 use crate::abi::query::{
     QueryAnswer, QueryItem, QUERY_ANSWER_BYTES, QUERY_CAPPED, QUERY_FAULT, QUERY_NEAREST, QUERY_OCCUPIED,
-    QUERY_OVERLAP, QUERY_SEGMENT,
+    QUERY_OVERLAP, QUERY_SEGMENT, QUERY_SWEEP,
 };
 use crate::abi::{address_words, Hit, Kernel};
 use crate::constants::{FACE_NONE, QUERY_MAX_STEPS, S_MAX};
@@ -34,10 +41,24 @@ use crate::render::{GpuScene, RenderError, RenderResult};
 /// Queries per dispatch: keeps each buffer far below `maxStorageBufferRange`.
 pub const BATCH: usize = 1 << 20;
 
-/// The kernel answers this op (the others stay on the CPU).
-pub fn on_gpu(op: &Op) -> bool {
-    !matches!(op, Op::Sweep { .. })
+/// The kernel answers this op (every op: a sweep outside [`SWEEP_LIMIT`] still goes to
+/// the CPU, through [`item`]).
+pub fn on_gpu(_op: &Op) -> bool {
+    true
 }
+
+/// Largest local start, end coordinate or radius of a kernel sweep (the cube is
+/// `[0, 1)^3`): beyond it the kernel answers `QUERY_FAULT` and [`item`] keeps the sweep
+/// on the CPU; within it no f32 step overflows.
+pub const SWEEP_LIMIT: f32 = 64.0;
+/// Path components and radii below this are zero in the kernel sweep (2^-60: keeps the
+/// slab divisions finite and the sums clear of subnormals a GPU may flush).
+pub const SWEEP_TINY: f32 = 8.673_617e-19;
+/// Slack of the kernel sweep (2^-20): the slab test's growth of the radius, relative,
+/// and of a root's range on its piece.
+const SWEEP_SLACK: f32 = 9.536_743e-7;
+/// Absolute growth of the radius in the slab test (2^-22 local units).
+const SWEEP_GROW: f32 = 2.384_185_8e-7;
 
 /// The kernel's record of `op`, validated as the CPU query validates it; `None` for an op
 /// the kernel does not answer (or a segment without length, which is a point query).
@@ -69,11 +90,18 @@ pub fn item(q: &Query, op: &Op) -> Result<Option<QueryItem>, QueryError> {
             let r = q.local_length(radius, "radius")?;
             Some(QueryItem { a: q.local(p), op: QUERY_NEAREST, b: [r, 0.0, 0.0], level: 0 })
         }
+        Op::Sweep { a, b, radius } => {
+            super::finite(&a, "path start")?;
+            super::finite(&b, "path end")?;
+            let r = q.local_length(radius, "radius")?;
+            let (qa, qb) = (q.local(a), q.local(b));
+            let within = qa.iter().chain(&qb).chain([&r]).all(|v| v.abs() <= SWEEP_LIMIT);
+            within.then_some(QueryItem { a: qa, op: QUERY_SWEEP, b: qb, level: r.to_bits() })
+        }
         Op::Ray { origin, dir, max } => {
             let (a, b) = q.ray_segment(origin, dir, max)?;
             segment_item(q, a, b)?
         }
-        _ => None,
     })
 }
 
@@ -127,6 +155,7 @@ pub fn cpu_answer_capped(words: &[u32], root: u32, item: &QueryItem, max_steps: 
             overlap(words, root, bits(item.a), bits(item.b), item.level != 0, max_steps)
         }
         QUERY_NEAREST => nearest(words, root, item.a, item.b[0], max_steps),
+        QUERY_SWEEP => sweep(words, root, item.a, item.b, f32::from_bits(item.level), max_steps),
         _ => fault,
     }
 }
@@ -299,13 +328,196 @@ fn nearest(words: &[u32], root: u32, q: [f32; 3], r: f32, max_steps: u32) -> Que
     QueryAnswer { a: best, b: [best_lc | u32::from(found) << 8, dist, steps, 1] }
 }
 
+/// The kernel's first contact (`sweep::first_contact` in f32, after the same slab test
+/// against the cube grown by `grown`): the smallest t in [0, 1] at which the sphere of
+/// radius `r` centred at `c + t·d` meets `[lo, hi]`. Every step is one f32 operation in
+/// the kernel's order (`precise` there: no fused multiply-add).
+pub fn sweep_contact(
+    c: [f32; 3],
+    d: [f32; 3],
+    lo: [f32; 3],
+    hi: [f32; 3],
+    r: f32,
+    grown: f32,
+) -> Option<f32> {
+    let (mut t0, mut t1) = (0f32, 1f32);
+    for k in 0..3 {
+        if d[k] == 0.0 {
+            if c[k] < lo[k] - grown || c[k] > hi[k] + grown {
+                return None;
+            }
+            continue;
+        }
+        let u = (lo[k] - grown - c[k]) / d[k];
+        let v = (hi[k] + grown - c[k]) / d[k];
+        t0 = t0.max(u.min(v));
+        t1 = t1.min(u.max(v));
+    }
+    if t0 > t1 {
+        return None;
+    }
+    let r2 = r * r;
+    // Breakpoints inside (0, 1), sorted by insertion after ts[0] = 0, then 1.
+    let mut ts = [0f32; 8];
+    let mut n = 1;
+    for k in 0..3 {
+        if d[k] == 0.0 {
+            continue;
+        }
+        for plane in [lo[k], hi[k]] {
+            let t = (plane - c[k]) / d[k];
+            if t > 0.0 && t < 1.0 {
+                let mut i = n;
+                while i > 1 && ts[i - 1] > t {
+                    ts[i] = ts[i - 1];
+                    i -= 1;
+                }
+                ts[i] = t;
+                n += 1;
+            }
+        }
+    }
+    ts[n] = 1.0;
+    n += 1;
+    for j in 0..n - 1 {
+        let (t0, t1) = (ts[j], ts[j + 1]);
+        let tm = 0.5 * (t0 + t1);
+        let (mut a, mut b, mut cc) = (0f32, 0f32, -r2);
+        for k in 0..3 {
+            let x = c[k] + tm * d[k];
+            let m = if x < lo[k] {
+                lo[k] - c[k]
+            } else if x > hi[k] {
+                hi[k] - c[k]
+            } else {
+                continue;
+            };
+            a += d[k] * d[k];
+            b -= 2.0 * m * d[k];
+            cc += m * m;
+        }
+        let f0 = (a * t0 + b) * t0 + cc;
+        if f0 <= 0.0 {
+            return Some(t0);
+        }
+        let disc = b * b - 4.0 * a * cc;
+        if a == 0.0 || disc < 0.0 {
+            continue;
+        }
+        let s = disc.sqrt();
+        let q = -0.5 * (b + if b < 0.0 { -s } else { s });
+        // Explicit comparisons, not min and max: the same zero sign as the kernel's.
+        let (u, v) = (q / a, cc / q);
+        let root = if q == 0.0 {
+            0.0
+        } else if v < u {
+            v
+        } else {
+            u
+        };
+        if root >= t0 - SWEEP_SLACK && root <= t1 + SWEEP_SLACK {
+            return Some(if root < t0 {
+                t0
+            } else if root > t1 {
+                t1
+            } else {
+                root
+            });
+        }
+    }
+    None
+}
+
+/// The kernel's sweep of the sphere of local radius `r` from `a` to `b` (local units):
+/// `[x, y, z, node]`, `[child | level << 3 | found << 8, t bits, reads, status]`.
+fn sweep(words: &[u32], root: u32, a: [f32; 3], b: [f32; 3], r: f32, max_steps: u32) -> QueryAnswer {
+    let mut best = [0u32; 4];
+    let fail = |best: [u32; 4], steps: u32, status: u32| QueryAnswer { a: best, b: [0, 0, steps, status] };
+    let bad = |v: f32| !v.is_finite() || v.abs() > SWEEP_LIMIT;
+    if a.iter().chain(&b).any(|&v| bad(v)) || bad(r) || r < 0.0 {
+        return fail(best, 0, QUERY_FAULT);
+    }
+    let tiny = |v: f32| if v.abs() < SWEEP_TINY { 0.0 } else { v };
+    let c = a.map(tiny);
+    let d: [f32; 3] = std::array::from_fn(|k| tiny(b[k] - c[k]));
+    let r = tiny(r);
+    let grown = r + r * SWEEP_SLACK + SWEEP_GROW;
+    let (mut best_t, mut best_lc, mut found, mut steps) = (f32::INFINITY, 0u32, false, 0u32);
+    let Some(t_root) = sweep_contact(c, d, [0.0; 3], [1.0; 3], r, grown) else {
+        return QueryAnswer { a: best, b: [0, 0, 0, 1] };
+    };
+    let mut stack = [Node::default(); walk::STACK];
+    stack[0] = Node { key: t_root as f64, ..walk::root(root) };
+    let mut len = 1;
+    while len > 0 {
+        len -= 1;
+        let node = stack[len];
+        if node.key as f32 >= best_t {
+            continue;
+        }
+        if steps >= max_steps {
+            return fail(best, steps, QUERY_CAPPED);
+        }
+        steps += 1;
+        let Ok(ch) = Children::read(words, &node) else { return fail(best, steps, QUERY_FAULT) };
+        let level = node.level + 1;
+        let e = walk::edge(level);
+        let mut order = [(0f32, 0u32); 8];
+        let mut n = 0;
+        let mut valid = ch.valid;
+        while valid != 0 {
+            let ci = valid.trailing_zeros();
+            valid &= valid - 1;
+            let cc = walk::child_coords(node.coords, ci);
+            let lo = cc.map(|v| v as f32 * e);
+            let hi = lo.map(|v| v + e);
+            let Some(t) = sweep_contact(c, d, lo, hi, r, grown) else { continue };
+            if t >= best_t {
+                continue;
+            }
+            if ch.is_leaf(ci) {
+                best_t = t;
+                found = true;
+                best = [cc[0], cc[1], cc[2], node.desc];
+                best_lc = ci | level << 3;
+                continue;
+            }
+            // Latest first, so that the earliest is popped first.
+            let mut i = n;
+            while i > 0 && order[i - 1].0 < t {
+                order[i] = order[i - 1];
+                i -= 1;
+            }
+            order[i] = (t, ci);
+            n += 1;
+        }
+        for &(t, ci) in &order[..n] {
+            if t >= best_t {
+                continue;
+            }
+            if len >= walk::STACK {
+                return fail(best, steps, QUERY_FAULT);
+            }
+            stack[len] =
+                Node { desc: ch.desc(ci), level, coords: walk::child_coords(node.coords, ci), key: t as f64 };
+            len += 1;
+        }
+    }
+    let t = if found { best_t.to_bits() } else { 0 };
+    QueryAnswer { a: best, b: [best_lc | u32::from(found) << 8, t, steps, 1] }
+}
+
 /// The answer of `op` from its record (`item` is what was sent).
 pub fn decode(q: &Query, op: &Op, item: &QueryItem, ans: &QueryAnswer) -> Result<Answer, QueryError> {
     if ans.a[0] == QUERY_FAULT && item.op == QUERY_OCCUPIED || ans.b[3] == QUERY_FAULT {
         return Err(QueryError::Fault);
     }
     if ans.b[3] == QUERY_CAPPED {
-        return Err(QueryError::Capped(if item.op == QUERY_NEAREST { ans.b[2] } else { ans.a[3] }));
+        return Err(QueryError::Capped(if matches!(item.op, QUERY_NEAREST | QUERY_SWEEP) {
+            ans.b[2]
+        } else {
+            ans.a[3]
+        }));
     }
     Ok(match item.op {
         QUERY_OVERLAP => {
@@ -329,6 +541,24 @@ pub fn decode(q: &Query, op: &Op, item: &QueryItem, ans: &QueryAnswer) -> Result
             let found =
                 nearest::Found { distance: f32::from_bits(ans.b[1]), ..nearest::finish(item.a, voxel) };
             q.nearest_world(found)
+        })),
+        QUERY_SWEEP => Answer::Sweep(((ans.b[0] >> 8) & 1 != 0).then(|| {
+            let voxel = VoxelRef {
+                level: ((ans.b[0] >> 3) & 31).min(S_MAX),
+                coords: [ans.a[0], ans.a[1], ans.a[2]],
+                node: ans.a[3],
+                child: ans.b[0] & 7,
+                leaf: true,
+            };
+            let (wa, wb) = match *op {
+                Op::Sweep { a, b, .. } => (a, b),
+                _ => (item.a, item.b),
+            };
+            // The normal follows from the voxel and t, as on the CPU (f64).
+            let c = glam::DVec3::from(item.a.map(f64::from));
+            let d = glam::DVec3::from(item.b.map(f64::from)) - c;
+            let t = f64::from(f32::from_bits(ans.b[1]));
+            q.sweep_world(wa, wb, cpu_sweep::finish(c, d, t, voxel))
         })),
         QUERY_OCCUPIED => Answer::Occupied((ans.a[0] == 1).then(|| {
             let level = (ans.a[2] >> 3) & 31;

@@ -324,15 +324,20 @@ impl<'a> Query<'a> {
         let Some(found) = sweep::sweep(self.words, self.root, qa, qb, r)? else {
             return Ok(None);
         };
+        Ok(Some(self.sweep_world(a, b, found)))
+    }
+
+    /// The world hit of a local sweep contact on the path `a -> b` (world).
+    pub(crate) fn sweep_world(&self, a: [f32; 3], b: [f32; 3], found: sweep::Found) -> SweepHit {
         let (da, db) = (dvec(a), dvec(b));
         let length = path_length(a, b);
-        Ok(Some(SweepHit {
+        SweepHit {
             t: found.t as f32,
             distance: (found.t * length) as f32,
             center: (da + found.t * (db - da)).as_vec3().to_array(),
             voxel: found.voxel,
             normal: found.normal,
-        }))
+        }
     }
 
     /// World point to local octree coordinates (`[0, 1)^3` is the cube), through the same

@@ -160,17 +160,21 @@ pub fn sweep(
             }
         }
     }
-    Ok(best.map(|voxel| {
-        let (lo, hi) = walk::cell_bounds(voxel.level, voxel.coords);
-        let (lo, hi) = (DVec3::from(lo.map(f64::from)), DVec3::from(hi.map(f64::from)));
-        let centre = c + best_t * d;
-        let mut n = centre - centre.clamp(lo, hi);
-        let mut len = n.length();
-        if len == 0.0 {
-            n = -d;
-            len = n.length();
-        }
-        let normal = if len > 0.0 { (n / len).as_vec3().to_array() } else { [0.0; 3] };
-        Found { t: best_t, voxel, normal }
-    }))
+    Ok(best.map(|voxel| finish(c, d, best_t, voxel)))
+}
+
+/// The hit at `t` on the path `c + t·d` (local units) with the leaf `voxel`: its normal
+/// from the voxel's closest point towards the centre (`-d` with the centre inside).
+pub fn finish(c: DVec3, d: DVec3, t: f64, voxel: VoxelRef) -> Found {
+    let (lo, hi) = walk::cell_bounds(voxel.level, voxel.coords);
+    let (lo, hi) = (DVec3::from(lo.map(f64::from)), DVec3::from(hi.map(f64::from)));
+    let centre = c + t * d;
+    let mut n = centre - centre.clamp(lo, hi);
+    let mut len = n.length();
+    if len == 0.0 {
+        n = -d;
+        len = n.length();
+    }
+    let normal = if len > 0.0 { (n / len).as_vec3().to_array() } else { [0.0; 3] };
+    Found { t, voxel, normal }
 }

@@ -108,4 +108,27 @@ fn json_lines_in_order_with_bad_lines_reported_and_skipped() {
     assert_eq!(one.1, gpu.1);
     let counted: u64 = gpu.1.iter().filter_map(|v| v["count"].as_u64()).sum();
     assert!(counted > 0, "the GPU overlaps count leaves");
+
+    // Sweeps go to the GPU too: the same hits, contacts in f32 (docs/QUERY.md: within 2^-10
+    // cube edges of radius; 1e-3 of these paths of about 1.5 edges bounds the gaps measured).
+    let sweeps: Vec<String> = (0..100)
+        .map(|i| {
+            let (x, z) = ((i % 10) as f32 / 10.0, (i / 10) as f32 / 10.0);
+            let r = 0.01 * (i % 4) as f32;
+            format!(r#"{{"op":"sweep","a":[{x},1.2,{z}],"b":[{z},-0.2,{x}],"radius":{r}}}"#)
+        })
+        .collect();
+    let input = sweeps.join("\n");
+    let (cpu, gpu) = (run(&file, &input, &[]), run(&file, &input, &["--device", "gpu"]));
+    assert!(cpu.0 && gpu.0, "{}{}", cpu.2, gpu.2);
+    let mut hits = 0;
+    for (c, g) in cpu.1.iter().zip(&gpu.1) {
+        assert_eq!(c["hit"], g["hit"], "{c} vs {g}");
+        if c["hit"] == true {
+            hits += 1;
+            let (tc, tg) = (c["t"].as_f64().expect("t"), g["t"].as_f64().expect("t"));
+            assert!((tc - tg).abs() < 1e-3, "{c} vs {g}");
+        }
+    }
+    assert!(hits > 20, "{hits} of 100 sweeps hit");
 }

@@ -9,7 +9,7 @@ use crate::common::render as render_common;
 
 use esvo::abi::query::{
     QueryAnswer, QueryItem, QUERY_CAPPED, QUERY_FAULT, QUERY_NEAREST, QUERY_OCCUPIED, QUERY_OVERLAP,
-    QUERY_SEGMENT,
+    QUERY_SEGMENT, QUERY_SWEEP,
 };
 use esvo::query::gpu::{self, GpuQueries};
 use esvo::query::ops::{answer, Answer, Op};
@@ -188,6 +188,7 @@ fn a_search_over_its_cap_says_so() {
         Op::Overlap { min: c.origin, max: far, count: Some(false) },
         Op::Nearest { p: centre, radius: c.size },
         Op::Nearest { p: [c.origin[0] - c.size; 3], radius: 4.0 * c.size },
+        Op::Sweep { a: c.origin, b: far, radius: 0.3 * c.size },
     ];
     let items: Vec<QueryItem> =
         ops.iter().map(|op| gpu::item(&q, op).expect("valid").expect("gpu")).collect();
@@ -244,10 +245,25 @@ fn hostile_words_give_faults_never_wild_reads() {
                         std::array::from_fn(|k| (lo[k] + rng.gen_range(0..1 << 22)).min(1 << 23));
                     let bits = |v: [i32; 3]| v.map(|x| f32::from_bits(x as u32));
                     QueryItem { a: bits(lo), op: QUERY_OVERLAP, b: bits(hi), level: (i % 4 == 0).into() }
-                } else {
+                } else if i % 4 == 1 {
                     let a = std::array::from_fn(|_| rng.gen_range(-0.2f32..1.2));
                     let r = if i % 50 == 1 { f32::NAN } else { rng.gen_range(0.0f32..0.5) };
                     QueryItem { a, op: QUERY_NEAREST, b: [r, 0.0, 0.0], level: 0 }
+                } else {
+                    // Sweeps, with NaN, infinite, negative and out-of-range radii and ends.
+                    let a = std::array::from_fn(|_| rng.gen_range(-0.2f32..1.2));
+                    let mut b: [f32; 3] = std::array::from_fn(|_| rng.gen_range(-0.2f32..1.2));
+                    let r = match i % 40 {
+                        3 => f32::NAN,
+                        7 => f32::INFINITY,
+                        11 => -0.25,
+                        15 => 100.0,
+                        _ => rng.gen_range(0.0f32..0.3),
+                    };
+                    if i % 40 == 19 {
+                        b[1] = f32::NEG_INFINITY;
+                    }
+                    QueryItem { a, op: QUERY_SWEEP, b, level: r.to_bits() }
                 }
             })
             .collect();
@@ -261,5 +277,98 @@ fn hostile_words_give_faults_never_wild_reads() {
     }
     eprintln!("{total} hostile queries, {faults} faulted");
     assert!(faults > 1_000, "the hostile words must fault ({faults} of {total})");
+    gpu_common::assert_clean(&ctx);
+}
+
+/// Radius tolerance of the kernel's f32 sweep against the f64 CPU sweep, local units (the
+/// cube's edge is 1): 2^-10. The kernel finds where the f32 squared distance minus r²
+/// reaches 0; its terms are squared offsets of at most ~2 (paths within [-0.1, 1.1]^3),
+/// rounded at 2^-24 relative over a few operations, so that sum is off by at most ~2^-20,
+/// and the distance it stands for by at most sqrt(2^-20) = 2^-10 where the contact grazes
+/// (a double root; a transversal contact is off by ~2^-20 / r). So the kernel's answer is
+/// the first contact of some sphere of radius within r ± 2^-10: no later than the CPU's
+/// with r - 2^-10 and no earlier than the CPU's with r + 2^-10.
+const SWEEP_TOL: f32 = 1.0 / 1024.0;
+
+#[test]
+fn sweeps_match_the_twin_and_the_cpu() {
+    let ctx = gpu_common::context();
+    let kernel = GpuQueries::new(&ctx).expect("kernel");
+    let trees = twin_trees();
+    for (name, octree) in trees.iter().filter(|(n, _)| *n != "far-pointers") {
+        let scene = GpuScene::upload(&ctx, octree).expect("upload");
+        let q = Query::new(octree);
+        let c = octree.cube;
+        let mut rng = Pcg64::seed_from_u64(31);
+        let world = |rng: &mut Pcg64| -> [f32; 3] {
+            std::array::from_fn(|k| c.origin[k] + c.size * rng.gen_range(-0.1f32..1.1))
+        };
+        // 12 000 sweeps: paths across the cube or short hops, radii from 0 to a tenth of it.
+        let ops: Vec<Op> = (0..12_000)
+            .map(|i| {
+                let a = world(&mut rng);
+                let b = if i % 3 == 0 {
+                    std::array::from_fn(|k| a[k] + c.size * rng.gen_range(-0.05f32..0.05))
+                } else {
+                    world(&mut rng)
+                };
+                let radius = c.size * [0.0, 0.003, 0.02, 0.1][i % 4] * rng.gen::<f32>();
+                Op::Sweep { a, b, radius }
+            })
+            .collect();
+        let items: Vec<QueryItem> =
+            ops.iter().map(|op| gpu::item(&q, op).expect("valid").expect("on the GPU")).collect();
+        let got = kernel.run(&ctx, &scene, &items).expect("batch");
+        assert_eq!(got.len(), items.len());
+        let (mut hits, mut same, mut differ, mut one_sided, mut worst) = (0, 0, 0, 0, 0f64);
+        let cpu_t = |op: &Op, grow: f32| -> Option<f32> {
+            let Op::Sweep { a, b, radius } = *op else { unreachable!() };
+            let radius = (radius + grow * c.size).max(0.0);
+            match answer(&q, &Op::Sweep { a, b, radius }).expect("cpu") {
+                Answer::Sweep(h) => h.map(|h| h.t),
+                _ => unreachable!(),
+            }
+        };
+        for ((op, item), rec) in ops.iter().zip(&items).zip(&got) {
+            let want = gpu::cpu_answer(&octree.words, octree.root, item);
+            assert_eq!(*rec, want, "{name}: {op:?}: kernel vs twin");
+            let Answer::Sweep(g) = gpu::decode(&q, op, item, rec).expect("decode") else {
+                panic!("not a sweep")
+            };
+            let Answer::Sweep(w) = answer(&q, op).expect("cpu") else { panic!("not a sweep") };
+            let len = (0..3).map(|k| f64::from(item.b[k] - item.a[k]).powi(2)).sum::<f64>().sqrt();
+            match (g, w) {
+                (Some(g), Some(w)) => {
+                    hits += 1;
+                    worst = worst.max((f64::from(g.t) - f64::from(w.t)).abs() * len);
+                    if g.voxel == w.voxel {
+                        same += 1;
+                    } else {
+                        differ += 1;
+                    }
+                }
+                (None, None) => {}
+                _ => one_sided += 1,
+            }
+            // The sandwich: contacts with radius r + tol and r - tol bracket the kernel's.
+            let (early, late) = (cpu_t(op, SWEEP_TOL), cpu_t(op, -SWEEP_TOL));
+            match g {
+                Some(g) => {
+                    let early = early.unwrap_or_else(|| panic!("{name}: {op:?}: no contact at r + tol"));
+                    assert!(early <= g.t + 1e-6, "{name}: {op:?}: {} before r + tol's {early}", g.t);
+                    if let Some(late) = late {
+                        assert!(g.t <= late + 1e-6, "{name}: {op:?}: {} after r - tol's {late}", g.t);
+                    }
+                }
+                None => assert!(late.is_none(), "{name}: {op:?}: a miss, but r - tol hits at {late:?}"),
+            }
+        }
+        eprintln!(
+            "{name}: {} sweeps, {hits} hit on both ({same} same voxel, {differ} another voxel), \
+             {one_sided} hit on one side only; largest gap of both hits' contacts {worst:e} local units",
+            ops.len()
+        );
+        assert!(hits > 3_000, "{name}: only {hits} hits");
+    }
     gpu_common::assert_clean(&ctx);
 }
