@@ -13,7 +13,8 @@
 //! and its closest point and normal are derived from the voxel on the host, as the CPU does.
 //!
 //! Sweep is the search of `sweep::sweep` in f32 (the same walk, slab test and piecewise
-//! quadratic first contact; [`sweep_contact`]), capped as overlap and nearest. It is not
+//! quadratic first contact; [`sweep_contact`]), capped as overlap and nearest; kernel and
+//! twin agree bit for bit where `/` and `sqrt` are correctly rounded (lavapipe). It is not
 //! the f64 CPU sweep bit for bit: its contact time is within f32 rounding of it (the tests
 //! state the tolerance), and a sweep whose local start, end or radius exceeds
 //! [`SWEEP_LIMIT`] stays on the CPU.
