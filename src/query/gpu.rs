@@ -305,13 +305,7 @@ fn nearest(words: &[u32], root: u32, q: [f32; 3], r: f32, max_steps: u32) -> Que
                 }
                 continue;
             }
-            let mut i = n;
-            while i > 0 && near[i - 1].0 < d2 {
-                near[i] = near[i - 1];
-                i -= 1;
-            }
-            near[i] = (d2, c);
-            n += 1;
+            insert_descending(&mut near, &mut n, (d2, c));
         }
         for &(d2, c) in &near[..n] {
             if d2 > best2 {
@@ -484,13 +478,7 @@ fn sweep(words: &[u32], root: u32, a: [f32; 3], b: [f32; 3], r: f32, max_steps: 
                 continue;
             }
             // Latest first, so that the earliest is popped first.
-            let mut i = n;
-            while i > 0 && order[i - 1].0 < t {
-                order[i] = order[i - 1];
-                i -= 1;
-            }
-            order[i] = (t, ci);
-            n += 1;
+            insert_descending(&mut order, &mut n, (t, ci));
         }
         for &(t, ci) in &order[..n] {
             if t >= best_t {
@@ -646,4 +634,17 @@ impl GpuQueries {
         }
         Ok(out)
     }
+}
+
+/// Inserts `item` into `list[..n]`, kept in descending order of its key (equal keys keep
+/// their arrival order), and counts it: the kernel's insertion sort of a node's children
+/// before they are pushed, so that the smallest key is popped first.
+fn insert_descending(list: &mut [(f32, u32); 8], n: &mut usize, item: (f32, u32)) {
+    let mut i = *n;
+    while i > 0 && list[i - 1].0 < item.0 {
+        list[i] = list[i - 1];
+        i -= 1;
+    }
+    list[i] = item;
+    *n += 1;
 }
