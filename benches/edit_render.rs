@@ -25,7 +25,7 @@
 use esvo::edit::{Edit, EditedOctree, Shape};
 use esvo::format::{build, Attributes, BuildOptions};
 use esvo::gpu::{ash::vk, ContextOptions, GpuContext, MemoryKind};
-use esvo::render::overlay::{GpuOverlay, OverlayFrame, OverlayTracer};
+use esvo::render::overlay::{GpuOverlay, OverlayFrame, OverlayTracer, ResumeList};
 use esvo::render::{Camera, FrameRequest, FrameSettings, GpuRay, GpuScene, RenderTarget, Renderer, Tracer};
 use rand::{Rng, SeedableRng};
 use std::time::Instant;
@@ -186,8 +186,9 @@ fn main() {
     let overlay_tracer = OverlayTracer::new(&ctx, &scene).expect("overlay kernel");
     let empty = GpuOverlay::new(&ctx, DEPTH).expect("empty overlay");
     let plain_set = plain.bind(&ray_buf, &hits).expect("set");
-    let empty_set = overlay_tracer.bind(&ray_buf, &hits, &voxels, &empty).expect("set");
-    let edited_set = overlay_tracer.bind(&ray_buf, &hits, &voxels, &gpu).expect("set");
+    let resume = ResumeList::new(&ctx, count).expect("resume list");
+    let empty_set = overlay_tracer.bind(&ray_buf, &hits, &voxels, &empty, &resume).expect("set");
+    let edited_set = overlay_tracer.bind(&ray_buf, &hits, &voxels, &gpu, &resume).expect("set");
     let time = |f: &dyn Fn(&mut esvo::gpu::Recorder<'_>)| -> f64 {
         let t = Instant::now();
         ctx.one_shot("bench trace", |rec| {
@@ -213,10 +214,14 @@ fn main() {
             let t = match which {
                 0 => time(&|rec| plain.record(rec, "plain", &scene, &plain_set, count).expect("record")),
                 1 => time(&|rec| {
-                    overlay_tracer.record(rec, "empty", &scene, &empty, &empty_set, count).expect("record")
+                    overlay_tracer
+                        .record(rec, "empty", &scene, &empty, &empty_set, &resume, count)
+                        .expect("record")
                 }),
                 _ => time(&|rec| {
-                    overlay_tracer.record(rec, "edited", &scene, g, &edited_set, count).expect("record")
+                    overlay_tracer
+                        .record(rec, "edited", &scene, g, &edited_set, &resume, count)
+                        .expect("record")
                 }),
             };
             if k >= 2 {

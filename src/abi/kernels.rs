@@ -113,6 +113,8 @@ const OVERLAY_TRACE_BINDINGS: &[BindingAbi] = bindings![
     (3, StorageBuffer, "OverlayTable"),
     (4, StorageBuffer, "OverlayWords"),
     (5, StorageBuffer, "OverlayGrid"),
+    (6, StorageBuffer, "ResumeHeader"),
+    (7, StorageBuffer, "ResumeList"),
 ];
 const PAGED_TRACE_BINDINGS: &[BindingAbi] = bindings![
     (0, StorageBuffer, "Rays"),
@@ -252,6 +254,10 @@ pub enum Kernel {
     OverlayTrace,
     /// `overlay_trace.comp` with contours.
     OverlayTraceContours,
+    /// `overlay_trace.comp` (resume variant): the rays parked past removed voxels.
+    OverlayTraceResume,
+    /// `overlay_trace.comp` (contours_resume variant): the same with contours.
+    OverlayTraceContoursResume,
     /// `paged_trace.comp`: the ray cast over a partly resident pool (docs/STREAMING.md).
     PagedTrace,
     /// `paged_trace.comp` with contours.
@@ -312,7 +318,7 @@ pub enum Kernel {
 
 impl Kernel {
     /// Every kernel, in the order of [`KERNELS`].
-    pub const ALL: [Kernel; 48] = [
+    pub const ALL: [Kernel; 50] = [
         Kernel::Beam,
         Kernel::BeamDag,
         Kernel::BeamDagPacked,
@@ -333,6 +339,8 @@ impl Kernel {
         Kernel::FirstLight,
         Kernel::OverlayTrace,
         Kernel::OverlayTraceContours,
+        Kernel::OverlayTraceResume,
+        Kernel::OverlayTraceContoursResume,
         Kernel::PagedTrace,
         Kernel::PagedTraceContours,
         Kernel::GridTrace,
@@ -455,6 +463,8 @@ pub const KERNELS: &[KernelAbi] = &[
     kernel("first_light", bindings![(0, StorageImage, "target")], Some(FIRST_LIGHT_PUSH), &[]),
     kernel("overlay_trace", OVERLAY_TRACE_BINDINGS, Some(OVERLAY_TRACE_PUSH), &[]),
     kernel("overlay_trace.contours", OVERLAY_TRACE_BINDINGS, Some(OVERLAY_TRACE_PUSH), &[]),
+    kernel("overlay_trace.resume", OVERLAY_TRACE_BINDINGS, Some(OVERLAY_TRACE_PUSH), &[]),
+    kernel("overlay_trace.contours_resume", OVERLAY_TRACE_BINDINGS, Some(OVERLAY_TRACE_PUSH), &[]),
     kernel("paged_trace", PAGED_TRACE_BINDINGS, Some(PAGED_TRACE_PUSH), &[]),
     kernel("paged_trace.contours", PAGED_TRACE_BINDINGS, Some(PAGED_TRACE_PUSH), &[]),
     kernel(

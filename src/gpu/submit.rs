@@ -171,6 +171,42 @@ impl<'a> Recorder<'a> {
         result
     }
 
+    /// [`Recorder::dispatch_pass`] with the workgroup counts read from `args` at byte
+    /// `offset` (a `VkDispatchIndirectCommand` the GPU wrote: make it visible first with
+    /// [`Recorder::compute_to_indirect_barrier`]).
+    pub fn dispatch_indirect_pass(
+        &mut self,
+        label: &str,
+        pipeline: &ComputePipeline,
+        sets: &[&DescriptorSet],
+        push: &[u8],
+        args: &Buffer,
+        offset: u64,
+    ) -> GpuResult<()> {
+        self.ctx.same_device(args.context())?;
+        if !offset.is_multiple_of(4) || offset + 12 > args.size() {
+            return Err(GpuError::InvalidArgument(format!(
+                "indirect dispatch arguments at byte {offset} of a {}-byte buffer",
+                args.size()
+            )));
+        }
+        self.begin_label(label);
+        let result = (|| {
+            self.bind_pipeline(pipeline)?;
+            if !sets.is_empty() {
+                self.bind_descriptor_sets(pipeline, 0, sets)?;
+            }
+            self.push_constants(pipeline, push)?;
+            // SAFETY: recording; a live buffer of this device (checked), the 12 argument
+            // bytes inside it and 4-aligned (checked); its INDIRECT_BUFFER usage is the
+            // caller's (validation reports a missing one).
+            unsafe { self.ctx.device().cmd_dispatch_indirect(self.cmd, args.raw(), offset) };
+            Ok(())
+        })();
+        self.end_label();
+        result
+    }
+
     /// A global memory barrier.
     pub fn memory_barrier(
         &mut self,
@@ -201,6 +237,18 @@ impl<'a> Recorder<'a> {
             vk::AccessFlags::SHADER_WRITE,
             vk::PipelineStageFlags::COMPUTE_SHADER,
             vk::AccessFlags::SHADER_READ | vk::AccessFlags::SHADER_WRITE,
+        );
+    }
+
+    /// Compute writes → indirect dispatch arguments and later compute reads and writes.
+    pub fn compute_to_indirect_barrier(&mut self) {
+        self.memory_barrier(
+            vk::PipelineStageFlags::COMPUTE_SHADER,
+            vk::AccessFlags::SHADER_WRITE,
+            vk::PipelineStageFlags::DRAW_INDIRECT | vk::PipelineStageFlags::COMPUTE_SHADER,
+            vk::AccessFlags::INDIRECT_COMMAND_READ
+                | vk::AccessFlags::SHADER_READ
+                | vk::AccessFlags::SHADER_WRITE,
         );
     }
 

@@ -236,52 +236,106 @@ impl OverlayTraceHit {
     }
 }
 
-/// The overlay trace kernel for one scene flavour (with or without contours).
+/// The overlay trace kernels for one scene flavour (with or without contours): the cast
+/// of every ray, and the resume pass over the rays it parked past removed voxels.
 pub struct OverlayTracer {
     kernel: ComputeKernel,
+    resume: ComputeKernel,
     contours: bool,
+}
+
+/// The resume list of an overlay trace (`glsl/overlay_trace.comp`): a 16-byte header (the
+/// resume pass's indirect dispatch and the count of parked rays) and one 8-byte entry a
+/// ray, for up to `capacity` rays a dispatch.
+pub struct ResumeList {
+    header: Buffer,
+    list: Buffer,
+}
+
+impl ResumeList {
+    /// A list for dispatches of up to `capacity` rays.
+    pub fn new(ctx: &GpuContext, capacity: u32) -> RenderResult<Self> {
+        let header = ctx.create_buffer(
+            "esvo overlay resume header",
+            16,
+            STORAGE | vk::BufferUsageFlags::INDIRECT_BUFFER | vk::BufferUsageFlags::TRANSFER_DST,
+            MemoryKind::DeviceLocal,
+        )?;
+        let list = ctx.create_buffer(
+            "esvo overlay resume list",
+            capacity.max(1) as u64 * 8,
+            STORAGE,
+            MemoryKind::DeviceLocal,
+        )?;
+        Ok(Self { header, list })
+    }
+
+    /// The most rays a dispatch may trace with this list.
+    pub fn capacity(&self) -> u64 {
+        self.list.size() / 8
+    }
+}
+
+/// The descriptor sets of one overlay trace ([`OverlayTracer::bind`]): the cast's and the
+/// resume pass's.
+pub struct OverlaySets {
+    cast: DescriptorSet,
+    resume: DescriptorSet,
 }
 
 impl OverlayTracer {
     /// The kernel variant for `scene`.
     pub fn new(ctx: &GpuContext, scene: &GpuScene) -> RenderResult<Self> {
         let contours = scene.has_contours();
-        let kernel =
-            ctx.kernel(if contours { Kernel::OverlayTraceContours } else { Kernel::OverlayTrace })?;
-        Ok(Self { kernel, contours })
+        let (cast, resume) = if contours {
+            (Kernel::OverlayTraceContours, Kernel::OverlayTraceContoursResume)
+        } else {
+            (Kernel::OverlayTrace, Kernel::OverlayTraceResume)
+        };
+        Ok(Self { kernel: ctx.kernel(cast)?, resume: ctx.kernel(resume)?, contours })
     }
 
-    /// The set binding `rays`, `hits` (G-buffer records), `voxels` (16 bytes a ray) and
-    /// the overlay's buffers.
+    /// The sets binding `rays`, `hits` (G-buffer records), `voxels` (16 bytes a ray), the
+    /// overlay's buffers and the resume list.
     pub fn bind(
         &self,
         rays: &Buffer,
         hits: &Buffer,
         voxels: &Buffer,
         overlay: &GpuOverlay,
-    ) -> RenderResult<DescriptorSet> {
+        resume: &ResumeList,
+    ) -> RenderResult<OverlaySets> {
         let b = Resource::Buffer;
-        Ok(self.kernel.descriptor_set_named(&[
+        let bindings = [
             ("Rays", b(rays)),
             ("Hits", b(hits)),
             ("Voxels", b(voxels)),
             ("OverlayTable", b(&overlay.table)),
             ("OverlayWords", b(&overlay.words)),
             ("OverlayGrid", b(&overlay.grid)),
-        ])?)
+            ("ResumeHeader", b(&resume.header)),
+            ("ResumeList", b(&resume.list)),
+        ];
+        Ok(OverlaySets {
+            cast: self.kernel.descriptor_set_named(&bindings)?,
+            resume: self.resume.descriptor_set_named(&bindings)?,
+        })
     }
 
-    /// Records one trace dispatch of `ray_count` rays through `set`.
+    /// Records the trace of `ray_count` rays through `sets` (made with `resume`): the
+    /// cast, then the resume pass.
+    #[allow(clippy::too_many_arguments)]
     pub fn record(
         &self,
         rec: &mut Recorder<'_>,
         label: &str,
         scene: &GpuScene,
         overlay: &GpuOverlay,
-        set: &DescriptorSet,
+        sets: &OverlaySets,
+        resume: &ResumeList,
         ray_count: u32,
     ) -> RenderResult<()> {
-        self.record_mode(rec, label, scene, overlay, set, ray_count, OVERLAY_FRAME_NONE)
+        self.record_mode(rec, label, scene, overlay, sets, resume, ray_count, OVERLAY_FRAME_NONE)
     }
 
     /// [`OverlayTracer::record`] with the records for `frame_mode` (`OVERLAY_FRAME_*`).
@@ -292,7 +346,8 @@ impl OverlayTracer {
         label: &str,
         scene: &GpuScene,
         overlay: &GpuOverlay,
-        set: &DescriptorSet,
+        sets: &OverlaySets,
+        resume: &ResumeList,
         ray_count: u32,
         frame_mode: u32,
     ) -> RenderResult<()> {
@@ -310,16 +365,41 @@ impl OverlayTracer {
                 scene.depth()
             )));
         }
+        if ray_count as u64 > resume.capacity() {
+            return Err(RenderError::InvalidArgument(format!(
+                "an overlay trace of {ray_count} rays with a resume list for {}",
+                resume.capacity()
+            )));
+        }
         if ray_count == 0 {
             return Ok(());
         }
         let push = overlay.push(scene, ray_count, frame_mode);
+        // The header is reset after the last resume pass that read it (as its dispatch
+        // arguments and its count).
+        rec.memory_barrier(
+            vk::PipelineStageFlags::DRAW_INDIRECT | vk::PipelineStageFlags::COMPUTE_SHADER,
+            vk::AccessFlags::empty(),
+            vk::PipelineStageFlags::TRANSFER,
+            vk::AccessFlags::empty(),
+        );
+        rec.update_buffer(&resume.header, 0, bytemuck::bytes_of(&[0u32, 1, 1, 0]))?;
+        rec.transfer_to_compute_barrier();
         rec.dispatch_pass(
             label,
             &self.kernel.pipeline,
-            &[set],
+            &[&sets.cast],
             bytemuck::bytes_of(&push),
             trace_groups(ray_count),
+        )?;
+        rec.compute_to_indirect_barrier();
+        rec.dispatch_indirect_pass(
+            &format!("{label}: resume"),
+            &self.resume.pipeline,
+            &[&sets.resume],
+            bytemuck::bytes_of(&push),
+            &resume.header,
+            0,
         )?;
         Ok(())
     }
@@ -342,12 +422,15 @@ impl OverlayTracer {
             |name: &str| ctx.create_buffer(name, count as u64 * HIT_BYTES, STORAGE, MemoryKind::Readback);
         let hit_buf = readback("overlay trace hits")?;
         let voxel_buf = readback("overlay trace voxels")?;
-        let set = self.bind(&ray_buf, &hit_buf, &voxel_buf, overlay)?;
+        let resume = ResumeList::new(ctx, count)?;
+        let sets = self.bind(&ray_buf, &hit_buf, &voxel_buf, overlay, &resume)?;
         ctx.one_shot("overlay trace", |rec| {
-            self.record(rec, "overlay trace", scene, overlay, &set, count).map_err(|e| match e {
-                RenderError::Gpu(g) => g,
-                other => crate::gpu::GpuError::InvalidArgument(other.to_string()),
-            })?;
+            self.record(rec, "overlay trace", scene, overlay, &sets, &resume, count).map_err(
+                |e| match e {
+                    RenderError::Gpu(g) => g,
+                    other => crate::gpu::GpuError::InvalidArgument(other.to_string()),
+                },
+            )?;
             rec.to_host_barrier();
             Ok(())
         })?;
@@ -375,8 +458,9 @@ pub struct OverlayFrame {
     tracer: OverlayTracer,
     /// The primary rays' voxel records (the slot shading reads), 16 bytes a ray.
     voxels: Buffer,
-    /// The primary, shadow and AO trace sets, for the buffers named by the key.
-    sets: Option<([vk::Buffer; 4], [DescriptorSet; 3])>,
+    /// The primary, shadow and AO trace sets and their resume list, for the buffers named
+    /// by the key.
+    sets: Option<([vk::Buffer; 4], [OverlaySets; 3], ResumeList)>,
     plain_when_empty: bool,
 }
 
@@ -385,7 +469,8 @@ struct OverlayHook<'a> {
     tracer: &'a OverlayTracer,
     scene: &'a GpuScene,
     overlay: &'a GpuOverlay,
-    sets: &'a [DescriptorSet; 3],
+    sets: &'a [OverlaySets; 3],
+    resume: &'a ResumeList,
     voxels: &'a Buffer,
 }
 
@@ -402,7 +487,7 @@ impl TraceHook for OverlayHook<'_> {
             RayBatch::Shadow => (&self.sets[1], OVERLAY_FRAME_SECONDARY),
             RayBatch::Ao => (&self.sets[2], OVERLAY_FRAME_SECONDARY),
         };
-        self.tracer.record_mode(rec, label, self.scene, self.overlay, set, count, mode)
+        self.tracer.record_mode(rec, label, self.scene, self.overlay, set, self.resume, count, mode)
     }
 
     fn overlay(&self) -> Option<OverlayShading<'_>> {
@@ -483,18 +568,25 @@ impl OverlayFrame {
             renderer.primary_hits_buffer().raw(),
         ];
         if self.sets.as_ref().map(|s| s.0) != Some(key) {
-            // New overlay buffers (a sync grew them): bind them again.
+            // New overlay buffers (a sync grew them): bind them again. One resume list
+            // serves the three batches, which run one after another.
+            let batches = [RayBatch::Primary, RayBatch::Shadow, RayBatch::Ao];
+            let capacity = batches.iter().map(|&b| renderer.batch_buffers(b).1.size() / HIT_BYTES).max();
+            let capacity = u32::try_from(capacity.unwrap_or(0)).map_err(|_| {
+                RenderError::InvalidArgument("an overlay frame of more than 2^32 rays a batch".into())
+            })?;
+            let resume = ResumeList::new(&self.ctx, capacity)?;
             let bind = |batch| {
                 let (rays, hits) = renderer.batch_buffers(batch);
-                self.tracer.bind(rays, hits, &self.voxels, overlay)
+                self.tracer.bind(rays, hits, &self.voxels, overlay, &resume)
             };
             let sets = [bind(RayBatch::Primary)?, bind(RayBatch::Shadow)?, bind(RayBatch::Ao)?];
-            self.sets = Some((key, sets));
+            self.sets = Some((key, sets, resume));
         }
-        let Some((_, sets)) = &self.sets else {
+        let Some((_, sets, resume)) = &self.sets else {
             return Err(RenderError::InvalidArgument("overlay trace sets missing".into()));
         };
-        let hook = OverlayHook { tracer: &self.tracer, scene, overlay, sets, voxels: &self.voxels };
+        let hook = OverlayHook { tracer: &self.tracer, scene, overlay, sets, resume, voxels: &self.voxels };
         renderer.record_frame_hooked(rec, scene, settings, request, &hook)
     }
 
