@@ -157,18 +157,7 @@ impl<'a> Recorder<'a> {
         push: &[u8],
         groups: [u32; 3],
     ) -> GpuResult<()> {
-        self.begin_label(label);
-        let result = (|| {
-            self.bind_pipeline(pipeline)?;
-            if !sets.is_empty() {
-                self.bind_descriptor_sets(pipeline, 0, sets)?;
-            }
-            self.push_constants(pipeline, push)?;
-            self.dispatch(groups[0], groups[1], groups[2]);
-            Ok(())
-        })();
-        self.end_label();
-        result
+        self.labelled_pass(label, pipeline, sets, push, |rec| rec.dispatch(groups[0], groups[1], groups[2]))
     }
 
     /// [`Recorder::dispatch_pass`] with the workgroup counts read from `args` at byte
@@ -190,6 +179,24 @@ impl<'a> Recorder<'a> {
                 args.size()
             )));
         }
+        self.labelled_pass(label, pipeline, sets, push, |rec| {
+            // SAFETY: recording; a live buffer of this device (checked), the 12 argument
+            // bytes inside it and 4-aligned (checked); its INDIRECT_BUFFER usage is the
+            // caller's (validation reports a missing one).
+            unsafe { rec.ctx.device().cmd_dispatch_indirect(rec.cmd, args.raw(), offset) };
+        })
+    }
+
+    /// Binds `pipeline`, `sets` (from set 0) and `push`, then runs `dispatch`, inside a
+    /// debug label.
+    fn labelled_pass(
+        &mut self,
+        label: &str,
+        pipeline: &ComputePipeline,
+        sets: &[&DescriptorSet],
+        push: &[u8],
+        dispatch: impl FnOnce(&mut Self),
+    ) -> GpuResult<()> {
         self.begin_label(label);
         let result = (|| {
             self.bind_pipeline(pipeline)?;
@@ -197,10 +204,7 @@ impl<'a> Recorder<'a> {
                 self.bind_descriptor_sets(pipeline, 0, sets)?;
             }
             self.push_constants(pipeline, push)?;
-            // SAFETY: recording; a live buffer of this device (checked), the 12 argument
-            // bytes inside it and 4-aligned (checked); its INDIRECT_BUFFER usage is the
-            // caller's (validation reports a missing one).
-            unsafe { self.ctx.device().cmd_dispatch_indirect(self.cmd, args.raw(), offset) };
+            dispatch(self);
             Ok(())
         })();
         self.end_label();
