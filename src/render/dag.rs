@@ -14,15 +14,14 @@
 
 use super::error::{RenderError, RenderResult};
 use super::gpu_scene::{nonempty, upload_aligned, GpuScene};
-use super::trace::{trace_groups, GpuRay, Tracer, HIT_BYTES};
+use super::trace::{records, trace_groups, GpuRay, OneShotTrace, Tracer};
 use crate::abi::push::DagTracePush;
 use crate::abi::{address_words, Kernel};
 use crate::constants::S_MAX;
 use crate::dag::gpu_layout::{packed_words, MAX_PACKED_WORDS};
 use crate::dag::{DagAttributes, Svdag, MIN_DEPTH};
 use crate::format::AttributeMode;
-use crate::gpu::ash::vk;
-use crate::gpu::{Buffer, ComputeKernel, DescriptorSet, GpuContext, MemoryKind, Recorder, Resource};
+use crate::gpu::{Buffer, ComputeKernel, DescriptorSet, GpuContext, Recorder, Resource};
 
 /// Most leaves a DAG scene may have: two attribute words per leaf stay addressable.
 pub const MAX_GPU_LEAVES: u64 = (u32::MAX / 2) as u64;
@@ -320,28 +319,11 @@ impl DagTracer {
 
     /// Traces `rays` in one submission and returns their G-buffer records.
     pub fn trace(&self, ctx: &GpuContext, scene: &GpuScene, rays: &[GpuRay]) -> RenderResult<Vec<[u32; 4]>> {
-        if rays.is_empty() {
+        let Some(shot) = OneShotTrace::new(ctx, "dag trace", rays, 1)? else {
             return Ok(Vec::new());
-        }
-        let count = u32::try_from(rays.len())
-            .map_err(|_| RenderError::InvalidArgument(format!("{} rays in one trace", rays.len())))?;
-        let ray_buf = ctx.upload_buffer("dag trace rays", rays, vk::BufferUsageFlags::STORAGE_BUFFER)?;
-        let hit_buf = ctx.create_buffer(
-            "dag trace hits",
-            count as u64 * HIT_BYTES,
-            vk::BufferUsageFlags::STORAGE_BUFFER,
-            MemoryKind::Readback,
-        )?;
-        let set = self.bind(&ray_buf, &hit_buf)?;
-        ctx.one_shot("dag trace", |rec| {
-            self.record(rec, "dag trace", scene, &set, count).map_err(|e| match e {
-                RenderError::Gpu(g) => g,
-                other => crate::gpu::GpuError::InvalidArgument(other.to_string()),
-            })?;
-            rec.to_host_barrier();
-            Ok(())
-        })?;
-        let words: Vec<u32> = hit_buf.read()?;
-        Ok(words.chunks_exact(4).map(|c| [c[0], c[1], c[2], c[3]]).collect())
+        };
+        let set = self.bind(&shot.rays, &shot.outputs[0])?;
+        let out = shot.run(ctx, |rec| self.record(rec, "dag trace", scene, &set, shot.count))?;
+        Ok(records(&out[0]))
     }
 }

@@ -14,7 +14,7 @@
 use super::error::{RenderError, RenderResult};
 use super::gpu_scene::GpuScene;
 use super::renderer::{OverlayShading, RayBatch, TraceHook};
-use super::trace::{trace_groups, GpuRay, TraceHit, HIT_BYTES};
+use super::trace::{trace_groups, GpuRay, OneShotTrace, TraceHit, HIT_BYTES};
 use super::{FrameRequest, FrameSettings, RenderOutput, RenderTarget, Renderer};
 use crate::abi::push::OverlayTracePush;
 use crate::abi::{address_words, Kernel};
@@ -412,30 +412,14 @@ impl OverlayTracer {
         overlay: &GpuOverlay,
         rays: &[GpuRay],
     ) -> RenderResult<Vec<OverlayTraceHit>> {
-        if rays.is_empty() {
+        let Some(shot) = OneShotTrace::new(ctx, "overlay trace", rays, 2)? else {
             return Ok(Vec::new());
-        }
-        let count = u32::try_from(rays.len())
-            .map_err(|_| RenderError::InvalidArgument(format!("{} rays in one trace", rays.len())))?;
-        let ray_buf = ctx.upload_buffer("overlay trace rays", rays, STORAGE)?;
-        let readback =
-            |name: &str| ctx.create_buffer(name, count as u64 * HIT_BYTES, STORAGE, MemoryKind::Readback);
-        let hit_buf = readback("overlay trace hits")?;
-        let voxel_buf = readback("overlay trace voxels")?;
-        let resume = ResumeList::new(ctx, count)?;
-        let sets = self.bind(&ray_buf, &hit_buf, &voxel_buf, overlay, &resume)?;
-        ctx.one_shot("overlay trace", |rec| {
-            self.record(rec, "overlay trace", scene, overlay, &sets, &resume, count).map_err(
-                |e| match e {
-                    RenderError::Gpu(g) => g,
-                    other => crate::gpu::GpuError::InvalidArgument(other.to_string()),
-                },
-            )?;
-            rec.to_host_barrier();
-            Ok(())
-        })?;
-        let hits: Vec<u32> = hit_buf.read()?;
-        let voxels: Vec<u32> = voxel_buf.read()?;
+        };
+        let resume = ResumeList::new(ctx, shot.count)?;
+        let sets = self.bind(&shot.rays, &shot.outputs[0], &shot.outputs[1], overlay, &resume)?;
+        let out = shot
+            .run(ctx, |rec| self.record(rec, "overlay trace", scene, overlay, &sets, &resume, shot.count))?;
+        let (hits, voxels) = (&out[0], &out[1]);
         Ok(hits
             .chunks_exact(4)
             .zip(voxels.chunks_exact(4))

@@ -79,30 +79,71 @@ impl Tracer {
     /// Traces `rays` in one submission and returns their G-buffer records (tests, `esvo
     /// cast --device gpu`, tools).
     pub fn trace(&self, ctx: &GpuContext, scene: &GpuScene, rays: &[GpuRay]) -> RenderResult<Vec<[u32; 4]>> {
-        if rays.is_empty() {
+        let Some(shot) = OneShotTrace::new(ctx, "trace", rays, 1)? else {
             return Ok(Vec::new());
+        };
+        let set = self.bind(&shot.rays, &shot.outputs[0])?;
+        let out = shot.run(ctx, |rec| self.record(rec, "trace", scene, &set, shot.count))?;
+        Ok(records(&out[0]))
+    }
+}
+
+/// The buffers of a trace in one submission ([`Tracer::trace`] and its DAG and overlay
+/// siblings): the uploaded rays and `outputs` read-back buffers of [`HIT_BYTES`] a ray.
+pub(crate) struct OneShotTrace {
+    pub count: u32,
+    pub rays: Buffer,
+    pub outputs: Vec<Buffer>,
+    name: &'static str,
+}
+
+impl OneShotTrace {
+    /// The buffers for `rays` (`None` when there are none to trace).
+    pub fn new(
+        ctx: &GpuContext,
+        name: &'static str,
+        rays: &[GpuRay],
+        outputs: usize,
+    ) -> RenderResult<Option<Self>> {
+        if rays.is_empty() {
+            return Ok(None);
         }
         let count = u32::try_from(rays.len())
             .map_err(|_| RenderError::InvalidArgument(format!("{} rays in one trace", rays.len())))?;
-        let ray_buf = ctx.upload_buffer("trace rays", rays, vk::BufferUsageFlags::STORAGE_BUFFER)?;
-        let hit_buf = ctx.create_buffer(
-            "trace hits",
-            count as u64 * HIT_BYTES,
-            vk::BufferUsageFlags::STORAGE_BUFFER,
-            MemoryKind::Readback,
-        )?;
-        let set = self.bind(&ray_buf, &hit_buf)?;
-        ctx.one_shot("trace", |rec| {
-            self.record(rec, "trace", scene, &set, count).map_err(|e| match e {
-                RenderError::Gpu(g) => g,
-                other => crate::gpu::GpuError::InvalidArgument(other.to_string()),
-            })?;
+        let usage = vk::BufferUsageFlags::STORAGE_BUFFER;
+        let rays = ctx.upload_buffer(&format!("{name} rays"), rays, usage)?;
+        let outputs = (0..outputs)
+            .map(|k| {
+                let label = format!("{name} output {k}");
+                ctx.create_buffer(&label, count as u64 * HIT_BYTES, usage, MemoryKind::Readback)
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        Ok(Some(Self { count, rays, outputs, name }))
+    }
+
+    /// Records `record` and a host barrier, submits, waits, and reads every output back.
+    pub fn run(
+        &self,
+        ctx: &GpuContext,
+        record: impl FnOnce(&mut Recorder<'_>) -> RenderResult<()>,
+    ) -> RenderResult<Vec<Vec<u32>>> {
+        let mut failed = None;
+        ctx.one_shot(self.name, |rec| {
+            if let Err(e) = record(rec) {
+                failed = Some(e);
+                return Err(crate::gpu::GpuError::InvalidArgument(format!("{} not recorded", self.name)));
+            }
             rec.to_host_barrier();
             Ok(())
-        })?;
-        let words: Vec<u32> = hit_buf.read()?;
-        Ok(words.chunks_exact(4).map(|c| [c[0], c[1], c[2], c[3]]).collect())
+        })
+        .map_err(|e| failed.take().unwrap_or(RenderError::Gpu(e)))?;
+        self.outputs.iter().map(|b| Ok(b.read::<u32>()?)).collect()
     }
+}
+
+/// The 4-word records of a read-back hit buffer.
+pub(crate) fn records(words: &[u32]) -> Vec<[u32; 4]> {
+    words.chunks_exact(4).map(|c| [c[0], c[1], c[2], c[3]]).collect()
 }
 
 /// The push constants of the trace kernels (production and profiled) for `scene`.
