@@ -448,13 +448,13 @@ impl Renderer {
                 ("Coarse", b(&coarse)),
             ])?;
             let beam_set = beam.descriptor_set_named(&[("Frame", b(&frame)), ("Coarse", b(&coarse))])?;
-            let secondary_set = secondary.descriptor_set_named(&[
-                ("Frame", b(&frame)),
-                ("Primary", b(&primary_rays)),
-                ("PrimaryHits", b(&primary_hits)),
-                ("ShadowRays", b(&shadow_rays)),
-                ("AoRays", b(&ao_rays)),
-            ])?;
+            let secondary_set = secondary.descriptor_set_named(&secondary_bindings(
+                &frame,
+                &primary_rays,
+                &primary_hits,
+                &shadow_rays,
+                &ao_rays,
+            ))?;
             slots.push(FrameSlot {
                 frame,
                 depth,
@@ -950,19 +950,33 @@ impl Renderer {
         target: RenderTarget<'_>,
         ov: OverlayShading<'_>,
     ) -> RenderResult<usize> {
-        let (view, _, _, resource, hdr) = Self::target_binding(target)?;
         let key = [ov.words.raw(), ov.voxels.raw()];
-        let o = match &mut self.overlay {
+        let mut o = match self.overlay.take() {
             Some(o) => o,
-            None => self.overlay.insert(OverlayPasses {
+            None => OverlayPasses {
                 buffers: key,
                 secondary: self.ctx.kernel(Kernel::SecondaryOverlay)?,
                 shade: self.ctx.kernel(Kernel::ShadeOverlay)?,
                 shade_hdr: None,
                 secondary_sets: Vec::new(),
                 shade_sets: Vec::new(),
-            }),
+            },
         };
+        // The passes go back whatever the outcome: their kernels outlive a failed set.
+        let found = self.fill_overlay_sets(&mut o, key, slot, target, ov);
+        self.overlay = Some(o);
+        found
+    }
+
+    fn fill_overlay_sets(
+        &self,
+        o: &mut OverlayPasses,
+        key: [vk::Buffer; 2],
+        slot: usize,
+        target: RenderTarget<'_>,
+        ov: OverlayShading<'_>,
+    ) -> RenderResult<usize> {
+        let (view, _, _, resource, hdr) = Self::target_binding(target)?;
         if o.buffers != key {
             // New overlay buffers (they grew): the sets of the old ones are stale.
             o.buffers = key;
@@ -973,13 +987,7 @@ impl Renderer {
         let overlay = [("OverlayWords", b(ov.words)), ("OverlayVoxels", b(ov.voxels))];
         if o.secondary_sets.is_empty() {
             for fs in &self.slots {
-                let named = [
-                    ("Frame", b(&fs.frame)),
-                    ("Primary", b(&self.primary_rays)),
-                    ("PrimaryHits", b(&self.primary_hits)),
-                    ("ShadowRays", b(&self.shadow_rays)),
-                    ("AoRays", b(&self.ao_rays)),
-                ];
+                let named = self.secondary_bindings(&fs.frame);
                 o.secondary_sets
                     .push(o.secondary.descriptor_set_named(&[&named[..], &overlay[..]].concat())?);
             }
@@ -991,21 +999,35 @@ impl Renderer {
             o.shade_hdr = Some(self.ctx.kernel(Kernel::ShadeOverlayHdr)?);
         }
         let shade = if hdr { o.shade_hdr.as_ref().unwrap_or(&o.shade) } else { &o.shade };
-        let fs = &self.slots[slot];
-        let named = [
+        let named = self.shade_bindings(&self.slots[slot], resource);
+        let set = shade.descriptor_set_named(&[&named[..], &overlay[..]].concat())?;
+        o.shade_sets.push((slot, view, hdr, set));
+        Ok(o.shade_sets.len() - 1)
+    }
+
+    /// What every variant of the secondary pass binds, for the frame parameters `frame`.
+    fn secondary_bindings<'a>(&'a self, frame: &'a Buffer) -> [(&'static str, Resource<'a>); 5] {
+        secondary_bindings(frame, &self.primary_rays, &self.primary_hits, &self.shadow_rays, &self.ao_rays)
+    }
+
+    /// What every variant of the shade pass binds, for frame slot `fs` writing `out`.
+    fn shade_bindings<'a>(
+        &'a self,
+        fs: &'a FrameSlot,
+        out: Resource<'a>,
+    ) -> [(&'static str, Resource<'a>); 9] {
+        let b = Resource::Buffer;
+        [
             ("Frame", b(&fs.frame)),
             ("Primary", b(&self.primary_rays)),
             ("PrimaryHits", b(&self.primary_hits)),
             ("ShadowHits", b(&self.shadow_hits)),
             ("AoHits", b(&self.ao_hits)),
             ("Aov", b(&self.aov)),
-            ("out_image", resource),
+            ("out_image", out),
             ("HostDepth", b(&fs.depth)),
             ("Cone", b(self.cone.factors())),
-        ];
-        let set = shade.descriptor_set_named(&[&named[..], &overlay[..]].concat())?;
-        o.shade_sets.push((slot, view, hdr, set));
-        Ok(o.shade_sets.len() - 1)
+        ]
     }
 
     fn shade_set(&mut self, slot: usize, target: RenderTarget<'_>) -> RenderResult<usize> {
@@ -1027,19 +1049,7 @@ impl Renderer {
             self.shade_hdr = Some(self.ctx.kernel(kernel)?);
         }
         let shade = if hdr { self.shade_hdr.as_ref().unwrap_or(&self.shade) } else { &self.shade };
-        let b = Resource::Buffer;
-        let fs = &self.slots[slot];
-        let set = shade.descriptor_set_named(&[
-            ("Frame", b(&fs.frame)),
-            ("Primary", b(&self.primary_rays)),
-            ("PrimaryHits", b(&self.primary_hits)),
-            ("ShadowHits", b(&self.shadow_hits)),
-            ("AoHits", b(&self.ao_hits)),
-            ("Aov", b(&self.aov)),
-            ("out_image", resource),
-            ("HostDepth", b(&fs.depth)),
-            ("Cone", b(self.cone.factors())),
-        ])?;
+        let set = shade.descriptor_set_named(&self.shade_bindings(&self.slots[slot], resource))?;
         let sets = &mut self.slots[slot].shade_sets;
         sets.push((view, hdr, set));
         Ok(sets.len() - 1)
@@ -1167,4 +1177,22 @@ fn to_gpu_error(e: RenderError) -> crate::gpu::GpuError {
         RenderError::Gpu(g) => g,
         other => crate::gpu::GpuError::InvalidArgument(other.to_string()),
     }
+}
+
+/// What every variant of the secondary pass binds (the overlay one adds its two buffers).
+fn secondary_bindings<'a>(
+    frame: &'a Buffer,
+    primary_rays: &'a Buffer,
+    primary_hits: &'a Buffer,
+    shadow_rays: &'a Buffer,
+    ao_rays: &'a Buffer,
+) -> [(&'static str, Resource<'a>); 5] {
+    let b = Resource::Buffer;
+    [
+        ("Frame", b(frame)),
+        ("Primary", b(primary_rays)),
+        ("PrimaryHits", b(primary_hits)),
+        ("ShadowRays", b(shadow_rays)),
+        ("AoRays", b(ao_rays)),
+    ]
 }
