@@ -277,10 +277,11 @@ impl ResumeList {
 }
 
 /// The descriptor sets of one overlay trace ([`OverlayTracer::bind`]): the cast's and the
-/// resume pass's.
+/// resume pass's, and which resume list they bind (a record must reset that one).
 pub struct OverlaySets {
     cast: DescriptorSet,
     resume: DescriptorSet,
+    header: vk::Buffer,
 }
 
 impl OverlayTracer {
@@ -319,6 +320,7 @@ impl OverlayTracer {
         Ok(OverlaySets {
             cast: self.kernel.descriptor_set_named(&bindings)?,
             resume: self.resume.descriptor_set_named(&bindings)?,
+            header: resume.header.raw(),
         })
     }
 
@@ -364,6 +366,11 @@ impl OverlayTracer {
                 overlay.depth,
                 scene.depth()
             )));
+        }
+        if sets.header != resume.header.raw() {
+            return Err(RenderError::InvalidArgument(
+                "overlay trace sets recorded with a resume list they were not made with".into(),
+            ));
         }
         if ray_count as u64 > resume.capacity() {
             return Err(RenderError::InvalidArgument(format!(

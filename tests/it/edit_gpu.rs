@@ -189,3 +189,37 @@ fn a_sync_uploads_only_the_changed_bricks() {
     assert_eq!(gpu.mirror().len(), touched);
     gpu_common::assert_clean(&ctx);
 }
+
+/// A record refuses a resume list other than the one its sets bind, and a list with fewer
+/// entries than the rays (the kernel would have nowhere to park them).
+#[test]
+fn a_trace_refuses_a_resume_list_that_does_not_fit() {
+    use esvo::gpu::{ash::vk, MemoryKind};
+    use esvo::render::overlay::ResumeList;
+    use esvo::render::trace::HIT_BYTES;
+    let ctx = gpu_common::context();
+    let ed = EditedOctree::new(base(4, false, 1)).expect("editor");
+    let scene = GpuScene::upload(&ctx, ed.base()).expect("upload");
+    let tracer = OverlayTracer::new(&ctx, &scene).expect("kernel");
+    let gpu = GpuOverlay::new(&ctx, DEPTH).expect("overlay buffers");
+    let rays = vec![GpuRay { origin_sz: [1.5, 1.5, 0.5, 0.0], dir_sz: [0.0, 0.0, 4.0, 0.0] }; 100];
+    let usage = vk::BufferUsageFlags::STORAGE_BUFFER;
+    let ray_buf = ctx.upload_buffer("rays", &rays, usage).expect("rays");
+    let out =
+        |name| ctx.create_buffer(name, 100 * HIT_BYTES, usage, MemoryKind::DeviceLocal).expect("buffer");
+    let (hits, voxels) = (out("hits"), out("voxels"));
+    let short = ResumeList::new(&ctx, 10).expect("list");
+    let other = ResumeList::new(&ctx, 100).expect("list");
+    for (bound, used, count, what) in [(&short, &short, 100, "for 10"), (&short, &other, 10, "not made with")]
+    {
+        let sets = tracer.bind(&ray_buf, &hits, &voxels, &gpu, bound).expect("sets");
+        let mut err = None;
+        let _ = ctx.one_shot("refused", |rec| {
+            err = tracer.record(rec, "refused", &scene, &gpu, &sets, used, count).err();
+            Ok(())
+        });
+        let err = err.expect("the record must fail").to_string();
+        assert!(err.contains(what), "{err}");
+    }
+    gpu_common::assert_clean(&ctx);
+}
